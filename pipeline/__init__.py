@@ -1,0 +1,3 @@
+"""homegrasp pipeline: engine, executors, store bookkeeping, checker and CLI."""
+
+__version__ = "0.1.0"

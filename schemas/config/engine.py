@@ -1,0 +1,17 @@
+"""Engine and store settings (none of them change any output byte)."""
+
+from pydantic import Field
+
+from .base import Section
+
+
+class EngineConfig(Section):
+    max_attempts: int = Field(3, ge=1, le=20, description="Attempts per unit before it is recorded as failed.")
+    lock_stale_after_s: float = Field(60.0, gt=1.0, description="A lock whose heartbeat is older is stale.")
+    heartbeat_s: float = Field(5.0, gt=0.1)
+    max_in_flight_per_worker: int = Field(2, ge=1, description="Ray: tasks in flight per CPU.")
+
+
+class StoreConfig(Section):
+    zstd_level: int = Field(3, ge=1, le=22, description="Zstd level of every compressed array.")
+    images_per_zarr_shard: int = Field(16, ge=1, description="Images per zarr-3 shard of the image stacks.")

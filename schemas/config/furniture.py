@@ -1,0 +1,27 @@
+"""Configuration of furniture generation and annotation (SPEC §3). Owned by the furniture stage."""
+
+from pydantic import Field
+
+from .base import Section
+
+
+class FurnitureConfig(Section):
+    n_tables: int = Field(50, ge=0)
+    n_shelves: int = Field(50, ge=0)
+    manifests: tuple[str, ...] = Field((), description="Extra furniture manifests (YAML) of user meshes.")
+    max_height_m: float = Field(2.2, gt=0.0)
+    normal_tolerance_rad: float = Field(0.02, gt=0.0)
+    min_workspace_area_m2: float = Field(0.01, gt=0.0)
+    min_workspace_width_m: float = Field(0.06, gt=0.0)
+    min_headroom_m: float = Field(0.05, gt=0.0)
+    camera_band_min_m: float = 0.1
+    camera_band_max_m: float = 1.0
+    wall_clearance_m: float = 0.3
+    look_to_dilation_m: float = 0.05
+    raster_cell_m: float = 0.05
+    camera_height_min_m: float = 1.0
+    camera_height_max_m: float = 1.55
+    look_to_below_lowest_m: float = 0.05
+    look_to_above_highest_m: float = 0.2
+    area_per_object_m2: float = Field(0.16, gt=0.0, description="lambda_o = wa / this (eq. 5.1).")
+    volume_per_image_m3: float = Field(0.01, gt=0.0, description="lambda_i = lv / this (eq. 5.2).")

@@ -1,0 +1,42 @@
+"""Configuration of object preparation (SPEC §2). Owned by the objects stage."""
+
+from typing import Literal
+
+from pydantic import Field
+
+from .base import Section
+
+
+class CoacdParams(Section):
+    """CoACD parameters; the fast profile is PLATFORM_NOTES' ~15 s profile."""
+
+    threshold: float = 0.1
+    mcts_iterations: int = 50
+    mcts_nodes: int = 10
+    resolution: int = 1000
+    preprocess_resolution: int = 30
+    max_convex_hull: int = 16
+    decimate: bool = True
+    max_ch_vertex: int = 64
+
+
+COACD_PROFILES: dict[str, CoacdParams] = {
+    "fast": CoacdParams(),
+    "quality": CoacdParams(threshold=0.05, mcts_iterations=150, mcts_nodes=20, resolution=2000,
+                           preprocess_resolution=50, max_convex_hull=-1, decimate=False, max_ch_vertex=256),
+}
+
+
+class ObjectsConfig(Section):
+    sets: tuple[str, ...] = Field(("procedural-household", "blocks", "pybullet-household"),
+                                  description="Built-in set names or paths to set manifests (YAML).")
+    max_per_set: int | None = Field(None, ge=1, description="Keep at most this many objects of each set (deterministic).")
+    coacd_profile: Literal["fast", "quality"] = "fast"
+    lateral_friction: float = Field(1.0, ge=0.0)
+    rolling_friction: float = Field(0.001, ge=0.0)
+    spinning_friction: float = Field(0.001, ge=0.0)
+    default_density: float = Field(500.0, gt=0.0, description="kg/m^3, used when a set gives no mass rule.")
+    max_stable_poses: int = Field(25, ge=1)
+    min_stable_pose_probability: float = Field(0.01, ge=0.0, le=1.0)
+    max_extent_m: float = Field(1.0, gt=0.0, description="Objects larger than this are rejected (wrong units).")
+    min_extent_m: float = Field(0.005, gt=0.0, description="Objects smaller than this are rejected.")

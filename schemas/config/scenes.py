@@ -1,0 +1,72 @@
+"""Configuration of scene simulation (SPEC §4-§6). Owned by the scenes stage."""
+
+from typing import Literal
+
+from pydantic import Field
+
+from .base import Section
+
+
+class DropConfig(Section):
+    min_objects: int = 1
+    max_objects: int = 100
+    attempts_per_object: int = 2
+    scale_min: float = 0.8
+    scale_max: float = 1.2
+    upright_probability: float = 0.5
+    drop_clearance_m: float = 0.01
+    settle_time_s: float = 3.0
+    rest_speed_m_s: float = 0.1
+    time_step_s: float = 1.0 / 240.0
+
+
+class RenderConfig(Section):
+    width: int = 640
+    height: int = 480
+    fx: float = 620.3
+    fy: float = 620.7
+    cx: float = 331.3
+    cy: float = 235.2
+    near_m: float = 0.2
+    far_m: float = 2.5
+    min_images: int = 10
+    max_rejections: int = 25
+    renderer: Literal["tiny", "egl"] = "tiny"
+
+
+class NoiseConfig(Section):
+    enabled: bool = True
+    jitter_sigma_px: float = 0.5
+    focal_px: float = 480.0
+    baseline_m: float = 0.075
+    disparity_quantum_px: float = 0.125
+    window: int = 9
+    dot_fraction: float = 0.11
+    valid_dot_divisor: float = 1.2
+    deviation_threshold: float = 0.1
+    fill_radius_sq: float = 9.0
+    final_constant: float = 35130.0
+    final_sigma: float = 1.0 / 6.0
+
+
+class GraspTestConfig(Section):
+    max_grasps_per_object: int = 300
+    orientations: int = 12
+    pregrasp_distance_m: float = 0.05
+    lift_distance_m: float = 0.05
+    max_force_n: float = 5.0
+    reference_mode: bool = Field(False, description="Full dynamic physics for every orientation, no prefilter.")
+
+
+class ProjectionConfig(Section):
+    max_deprojection_error_m: float = 0.01
+
+
+class ScenesConfig(Section):
+    scenes_per_split: dict[str, int] = Field(default_factory=lambda: {"train": 700, "val": 150, "test": 150})
+    scenes_per_shard: int = Field(1, ge=1)
+    drop: DropConfig = DropConfig()
+    render: RenderConfig = RenderConfig()
+    noise: NoiseConfig = NoiseConfig()
+    grasp_test: GraspTestConfig = GraspTestConfig()
+    projection: ProjectionConfig = ProjectionConfig()

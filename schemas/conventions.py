@@ -1,0 +1,90 @@
+"""Units, frames and quaternion conventions (SPEC §0) as small array functions.
+
+- Units: metres, radians, kilograms, seconds. World z up, gravity -9.81 m/s².
+- Grasp (TCP) frame: x = closing axis (contact 1 -> contact 2), z = approach, y = z × x.
+- Camera frame: OpenCV (x right, y down, z forward). Pixel (u, v) = (column, row).
+- Quaternions: scalar-first (w, x, y, z), unit norm, w >= 0.
+- Transforms are 4×4 float64 matrices named ``T_to_from``: p_to = T_to_from @ p_from.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+GRAVITY = (0.0, 0.0, -9.81)
+
+
+def canonical_quat(q_wxyz: np.ndarray) -> np.ndarray:
+    """Normalise (..., 4) wxyz quaternions and flip signs so that w >= 0."""
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0.0, -q, q)
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) canonical wxyz quaternions."""
+    R = np.asarray(R, dtype=np.float64)
+    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    wxyz = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+    return canonical_quat(wxyz).reshape(R.shape[:-2] + (4,))
+
+
+def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
+    """(..., 4) wxyz quaternions -> (..., 3, 3) rotation matrices."""
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    xyzw = np.concatenate([q[..., 1:], q[..., :1]], axis=-1).reshape(-1, 4)
+    return Rotation.from_quat(xyzw).as_matrix().reshape(q.shape[:-1] + (3, 3))
+
+
+def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
+    """pybullet order (x, y, z, w) -> ours (w, x, y, z). Use only at the engine boundary."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
+
+
+def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    """ours (w, x, y, z) -> pybullet order (x, y, z, w)."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation and (..., 3) translation -> (..., 4, 4) transform."""
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    T = np.zeros(R.shape[:-2] + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of (..., 4, 4) rigid transforms."""
+    T = np.asarray(T, dtype=np.float64)
+    R = np.swapaxes(T[..., :3, :3], -1, -2)
+    return make_transform(R, -(R @ T[..., :3, 3:4])[..., 0])
+
+
+def intrinsic_matrix(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """3×3 pinhole matrix K (pixels)."""
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def rotation_about_x(omega: np.ndarray) -> np.ndarray:
+    """(n,) angles (rad) -> (n, 3, 3) rotations about the grasp x-axis (contacts stay fixed)."""
+    omega = np.asarray(omega, dtype=np.float64)
+    c, s = np.cos(omega), np.sin(omega)
+    R = np.zeros(omega.shape + (3, 3))
+    R[..., 0, 0] = 1.0
+    R[..., 1, 1] = c
+    R[..., 1, 2] = -s
+    R[..., 2, 1] = s
+    R[..., 2, 2] = c
+    return R
+
+
+def orientation_angles(n: int = 12) -> np.ndarray:
+    """The n distinct orientations omega_k = k * 2pi / n (not linspace(0, 2pi, n): SPEC slips)."""
+    return np.arange(n) * (2.0 * np.pi / n)
