@@ -5,6 +5,7 @@ from typing import Literal
 from pydantic import Field
 
 from .base import Section
+from .grasp_test import GraspTestConfig
 
 
 class DropConfig(Section):
@@ -47,15 +48,6 @@ class NoiseConfig(Section):
     fill_radius_sq: float = 9.0
     final_constant: float = 35130.0
     final_sigma: float = 1.0 / 6.0
-
-
-class GraspTestConfig(Section):
-    max_grasps_per_object: int = 300
-    orientations: int = 12
-    pregrasp_distance_m: float = 0.05
-    lift_distance_m: float = 0.05
-    max_force_n: float = 5.0
-    reference_mode: bool = Field(False, description="Full dynamic physics for every orientation, no prefilter.")
 
 
 class ProjectionConfig(Section):
