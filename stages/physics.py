@@ -1,0 +1,261 @@
+"""A small pybullet world wrapper: the only place that talks to the engine's tuples.
+
+The world owns its own ``BulletClient(DIRECT)`` (several worlds may live in one
+process), silences pybullet's C-level prints by redirecting file descriptors, and
+converts at the boundary: poses go in and out as 4×4 ``T_world_body`` matrices
+(wxyz conventions of ``schemas.conventions``; pybullet's xyzw stays in here).
+
+Frames: world z up, floor plane z = 0, gravity -9.81 m/s². A body's pose is the
+pose of its base frame; for our prepared objects that is the centre of mass.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from schemas.conventions import GRAVITY, make_transform, matrix_to_quat, quat_to_matrix, wxyz_to_xyzw, xyzw_to_wxyz
+
+
+class PhysicsError(RuntimeError):
+    """pybullet refused an operation (e.g. a URDF that fails to load)."""
+
+
+@contextlib.contextmanager
+def silenced_c_output() -> Iterator[None]:
+    """Redirect the process's fd 1 and 2 to /dev/null (pybullet prints from C, not Python)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+with silenced_c_output():  # pybullet prints its build time from C on import
+    import pybullet
+    import pybullet_data
+    from pybullet_utils.bullet_client import BulletClient
+
+
+def pose_to_matrix(pos, quat_xyzw) -> np.ndarray:
+    """pybullet (position, xyzw quaternion) -> (4, 4) float64 transform."""
+    R = quat_to_matrix(xyzw_to_wxyz(np.asarray(quat_xyzw, dtype=np.float64)))
+    return make_transform(R, np.asarray(pos, dtype=np.float64))
+
+
+def matrix_to_pose(T: np.ndarray) -> tuple[list[float], list[float]]:
+    """(4, 4) transform -> pybullet (position list, xyzw quaternion list)."""
+    T = np.asarray(T, dtype=np.float64)
+    q = wxyz_to_xyzw(matrix_to_quat(T[:3, :3]))
+    return T[:3, 3].tolist(), q.tolist()
+
+
+class PhysicsWorld:
+    """One pybullet DIRECT world. Use as a context manager (disconnects on exit).
+
+    time_step_s: physics step (s); the default 1/240 s is pybullet's and SPEC's 240 Hz.
+    renderer:    "tiny" (TinyRenderer) or "egl" (EGL plugin, loaded before any body;
+                 falls back to TinyRenderer when it does not load, see ``renderer_in_use``).
+    """
+
+    def __init__(self, time_step_s: float = 1.0 / 240.0, renderer: str = "tiny",
+                 solver_iterations: int | None = None):
+        self.time_step_s = float(time_step_s)
+        with silenced_c_output():
+            self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        self._egl_plugin: int | None = None
+        self.renderer_in_use = "tiny"
+        if renderer == "egl":
+            self._egl_plugin = self._load_egl()
+            self.renderer_in_use = "egl" if self._egl_plugin is not None else "tiny"
+        self.client.setGravity(*GRAVITY)
+        self.client.setTimeStep(self.time_step_s)
+        if solver_iterations is not None:
+            self.client.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations))
+        self._states: set[int] = set()
+        self.floor_id: int | None = None
+
+    # -- lifecycle -----------------------------------------------------------------
+    def _load_egl(self) -> int | None:
+        """Load the EGL renderer plugin; None when it is unavailable (no EGL, no GPU/Mesa)."""
+        import importlib.util
+
+        spec = importlib.util.find_spec("eglRenderer")
+        if spec is None or spec.origin is None:
+            return None
+        with silenced_c_output():
+            plugin = self.client.loadPlugin(spec.origin, "_eglRendererPlugin")
+        return plugin if plugin >= 0 else None
+
+    def close(self) -> None:
+        if getattr(self, "client", None) is None:
+            return
+        with silenced_c_output():
+            for sid in list(self._states):
+                self.client.removeState(sid)
+            self._states.clear()
+            if self._egl_plugin is not None:
+                self.client.unloadPlugin(self._egl_plugin)
+            self.client.disconnect()
+        self.client = None
+
+    def __enter__(self) -> "PhysicsWorld":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- loading ---------------------------------------------------------------------
+    def load_floor(self, lateral_friction: float = 1.0) -> int:
+        """The floor plane z = 0 (pybullet_data's plane.urdf), static."""
+        with silenced_c_output():
+            body = self.client.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), useFixedBase=True)
+        self.set_friction(body, lateral_friction)
+        self.floor_id = body
+        return body
+
+    def load_urdf(self, urdf_path: str | Path, T_world_body: np.ndarray | None = None, scale: float = 1.0,
+                  fixed: bool = False) -> int:
+        """Load a URDF at a pose (4×4, world), scaled by ``scale``; raises PhysicsError on failure."""
+        T = np.eye(4) if T_world_body is None else T_world_body
+        pos, orn = matrix_to_pose(T)
+        flags = pybullet.URDF_USE_INERTIA_FROM_FILE
+        try:
+            with silenced_c_output():
+                body = self.client.loadURDF(str(urdf_path), pos, orn, useFixedBase=fixed,
+                                            globalScaling=float(scale), flags=flags)
+        except pybullet.error as exc:
+            raise PhysicsError(f"cannot load URDF {Path(urdf_path).name}: {exc}") from None
+        if body < 0:
+            raise PhysicsError(f"cannot load URDF {Path(urdf_path).name}")
+        return body
+
+    def load_object(self, urdf_path: str | Path, T_world_obj: np.ndarray, scale: float,
+                    lateral_friction: float = 1.0, rolling_friction: float = 0.001,
+                    spinning_friction: float = 0.001) -> int:
+        """A dynamic object (URDF origin = centre of mass) with SPEC §2 friction."""
+        body = self.load_urdf(urdf_path, T_world_obj, scale=scale, fixed=False)
+        self.set_friction(body, lateral_friction, rolling_friction, spinning_friction)
+        return body
+
+    def remove_body(self, body: int) -> None:
+        self.client.removeBody(body)
+
+    # -- dynamics --------------------------------------------------------------------
+    def set_friction(self, body: int, lateral: float, rolling: float | None = None,
+                     spinning: float | None = None, link: int = -1) -> None:
+        """Set friction in calls of their own (pybullet 3.2.7 drops friction passed with damping)."""
+        self.client.changeDynamics(body, link, lateralFriction=float(lateral))
+        if rolling is not None:
+            self.client.changeDynamics(body, link, rollingFriction=float(rolling))
+        if spinning is not None:
+            self.client.changeDynamics(body, link, spinningFriction=float(spinning))
+
+    def friction(self, body: int, link: int = -1) -> tuple[float, float, float]:
+        """(lateral, rolling, spinning) friction as pybullet holds them."""
+        info = self.client.getDynamicsInfo(body, link)
+        return float(info[1]), float(info[6]), float(info[7])
+
+    def mass(self, body: int, link: int = -1) -> float:
+        return float(self.client.getDynamicsInfo(body, link)[0])
+
+    def set_mass(self, body: int, mass: float, link: int = -1) -> None:
+        """Mass 0 makes a body static (used to freeze neighbours during a trial)."""
+        self.client.changeDynamics(body, link, mass=float(mass))
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(int(n)):
+            self.client.stepSimulation()
+
+    def steps_for(self, seconds: float) -> int:
+        """Number of physics steps covering ``seconds`` of simulated time."""
+        return int(np.ceil(seconds / self.time_step_s - 1e-9))
+
+    # -- state -----------------------------------------------------------------------
+    def pose(self, body: int) -> np.ndarray:
+        """(4, 4) T_world_body of the base frame."""
+        pos, orn = self.client.getBasePositionAndOrientation(body)
+        return pose_to_matrix(pos, orn)
+
+    def set_pose(self, body: int, T_world_body: np.ndarray) -> None:
+        pos, orn = matrix_to_pose(T_world_body)
+        self.client.resetBasePositionAndOrientation(body, pos, orn)
+
+    def velocity(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """Linear (m/s) and angular (rad/s) base velocity in the world frame, each (3,)."""
+        lin, ang = self.client.getBaseVelocity(body)
+        return np.asarray(lin, dtype=np.float64), np.asarray(ang, dtype=np.float64)
+
+    def set_velocity(self, body: int, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0)) -> None:
+        self.client.resetBaseVelocity(body, list(linear), list(angular))
+
+    def aabb(self, body: int, link: int = -1) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = self.client.getAABB(body, link)
+        return np.asarray(lo), np.asarray(hi)
+
+    def min_distance(self, body_a: int, body_b: int, max_distance: float = 0.0) -> float | None:
+        """Smallest signed distance (m, negative = penetration) between two bodies within
+        ``max_distance``, or None when they are farther apart."""
+        pts = self.client.getClosestPoints(body_a, body_b, float(max_distance))
+        if not pts:
+            return None
+        return float(min(p[8] for p in pts))
+
+    def contact_bodies(self, body: int) -> set[int]:
+        """Bodies currently in contact with ``body`` (after the last step)."""
+        return {int(p[2]) for p in self.client.getContactPoints(bodyA=body)}
+
+    def save_state(self) -> int:
+        sid = self.client.saveState()
+        self._states.add(sid)
+        return sid
+
+    def restore_state(self, state_id: int) -> None:
+        self.client.restoreState(stateId=state_id)
+
+    def remove_state(self, state_id: int) -> None:
+        self.client.removeState(state_id)
+        self._states.discard(state_id)
+
+    @contextlib.contextmanager
+    def saved_state(self) -> Iterator[int]:
+        """Snapshot the world; restore it and free the snapshot on exit (no leaked states)."""
+        sid = self.save_state()
+        try:
+            yield sid
+        finally:
+            self.restore_state(sid)
+            self.remove_state(sid)
+
+    # -- rays ------------------------------------------------------------------------
+    def ray_test(self, origins: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Batched ray casts from (n, 3) origins to (n, 3) targets (world, m).
+
+        Returns the first hit body id per ray ((n,) int64, -1 = no hit) and the hit
+        fraction along the segment ((n,) float64, 1.0 = no hit).
+        """
+        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        targets = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+        n = len(origins)
+        body = np.full(n, -1, dtype=np.int64)
+        frac = np.ones(n, dtype=np.float64)
+        batch = pybullet.MAX_RAY_INTERSECTION_BATCH_SIZE - 1
+        for start in range(0, n, batch):
+            hits = self.client.rayTestBatch(origins[start:start + batch].tolist(),
+                                            targets[start:start + batch].tolist(), numThreads=0)
+            body[start:start + len(hits)] = [h[0] for h in hits]
+            frac[start:start + len(hits)] = [h[2] for h in hits]
+        return body, frac
