@@ -1,0 +1,190 @@
+"""Collision checks of the parallel-jaw gripper model against an obstacle (python-fcl).
+
+The gripper is the data model of ``schemas.gripper.GripperSpec``: a palm box and
+two finger boxes, all given in the TCP frame (x closing axis, z approach). An
+*obstacle* is a rigid set of fcl geometries expressed in one frame ("obs"): any
+number of convex hulls (exact, solid: a gripper box entirely inside a hull
+collides) and/or one triangle mesh (a BVH: only surface intersections are found,
+so a box buried completely inside a closed mesh is *not* reported — use hulls
+for solids).
+
+Public API (stable; used by object grasp sampling and by scene grasp testing):
+
+- ``gripper_model(spec) -> GripperModel``
+- ``obstacle_from_hulls(hulls, T_obs_part=None) -> Obstacle``
+- ``obstacle_from_mesh(vertices, faces, T_obs_part=None) -> Obstacle``
+- ``merge_obstacles(*obstacles) -> Obstacle``
+- ``poses_collide(gripper, T_obs_tcp, opening_m, obstacle) -> (n,) bool``
+
+Python-fcl's per-call overhead dominates (~20 µs per box-vs-geometry test), so
+``poses_collide`` first rejects poses whose gripper bounding sphere misses the
+obstacle's bounding box, and only runs fcl on the rest.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+
+from schemas.gripper import GripperSpec
+
+__all__ = ["GripperModel", "Obstacle", "gripper_model", "obstacle_from_hulls", "obstacle_from_mesh",
+           "merge_obstacles", "poses_collide"]
+
+
+@dataclass(frozen=True)
+class GripperModel:
+    """fcl boxes of one gripper. ``half_extents`` (3, 3) and ``centers`` (3, 3) are in the
+    TCP frame for (palm, finger_1, finger_2); the finger centres are those at zero opening
+    (their x is shifted by ±opening/2 per pose)."""
+
+    spec: GripperSpec
+    half_extents: np.ndarray   # (3, 3) float64, m
+    centers: np.ndarray        # (3, 3) float64, m, TCP frame, finger x at opening 0
+    objects: tuple[fcl.CollisionObject, ...]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A rigid obstacle: fcl collision objects posed in the obstacle frame, plus its
+    axis-aligned bounds ``lo``/``hi`` (3,) in that frame (m) for a cheap pre-test."""
+
+    objects: tuple[fcl.CollisionObject, ...]
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def gripper_model(spec: GripperSpec) -> GripperModel:
+    """Build the fcl boxes (palm, finger_1, finger_2) of ``spec``."""
+    palm, f1, f2 = spec.boxes(opening_m=0.0)
+    boxes = (palm, f1, f2)
+    half = np.array([b.size for b in boxes], dtype=np.float64) * 0.5
+    centers = np.array([b.center for b in boxes], dtype=np.float64)
+    objects = tuple(fcl.CollisionObject(fcl.Box(*b.size), fcl.Transform()) for b in boxes)
+    return GripperModel(spec=spec, half_extents=half, centers=centers, objects=objects)
+
+
+def _pose(T: np.ndarray | None) -> fcl.Transform:
+    if T is None:
+        return fcl.Transform()
+    T = np.asarray(T, dtype=np.float64)
+    return fcl.Transform(T[:3, :3].copy(), T[:3, 3].copy())
+
+
+def _transform_points(T: np.ndarray | None, points: np.ndarray) -> np.ndarray:
+    if T is None:
+        return points
+    T = np.asarray(T, dtype=np.float64)
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | None = None) -> Obstacle:
+    """Obstacle from convex pieces.
+
+    hulls:      sequence of (k_i, 3) float vertex arrays (m), each the vertex set of one
+                convex piece in the part frame (their convex hull is used).
+    T_obs_part: optional (4, 4) pose of the part frame in the obstacle frame.
+    """
+    from scipy.spatial import ConvexHull
+
+    objects = []
+    all_pts = []
+    for verts in hulls:
+        v = np.ascontiguousarray(verts, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
+            raise ValueError(f"a hull needs (k>=4, 3) vertices, got {v.shape}")
+        hull = ConvexHull(v)
+        used = np.unique(hull.simplices)
+        remap = np.full(len(v), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        tris = remap[hull.simplices]
+        faces = np.hstack([np.full((len(tris), 1), 3, dtype=np.int64), tris]).ravel()
+        geom = fcl.Convex(v[used], len(tris), faces)
+        objects.append(fcl.CollisionObject(geom, _pose(T_obs_part)))
+        all_pts.append(_transform_points(T_obs_part, v[used]))
+    if not objects:
+        raise ValueError("obstacle_from_hulls needs at least one hull")
+    pts = np.concatenate(all_pts)
+    return Obstacle(objects=tuple(objects), lo=pts.min(axis=0), hi=pts.max(axis=0))
+
+
+def obstacle_from_mesh(vertices: np.ndarray, faces: np.ndarray, T_obs_part: np.ndarray | None = None) -> Obstacle:
+    """Obstacle from a triangle mesh (fcl BVH; surface intersections only).
+
+    vertices: (V, 3) float (m) in the part frame; faces: (F, 3) int vertex indices;
+    T_obs_part: optional (4, 4) pose of the part frame in the obstacle frame.
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    if len(v) == 0 or len(f) == 0:
+        raise ValueError("obstacle_from_mesh needs a non-empty mesh")
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(v), len(f))
+    bvh.addSubModel(v, f)
+    bvh.endModel()
+    pts = _transform_points(T_obs_part, v)
+    return Obstacle(objects=(fcl.CollisionObject(bvh, _pose(T_obs_part)),), lo=pts.min(axis=0), hi=pts.max(axis=0))
+
+
+def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
+    """One obstacle made of all parts of ``obstacles`` (all in the same obstacle frame)."""
+    if not obstacles:
+        raise ValueError("merge_obstacles needs at least one obstacle")
+    objects = tuple(o for ob in obstacles for o in ob.objects)
+    lo = np.min([ob.lo for ob in obstacles], axis=0)
+    hi = np.max([ob.hi for ob in obstacles], axis=0)
+    return Obstacle(objects=objects, lo=lo, hi=hi)
+
+
+def box_poses(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
+    """Poses of the three gripper boxes in the obstacle frame.
+
+    T_obs_tcp: (n, 4, 4) float64 TCP poses in the obstacle frame; opening_m: (n,) float (m).
+    Returns (n, 3, 4, 4) float64: [:, 0] palm, [:, 1] finger_1 (at -x), [:, 2] finger_2 (+x).
+    """
+    T = np.asarray(T_obs_tcp, dtype=np.float64)
+    n = len(T)
+    w = np.broadcast_to(np.asarray(opening_m, dtype=np.float64), (n,))
+    centers = np.broadcast_to(gripper.centers, (n, 3, 3)).copy()
+    centers[:, 1, 0] -= 0.5 * w
+    centers[:, 2, 0] += 0.5 * w
+    out = np.zeros((n, 3, 4, 4))
+    out[:, :, :3, :3] = T[:, None, :3, :3]
+    out[:, :, :3, 3] = np.einsum("nij,nbj->nbi", T[:, :3, :3], centers) + T[:, None, :3, 3]
+    out[:, :, 3, 3] = 1.0
+    return out
+
+
+def poses_collide(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarray | float,
+                  obstacle: Obstacle) -> np.ndarray:
+    """Does the gripper at each pose intersect the obstacle?
+
+    gripper:   ``gripper_model(spec)``.
+    T_obs_tcp: (n, 4, 4) float64 TCP poses in the obstacle frame (m).
+    opening_m: (n,) float or scalar: distance between the finger pads (m); use
+               ``spec.max_opening_m`` for the open gripper arriving at a grasp.
+    obstacle:  ``obstacle_from_hulls`` / ``obstacle_from_mesh`` / ``merge_obstacles``.
+    Returns (n,) bool, True where any gripper box touches or penetrates any part.
+    """
+    T = np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    n = len(T)
+    poses = box_poses(gripper, T, opening_m)
+    # Bounding-sphere pre-test per box: boxes whose sphere misses the obstacle AABB
+    # cannot collide, which skips fcl for most poses far from the obstacle.
+    radius = np.linalg.norm(gripper.half_extents, axis=1)                         # (3,)
+    centre = poses[:, :, :3, 3]                                                   # (n, 3, 3)
+    gap = np.maximum(0.0, np.maximum(obstacle.lo - centre, centre - obstacle.hi))
+    near = np.linalg.norm(gap, axis=-1) <= radius                                 # (n, 3)
+    hit = np.zeros(n, dtype=bool)
+    request = fcl.CollisionRequest()
+    for i in np.flatnonzero(near.any(axis=1)):
+        for b in np.flatnonzero(near[i]):
+            box = gripper.objects[b]
+            box.setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
+            if any(fcl.collide(box, part, request, fcl.CollisionResult()) for part in obstacle.objects):
+                hit[i] = True
+                break
+    return hit
