@@ -19,6 +19,12 @@ class DropConfig(Section):
     settle_time_s: float = 3.0
     rest_speed_m_s: float = 0.1
     time_step_s: float = 1.0 / 240.0
+    rest_check_interval_s: float = Field(0.1, gt=0.0, description="How often settling checks whether all objects rest.")
+    rest_exit_speed_m_s: float = Field(0.005, ge=0.0, description="Settling ends early once every object is slower than this (and turns slower than rest_exit_angular_rad_s) at two checks in a row.")
+    rest_exit_angular_rad_s: float = Field(0.05, ge=0.0)
+    penetration_tolerance_m: float = Field(0.003, gt=0.0, description="Contact distance below -this counts as interpenetrating.")
+    workspace_height_tolerance_m: float = Field(0.02, gt=0.0, description="An object whose lowest point is farther from its workspace height has left it.")
+    solver_iterations: int | None = Field(None, description="pybullet solver iterations during the drop (None: pybullet default).")
 
 
 class RenderConfig(Section):
@@ -32,6 +38,7 @@ class RenderConfig(Section):
     far_m: float = 2.5
     min_images: int = 10
     max_rejections: int = 25
+    min_visible_pixels: int = Field(1, ge=1, description="An object counts as visible with at least this many pixels.")
     renderer: Literal["tiny", "egl"] = "tiny"
 
 
@@ -52,6 +59,7 @@ class NoiseConfig(Section):
 
 class ProjectionConfig(Section):
     max_deprojection_error_m: float = 0.01
+    ray_overshoot_m: float = Field(0.01, ge=0.0, description="The visibility ray ends this far beyond the contact so that it reaches the object's collision hull.")
 
 
 class ScenesConfig(Section):

@@ -1,0 +1,178 @@
+"""Robot-head camera: pose from an origin and a look-to point, pinhole projection,
+depth + segmentation rendering through pybullet, and view acceptance (Alg. 5.1 l. 15-27).
+
+Camera frame: OpenCV (x right, y down, z forward along the principal ray); the
+x-axis is kept parallel to the floor so images are upright. Pixel (u, v) =
+(column, row) with integer values at pixel centres. Depth is metric, measured
+along the optical axis (camera z), 0 where no surface was hit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.config.scenes import RenderConfig
+from schemas.conventions import intrinsic_matrix, invert_transform, make_transform
+from schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
+
+from .physics import PhysicsWorld, pybullet
+
+# OpenCV camera axes expressed in OpenGL camera axes (x right, y up, z backward).
+_T_GL_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+class DegenerateView(ValueError):
+    """The look-to direction is vertical: the camera x-axis cannot be parallel to the floor."""
+
+
+def look_at(origin: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+    """T_world_cam (4, 4) of a camera at ``origin`` (3,) looking at ``target`` (3,), world m.
+
+    z = unit(target - origin); x = unit(z × up) (parallel to the floor); y = z × x (down).
+    Raises DegenerateView when the view direction is within ~0.06° of vertical.
+    """
+    origin = np.asarray(origin, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - origin
+    norm = np.linalg.norm(z)
+    if norm < 1e-9:
+        raise DegenerateView("camera origin and look-to point coincide")
+    z /= norm
+    x = np.cross(z, up)
+    nx = np.linalg.norm(x)
+    if nx < 1e-3:
+        raise DegenerateView("view direction is vertical")
+    x /= nx
+    y = np.cross(z, x)
+    return make_transform(np.stack([x, y, z], axis=1), origin)
+
+
+def intrinsics(cfg: RenderConfig) -> np.ndarray:
+    """(3, 3) float64 pinhole matrix K of the configured camera (px)."""
+    return intrinsic_matrix(cfg.fx, cfg.fy, cfg.cx, cfg.cy)
+
+
+# Where each renderer samples pixel (row i, column j), in GL window coordinates
+# (x right, y up from the bottom edge): OpenGL/EGL at the pixel centre
+# (j + 0.5, H - i - 0.5); TinyRenderer at the integer corner (j, H - 1 - i).
+# Expressed as the offsets (ox, oy) that make column j / row i see u = j, v = i.
+PIXEL_OFFSETS = {"egl": (0.5, 0.5), "tiny": (0.0, 1.0)}
+
+
+def projection_matrix_gl(K: np.ndarray, width: int, height: int, near: float, far: float,
+                         renderer: str = "egl") -> np.ndarray:
+    """(4, 4) OpenGL projection reproducing K exactly for ``renderer``'s pixel sampling,
+    so that the rendered pixel (row v, column u) shows the ray through (u, v) of K."""
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    ox, oy = PIXEL_OFFSETS[renderer]
+    P = np.zeros((4, 4))
+    P[0, 0] = 2.0 * fx / width
+    P[0, 2] = 1.0 - 2.0 * (cx + ox) / width
+    P[1, 1] = 2.0 * fy / height
+    P[1, 2] = 2.0 * (cy + oy) / height - 1.0
+    P[2, 2] = -(far + near) / (far - near)
+    P[2, 3] = -2.0 * far * near / (far - near)
+    P[3, 2] = -1.0
+    return P
+
+
+def project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(n, 3) camera-frame points (m, z > 0) -> (n, 2) float64 pixel coordinates (u, v)."""
+    p = np.asarray(points_cam, dtype=np.float64)
+    z = p[:, 2]
+    return np.stack([K[0, 0] * p[:, 0] / z + K[0, 2], K[1, 1] * p[:, 1] / z + K[1, 2]], axis=1)
+
+
+def deproject(uv: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(n, 2) pixel coordinates and (n,) depths (m along z) -> (n, 3) camera-frame points (m)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    d = np.asarray(depth, dtype=np.float64)
+    x = (uv[:, 0] - K[0, 2]) / K[0, 0] * d
+    y = (uv[:, 1] - K[1, 2]) / K[1, 1] * d
+    return np.stack([x, y, d], axis=1)
+
+
+def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
+           segment_of_body: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Render depth and segmentation from camera pose T_world_cam (4, 4).
+
+    segment_of_body maps pybullet body ids to our segment values (schemas.outcomes:
+    1 floor, 2 furniture, 3 + i instance i); unknown bodies and empty pixels get 0.
+    Returns depth (H, W) float32 m along the optical axis (0 = nothing within far) and
+    segmentation (H, W) uint16.
+    """
+    K = intrinsics(cfg)
+    P = projection_matrix_gl(K, cfg.width, cfg.height, cfg.near_m, cfg.far_m, world.renderer_in_use)
+    view = invert_transform(T_world_cam @ _T_GL_CV)
+    renderer = pybullet.ER_BULLET_HARDWARE_OPENGL if world.renderer_in_use == "egl" else pybullet.ER_TINY_RENDERER
+    # pybullet takes column-major 4×4 matrices as flat lists.
+    _, _, _, zbuf, seg = world.client.getCameraImage(
+        cfg.width, cfg.height, viewMatrix=view.T.ravel().tolist(), projectionMatrix=P.T.ravel().tolist(),
+        renderer=renderer, shadow=0)
+    zbuf = np.asarray(zbuf, dtype=np.float64).reshape(cfg.height, cfg.width)
+    seg = np.asarray(seg, dtype=np.int64).reshape(cfg.height, cfg.width)
+    n, f = cfg.near_m, cfg.far_m
+    # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection.
+    depth = f * n / (f - (f - n) * zbuf)
+    empty = (seg < 0) | (zbuf >= 1.0 - 1e-7)
+    depth[empty] = 0.0
+    lut_keys = np.array(sorted(segment_of_body), dtype=np.int64)
+    lut_vals = np.array([segment_of_body[k] for k in lut_keys], dtype=np.uint16)
+    out_seg = np.full(seg.shape, SEG_EMPTY, dtype=np.uint16)
+    if len(lut_keys):
+        pos = np.clip(np.searchsorted(lut_keys, seg), 0, len(lut_keys) - 1)
+        known = (lut_keys[pos] == seg) & ~empty
+        out_seg[known] = lut_vals[pos[known]]
+    return depth.astype(np.float32), out_seg
+
+
+@dataclass(frozen=True)
+class View:
+    T_world_cam: np.ndarray   # (4, 4)
+    depth: np.ndarray         # (H, W) float32 m, clean
+    segmentation: np.ndarray  # (H, W) uint16
+
+
+def objects_visible(segmentation: np.ndarray, min_pixels: int = 1) -> bool:
+    """At least one object instance covers ``min_pixels`` pixels."""
+    return int(np.count_nonzero(segmentation >= SEG_FIRST_OBJECT)) >= min_pixels
+
+
+def number_of_images(lambda_i: float, cfg: RenderConfig, rng: np.random.Generator) -> int:
+    """n_i ~ Poisson(λ_i), at least ``cfg.min_images`` (eq. 5.2)."""
+    return max(int(rng.poisson(lambda_i)), cfg.min_images)
+
+
+def sample_views(world: PhysicsWorld, n_images: int, cfg: RenderConfig, segment_of_body: dict[int, int],
+                 sample_origin: Callable[[np.random.Generator], np.ndarray],
+                 sample_look_to: Callable[[np.random.Generator], np.ndarray],
+                 rng: np.random.Generator) -> tuple[list[View], int]:
+    """Render ``n_images`` accepted views (Alg. 5.1 lines 16-27).
+
+    A view is kept if an object is visible; after ``cfg.max_rejections`` rejected
+    viewpoints in a row the next one is kept anyway. Returns the views and the
+    number of rejected viewpoints. Degenerate (vertical) view directions are
+    redrawn, at most ``cfg.max_rejections`` times per view.
+    """
+    views: list[View] = []
+    rejected = 0
+    in_a_row = 0
+    while len(views) < n_images:
+        for _ in range(cfg.max_rejections + 1):
+            try:
+                T = look_at(sample_origin(rng), sample_look_to(rng))
+                break
+            except DegenerateView:
+                continue
+        else:
+            raise DegenerateView("camera regions only give vertical view directions")
+        depth, seg = render(world, T, cfg, segment_of_body)
+        if objects_visible(seg, cfg.min_visible_pixels) or in_a_row >= cfg.max_rejections:
+            views.append(View(T, depth, seg))
+            in_a_row = 0
+        else:
+            rejected += 1
+            in_a_row += 1
+    return views, rejected

@@ -1,0 +1,153 @@
+"""Structured-light (Kinect-style) depth noise, SPEC §4 steps 1-5, vectorised.
+
+The model the thesis used (§4.2): bilinear sub-pixel jitter, disparity quantised
+to 1/8 px, a 9×9 dot-pattern window filter that drops depth where the projected
+dots do not agree (surfaces nearly parallel to the ray, depth edges), and a final
+disparity-domain Gaussian quantisation. All randomness comes from the generator
+passed in; the dot pattern covers the whole image (the reference code's 633 px
+pattern left the right-hand columns always invalid).
+
+Random draws, in order: dot pattern (H, W) uniforms, jitter (2, H, W) normals,
+final noise (H, W) normals.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from schemas.config.scenes import NoiseConfig
+
+
+def dot_pattern(shape: tuple[int, int], fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """Seeded pseudo-random projector pattern: (H, W) bool, True at ~``fraction`` of pixels."""
+    return rng.random(shape) < fraction
+
+
+def remap_bilinear(image: np.ndarray, shifts: np.ndarray) -> np.ndarray:
+    """Step 1: resample an (H, W) image bilinearly at pixel positions shifted by (2, H, W)
+    offsets (px; shifts[0] along u, shifts[1] along v), clamped to the image. float32 out."""
+    h, w = image.shape
+    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    map_u = np.clip(uu + shifts[0], 0.0, w - 1).astype(np.float32)
+    map_v = np.clip(vv + shifts[1], 0.0, h - 1).astype(np.float32)
+    return cv2.remap(image.astype(np.float32), map_u, map_v, interpolation=cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+
+
+def quantise(x: np.ndarray, quantum: float) -> np.ndarray:
+    return np.round(x / quantum) * quantum
+
+
+def _window_offsets(window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row/column offsets of a window×window neighbourhood and their squared radii, row-major."""
+    c = window // 2
+    dr, dc = np.mgrid[-c:window - c, -c:window - c]
+    return dr.ravel(), dc.ravel(), (dr**2 + dc**2).ravel().astype(np.float64)
+
+
+def _window_sum(image: np.ndarray, k: int) -> np.ndarray:
+    """Sum over the k×k window centred on each pixel, zero outside the image. (H, W) float64."""
+    return cv2.boxFilter(image, cv2.CV_64F, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+
+def filter_disparity(disp: np.ndarray, valid: np.ndarray, dots: np.ndarray, cfg: NoiseConfig) -> np.ndarray:
+    """Step 3: the dot-pattern window filter.
+
+    disp:  (H, W) float64 disparity (px), meaningful where ``valid``.
+    valid: (H, W) bool, a surface was seen at that pixel.
+    dots:  (H, W) bool projector pattern.
+    Returns (H, W) float64 disparity, NaN where invalid.
+
+    A dot centre c is accepted if more than n_dots/divisor of the window's dots are
+    valid, and still more than that many remain after discarding dots whose
+    deviation from the window's mean valid disparity, weighted by 1/(1.44·r²)
+    (1 at r = 0), is ≥ threshold. An accepted centre writes its disparity to the
+    pixels within r² ≤ fill_radius_sq; a pixel reached by several centres keeps the
+    one with the largest 1/(1 + r²) (ties: the first centre in row-major order, as
+    the reference's sequential scan did). Windows at the border see no dots and no
+    valid pixels outside the image, so every column and row can be accepted.
+    """
+    h, w = disp.shape
+    k = int(cfg.window)
+    c = k // 2
+    dv = dots & valid
+    n_dots = _window_sum(dots.astype(np.float64), k)
+    n_valid_dots = _window_sum(dv.astype(np.float64), k)
+    n_valid = _window_sum(valid.astype(np.float64), k)
+    disp_v = np.where(valid, disp, 0.0)
+    mean = _window_sum(disp_v, k) / np.maximum(n_valid, 1.0)
+    need = n_dots / cfg.valid_dot_divisor
+    cand = dots & valid & (n_valid_dots > need)
+    rows, cols = np.nonzero(cand)
+
+    # Second test, only at candidate centres: gather each window offset (vectorised over centres).
+    pad_disp = np.pad(disp_v, c)
+    pad_dv = np.pad(dv, c)
+    dr, dc, r2 = _window_offsets(k)
+    weight = 1.0 / np.where(r2 == 0, 1.0, 1.44 * r2)
+    m = mean[rows, cols]
+    inliers = np.zeros(len(rows))
+    for o in range(len(dr)):
+        rr, cc = rows + c + dr[o], cols + c + dc[o]
+        ok = pad_dv[rr, cc] & (np.abs(pad_disp[rr, cc] - m) * weight[o] < cfg.deviation_threshold)
+        inliers += ok
+    acc = inliers > need[rows, cols]
+    accepted = np.zeros((h, w), dtype=bool)
+    accepted[rows[acc], cols[acc]] = True
+    value = quantise(disp_v, cfg.disparity_quantum_px)
+
+    # Fill: visit centre offsets by decreasing weight 1/(1+r²), ties in row-major order of
+    # the centre; the first centre that reaches a pixel keeps it.
+    out = np.full((h, w), np.nan)
+    filled = np.zeros((h, w), dtype=bool)
+    pad_acc = np.pad(accepted, c)
+    pad_val = np.pad(value, c)
+    order = np.lexsort((dc, dr, r2))  # r2 ascending = weight descending; then (dr, dc) row-major
+    for o in order:
+        if r2[o] > cfg.fill_radius_sq:
+            break
+        # centre of pixel p is p + (dr, dc)
+        src_acc = pad_acc[c + dr[o]:c + dr[o] + h, c + dc[o]:c + dc[o] + w]
+        take = src_acc & ~filled
+        out[take] = pad_val[c + dr[o]:c + dr[o] + h, c + dc[o]:c + dc[o] + w][take]
+        filled |= take
+    return out
+
+
+def final_quantisation(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    """Step 5: z = round(100·depth) cm; noisy = C / round(C / z + N(0,1)·σ + 0.5) / 100 m; 0 stays 0."""
+    noise = rng.normal(0.0, 1.0, size=depth.shape)
+    z_cm = np.round(100.0 * depth)
+    ok = z_cm > 0
+    out = np.zeros(depth.shape, dtype=np.float64)
+    denom = np.round(cfg.final_constant / np.where(ok, z_cm, 1.0) + noise * cfg.final_sigma + 0.5)
+    ok &= denom > 0
+    out[ok] = cfg.final_constant / denom[ok] / 100.0
+    return out
+
+
+def kinect_noise(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    """Noisy depth of a clean (H, W) depth image (m along the optical axis, 0 = no surface).
+
+    Returns (H, W) float32 metres, 0 = invalid. Steps 1-5 of SPEC §4; with
+    ``cfg.enabled`` False the clean depth is returned unchanged (as float32).
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    if not cfg.enabled:
+        return depth.copy()
+    dots = dot_pattern(depth.shape, cfg.dot_fraction, rng)
+    h, w = depth.shape
+    shifts = rng.normal(0.0, cfg.jitter_sigma_px, size=(2, h, w))
+    jittered = remap_bilinear(depth, shifts).astype(np.float64)
+    # A sample that mixes in "no surface" (0) is not a depth: treat it as invalid rather
+    # than as a phantom surface halfway to the camera.
+    valid = remap_bilinear((depth > 0).astype(np.float32), shifts) >= 1.0 - 1e-6
+    fb = cfg.focal_px * cfg.baseline_m
+    disp = quantise(fb / np.where(valid, jittered, 1.0), cfg.disparity_quantum_px)
+    valid &= disp > 0.0
+    filtered = filter_disparity(disp, valid, dots, cfg)
+    ok = np.isfinite(filtered) & (filtered > 0)
+    depth_f = np.zeros(depth.shape)
+    depth_f[ok] = fb / filtered[ok]
+    return final_quantisation(depth_f, cfg, rng).astype(np.float32)
