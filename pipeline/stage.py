@@ -65,7 +65,11 @@ class Stage:
     version:         bump when the algorithm changes its outputs.
     list_units:      (config) -> ordered unit keys ([A-Za-z0-9._-]+) to produce.
     run_unit:        (ctx) -> None; writes the unit's outputs into ctx.out_dir.
-    check_unit:      optional (unit_dir, ctx) -> list of (path, index, message) violations.
+    unit_inputs:     optional (config, key) -> {input stage: [keys]} when a unit reads only some
+                     upstream units (e.g. objects.grasps/X reads objects.prepare/X); its
+                     fingerprint then depends on those units only. Default: all of them.
+    check_unit:      optional (unit_dir, checker) -> list of (path, index, message) violations
+                     for ``homegrasp check`` beyond the generic digest/layout checks.
     """
 
     name: str
@@ -74,5 +78,6 @@ class Stage:
     version: str
     list_units: Callable[["HomegraspConfig"], list[str]]
     run_unit: Callable[[UnitContext], None]
+    unit_inputs: Callable[["HomegraspConfig", str], dict[str, list[str]]] | None = None
     check_unit: Callable[[Path, Any], list[tuple[str, Any, str]]] | None = None
     description: str = ""

@@ -1,4 +1,10 @@
-"""Configuration of grasp testing (SPEC §5, Algorithm 5.2). Owned by the grasp-testing stage."""
+"""Configuration of grasp testing (SPEC §5, Algorithm 5.2). Owned by the grasp-testing stage.
+
+Every trial phase is bounded by simulated time; step counts are derived from
+``time_step_s`` (never a bare step count). The label rules these fields feed are
+documented in ``stages/grasp_testing.py``; the fast design and ``reference_mode``
+share all of them, so a label means the same thing in both modes.
+"""
 
 from pydantic import Field
 
@@ -12,3 +18,35 @@ class GraspTestConfig(Section):
     lift_distance_m: float = 0.05
     max_force_n: float = 5.0
     reference_mode: bool = Field(False, description="Full dynamic physics for every orientation, no prefilter.")
+
+    # Physics world of a trial.
+    time_step_s: float = Field(1.0 / 240.0, gt=0.0)
+    solver_iterations: int = Field(50, ge=1, description="Same in both modes: it changes the physics, not the work.")
+    gripper_friction: float = Field(1.0, ge=0.0, description="Lateral friction of the finger pads and palm.")
+    constraint_max_force_n: float = Field(500.0, gt=0.0, description="Force of the fixed constraint carrying the gripper.")
+
+    # Trial phases (simulated seconds / speeds).
+    approach_speed_m_s: float = Field(0.25, gt=0.0)
+    close_speed_m_s: float = Field(0.1, gt=0.0, description="Finger velocity-motor target speed while closing.")
+    close_time_s: float = Field(0.5, gt=0.0, description="Upper bound of the closing phase.")
+    lift_speed_m_s: float = Field(0.25, gt=0.0)
+    hold_time_s: float = Field(0.1, ge=0.0, description="Hold after the lift before judging the grasp.")
+
+    # Contact and success thresholds.
+    contact_tolerance_m: float = Field(
+        0.001, ge=0.0,
+        description="A contact counts as a collision only when the bodies penetrate deeper than this "
+                    "(pybullet reports touching surfaces with ~0 distance and a ~1 mm mesh margin).")
+    prefilter_shrink_m: float = Field(
+        0.001, ge=0.0,
+        description="fcl gripper boxes are shrunk by this much per side so that the geometric test "
+                    "matches the physics contact tolerance above.")
+    stall_speed_m_s: float = Field(0.002, gt=0.0, description="Fingers slower than this count as blocked.")
+    stall_steps: int = Field(6, ge=1, description="Consecutive blocked steps that end the closing phase (fast mode).")
+    closed_opening_m: float = Field(0.001, ge=0.0, description="Opening below which the jaws count as fully closed.")
+    success_min_rise_m: float = Field(
+        0.025, gt=0.0, description="The target must end at least this much higher than before the lift.")
+    moved_target_m: float = Field(
+        0.005, gt=0.0,
+        description="Fast mode ends a trial with empty closed jaws early only if the target moved less "
+                    "than this during closing (otherwise the lift is simulated).")

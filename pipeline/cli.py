@@ -1,0 +1,206 @@
+"""The ``homegrasp`` command: a thin typer layer over library calls."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+import yaml
+
+from schemas.config import ConfigError, HomegraspConfig, list_presets, load_config
+
+app = typer.Typer(help="homegrasp: resumable, deterministic generation of 6-DoF grasp datasets in domestic scenes.",
+                  no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+config_app = typer.Typer(help="Show and validate configurations.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+
+
+def _parse_set(items: list[str]) -> dict:
+    """``a.b.c=value`` pairs (value parsed as YAML) -> nested dict."""
+    out: dict = {}
+    for item in items:
+        if "=" not in item:
+            raise typer.BadParameter(f"--set expects key.path=value, got {item!r}")
+        path, raw = item.split("=", 1)
+        node = out
+        parts = path.strip().split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = yaml.safe_load(raw)
+    return out
+
+
+def _resolve(preset: Optional[str], config: Optional[Path], split: Optional[str], seed: Optional[int],
+             sets: list[str], reference_mode: bool = False) -> HomegraspConfig:
+    overrides = _parse_set(sets)
+    run = overrides.setdefault("run", {})
+    if split is not None:
+        run["split"] = split
+    if seed is not None:
+        run["seed"] = seed
+    if reference_mode:
+        overrides.setdefault("scenes", {}).setdefault("grasp_test", {})["reference_mode"] = True
+    try:
+        return load_config(preset if preset or config is None else None, config, overrides)
+    except ConfigError as exc:
+        typer.echo(str(exc), err=True)
+        raise typer.Exit(2) from None
+
+
+@app.command()
+def run(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Dataset root (created if missing).")],
+    preset: Annotated[Optional[str], typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
+    config: Annotated[Optional[Path], typer.Option("--config", help="YAML config file (over the preset).")] = None,
+    split: Annotated[Optional[str], typer.Option(help="train | val | test | all")] = None,
+    stages: Annotated[Optional[str], typer.Option(help="Comma-separated stages to run (default: all).")] = None,
+    executor: Annotated[str, typer.Option(help="local | ray")] = "local",
+    workers: Annotated[Optional[int], typer.Option(help="Local processes (default: all cores; 1 = in-process).")] = None,
+    ray_address: Annotated[Optional[str], typer.Option(help="host:port of a running Ray cluster, or 'auto'.")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Master seed.")] = None,
+    reference_mode: Annotated[bool, typer.Option("--reference-mode", help="Grasp test: full dynamic physics for every orientation, no prefilter.")] = False,
+    set_: Annotated[list[str], typer.Option("--set", help="Override a config field: key.path=value (YAML value).")] = [],
+    stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (STAGES tuple).")] = [],
+) -> None:
+    """Run the pipeline (or some stages) on a dataset root; committed units are skipped."""
+    from .engine import IncompleteInputs, run_pipeline
+    from .store import LockHeld
+
+    cfg = _resolve(preset, config, split, seed, set_, reference_mode)
+    try:
+        report = run_pipeline(cfg, out, stages=[s.strip() for s in stages.split(",")] if stages else None,
+                              executor=executor, workers=workers, ray_address=ray_address,
+                              plugins=tuple(str(p) for p in stage_plugin), echo=typer.echo)
+    except (LockHeld, IncompleteInputs, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    for s in report.stages:
+        typer.echo(f"  {s.name:20s} {s.total:6d} units: {s.skipped} already done, {s.ran} ran, {s.failed} failed"
+                   + (f" ({s.seconds:.1f} s)" if s.ran or s.failed else ""))
+    typer.echo(f"run {report.run_id}: {report.ran} units ran, {report.failed} failed, {report.seconds:.1f} s")
+    if report.failed:
+        typer.echo("some units failed permanently: see `homegrasp status ROOT`", err=True)
+        raise typer.Exit(1)
+
+
+def _root_config(root: Path) -> HomegraspConfig:
+    from pipeline.store import Store
+    import zarr
+
+    try:
+        attrs = dict(zarr.open_group(str(root), mode="r", zarr_format=3).attrs)
+    except Exception as exc:  # noqa: BLE001
+        typer.echo(f"error: {root} is not a homegrasp dataset root ({exc})", err=True)
+        raise typer.Exit(2) from None
+    _ = Store
+    return HomegraspConfig.model_validate(attrs["config"])
+
+
+@app.command()
+def status(
+    root: Annotated[Path, typer.Argument(help="Dataset root.")],
+    stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file.")] = [],
+    errors: Annotated[int, typer.Option(help="Show this many recent errors per stage.")] = 5,
+) -> None:
+    """Per stage: done / failed / pending units (for the root's last configuration), and recent errors."""
+    from .engine import Planner, topo_order
+    from .store import Store
+    from .worker import load_plugin_stages
+    from stages import registry
+
+    cfg = _root_config(root)
+    store = Store(root)
+    all_stages = registry(load_plugin_stages(tuple(str(p.resolve()) for p in stage_plugin)))
+    wanted = [s for s in all_stages if (store.meta / "done" / s).is_dir() or (store.meta / "failures" / s).is_dir()]
+    planner = Planner(cfg, store, all_stages)
+    bad = False
+    for name in topo_order(all_stages, wanted or None):
+        plan = planner.plan(name)
+        current = plan.current(store)
+        fails = {k: f for k, f in store.failures(name).items() if k in plan.expected and k not in current}
+        pending = len(plan.keys) - len(current) - len(fails)
+        typer.echo(f"{name:20s} done {len(current):5d}   failed {len(fails):4d}   pending {pending:5d}")
+        for key, f in list(fails.items())[:errors]:
+            bad = True
+            typer.echo(f"    {key}: [{f.kind}] {f.exception_type}: {f.message.splitlines()[0] if f.message else ''}")
+    raise typer.Exit(1 if bad else 0)
+
+
+@app.command()
+def check(
+    root: Annotated[Path, typer.Argument(help="Dataset root, or one shard directory.")],
+    stats: Annotated[bool, typer.Option("--stats", help="Also print counts per split.")] = False,
+    max_print: Annotated[int, typer.Option(help="Print at most this many violations.")] = 200,
+) -> None:
+    """Validate layout, dtypes, shapes, ranges, invariants and digests; exit 1 on any violation."""
+    from .check import check_path
+
+    result = check_path(root)
+    for v in result.violations[:max_print]:
+        typer.echo(f"VIOLATION {v.path}" + (f"[{v.index}]" if v.index is not None else "") + f": {v.message}")
+    if len(result.violations) > max_print:
+        typer.echo(f"... and {len(result.violations) - max_print} more")
+    typer.echo(f"checked {result.units} units, {result.arrays} arrays: {len(result.violations)} violations")
+    if stats:
+        for split, counts in sorted(result.split_counts.items()):
+            typer.echo(f"  {split}: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    raise typer.Exit(1 if result.violations else 0)
+
+
+@app.command()
+def digest(root: Annotated[Path, typer.Argument(help="Dataset root.")]) -> None:
+    """Content digest over all committed outputs (independent of timing, hosts and worker count)."""
+    from .store import Store
+
+    value, n = Store(root).dataset_digest()
+    typer.echo(f"{value}  ({n} units)")
+
+
+@app.command()
+def layout() -> None:
+    """Print the versioned on-disk layout description (Markdown)."""
+    from .layout_doc import layout_markdown
+
+    typer.echo(layout_markdown())
+
+
+@config_app.command("show")
+def config_show(
+    preset: Annotated[Optional[str], typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
+    config: Annotated[Optional[Path], typer.Option("--config", help="YAML config file.")] = None,
+    set_: Annotated[list[str], typer.Option("--set", help="Override: key.path=value.")] = [],
+) -> None:
+    """Print the fully resolved configuration as YAML."""
+    cfg = _resolve(preset, config, None, None, set_)
+    typer.echo(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+
+
+@config_app.command("presets")
+def config_presets() -> None:
+    """List the embedded presets."""
+    for name in list_presets():
+        typer.echo(name)
+
+
+def _mount_optional() -> None:
+    # Sub-commands owned by their stage modules; mounted when present.
+    if importlib.util.find_spec("pipeline.cli_furniture") is not None:
+        app.add_typer(importlib.import_module("pipeline.cli_furniture").app, name="furniture")
+    if importlib.util.find_spec("pipeline.cli_dataset") is not None:
+        importlib.import_module("pipeline.cli_dataset").register(app)
+
+
+_mount_optional()
+
+
+def main() -> None:  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

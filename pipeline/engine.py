@@ -1,0 +1,304 @@
+"""The engine: builds the stage DAG, works out what is already done, runs the rest.
+
+Fingerprints (what makes a unit "done for this configuration"):
+
+    stage_fp = sha256(stage name, stage version, schema version, master seed,
+                      the stage's config sections)
+    unit_fp  = sha256(stage_fp, unit key, digests of the committed input units it reads)
+
+so changing a config field invalidates exactly the stages that depend on it and,
+through the input digests, their downstream units; nothing else is recomputed.
+Stages run in topological order; a stage starts when its inputs have settled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zarr
+
+import schemas
+from schemas.config import HomegraspConfig, section_fingerprint
+from schemas.records import RootAttrs
+
+from . import __version__
+from .progress import Progress
+from .stage import Stage
+from .store import RunLock, Store, write_json_atomic
+from .worker import crashed_failure, load_plugin_stages
+
+
+def default_cache_dir() -> Path:
+    """Content-addressed cache shared across runs and datasets (CoACD decompositions, ...)."""
+    env = os.environ.get("HOMEGRASP_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "homegrasp"
+
+
+def topo_order(stages: dict[str, Stage], wanted: list[str] | None = None) -> list[str]:
+    """Stages in dependency order: ``wanted`` (default all) and everything they need."""
+    order: list[str] = []
+    state: dict[str, int] = {}
+
+    def visit(name: str, chain: tuple[str, ...]) -> None:
+        if state.get(name) == 2:
+            return
+        if state.get(name) == 1:
+            raise ValueError(f"stage cycle: {' -> '.join(chain + (name,))}")
+        if name not in stages:
+            raise ValueError(f"stage {chain[-1]!r} needs unknown stage {name!r}")
+        state[name] = 1
+        for dep in stages[name].inputs:
+            visit(dep, chain + (name,))
+        state[name] = 2
+        order.append(name)
+
+    for name in wanted if wanted is not None else stages:
+        if name not in stages:
+            raise ValueError(f"unknown stage {name!r}; known: {sorted(stages)}")
+        visit(name, ())
+    return order
+
+
+class IncompleteInputs(RuntimeError):
+    """A selected stage's upstream stage was not selected and is not complete."""
+
+
+def _sha(payload: object) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def stage_fingerprint(stage: Stage, config: HomegraspConfig) -> str:
+    return _sha({"stage": stage.name, "version": stage.version, "schema": schemas.SCHEMA_VERSION,
+                 "seed": config.run.seed, "config": section_fingerprint(config, stage.config_sections)})
+
+
+@dataclass
+class StagePlan:
+    stage: Stage
+    stage_fp: str
+    keys: list[str]
+    expected: dict[str, str] = field(default_factory=dict)   # key -> unit fingerprint
+    manifest: dict[str, dict[str, str]] = field(default_factory=dict)  # inputs: stage -> {key: digest}
+
+    def current(self, store: Store) -> dict[str, str]:
+        """Committed units matching this configuration: key -> output digest."""
+        recs = store.done_records(self.stage.name)
+        return {k: recs[k].digest for k in self.keys if k in recs and recs[k].fingerprint == self.expected[k]}
+
+
+class Planner:
+    """Computes expected fingerprints stage by stage from the store's done records."""
+
+    def __init__(self, config: HomegraspConfig, store: Store, stages: dict[str, Stage]):
+        self.config = config
+        self.store = store
+        self.stages = stages
+        self.current: dict[str, dict[str, str]] = {}
+
+    def plan(self, name: str) -> StagePlan:
+        stage = self.stages[name]
+        for dep in stage.inputs:
+            if dep not in self.current:
+                self.current[dep] = self.plan(dep).current(self.store)
+        manifest = {dep: self.current[dep] for dep in stage.inputs}
+        sfp = stage_fingerprint(stage, self.config)
+        inputs_digest = _sha(manifest)
+        keys = list(stage.list_units(self.config))
+        if len(set(keys)) != len(keys):
+            raise ValueError(f"stage {name} lists duplicate unit keys")
+        unit_inputs = getattr(stage, "unit_inputs", None)
+        expected = {}
+        for k in keys:
+            if unit_inputs is None:
+                expected[k] = _sha([sfp, k, inputs_digest])
+            else:
+                sel = {dep: {uk: manifest[dep].get(uk) for uk in ks} for dep, ks in unit_inputs(self.config, k).items()}
+                expected[k] = _sha([sfp, k, sel])
+        return StagePlan(stage=stage, stage_fp=sfp, keys=keys, expected=expected, manifest=manifest)
+
+    def settle(self, name: str) -> None:
+        """Re-read a stage's committed units after it ran."""
+        self.current[name] = self.plan(name).current(self.store)
+
+
+@dataclass
+class StageReport:
+    name: str
+    total: int
+    skipped: int
+    ran: int = 0
+    failed: int = 0
+    seconds: float = 0.0
+    counters: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class RunReport:
+    run_id: str
+    stages: list[StageReport]
+    seconds: float
+
+    @property
+    def failed(self) -> int:
+        return sum(s.failed for s in self.stages)
+
+    @property
+    def ran(self) -> int:
+        return sum(s.ran for s in self.stages)
+
+
+def dependency_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for dist in ("numpy", "scipy", "pybullet", "trimesh", "coacd", "python-fcl", "zarr", "ray", "opencv-python-headless",
+                 "pydantic", "shapely", "manifold3d"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "missing"
+    return out
+
+
+def write_root_attrs(store: Store, config: HomegraspConfig, stage_names: list[str]) -> None:
+    attrs = RootAttrs(schema_version=schemas.SCHEMA_VERSION, software_version=__version__,
+                      master_seed=config.run.seed, config=config.model_dump(mode="json"),
+                      dependency_versions=dependency_versions(), stages=stage_names)
+    store.root.mkdir(parents=True, exist_ok=True)
+    group = zarr.open_group(str(store.root), mode="a", zarr_format=3)
+    group.attrs.put(attrs.model_dump(mode="json"))
+    for name in stage_names:
+        if name not in group:
+            group.create_group(name, attributes={"stage": name})
+
+
+class RunLog:
+    """The JSON-lines log of one run (``_homegrasp/logs/<run_id>.jsonl``), written by the driver only."""
+
+    def __init__(self, store: Store, run_id: str):
+        self.path = store.meta / "logs" / f"{run_id}.jsonl"
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = self.path.open("a", buffering=1)
+
+    def event(self, kind: str, **fields) -> None:
+        self._f.write(json.dumps({"t": round(time.time(), 3), "event": kind, **fields}, sort_keys=True) + "\n")
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def new_run_id() -> str:
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+
+
+def run_pipeline(config: HomegraspConfig, root: str | Path, *, stages: list[str] | None = None,
+                 executor: str = "local", workers: int | None = None, ray_address: str | None = None,
+                 plugins: tuple[str, ...] = (), cache_dir: Path | None = None, show_progress: bool | None = None,
+                 echo: Callable[[str], None] = print) -> RunReport:
+    """Run the selected stages (default: all) on ``root``; return what happened."""
+    from stages import registry
+
+    plugins = tuple(str(Path(p).resolve()) for p in plugins)
+    all_stages = registry(load_plugin_stages(plugins))
+    order = topo_order(all_stages, list(stages) if stages else None)
+    selected = order if not stages else [s for s in order if s in set(stages)]
+    store = Store(root)
+    run_id = new_run_id()
+    cache = Path(cache_dir) if cache_dir else default_cache_dir()
+    cache.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(store, run_id, config.engine.lock_stale_after_s, config.engine.heartbeat_s)
+    lock.acquire()
+    t_run = time.perf_counter()
+    log = RunLog(store, run_id)
+    reports: list[StageReport] = []
+    ex = None
+    try:
+        if lock.took_over_from is not None:
+            echo(f"took over a stale lock of run {lock.took_over_from.run_id} (pid {lock.took_over_from.pid})")
+            log.event("lock_takeover", previous=lock.took_over_from.model_dump())
+        write_root_attrs(store, config, order)
+        log.event("run_start", run_id=run_id, stages=selected, executor=executor, workers=workers,
+                  config=config.model_dump(mode="json"))
+        planner = Planner(config, store, all_stages)
+        for name in selected:
+            for dep in all_stages[name].inputs:
+                if dep in selected:
+                    continue
+                dep_plan = planner.plan(dep)
+                missing = len(dep_plan.keys) - len(dep_plan.current(store))
+                missing -= len(set(store.failures(dep)) & set(dep_plan.keys))
+                if missing > 0:
+                    raise IncompleteInputs(f"stage {name} needs {dep}, which has {missing} units not yet run for "
+                                           f"this configuration; include it in --stages or run without --stages")
+            plan = planner.plan(name)
+            current = plan.current(store)
+            todo = [k for k in plan.keys if k not in current]
+            rep = StageReport(name=name, total=len(plan.keys), skipped=len(plan.keys) - len(todo))
+            reports.append(rep)
+            log.event("stage_start", stage=name, units=len(plan.keys), todo=len(todo), stage_fp=plan.stage_fp)
+            if not todo:
+                echo(f"{name}: all {len(plan.keys)} units already done")
+                continue
+            store.clean_tmp(name)
+            manifest_path = store.meta / "manifests" / f"{name}.{_sha(plan.manifest)[:20]}.json"
+            if not manifest_path.exists():
+                write_json_atomic(manifest_path, plan.manifest)
+            if ex is None:
+                ex = _make_executor(executor, workers, ray_address, store)
+            payloads = [json.dumps({"root": str(store.root.resolve()), "stage": name, "key": k,
+                                    "fingerprint": plan.expected[k], "config": config.to_json(),
+                                    "manifest": str(manifest_path.resolve()), "plugins": list(plugins),
+                                    "cache_dir": str(cache.resolve()), "run_id": run_id,
+                                    "max_attempts": config.engine.max_attempts}) for k in todo]
+            t0 = time.perf_counter()
+            with Progress(name, len(todo), show_progress, echo) as bar:
+                for line in ex.map(payloads):
+                    res = json.loads(line)
+                    status = res["status"]
+                    if status == "crashed":
+                        store.write_failure(crashed_failure(name, res["key"], plan.expected[res["key"]],
+                                                            res.get("error", ""), res.get("attempts", 1), run_id))
+                        status = "failed"
+                    if status == "failed":
+                        rep.failed += 1
+                        bar.note(f"{name}/{res['key']} failed: {res.get('error', '')}")
+                    else:
+                        rep.ran += 1
+                        for c, v in res.get("counters", {}).items():
+                            rep.counters[c] = rep.counters.get(c, 0) + v
+                    log.event("unit", stage=name, key=res["key"], status=res["status"],
+                              attempts=res.get("attempts"), duration_s=res.get("duration_s"),
+                              counters=res.get("counters"), error=res.get("error"))
+                    bar.advance(failed=status == "failed")
+            rep.seconds = time.perf_counter() - t0
+            planner.settle(name)
+            store.clean_tmp(name)
+            log.event("stage_end", stage=name, ran=rep.ran, failed=rep.failed, seconds=round(rep.seconds, 3),
+                      counters=rep.counters)
+        report = RunReport(run_id=run_id, stages=reports, seconds=time.perf_counter() - t_run)
+        log.event("run_end", ran=report.ran, failed=report.failed, seconds=round(report.seconds, 3))
+        if report.ran == 0 and report.failed == 0:
+            echo("nothing to do: every unit is already committed")
+        return report
+    finally:
+        if ex is not None:
+            ex.close()
+        log.close()
+        lock.release()
+
+
+def _make_executor(kind: str, workers: int | None, ray_address: str | None, store: Store):
+    from .executors import make_executor
+
+    return make_executor(kind, workers, ray_address)

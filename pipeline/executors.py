@@ -1,0 +1,149 @@
+"""Executors: where units run. All share one contract: ``map(payloads) -> iterator of results``.
+
+- ``InProcessExecutor`` (``--workers 1``): runs in the driver process (debuggable).
+- ``PoolExecutor`` (``--workers N``): a spawn-context process pool; a killed worker
+  breaks the pool, so the pool is rebuilt and the units not yet committed are
+  resubmitted (bounded per unit).
+- ``RayExecutor`` (``--executor ray``): Ray tasks with system-failure retries and
+  ``ray.wait`` bounding the work in flight; the driver only schedules and records.
+
+Payloads and results are JSON strings (see ``pipeline.worker``).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+from .worker import execute_unit, limit_threads
+
+
+def _crash_result(payload: str, message: str, attempts: int) -> str:
+    p = json.loads(payload)
+    return json.dumps({"stage": p["stage"], "key": p["key"], "status": "crashed", "error": message,
+                       "attempts": attempts})
+
+
+class InProcessExecutor:
+    name = "inprocess"
+    workers = 1
+
+    def map(self, payloads: list[str]) -> Iterator[str]:
+        for payload in payloads:
+            yield execute_unit(payload)
+
+    def close(self) -> None:
+        pass
+
+
+class PoolExecutor:
+    name = "local"
+
+    def __init__(self, workers: int, max_crashes: int = 3):
+        self.workers = workers
+        self.max_crashes = max_crashes
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=limit_threads)
+
+    def map(self, payloads: list[str]) -> Iterator[str]:
+        pending = list(reversed(payloads))
+        crashes: dict[str, int] = {}
+        in_flight: dict[Future, str] = {}
+        self._pool = self._new_pool()
+        limit = 2 * self.workers
+        while pending or in_flight:
+            while pending and len(in_flight) < limit:
+                payload = pending.pop()
+                in_flight[self._pool.submit(execute_unit, payload)] = payload
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in done:
+                payload = in_flight.pop(fut)
+                try:
+                    yield fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    crashes[payload] = crashes.get(payload, 0) + 1
+                    if crashes[payload] >= self.max_crashes:
+                        yield _crash_result(payload, "worker process died repeatedly", crashes[payload])
+                    else:
+                        pending.append(payload)
+            if broken:
+                # Every unit in flight died with the pool; resubmit them on a new pool.
+                # Units that had committed are skipped by the worker (idempotent).
+                for fut, payload in list(in_flight.items()):
+                    crashes[payload] = crashes.get(payload, 0) + 1
+                    pending.append(payload)
+                in_flight.clear()
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._new_pool()
+        self.close()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class RayExecutor:
+    name = "ray"
+
+    def __init__(self, address: str | None, workers: int | None, max_retries: int = 3, tmp_dir: str | None = None):
+        import ray
+
+        self._ray = ray
+        self._owns = False
+        env = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")}
+        runtime_env = {"env_vars": env}
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address, runtime_env=runtime_env, log_to_driver=False, logging_level="warning")
+            else:
+                # A private single-node instance on loopback only.
+                os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+                kwargs = {"_temp_dir": tmp_dir} if tmp_dir else {}
+                ray.init(address="local", num_cpus=workers or os.cpu_count(), include_dashboard=False,
+                         _node_ip_address="127.0.0.1", runtime_env=runtime_env, log_to_driver=False,
+                         logging_level="warning", **kwargs)
+            self._owns = True
+        self.workers = int(ray.cluster_resources().get("CPU", 1))
+        # num_cpus=1 makes Ray set OMP_NUM_THREADS=1 in the worker (CoACD is OpenMP).
+        self._task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(execute_unit)
+
+    def map(self, payloads: list[str]) -> Iterator[str]:
+        ray = self._ray
+        pending = list(reversed(payloads))
+        in_flight: dict = {}
+        limit = 2 * self.workers
+        while pending or in_flight:
+            while pending and len(in_flight) < limit:
+                payload = pending.pop()
+                in_flight[self._task.remote(payload)] = payload
+            ready, _ = ray.wait(list(in_flight), num_returns=1)
+            for ref in ready:
+                payload = in_flight.pop(ref)
+                try:
+                    yield ray.get(ref)
+                except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+                        ray.exceptions.RayTaskError, ray.exceptions.ObjectLostError) as exc:
+                    yield _crash_result(payload, f"{type(exc).__name__}: {exc}"[:500], 1)
+
+    def close(self) -> None:
+        if self._owns and self._ray.is_initialized():
+            self._ray.shutdown()
+
+
+def make_executor(kind: str, workers: int | None, ray_address: str | None = None, tmp_dir: str | None = None):
+    if kind == "ray":
+        return RayExecutor(ray_address, workers, tmp_dir=tmp_dir)
+    if kind != "local":
+        raise ValueError(f"unknown executor {kind!r}; allowed: local, ray")
+    n = workers or os.cpu_count() or 1
+    return InProcessExecutor() if n == 1 else PoolExecutor(n)

@@ -1,0 +1,17 @@
+"""Helpers for tests: run stages in-process through the real engine."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from schemas.config import HomegraspConfig
+
+from .engine import RunReport, run_pipeline
+
+
+def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[str] | None = None,
+                        workers: int = 1, plugins: tuple[str, ...] = (), cache_dir: Path | None = None) -> RunReport:
+    """Run ``stages`` (default: all, with their inputs already committed) on ``root``, in-process."""
+    cache = Path(cache_dir) if cache_dir else Path(root).parent / ".homegrasp-cache"
+    return run_pipeline(config, root, stages=stages, executor="local", workers=workers, plugins=plugins,
+                        cache_dir=cache, show_progress=False, echo=lambda s: None)

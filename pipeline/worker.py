@@ -1,0 +1,129 @@
+"""Runs one unit wherever the executor put it: in-process, a pool process or a Ray worker.
+
+The payload and the result are JSON strings, so the same function serves every
+executor and nothing but JSON crosses process boundaries. The worker commits its
+own output (rename + done record) directly into the root, so a unit survives the
+loss of the driver the moment it finishes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import os
+import shutil
+import socket
+import sys
+import time
+import traceback
+from functools import lru_cache
+from pathlib import Path
+
+from schemas.config import HomegraspConfig, config_from_json
+from schemas.records import DoneRecord, FailureRecord
+
+from .inputs import StageInputs
+from .seeding import unit_rng
+from .stage import Stage, UnitContext, UnitRejected
+from .store import Store, digest_dir
+
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")
+
+
+def limit_threads() -> None:
+    """One compute thread per worker: CoACD (OpenMP) and BLAS would oversubscribe the cores."""
+    for name in THREAD_ENV:
+        os.environ[name] = "1"
+
+
+@lru_cache(maxsize=4)
+def _config(text: str) -> HomegraspConfig:
+    return config_from_json(text)
+
+
+def load_plugin_stages(files: tuple[str, ...]) -> tuple[Stage, ...]:
+    """Stages defined in extra Python files (``STAGES`` tuple or ``STAGE``), e.g. test stages."""
+    out: list[Stage] = []
+    for f in files:
+        name = "homegrasp_plugin_" + hashlib.sha256(f.encode()).hexdigest()[:12]
+        module = sys.modules.get(name)
+        if module is None:
+            spec = importlib.util.spec_from_file_location(name, f)
+            if spec is None or spec.loader is None:
+                raise ImportError(f"cannot load stage plugin {f}")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            spec.loader.exec_module(module)
+        out.extend(getattr(module, "STAGES", ()) or (module.STAGE,))
+    return tuple(out)
+
+
+@lru_cache(maxsize=4)
+def _registry(plugins: tuple[str, ...]) -> dict[str, Stage]:
+    from stages import registry
+
+    return registry(load_plugin_stages(plugins))
+
+
+def _manifest(path: str) -> dict[str, dict[str, str]]:
+    return json.loads(Path(path).read_text()) if path else {}
+
+
+def execute_unit(payload_json: str) -> str:
+    """Run, retry (bounded) and commit one unit. Returns a JSON result line."""
+    p = json.loads(payload_json)
+    store = Store(p["root"])
+    stage_name, key, fingerprint = p["stage"], p["key"], p["fingerprint"]
+    existing = store.read_done(stage_name, key)
+    if existing and existing.fingerprint == fingerprint and store.unit_dir(stage_name, key).exists():
+        return json.dumps({"stage": stage_name, "key": key, "status": "skipped"})
+    config = _config(p["config"])
+    stage = _registry(tuple(p.get("plugins", ())))[stage_name]
+    manifest = _manifest(p.get("manifest", ""))
+    inputs = StageInputs(store, stage.inputs, manifest)
+    max_attempts = int(p.get("max_attempts", config.engine.max_attempts))
+    last: FailureRecord | None = None
+    for attempt in range(1, max_attempts + 1):
+        rng, entropy = unit_rng(config.run.seed, stage_name, key)
+        tmp = store.new_tmp_dir(stage_name, key)
+        ctx = UnitContext(config=config, stage=stage_name, key=key, rng=rng, seed_entropy=entropy, out_dir=tmp,
+                          inputs=inputs, cache_dir=Path(p["cache_dir"]))
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            stage.run_unit(ctx)
+            ctx.count("cpu_s.total", time.process_time() - c0)
+            record = DoneRecord(stage=stage_name, key=key, fingerprint=fingerprint, digest=digest_dir(tmp),
+                                seed_entropy=list(entropy), counters=dict(sorted(ctx.counters.items())),
+                                attempts=attempt, run_id=p.get("run_id", ""), host=socket.gethostname(),
+                                pid=os.getpid(), duration_s=time.perf_counter() - t0)
+            status = store.commit(tmp, record)
+            store.clear_failure(stage_name, key)
+            return json.dumps({"stage": stage_name, "key": key, "status": status, "attempts": attempt,
+                               "duration_s": record.duration_s, "counters": record.counters})
+        except UnitRejected as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            last = _failure(stage_name, key, fingerprint, "rejected", exc, attempt, p)
+            break  # deterministic bad input: retrying cannot help
+        except Exception as exc:  # noqa: BLE001 - any stage error is recorded, the run goes on
+            shutil.rmtree(tmp, ignore_errors=True)
+            last = _failure(stage_name, key, fingerprint, "error", exc, attempt, p)
+    assert last is not None
+    store.write_failure(last)
+    return json.dumps({"stage": stage_name, "key": key, "status": "failed", "kind": last.kind,
+                       "error": f"{last.exception_type}: {last.message}", "attempts": last.attempts})
+
+
+def _failure(stage: str, key: str, fingerprint: str, kind: str, exc: BaseException, attempt: int,
+             p: dict) -> FailureRecord:
+    tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    frames = "".join(traceback.format_tb(exc.__traceback__))
+    return FailureRecord(stage=stage, key=key, fingerprint=fingerprint, kind=kind,  # type: ignore[arg-type]
+                         exception_type=type(exc).__name__, message=str(exc)[:2000],
+                         traceback_digest=hashlib.sha256(frames.encode()).hexdigest()[:16], traceback=tb[-8000:],
+                         attempts=attempt, run_id=p.get("run_id", ""))
+
+
+def crashed_failure(stage: str, key: str, fingerprint: str, message: str, attempts: int, run_id: str) -> FailureRecord:
+    return FailureRecord(stage=stage, key=key, fingerprint=fingerprint, kind="crashed", exception_type="WorkerCrashed",
+                         message=message, attempts=attempts, run_id=run_id)

@@ -1,0 +1,110 @@
+"""Furniture annotation and manifest records (SPEC §3), validated JSON/YAML, no pickle.
+
+Frames: the unit's frame is the world frame of a scene: the unit stands on the floor
+plane z = 0, centred on the origin in x-y, its front facing -y (wall-standing units
+have their back, and their wall, towards +y). Units: metres, square metres, cubic metres.
+Quaternions are wxyz with w >= 0 (schemas.conventions).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Category = Literal["table", "shelf"]
+Split = Literal["train", "val", "test"]
+UpAxis = Literal["x", "y", "z", "-x", "-y", "-z"]
+WallSide = Literal["back", "front", "left", "right"]
+
+ANNOTATION_VERSION = 1
+
+
+class _Record(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class BoxSpec(_Record):
+    """A box: full extents ``size`` (m) and the pose of its centre in the unit frame."""
+
+    size: tuple[float, float, float]
+    position: tuple[float, float, float]
+    quat_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+
+class ProceduralSource(_Record):
+    kind: Literal["procedural"] = "procedural"
+    generator: str = Field(description="Generator name, e.g. 'bookshelf'.")
+    params: dict[str, float | int | bool | str] = Field(description="The drawn generator parameters.")
+
+
+class MeshSource(_Record):
+    kind: Literal["mesh"] = "mesh"
+    path: str = Field(description="Mesh or SDF path as given in the manifest (relative, never absolute).")
+    sha256: str = Field(description="sha256 of the source file's bytes.")
+    unit_factor: float
+    up_axis: UpAxis
+
+
+class Workspace(_Record):
+    """A horizontal, upward-facing region that can hold objects."""
+
+    polygon: tuple[tuple[float, float], ...] = Field(description="Exterior ring (x, y) in m, counter-clockwise, not closed.")
+    height: float = Field(description="z of the surface (m).")
+    area: float = Field(description="Polygon area (m²).")
+
+
+class AnnotationFiles(_Record):
+    """File names inside the unit directory."""
+
+    urdf: str = "furniture.urdf"
+    visual: str = "visual.obj"
+    collision_mesh: str | None = Field(None, description="Scaled triangle mesh for static mesh collision (external units).")
+
+
+class FurnitureAnnotation(_Record):
+    version: int = ANNOTATION_VERSION
+    id: str
+    category: Category
+    split: Split
+    source: ProceduralSource | MeshSource = Field(discriminator="kind")
+    height: float = Field(description="Top of the unit above the floor (m).")
+    footprint: tuple[tuple[float, float], ...] = Field(description="Concave hull of the footprint, exterior ring (m).")
+    collision_boxes: tuple[BoxSpec, ...] = Field(description="Exact collision boxes (procedural units; empty for meshes).")
+    walls: tuple[BoxSpec, ...] = Field(description="Wall boxes standing behind/next to the unit.")
+    workspaces: tuple[Workspace, ...]
+    camera_cells: tuple[tuple[float, float], ...] = Field(description="Camera-origin cell centres (x, y), m.")
+    look_to_cells: tuple[tuple[float, float], ...] = Field(description="Look-to cell centres (x, y), m.")
+    cell_size: float = Field(description="Raster cell edge (m); samples add U[-cell/2, cell/2] offsets.")
+    camera_height_range: tuple[float, float]
+    look_to_height_range: tuple[float, float]
+    wa: float = Field(description="Total workspace area wa(f) (m²).")
+    lv: float = Field(description="Look-to volume lv(f) = look-to area × look-to height range (m³).")
+    lambda_o: float = Field(description="Expected objects wa / area_per_object (eq. 5.1).")
+    lambda_i: float = Field(description="Expected images lv / volume_per_image (eq. 5.2).")
+    files: AnnotationFiles = AnnotationFiles()
+
+
+class WallDecl(_Record):
+    """A wall declared for a user mesh: against one side of the mesh's bounding box."""
+
+    side: WallSide
+    gap_m: float = Field(0.0, ge=0.0, description="Free space between the mesh and the wall.")
+
+
+class FurnitureManifest(_Record):
+    """One user furniture unit: a mesh (OBJ/STL/PLY/GLB/DAE) or a Gazebo SDF model."""
+
+    id: str = Field(pattern=r"^[A-Za-z0-9._-]+$")
+    path: str = Field(description="Relative to the manifest file.")
+    category: Category = "table"
+    unit_factor: float = Field(1.0, gt=0.0, description="Multiply coordinates by this to get metres (cm: 0.01, inch: 0.0254).")
+    up_axis: UpAxis = "z"
+    walls: tuple[WallDecl, ...] = ()
+    split: Split | None = Field(None, description="Force a split; default: deterministic from the id.")
+
+
+class FurnitureManifestFile(_Record):
+    """A manifest YAML: ``units: [...]``."""
+
+    units: tuple[FurnitureManifest, ...]
