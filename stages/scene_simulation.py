@@ -1,0 +1,327 @@
+"""The ``scenes.simulate`` stage: Algorithms 5.1-5.3 for a batch of scenes, one shard per unit.
+
+Per scene (its own generator ``ctx.child_rng(scene_index)``): draw a furniture unit
+of the split uniformly, drop objects (``scene_drop``), render n_i accepted views
+(``rendering``) and add sensor noise (``sensor_noise``), test up to 300 grasps per
+object in 12 orientations (``grasp_testing``), project the tested grasps into every
+view (``contact_projection``). The unit writes all its scenes into one shard
+(``pipeline.io.shards``). CPU seconds per step are counted as ``cpu_s.<step>``.
+
+Unit keys: ``<split>-<batch:05d>``; batch b holds scenes b·k … b·k + k − 1 of the
+split (k = scenes_per_shard). A scene that cannot be built (no workspace, every
+object removed, ...) is kept in the shard's scene list with its reason and no
+images; a unit none of whose scenes could be built is rejected with the reasons.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.seeding import derive_entropy
+from pipeline.stage import Stage, UnitContext, UnitRejected
+from schemas.config import HomegraspConfig
+from schemas.conventions import orientation_angles, rotation_about_x
+from schemas.outcomes import SEG_FIRST_OBJECT
+from schemas.shard import SHARD_LAYOUT, Removal, SceneRecord, ShardAttrs
+
+from .contact_projection import GraspRecords, visible_grasps
+from .rendering import intrinsics, number_of_images, sample_views
+from .scene_drop import CandidateObject, DropWorld, drop_objects
+from .sensor_noise import kinect_noise
+
+NAME = "scenes.simulate"
+OBJECTS_STAGE = "objects.prepare"
+GRASPS_STAGE = "objects.grasps"
+FURNITURE_STAGE = "furniture.annotate"
+STEPS = ("drop", "render", "noise", "prefilter", "physics", "projection", "write")
+
+
+# ---------------------------------------------------------------- unit keys
+def _n_batches(config: HomegraspConfig, split: str) -> int:
+    n = int(config.scenes.scenes_per_split.get(split, 0))
+    k = config.scenes.scenes_per_shard
+    return (n + k - 1) // k
+
+
+def list_units(config: HomegraspConfig) -> list[str]:
+    return [f"{split}-{b:05d}" for split in config.run.splits() for b in range(_n_batches(config, split))]
+
+
+def scenes_of_unit(config: HomegraspConfig, key: str) -> tuple[str, list[int]]:
+    """(split, scene indices within the split) of a unit key ``<split>-<batch>``."""
+    split, _, batch = key.rpartition("-")
+    if split not in config.scenes.scenes_per_split or not batch.isdigit():
+        raise UnitRejected(f"unit key {key!r} is not <split>-<batch>")
+    k = config.scenes.scenes_per_shard
+    n = int(config.scenes.scenes_per_split[split])
+    b = int(batch)
+    return split, list(range(b * k, min((b + 1) * k, n)))
+
+
+# ---------------------------------------------------------------- inputs
+@dataclass
+class SplitInputs:
+    """The committed objects (with grasps) and furniture units of one split."""
+
+    objects: list[CandidateObject]
+    object_dirs: dict[str, Path]       # object id -> objects.grasps unit dir
+    furniture: list[tuple[str, Path]]  # (furniture key, unit dir), sorted by key
+    _grasps: dict[str, object] = field(default_factory=dict)
+
+    def grasps(self, object_id: str):
+        from pipeline.io.objects import read_grasps
+
+        if object_id not in self._grasps:
+            self._grasps[object_id] = read_grasps(self.object_dirs[object_id])
+        return self._grasps[object_id]
+
+
+def load_split_inputs(ctx: UnitContext, split: str) -> SplitInputs:
+    from pipeline.io.furniture import read_annotation
+    from pipeline.io.objects import read_hulls, read_object
+
+    grasp_keys = set(ctx.inputs.keys(GRASPS_STAGE))
+    objects, dirs = [], {}
+    for key in ctx.inputs.keys(OBJECTS_STAGE):
+        if key not in grasp_keys:
+            continue  # no grasp table: it cannot be labelled
+        unit = ctx.inputs.unit_dir(OBJECTS_STAGE, key)
+        rec = read_object(unit)
+        if rec.split != split:
+            continue
+        hulls = tuple(np.asarray(h, dtype=np.float64) for h in read_hulls(unit))
+        objects.append(CandidateObject(object_id=rec.id, urdf_path=unit / rec.files.urdf, hulls=hulls,
+                                       mass_kg=rec.mass_kg,
+                                       friction=(rec.lateral_friction, rec.rolling_friction, rec.spinning_friction)))
+        dirs[rec.id] = ctx.inputs.unit_dir(GRASPS_STAGE, key)
+    furniture = []
+    for key in ctx.inputs.keys(FURNITURE_STAGE):
+        unit = ctx.inputs.unit_dir(FURNITURE_STAGE, key)
+        if read_annotation(unit).split == split:
+            furniture.append((key, unit))
+    return SplitInputs(objects=objects, object_dirs=dirs, furniture=furniture)
+
+
+# ---------------------------------------------------------------- one scene
+@dataclass
+class SceneOutput:
+    record: SceneRecord
+    object_pose: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    object_scale: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    depth_clean: list[np.ndarray] = field(default_factory=list)
+    depth_noisy: list[np.ndarray] = field(default_factory=list)
+    segmentation: list[np.ndarray] = field(default_factory=list)
+    T_world_cam: list[np.ndarray] = field(default_factory=list)
+    grasps: list[dict[str, np.ndarray]] = field(default_factory=list)  # per image
+
+
+@contextmanager
+def _cpu(ctx: UnitContext, step: str) -> Iterator[None]:
+    t0 = time.process_time()
+    try:
+        yield
+    finally:
+        ctx.count(f"cpu_s.{step}", time.process_time() - t0)
+
+
+def tested_grasp_records(ctx: UnitContext, scene, inputs: SplitInputs, rng: np.random.Generator,
+                         notes: list[str]) -> GraspRecords:
+    """Algorithm 5.2 for every instance of a settled scene, as one record per success run
+    (or one per failed grasp), in the world frame."""
+    from .grasp_testing import GraspTester, circular_success_runs
+
+    cfg = ctx.config.scenes.grasp_test
+    omegas = orientation_angles(cfg.orientations)
+    cols: dict[str, list] = {k: [] for k in ("contacts", "T_world_tcp", "width", "success", "eps_fc", "instance",
+                                             "grasp_index", "run_index", "orientation_index", "outcomes")}
+    with GraspTester(scene, ctx.config.gripper, cfg) as tester:
+        for obj in scene.objects:
+            table = inputs.grasps(obj.object_id)
+            n_all = len(table.width)
+            if n_all == 0:
+                notes.append(f"instance {obj.instance} ({obj.object_id}): no sampled grasps")
+                continue
+            n = min(cfg.max_grasps_per_object, n_all)
+            pick = np.sort(rng.choice(n_all, size=n, replace=False))
+            s = obj.scale
+            T_obj_tcp = np.array(table.T_obj_tcp[pick], dtype=np.float64)
+            T_obj_tcp[:, :3, 3] *= s  # contacts, TCP position and width scale with the instance
+            T_world_tcp = obj.T_world_obj @ T_obj_tcp
+            contacts = (np.asarray(table.contacts[pick], dtype=np.float64) * s) @ obj.T_world_obj[:3, :3].T \
+                + obj.T_world_obj[:3, 3]
+            width = np.asarray(table.width[pick], dtype=np.float64) * s
+            try:
+                result = tester.test(obj.instance, T_world_tcp, width, rng)
+            except Exception as exc:  # a pybullet error inside a trial: record it, keep the scene
+                notes.append(f"instance {obj.instance} ({obj.object_id}): grasp test failed: {type(exc).__name__}: {exc}")
+                continue
+            for step, seconds in result.cpu_s.items():
+                ctx.count(f"cpu_s.{step}", seconds)
+            outcomes = np.asarray(result.outcomes, dtype=np.uint8)
+            for j in range(n):
+                runs = circular_success_runs(outcomes[j])
+                entries = [(r, o, True) for r, o in runs] if runs else [(0, 0, False)]
+                for run, orient, ok in entries:
+                    cols["contacts"].append(contacts[j])
+                    cols["T_world_tcp"].append(T_world_tcp[j] @ _rot4(omegas[orient]))
+                    cols["width"].append(width[j])
+                    cols["success"].append(ok)
+                    cols["eps_fc"].append(float(table.eps_fc[pick[j]]))
+                    cols["instance"].append(obj.instance)
+                    cols["grasp_index"].append(int(pick[j]))
+                    cols["run_index"].append(run)
+                    cols["orientation_index"].append(orient)
+                    cols["outcomes"].append(outcomes[j])
+    shapes = {"contacts": (0, 2, 3), "T_world_tcp": (0, 4, 4), "outcomes": (0, cfg.orientations)}
+    arr = {k: (np.asarray(v) if v else np.zeros(shapes.get(k, (0,)))) for k, v in cols.items()}
+    return GraspRecords(contacts=arr["contacts"].astype(np.float64), T_world_tcp=arr["T_world_tcp"].astype(np.float64),
+                        width=arr["width"].astype(np.float64), success=arr["success"].astype(bool),
+                        eps_fc=arr["eps_fc"].astype(np.float64), instance=arr["instance"].astype(np.int64),
+                        grasp_index=arr["grasp_index"].astype(np.int64), run_index=arr["run_index"].astype(np.int64),
+                        orientation_index=arr["orientation_index"].astype(np.int64),
+                        outcomes=arr["outcomes"].astype(np.uint8))
+
+
+def _rot4(omega: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rotation_about_x(np.array([omega]))[0]
+    return T
+
+
+def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs) -> SceneOutput:
+    """Build, render, label and project one scene. Failures come back as a record with notes."""
+    from pipeline.io.furniture import read_annotation
+
+    from .camera_regions import sample_camera_origin, sample_look_to, sample_workspace_position, workspace_contains
+    from .furniture import furniture_model
+
+    cfg = ctx.config.scenes
+    rng = ctx.child_rng(scene_index)
+    entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, scene_index)]
+    scene_id = f"{split}-{scene_index:06d}"
+    fkey, fdir = inputs.furniture[int(rng.integers(len(inputs.furniture)))]
+    ann = read_annotation(fdir)
+    notes: list[str] = []
+
+    def failed(reason: str, removals=(), n_req: int = 0) -> SceneOutput:
+        return SceneOutput(record=SceneRecord(scene_id=scene_id, split=split, furniture_id=ann.id, seed_entropy=entropy,
+                                              object_ids=[], n_objects_requested=n_req, removals=list(removals),
+                                              notes=[*notes, f"failed: {reason}"]))
+
+    if not ann.workspaces:
+        return failed(f"furniture {ann.id} has no usable workspace")
+    model = furniture_model(ann, fdir)
+    try:
+        dw = DropWorld(model, cfg.drop, renderer=cfg.render.renderer)
+    except Exception as exc:
+        return failed(f"furniture {ann.id} does not load: {exc}")
+    with dw:
+        with _cpu(ctx, "drop"):
+            drop = drop_objects(dw, scene_id, model, ann.lambda_o, inputs.objects,
+                                lambda r: sample_workspace_position(ann, r),
+                                lambda i, xy: workspace_contains(ann, i, xy), cfg.drop, rng)
+        scene = drop.scene
+        if not scene.objects:
+            return failed("every dropped object was removed", drop.removals, drop.n_requested)
+        if cfg.render.renderer == "egl" and dw.world.renderer_in_use != "egl":
+            notes.append("EGL renderer unavailable: rendered with TinyRenderer")
+        with _cpu(ctx, "render"):
+            views, n_rejected = sample_views(dw.world, number_of_images(ann.lambda_i, cfg.render, rng), cfg.render,
+                                             dw.segment_of_body(drop.bodies), lambda r: sample_camera_origin(ann, r),
+                                             lambda r: sample_look_to(ann, r), rng)
+        if not any((v.segmentation >= SEG_FIRST_OBJECT).any() for v in views):
+            notes.append("no view sees an object")
+        noisy = []
+        with _cpu(ctx, "noise"):
+            for v in views:
+                noisy.append(kinect_noise(v.depth, cfg.noise, rng))
+        records = tested_grasp_records(ctx, scene, inputs, rng, notes)
+        K = intrinsics(cfg.render)
+        body_of_instance = np.array([drop.bodies[i] for i in range(len(scene.objects))], dtype=np.int64)
+        per_image = []
+        with _cpu(ctx, "projection"):
+            for v, dn in zip(views, noisy):
+                per_image.append(visible_grasps(records, v.T_world_cam, K, v.depth, dn, body_of_instance, dw.world,
+                                                cfg.projection))
+    ctx.count("scenes", 1)
+    ctx.count("images", len(views))
+    ctx.count("grasp_records", len(records))
+    ctx.count("visible_grasps", sum(len(g["uv"]) for g in per_image))
+    record = SceneRecord(scene_id=scene_id, split=split, furniture_id=ann.id, seed_entropy=entropy,
+                         object_ids=[o.object_id for o in scene.objects], n_objects_requested=drop.n_requested,
+                         removals=drop.removals, n_images_rejected=n_rejected, notes=notes)
+    return SceneOutput(record=record, object_pose=np.stack([o.T_world_obj for o in scene.objects]),
+                       object_scale=np.array([o.scale for o in scene.objects]),
+                       depth_clean=[v.depth for v in views], depth_noisy=noisy,
+                       segmentation=[v.segmentation for v in views], T_world_cam=[v.T_world_cam for v in views],
+                       grasps=per_image)
+
+
+# ---------------------------------------------------------------- shard assembly
+def shard_arrays(outputs: list[SceneOutput], K: np.ndarray, height: int, width: int) -> dict[str, np.ndarray]:
+    """Concatenate scene outputs into SHARD_LAYOUT columns ("group/array" keys)."""
+    n_inst = [len(o.object_scale) for o in outputs]
+    arrays: dict[str, np.ndarray] = {
+        "scenes/object_offsets": np.concatenate([[0], np.cumsum(n_inst)]).astype(np.int64),
+        "scenes/object_pose": np.concatenate([o.object_pose.reshape(-1, 4, 4) for o in outputs]) if outputs else np.zeros((0, 4, 4)),
+        "scenes/object_scale": np.concatenate([o.object_scale for o in outputs]) if outputs else np.zeros(0),
+    }
+    depth_c = [d for o in outputs for d in o.depth_clean]
+    n_img = len(depth_c)
+    stack = lambda xs, dt: np.stack(xs).astype(dt) if xs else np.zeros((0, height, width), dtype=dt)  # noqa: E731
+    arrays["images/depth_clean"] = stack(depth_c, np.float32)
+    arrays["images/depth_noisy"] = stack([d for o in outputs for d in o.depth_noisy], np.float32)
+    arrays["images/segmentation"] = stack([s for o in outputs for s in o.segmentation], np.uint16)
+    arrays["images/intrinsics"] = np.broadcast_to(K, (n_img, 3, 3)).copy()
+    arrays["images/T_world_cam"] = (np.stack([t for o in outputs for t in o.T_world_cam]) if n_img
+                                    else np.zeros((0, 4, 4)))
+    arrays["images/scene_index"] = np.array([i for i, o in enumerate(outputs) for _ in o.depth_clean], dtype=np.int32)
+    per_image = [g for o in outputs for g in o.grasps]
+    counts = [len(g["uv"]) for g in per_image]
+    arrays["images/grasp_offsets"] = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    for spec in SHARD_LAYOUT.subgroup("grasps").arrays:
+        parts = [g[spec.name] for g in per_image]
+        shape = tuple(d if isinstance(d, int) else 0 for d in spec.shape)
+        arrays[f"grasps/{spec.name}"] = (np.concatenate(parts) if parts else np.zeros(shape, dtype=spec.dtype))
+    return arrays
+
+
+def run_unit(ctx: UnitContext) -> None:
+    from pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
+
+    cfg = ctx.config.scenes
+    split, indices = scenes_of_unit(ctx.config, ctx.key)
+    if not indices:
+        raise UnitRejected(f"unit {ctx.key} holds no scene")
+    inputs = load_split_inputs(ctx, split)
+    if not inputs.furniture:
+        raise UnitRejected(f"no committed furniture unit of split {split!r}")
+    if not inputs.objects:
+        raise UnitRejected(f"no committed object with grasps of split {split!r}")
+    outputs = [simulate_scene(ctx, split, i, inputs) for i in indices]
+    if not any(o.depth_clean for o in outputs):
+        reasons = "; ".join(f"{o.record.scene_id}: {o.record.notes[-1]}" for o in outputs)
+        raise UnitRejected(f"no scene of {ctx.key} could be built ({reasons})")
+    with _cpu(ctx, "write"):
+        arrays = shard_arrays(outputs, intrinsics(cfg.render), cfg.render.height, cfg.render.width)
+        attrs = ShardAttrs(schema_version=SHARD_SCHEMA_VERSION, unit_key=ctx.key, scenes=[o.record for o in outputs],
+                           image_width=cfg.render.width, image_height=cfg.render.height,
+                           reference_mode=cfg.grasp_test.reference_mode)
+        write_shard(ctx.out_dir, arrays, attrs, ctx.config.store)
+
+
+STAGE = Stage(
+    name=NAME,
+    inputs=(OBJECTS_STAGE, GRASPS_STAGE, FURNITURE_STAGE),
+    config_sections=("gripper", "scenes"),
+    version="1",
+    list_units=list_units,
+    run_unit=run_unit,
+    description="Algorithms 5.1-5.3: drop, render + noise, 12-orientation grasp test, contact projection, one shard per unit.",
+)
