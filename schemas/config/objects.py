@@ -40,3 +40,7 @@ class ObjectsConfig(Section):
     min_stable_pose_probability: float = Field(0.01, ge=0.0, le=1.0)
     max_extent_m: float = Field(1.0, gt=0.0, description="Objects larger than this are rejected (wrong units).")
     min_extent_m: float = Field(0.005, gt=0.0, description="Objects smaller than this are rejected.")
+    complexity_edge_fraction: float = Field(
+        0.05, gt=0.0, le=1.0, description="Subdivide to edges <= this fraction of the bbox diagonal before the angular-deficit histogram.")
+    complexity_bits_per_level: float = Field(1.0, gt=0.0, description="Entropy bits per shape-complexity value (0..7).")
+    convex_volume_ratio: float = Field(0.98, gt=0.0, le=1.0, description="volume/hull volume above this: one hull, no CoACD.")

@@ -1,0 +1,123 @@
+"""Convex decomposition for physics (SPEC §2 step 3): CoACD with a content-hash cache.
+
+The cache key is sha256 over the cleaned, scaled mesh (float64 vertices, int64 faces)
+plus the CoACD parameters, so no mesh is decomposed twice across runs or datasets.
+Entries live in ``<cache_dir>/coacd/<key>.npz`` (vertices + offsets, no pickle) and
+are written atomically (temporary file, then rename), so concurrent units that race
+on the same mesh at worst both compute it.
+
+Inputs that need no decomposition are detected first:
+- a mesh that is (almost) convex itself -> one hull;
+- a collision mesh that already consists of convex pieces (pybullet's V-HACD'd
+  random objects, OCRTOC ``collision.obj``) -> those pieces (see ``pieces_if_convex``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, QhullError
+
+from schemas.config.objects import CoacdParams
+
+__all__ = ["mesh_hash", "is_convex", "pieces_if_convex", "decompose", "pack_hulls", "unpack_hulls"]
+
+CONVEX_VOLUME_RATIO = 0.98  # volume / hull volume above this: treat the mesh as one convex piece
+
+
+def mesh_hash(vertices: np.ndarray, faces: np.ndarray, extra: dict | None = None) -> str:
+    """sha256 hex of (V, 3) float64 vertices, (F, 3) int64 faces and a JSON-able ``extra``."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(vertices, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    h.update(json.dumps(extra or {}, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def _hull_volume(points: np.ndarray) -> float:
+    try:
+        return float(ConvexHull(points).volume)
+    except (QhullError, ValueError):
+        return 0.0
+
+
+def is_convex(mesh: trimesh.Trimesh, ratio: float = CONVEX_VOLUME_RATIO) -> bool:
+    """True if the watertight ``mesh`` fills at least ``ratio`` of its convex hull's volume."""
+    if not mesh.is_watertight:
+        return False
+    hv = _hull_volume(mesh.vertices)
+    return hv > 0 and abs(mesh.volume) / hv >= ratio
+
+
+def pieces_if_convex(pieces: Sequence[np.ndarray] | None, ratio: float = 0.9) -> list[np.ndarray] | None:
+    """Return ``pieces`` (list of (k_i, 3) vertex arrays) if every piece is a non-degenerate
+    convex point set -- i.e. all its points lie on its own convex hull (within 2 % of the
+    piece size) -- otherwise None. ``ratio`` is the minimum fraction of points on the hull."""
+    if not pieces:
+        return None
+    out = []
+    for p in pieces:
+        p = np.asarray(p, dtype=np.float64)
+        if len(p) < 4 or _hull_volume(p) <= 0:
+            return None
+        hull = ConvexHull(p)
+        # signed distances of all points to all hull planes: on-hull points have max ~0
+        d = (p @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
+        size = np.ptp(p, axis=0).max()
+        if np.mean(d > -0.02 * size) < ratio:
+            return None
+        out.append(p[np.unique(hull.simplices)])
+    return out
+
+
+def pack_hulls(hulls: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """List of (k_i, 3) -> (sum k, 3) float64 vertices and (n+1,) int64 offsets."""
+    offsets = np.concatenate([[0], np.cumsum([len(h) for h in hulls])]).astype(np.int64)
+    verts = np.concatenate([np.asarray(h, dtype=np.float64) for h in hulls]) if hulls else np.zeros((0, 3))
+    return verts, offsets
+
+
+def unpack_hulls(vertices: np.ndarray, offsets: np.ndarray) -> list[np.ndarray]:
+    """Inverse of ``pack_hulls``."""
+    return [vertices[a:b] for a, b in zip(offsets[:-1], offsets[1:])]
+
+
+def decompose(mesh: trimesh.Trimesh, params: CoacdParams, cache_dir: Path,
+              count: Callable[[str, float], None] | None = None) -> list[np.ndarray]:
+    """CoACD hulls of ``mesh`` (m, its frame) as a list of (k_i, 3) float64 vertex arrays.
+
+    Looks up ``<cache_dir>/coacd/<mesh_hash>.npz`` first; on a miss runs CoACD (fixed
+    seed 0, so reruns agree), stores the result, and calls ``count("coacd_decompositions", 1)``.
+    Cache hits call ``count("coacd_cache_hits", 1)``.
+    """
+    import coacd
+
+    key = mesh_hash(mesh.vertices, mesh.faces, {"coacd": params.model_dump(mode="json"), "v": 1})
+    path = Path(cache_dir) / "coacd" / f"{key}.npz"
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as data:
+            hulls = unpack_hulls(data["vertices"], data["offsets"])
+        if count:
+            count("coacd_cache_hits", 1)
+        return hulls
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32)),
+                            threshold=params.threshold, max_convex_hull=params.max_convex_hull,
+                            preprocess_resolution=params.preprocess_resolution, resolution=params.resolution,
+                            mcts_nodes=params.mcts_nodes, mcts_iterations=params.mcts_iterations,
+                            decimate=params.decimate, max_ch_vertex=params.max_ch_vertex, seed=0)
+    hulls = [np.asarray(v, dtype=np.float64) for v, _f in parts if len(v) >= 4]
+    if count:
+        count("coacd_decompositions", 1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    verts, offsets = pack_hulls(hulls)
+    tmp = path.with_name(f".{key}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, vertices=verts, offsets=offsets)
+    os.replace(tmp, path)
+    return hulls

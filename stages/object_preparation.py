@@ -1,0 +1,216 @@
+"""Stage ``objects.prepare`` (SPEC §2 steps 1-6): one unit per object of the configured sets.
+
+Per object: load (mesh file, URDF-referenced meshes, or a built-in generator), apply the
+set's scale rule, clean and validate, find convex hulls (built-in parts, source pieces,
+a single hull for convex meshes, or cached CoACD), compute mass properties from the
+mesh, **recentre so the object frame origin is the centre of mass** (pybullet reports
+base poses of the inertial frame, so with the COM at the link origin
+``getBasePositionAndOrientation`` is exactly T_world_obj), then stable poses and the
+EGAD shape complexity. Writes record.json, object.urdf, visual.obj, collision.obj
+(one ``o`` per hull) and hulls.npz into the unit directory.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from object_sets import ObjectEntry, resolve_sets
+from pipeline.io.objects import write_hulls, write_obj, write_object, write_urdf
+from pipeline.stage import Stage, UnitContext, UnitRejected
+from schemas.config.objects import COACD_PROFILES
+from schemas.objects import ObjectRecord, StablePose
+
+from .convex_decomposition import decompose, is_convex, mesh_hash, pieces_if_convex
+from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, load_obj_pieces, read_urdf_meshes, validate_extent
+from .object_metrics import angular_deficit_entropy, complexity_value, stable_poses
+from .procedural_objects import id_rng, make_builtin
+
+__all__ = ["STAGE", "entries_by_id", "prepare_object", "mass_properties"]
+
+
+@functools.lru_cache(maxsize=8)
+def _entries(config_json: str) -> dict[str, ObjectEntry]:
+    from schemas.config import config_from_json
+
+    return {e.id: e for e in resolve_sets(config_from_json(config_json))}
+
+
+def entries_by_id(config) -> dict[str, ObjectEntry]:
+    """All object entries of ``config`` by id (cached per config)."""
+    return _entries(config.to_json())
+
+
+def list_units(config) -> list[str]:
+    return [e.id for e in resolve_sets(config)]
+
+
+def _sha256_files(paths: list[Path]) -> str:
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _scale_factor(entry: ObjectEntry, mesh: trimesh.Trimesh, max_opening_m: float) -> float:
+    rule = entry.manifest.scale
+    if rule.rule == "keep":
+        return 1.0
+    if rule.rule == "factor":
+        return float(rule.factors.get(entry.name, rule.factor))
+    if rule.rule == "revert_normalisation":
+        if entry.name not in rule.factors:
+            raise UnitRejected(f"scale: no normalisation factor for {entry.name!r} in the set's factor table")
+        return float(rule.factors[entry.name])
+    width = float(np.min(mesh.bounding_box_oriented.primitive.extents))
+    if width <= 0:
+        raise UnitRejected("zero volume: oriented bounding box has zero width")
+    if rule.rule == "egad":
+        return rule.egad_width_fraction * max_opening_m / width
+    lo, hi = rule.width_range_m  # random_width: the object's own generator, not the run's
+    return float(id_rng(entry.id + "/scale").uniform(lo, hi)) / width
+
+
+def mass_properties(mesh: trimesh.Trimesh, hulls: list[np.ndarray]) -> tuple[float, np.ndarray, np.ndarray, str]:
+    """(volume m³, COM (3,) m, inertia per unit density (3, 3) m⁵ about the COM, source).
+
+    From the mesh when it is watertight; otherwise from the union of the hulls (volume
+    integrals add up over bodies; overlaps between hulls count twice, a small error)."""
+    body = mesh if mesh.is_watertight and mesh.volume > 0 else trimesh.util.concatenate(
+        [trimesh.convex.convex_hull(h) for h in hulls])
+    source = "mesh" if body is mesh else "hulls"
+    props = trimesh.Trimesh(body.vertices, body.faces, process=False)
+    props.density = 1.0
+    volume = float(props.volume)
+    if volume <= 0:
+        raise UnitRejected("zero volume: enclosed volume is not positive")
+    return volume, np.asarray(props.center_mass, dtype=np.float64), np.asarray(props.moment_inertia), source
+
+
+def _load(entry: ObjectEntry, ctx_notes: list[str]) -> tuple[trimesh.Trimesh, list[np.ndarray] | None, str, str, bool]:
+    """(mesh, hulls or None, decomposition kind, source sha256, is_clean)."""
+    if entry.kind == "builtin":
+        src = entry.manifest.source
+        mesh, parts = make_builtin(src.generator, entry.name, entry.id)
+        return mesh, parts, "procedural_parts", mesh_hash(mesh.vertices, mesh.faces), True
+    assert entry.path is not None
+    if entry.kind == "urdf":
+        visual, collision = read_urdf_meshes(entry.path)
+        vref = visual or collision
+        mesh = apply_scale(load_mesh_file(vref.path), vref.scale, vref.T_link_geom)
+        files = [entry.path, vref.path]
+        pieces = None
+        cref = collision or visual
+        raw = load_obj_pieces(cref.path)
+        if raw is not None:
+            pieces = pieces_if_convex([(p * cref.scale) @ cref.T_link_geom[:3, :3].T + cref.T_link_geom[:3, 3] for p in raw])
+            if pieces is None:
+                ctx_notes.append("collision mesh blocks are not convex: decomposing")
+        if cref.path != vref.path:
+            files.append(cref.path)
+        return mesh, pieces, "source_pieces", _sha256_files(files), False
+    mesh = load_mesh_file(entry.path)
+    raw = load_obj_pieces(entry.path)
+    pieces = pieces_if_convex(raw) if raw is not None else None
+    return mesh, pieces, "source_pieces", _sha256_files([entry.path]), False
+
+
+def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> tuple[ObjectRecord, dict]:
+    """Prepare one object. Returns (record, files) where files maps the record's file names
+    to their content: ``visual`` (V, F), ``collision`` [(V, F), ...], ``hulls`` [(k, 3), ...].
+    Raises UnitRejected with a specific reason for bad input."""
+    if entry.problem:
+        raise UnitRejected(entry.problem)
+    cfg = config.objects
+    notes: list[str] = []
+    mesh, hulls, decomposition, sha, is_clean = _load(entry, notes)
+    if not np.isfinite(np.asarray(mesh.vertices)).all():
+        raise UnitRejected("non-finite vertices: NaN/inf coordinates")
+    s = _scale_factor(entry, mesh, config.gripper.max_opening_m)
+    if s != 1.0:
+        mesh = apply_scale(mesh, s)
+        hulls = [h * s for h in hulls] if hulls is not None else None
+    if not is_clean:
+        mesh, clean_notes = clean_mesh(mesh, require_watertight=hulls is None)
+        notes += clean_notes
+    validate_extent(mesh, cfg.min_extent_m, cfg.max_extent_m)
+    if hulls is None:
+        if is_convex(mesh, cfg.convex_volume_ratio):
+            hulls, decomposition = [np.asarray(mesh.convex_hull.vertices, dtype=np.float64)], "single_hull"
+        else:
+            hulls, decomposition = decompose(mesh, COACD_PROFILES[cfg.coacd_profile], cache_dir, count), "coacd"
+            if not hulls:
+                raise UnitRejected("convex decomposition returned no hulls")
+
+    volume, com, inertia_unit, mass_source = mass_properties(mesh, hulls)
+    if mass_source == "hulls":
+        notes.append("mass properties from hulls (visual mesh not watertight)")
+    rule = entry.manifest.mass
+    density = rule.density or cfg.default_density
+    if rule.rule == "table" and entry.name in rule.table:
+        mass = float(rule.table[entry.name])
+    elif rule.rule == "range":
+        mass = float(id_rng(entry.id + "/mass").uniform(*rule.range_kg))
+    else:
+        mass = density * volume
+    inertia = inertia_unit * (mass / volume)
+
+    # recentre: the object frame origin IS the centre of mass
+    mesh = trimesh.Trimesh(np.asarray(mesh.vertices) - com, mesh.faces, process=False)
+    hulls = [np.asarray(h, dtype=np.float64) - com for h in hulls]
+    all_hull_pts = np.concatenate(hulls)
+    T_poses, probs = stable_poses(all_hull_pts, cfg.max_stable_poses, cfg.min_stable_pose_probability)
+    entropy = angular_deficit_entropy(mesh.vertices, mesh.faces, cfg.complexity_edge_fraction)
+    hull_meshes = [trimesh.convex.convex_hull(h) for h in hulls]
+    lo, hi = mesh.bounds
+    record = ObjectRecord(
+        id=entry.id, name=entry.name, set=entry.set_name, source=entry.source, source_sha256=sha,
+        category=entry.category(), split=entry.split(), scale=s, mass_kg=mass, com_source=com.tolist(),
+        inertia=inertia.tolist(), bbox_min=lo.tolist(), bbox_max=hi.tolist(), extents_m=(hi - lo).tolist(),
+        volume_m3=volume, area_m2=float(mesh.area), watertight=bool(mesh.is_watertight),
+        n_vertices=len(mesh.vertices), n_faces=len(mesh.faces), n_hulls=len(hulls), decomposition=decomposition,
+        stable_poses=[StablePose(T_plane_obj=T.tolist(), probability=float(p)) for T, p in zip(T_poses, probs)],
+        complexity_entropy=entropy, complexity=complexity_value(entropy, cfg.complexity_bits_per_level),
+        difficulty=None, lateral_friction=cfg.lateral_friction, rolling_friction=cfg.rolling_friction,
+        spinning_friction=cfg.spinning_friction, notes=notes)
+    files = {"visual": (mesh.vertices, mesh.faces),
+             "collision": [(m.vertices, m.faces) for m in hull_meshes],
+             "hulls": [np.asarray(m.vertices, dtype=np.float64) for m in hull_meshes]}
+    return record, files
+
+
+def write_prepared(out_dir: Path, record: ObjectRecord, files: dict) -> None:
+    """Write the unit's files (names from ``record.files``)."""
+    out_dir = Path(out_dir)
+    write_obj(out_dir / record.files.visual, [files["visual"]], names=["visual"])
+    write_obj(out_dir / record.files.collision, files["collision"], names=[f"hull_{i:03d}" for i in range(len(files["collision"]))])
+    write_hulls(out_dir / record.files.hulls, files["hulls"])
+    write_urdf(out_dir / record.files.urdf, record.id, record.mass_kg, np.asarray(record.inertia),
+               record.files.visual, record.files.collision, record.lateral_friction, record.rolling_friction,
+               record.spinning_friction)
+    write_object(out_dir, record)
+
+
+def run_unit(ctx: UnitContext) -> None:
+    entries = entries_by_id(ctx.config)
+    if ctx.key not in entries:
+        raise UnitRejected(f"unknown object id {ctx.key!r} for the configured sets")
+    record, files = prepare_object(entries[ctx.key], ctx.config, ctx.cache_dir, ctx.count)
+    write_prepared(ctx.out_dir, record, files)
+    ctx.count("objects_prepared", 1)
+    ctx.count(f"decomposition_{record.decomposition}", 1)
+
+
+STAGE = Stage(
+    name="objects.prepare",
+    inputs=(),
+    config_sections=("objects", "gripper"),
+    version="1",
+    list_units=list_units,
+    run_unit=run_unit,
+    description="Load, clean, scale, decompose (cached CoACD), mass/inertia, stable poses, complexity; one unit per object.",
+)
