@@ -34,13 +34,15 @@ class GraspTestConfig(Section):
 
     # Contact and success thresholds.
     contact_tolerance_m: float = Field(
-        0.001, ge=0.0,
-        description="A contact counts as a collision only when the bodies penetrate deeper than this "
-                    "(pybullet reports touching surfaces with ~0 distance and a ~1 mm mesh margin).")
-    prefilter_shrink_m: float = Field(
-        0.001, ge=0.0,
-        description="fcl gripper boxes are shrunk by this much per side so that the geometric test "
-                    "matches the physics contact tolerance above.")
+        0.0002, ge=0.0,
+        description="A contact is a collision when the bodies penetrate deeper than this; the fcl "
+                    "prefilter shrinks the gripper boxes by the same amount so both agree.")
+    touch_distance_m: float = Field(
+        0.001, ge=0.0, description="Bodies closer than this count as touching (holding, resting, support).")
+    object_collision_margin_m: float = Field(
+        0.0, ge=0.0,
+        description="pybullet collision margin of object hulls in the test world. pybullet's default "
+                    "(~1 mm) inflates meshes but not boxes; 0 makes contacts geometrically exact.")
     stall_speed_m_s: float = Field(0.002, gt=0.0, description="Fingers slower than this count as blocked.")
     stall_steps: int = Field(6, ge=1, description="Consecutive blocked steps that end the closing phase (fast mode).")
     closed_opening_m: float = Field(0.001, ge=0.0, description="Opening below which the jaws count as fully closed.")
@@ -48,5 +50,5 @@ class GraspTestConfig(Section):
         0.025, gt=0.0, description="The target must end at least this much higher than before the lift.")
     moved_target_m: float = Field(
         0.005, gt=0.0,
-        description="Fast mode ends a trial with empty closed jaws early only if the target moved less "
-                    "than this during closing (otherwise the lift is simulated).")
+        description="Fast mode ends a trial with empty shut jaws early only if the target moved less "
+                    "than this while closing (otherwise the lift is simulated).")

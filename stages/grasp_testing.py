@@ -1,0 +1,361 @@
+"""Algorithm 5.2 (SPEC §5): test grasps in a settled scene, 12 orientations each, with outcome causes.
+
+One trial per orientation, judged by the same rules in both designs:
+
+1. ``pose_collides``: the open gripper at the grasp pose penetrates any body
+   (furniture, floor, another object or the target) deeper than
+   ``contact_tolerance_m``.
+2. ``approach_collides``: the open gripper, moved linearly along +z from the
+   pre-grasp pose ``pregrasp_distance_m`` back, makes such a contact before arrival.
+3. Close both pads with velocity motors limited to ``max_force_n``; lift the
+   gripper ``lift_distance_m`` vertically. ``retreat_collides``: during the lift
+   the gripper penetrates a non-target body it was not already touching when the
+   lift began, or the target penetrates a body it was not resting on (or any body
+   once it had come free).
+4. After a short hold: the gripper touching furniture or the floor →
+   ``grasped_furniture``; the target touching only the gripper and risen by at least
+   ``success_min_rise_m`` → ``success``; the gripper touching another object →
+   ``grasped_other_object``; otherwise ``failed_to_grasp``.
+A grasp wider than the gripper's maximum opening is ``too_wide`` without physics.
+
+Designs:
+- ``reference_mode``: the straightforward design; every orientation runs one full
+  trial (pose check, approach, full closing time, lift, hold) with every object
+  dynamic.
+- fast (default): the fcl prefilter (``stages.grasp_prefilter``) decides rules 1-2
+  (and a certain rule-3 hit of the palm) geometrically; survivors start at the grasp
+  pose (the approach is known to be free) in a world where only the target, the
+  objects touching it (transitively) and the objects reaching between the pads are
+  dynamic -- all others are static for the trial but still count as collisions; the
+  closing ends when the pads stall, and a trial stops as soon as its outcome is
+  known. Bodies are loaded once per tester; every trial starts from one saved state
+  (restored, never leaked).
+
+Frames: world z up (m); grasp poses are T_world_tcp (x closing axis, z approach).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.config.grasp_test import GraspTestConfig
+from schemas.conventions import orientation_angles, rotation_about_x
+from schemas.gripper import GripperSpec
+from schemas.outcomes import Outcome
+from stages.grasp_prefilter import (UNDECIDED, closed_lift_collides, closing_volume_owners, prefilter_models,
+                                    prefilter_outcomes, scene_obstacles)
+from stages.gripper_sim import GripperBody, contact_points, dynamics_mass_inertia
+from stages.physics import PhysicsWorld
+from stages.scene_model import SettledScene
+
+# Simulated seconds the freshly loaded scene settles before the trials' saved state is
+# taken: re-created contacts find their rest first, so every trial starts calm.
+SETTLE_BEFORE_TRIALS_S = 0.05
+
+
+@dataclass
+class GraspTestResult:
+    """Outcomes of ``n`` grasps × ``n_orient`` orientations.
+
+    outcomes: (n, n_orient) uint8 ``schemas.outcomes.Outcome`` codes.
+    cpu_s: process CPU seconds by step ("prefilter", "physics").
+    counters: orientations by how they were decided ("too_wide", "prefiltered",
+    "physics_trials") and "physics_steps".
+    """
+
+    outcomes: np.ndarray
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    counters: dict[str, int] = field(default_factory=dict)
+
+
+def orientation_poses(T_world_tcp: np.ndarray, n_orient: int) -> np.ndarray:
+    """(n, 4, 4) grasp poses at ω = 0 -> (n, n_orient, 4, 4) poses rotated by ω_k about their x-axis."""
+    T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    R = np.eye(4)[None].repeat(n_orient, axis=0)
+    R[:, :3, :3] = rotation_about_x(orientation_angles(n_orient))
+    return T[:, None] @ R[None]
+
+
+def circular_success_runs(outcomes_row: np.ndarray) -> list[tuple[int, int]]:
+    """Runs of neighbouring successful orientations, circular (the last neighbours the first).
+
+    outcomes_row: (n_orient,) uint8 outcome codes of one grasp.
+    Returns [(run_index, median orientation index)], runs numbered in the order of their
+    median index. The median of a run of even length is its lower middle element
+    (counted from the run's start); a full circle of successes is one run starting at 0.
+    """
+    success = np.asarray(outcomes_row) == Outcome.SUCCESS
+    n = len(success)
+    if not success.any():
+        return []
+    if success.all():
+        return [(0, (n - 1) // 2)]
+    start = int(np.flatnonzero(~success)[0])  # scan from a failure so no run straddles the scan start
+    runs: list[list[int]] = []
+    current: list[int] = []
+    for k in range(1, n + 1):
+        idx = (start + k) % n
+        if success[idx]:
+            current.append(idx)
+        elif current:
+            runs.append(current)
+            current = []
+    if current:
+        runs.append(current)
+    medians = sorted(run[(len(run) - 1) // 2] for run in runs)
+    return list(enumerate(medians))
+
+
+class GraspTester:
+    """Grasp testing in one settled scene. Use as a context manager (owns a pybullet world).
+
+    scene:   the settled scene (objects at their settled poses, hulls scaled).
+    gripper: the gripper description (boxes in the TCP frame).
+    cfg:     ``GraspTestConfig`` (``reference_mode`` selects the straightforward design).
+    """
+
+    def __init__(self, scene: SettledScene, gripper: GripperSpec, cfg: GraspTestConfig):
+        self.scene = scene
+        self.spec = gripper
+        self.cfg = cfg
+        self.world = PhysicsWorld(time_step_s=cfg.time_step_s, solver_iterations=cfg.solver_iterations)
+        self._base_state: int | None = None
+        try:
+            self._load()
+        except Exception:
+            self.world.close()
+            raise
+
+    # -- setup ---------------------------------------------------------------------------------
+    def _load(self) -> None:
+        w, cfg = self.world, self.cfg
+        self.floor = w.load_floor()
+        self.furniture = w.load_urdf(self.scene.furniture.urdf_path, fixed=True)
+        self.bodies: dict[int, int] = {}
+        for obj in self.scene.objects:
+            body = w.load_object(obj.urdf_path, obj.T_world_obj, obj.scale)
+            w.client.changeDynamics(body, -1, collisionMargin=cfg.object_collision_margin_m)
+            self.bodies[obj.instance] = body
+        self.instance_of = {b: i for i, b in self.bodies.items()}
+        self.mass_inertia = {i: dynamics_mass_inertia(w.client, b) for i, b in self.bodies.items()}
+        self.gripper = GripperBody(w, self.spec, cfg.gripper_friction, min(cfg.max_force_n, self.spec.max_force_n),
+                                   cfg.constraint_max_force_n)
+        w.step(w.steps_for(SETTLE_BEFORE_TRIALS_S))
+        self.T_world_obj = {i: w.pose(b) for i, b in self.bodies.items()}
+        self._base_state = w.save_state()
+        self._static: set[int] = set()
+        # Which objects touch which (at the trials' start state): a moved target moves these.
+        w.client.performCollisionDetection()
+        self.touching: dict[int, set[int]] = {}
+        for i, b in self.bodies.items():
+            c = contact_points(w.client, b)
+            near = c.body_b[c.distance < cfg.touch_distance_m]
+            self.touching[i] = {self.instance_of[int(x)] for x in near if int(x) in self.instance_of}
+        self.obstacles = scene_obstacles(self.scene, self.T_world_obj)
+        self.models = prefilter_models(self.spec, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
+        self.steps = {
+            "approach": w.steps_for(cfg.pregrasp_distance_m / cfg.approach_speed_m_s),
+            "close": w.steps_for(cfg.close_time_s),
+            "lift": w.steps_for(cfg.lift_distance_m / cfg.lift_speed_m_s),
+            "hold": w.steps_for(cfg.hold_time_s),
+        }
+
+    def close(self) -> None:
+        if self._base_state is not None:
+            self.world.remove_state(self._base_state)
+            self._base_state = None
+        self.world.close()
+
+    def __enter__(self) -> "GraspTester":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def saved_states(self) -> int:
+        """Snapshots this tester holds (1 while open: the trials' start state)."""
+        return len(self.world._states)
+
+    # -- public API -------------------------------------------------------------------------------
+    def test(self, instance: int, T_world_tcp: np.ndarray, widths: np.ndarray,
+             rng: np.random.Generator) -> GraspTestResult:
+        """Test grasps on object ``instance``.
+
+        T_world_tcp: (n, 4, 4) float64 grasp poses at ω = 0 (world, m), already scaled.
+        widths:      (n,) float64 grasp widths (m), already scaled.
+        rng:         the unit's generator; the trials are deterministic and draw nothing
+                     from it (kept in the signature so a stochastic trial variant stays
+                     seeded).
+        Returns outcomes (n, n_orient) uint8 plus CPU seconds and counters.
+        """
+        del rng
+        if instance not in self.bodies:
+            raise KeyError(f"no object instance {instance} in scene {self.scene.scene_id}")
+        cfg = self.cfg
+        T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
+        widths = np.asarray(widths, dtype=np.float64).reshape(-1)
+        n, k = len(T), cfg.orientations
+        outcomes = np.full((n, k), UNDECIDED, dtype=np.uint8)
+        too_wide = widths > self.spec.max_opening_m
+        outcomes[too_wide] = Outcome.TOO_WIDE
+        poses = orientation_poses(T, k)
+        todo = np.argwhere(~too_wide[:, None].repeat(k, axis=1))  # (m, 2) grasp, orientation
+        counters = {"too_wide": int(too_wide.sum()) * k, "prefiltered": 0, "physics_trials": 0, "physics_steps": 0}
+        cpu = {"prefilter": 0.0, "physics": 0.0}
+        if len(todo) and not cfg.reference_mode:
+            t0 = time.process_time()
+            codes = prefilter_outcomes(self.models, poses[todo[:, 0], todo[:, 1]], self.obstacles, instance,
+                                       cfg.lift_distance_m)
+            outcomes[todo[:, 0], todo[:, 1]] = codes
+            decided = codes != UNDECIDED
+            counters["prefiltered"] = int(decided.sum())
+            todo = todo[~decided]
+            cpu["prefilter"] = time.process_time() - t0
+        t0 = time.process_time()
+        for g, o in todo:
+            code, steps = self._trial(instance, poses[g, o])
+            outcomes[g, o] = code
+            counters["physics_trials"] += 1
+            counters["physics_steps"] += steps
+        cpu["physics"] = time.process_time() - t0
+        self._set_static(set())
+        return GraspTestResult(outcomes=outcomes, cpu_s=cpu, counters=counters)
+
+    # -- one trial --------------------------------------------------------------------------------
+    def _set_static(self, static: set[int]) -> None:
+        """Make exactly the instances in ``static`` static (mass 0), restoring the others' mass
+        and inertia from the file (pybullet recomputes inertia when only the mass changes)."""
+        c = self.world.client
+        for i in self._static - static:
+            mass, inertia = self.mass_inertia[i]
+            c.changeDynamics(self.bodies[i], -1, mass=mass, localInertiaDiagonal=inertia)
+        for i in static - self._static:
+            c.changeDynamics(self.bodies[i], -1, mass=0.0)
+        self._static = set(static)
+
+    def _dynamic_set(self, instance: int, T_world_tcp: np.ndarray) -> set[int]:
+        """Target + objects reaching between the pads, closed over the touching relation."""
+        seeds = {instance} | closing_volume_owners(self.models, T_world_tcp[None], self.obstacles)[0]
+        out: set[int] = set()
+        stack = list(seeds)
+        while stack:
+            i = stack.pop()
+            if i in out:
+                continue
+            out.add(i)
+            stack.extend(self.touching[i] - out)
+        return out
+
+    def _penetrating(self, body: int) -> set[int]:
+        c = contact_points(self.world.client, body)
+        return {int(b) for b in c.body_b[c.distance < -self.cfg.contact_tolerance_m]}
+
+    def _touching(self, body: int) -> set[int]:
+        c = contact_points(self.world.client, body)
+        return {int(b) for b in c.body_b[c.distance < self.cfg.touch_distance_m]}
+
+    def _trial(self, instance: int, T_world_tcp: np.ndarray) -> tuple[int, int]:
+        """Run one orientation; returns (outcome code, physics steps taken)."""
+        cfg, w, grip = self.cfg, self.world, self.gripper
+        c = w.client
+        reference = cfg.reference_mode
+        target = self.bodies[instance]
+        gbody = grip.body
+        w.restore_state(self._base_state)
+        if not reference:
+            self._set_static(set(self.bodies) - self._dynamic_set(instance, T_world_tcp))
+        steps = 0
+        label: int | None = None
+
+        if reference:
+            grip.teleport(T_world_tcp)
+            c.performCollisionDetection()
+            if self._penetrating(gbody):
+                label = Outcome.POSE_COLLIDES
+            z_axis = T_world_tcp[:3, 2]
+            T_pre = T_world_tcp.copy()
+            T_pre[:3, 3] -= cfg.pregrasp_distance_m * z_axis
+            grip.teleport(T_pre)
+            grip.hold_open()
+            c.performCollisionDetection()
+            if label is None and self._penetrating(gbody):
+                label = Outcome.APPROACH_COLLIDES
+            n = self.steps["approach"]
+            for s in range(1, n + 1):
+                T_s = T_pre.copy()
+                T_s[:3, 3] += (s / n) * cfg.pregrasp_distance_m * z_axis
+                grip.drive_to(T_s)
+                c.stepSimulation()
+                steps += 1
+                if label is None and self._penetrating(gbody):
+                    label = Outcome.APPROACH_COLLIDES
+        else:
+            grip.teleport(T_world_tcp)
+
+        # Close.
+        z_target0 = w.pose(target)[:3, 3].copy()
+        grip.close(cfg.close_speed_m_s)
+        stalled, shut = 0, False
+        for s in range(self.steps["close"]):
+            c.stepSimulation()
+            steps += 1
+            if reference:
+                continue
+            q, v = grip.joint_states()
+            if grip.spec.max_opening_m - q.sum() < cfg.closed_opening_m:
+                shut = True
+                break
+            stalled = stalled + 1 if (s >= 2 and np.all(np.abs(v) < cfg.stall_speed_m_s)) else 0
+            if stalled >= cfg.stall_steps:
+                break
+        if shut:
+            moved = np.linalg.norm(w.pose(target)[:3, 3] - z_target0)
+            if moved < cfg.moved_target_m and not closed_lift_collides(
+                    self.models, T_world_tcp[None], self.obstacles, instance, cfg.lift_distance_m)[0]:
+                return Outcome.FAILED_TO_GRASP, steps
+
+        # Lift.
+        c.performCollisionDetection()
+        excused_gripper = self._touching(gbody) - {target}
+        excused_target = self._touching(target) - {gbody}
+        z_start = w.pose(target)[2, 3]
+        freed = False
+        n = self.steps["lift"]
+        for s in range(1, n + 1):
+            T_s = T_world_tcp.copy()
+            T_s[2, 3] += (s / n) * cfg.lift_distance_m
+            grip.drive_to(T_s)
+            c.stepSimulation()
+            steps += 1
+            if label is not None:
+                continue
+            hit = self._penetrating(gbody) - {target} - excused_gripper
+            t_touch = self._touching(target) - {gbody}
+            if not t_touch:
+                freed = True
+            t_hit = self._penetrating(target) - {gbody}
+            if hit or (t_hit - excused_target) or (freed and t_hit):
+                label = Outcome.RETREAT_COLLIDES
+                if not reference:
+                    return label, steps
+        for _ in range(self.steps["hold"]):
+            c.stepSimulation()
+            steps += 1
+        if label is not None:
+            return label, steps
+
+        # Judge.
+        held = self._touching(gbody)
+        if self.floor in held or self.furniture in held:
+            return Outcome.GRASPED_FURNITURE, steps
+        target_touch = self._touching(target)
+        rise = w.pose(target)[2, 3] - z_start
+        if gbody in target_touch and not (target_touch - {gbody}) and rise >= cfg.success_min_rise_m:
+            return Outcome.SUCCESS, steps
+        if held - {target}:
+            return Outcome.GRASPED_OTHER_OBJECT, steps
+        return Outcome.FAILED_TO_GRASP, steps
