@@ -78,9 +78,15 @@ def execute_unit(payload_json: str) -> str:
     existing = store.read_done(stage_name, key)
     if existing and existing.fingerprint == fingerprint and store.unit_dir(stage_name, key).exists():
         return json.dumps({"stage": stage_name, "key": key, "status": "skipped"})
-    config = _config(p["config"])
-    stage = _registry(tuple(p.get("plugins", ())))[stage_name]
-    manifest = _manifest(p.get("manifest", ""))
+    try:
+        config = _config(p["config"])
+        stage = _registry(tuple(p.get("plugins", ())))[stage_name]
+        manifest = _manifest(p.get("manifest", ""))
+    except Exception as exc:  # noqa: BLE001 - e.g. a worker with other code than the driver
+        rec = _failure(stage_name, key, fingerprint, "error", exc, 1, p)
+        store.write_failure(rec)
+        return json.dumps({"stage": stage_name, "key": key, "status": "failed", "kind": "error",
+                           "error": f"worker set-up failed: {rec.exception_type}: {rec.message}", "attempts": 1})
     inputs = StageInputs(store, stage.inputs, manifest)
     max_attempts = int(p.get("max_attempts", config.engine.max_attempts))
     last: FailureRecord | None = None

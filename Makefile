@@ -1,0 +1,52 @@
+# homegrasp — the two commands of the README, plus check / bench / clean.
+PYTHON_BOOT ?= python3
+VENV        ?= .venv
+PY          := $(VENV)/bin/python
+HG          := $(VENV)/bin/homegrasp
+STAMP       := $(VENV)/.installed
+
+SPLIT    ?= train
+PRESET   ?= default
+OUT      ?= data
+WORKERS  ?=
+EXECUTOR ?= local
+RAY_ADDRESS ?=
+SEED     ?=
+
+RUN_FLAGS := --preset $(PRESET) --split $(SPLIT) --out $(OUT) --executor $(EXECUTOR)
+ifneq ($(strip $(WORKERS)),)
+RUN_FLAGS += --workers $(WORKERS)
+endif
+ifneq ($(strip $(RAY_ADDRESS)),)
+RUN_FLAGS += --ray-address $(RAY_ADDRESS)
+endif
+ifneq ($(strip $(SEED)),)
+RUN_FLAGS += --seed $(SEED)
+endif
+
+.PHONY: dataset test check bench clean venv
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON_BOOT) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+dataset: $(STAMP)
+	$(HG) run $(RUN_FLAGS)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -ra tests
+
+check: $(STAMP)
+	$(HG) check $(OUT) --stats
+
+bench: $(STAMP)
+	mkdir -p bench/results
+	for b in bench/*.py; do echo "== $$b"; $(PY) $$b --out bench/results/$$(basename $$b .py).json || exit 1; done
+
+clean:
+	rm -rf $(OUT) bench/results .pytest_cache
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

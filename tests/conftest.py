@@ -1,0 +1,52 @@
+"""Shared test helpers: run the real ``homegrasp`` CLI in a subprocess."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+TOY_PLUGIN = REPO / "tests" / "engine_stages.py"
+TOY_STAGES = "toy.numbers,toy.sums,toy.total"
+
+
+def hg_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "pipeline.cli", *args]
+
+
+def hg_env(tmp_path: Path, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["HOMEGRASP_CACHE"] = str(tmp_path / "cache")
+    env["PYTHONPATH"] = str(REPO)
+    env["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    env.update(extra)
+    return env
+
+
+def hg(tmp_path: Path, *args: str, check: bool = True, timeout: float = 300, **extra: str) -> subprocess.CompletedProcess:
+    proc = subprocess.run(hg_command(*args), cwd=REPO, env=hg_env(tmp_path, **extra), capture_output=True, text=True,
+                          timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"homegrasp {' '.join(args)} exited {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def toy_run_args(root: Path, *more: str) -> list[str]:
+    return ["run", "--preset", "tiny", "--out", str(root), "--stages", TOY_STAGES, "--stage-plugin", str(TOY_PLUGIN),
+            *more]
+
+
+def digest_of(tmp_path: Path, root: Path) -> str:
+    return hg(tmp_path, "digest", str(root)).stdout.split()[0]
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.skip("../shared/data is not present")
+    return SHARED_DATA

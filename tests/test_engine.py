@@ -1,0 +1,172 @@
+"""Engine behaviour on small stages of its own (tests/engine_stages.py), through the real CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
+from pipeline.seeding import unit_entropy, unit_rng
+from pipeline.store import RunLock, Store, LockHeld
+
+
+def test_seed_derivation_is_stable_and_distinct():
+    a, _ = unit_rng(0, "objects.prepare", "blocks--cube")
+    b, _ = unit_rng(0, "objects.prepare", "blocks--cube")
+    c, _ = unit_rng(0, "objects.prepare", "blocks--cuboid")
+    d, _ = unit_rng(1, "objects.prepare", "blocks--cube")
+    x = a.random(4)
+    assert np.array_equal(x, b.random(4))
+    assert not np.array_equal(x, c.random(4)) and not np.array_equal(x, d.random(4))
+    # Fixed words: a change in derivation would silently change every dataset.
+    assert unit_entropy(7, "s", "k")[:2] == (7, 0)
+
+
+def test_rerun_is_a_noop_and_says_so(tmp_path):
+    root = tmp_path / "root"
+    first = hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    assert "13 units ran, 0 failed" in first.stdout
+    t0 = time.perf_counter()
+    second = hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    assert "nothing to do" in second.stdout
+    assert "0 units ran" in second.stdout
+    assert time.perf_counter() - t0 < 20
+
+
+def test_determinism_across_worker_counts(tmp_path):
+    r1, r2 = tmp_path / "w1", tmp_path / "w2"
+    hg(tmp_path, *toy_run_args(r1, "--workers", "1"))
+    hg(tmp_path, *toy_run_args(r2, "--workers", "2"))
+    assert digest_of(tmp_path, r1) == digest_of(tmp_path, r2)
+    r3 = tmp_path / "seed1"
+    hg(tmp_path, *toy_run_args(r3, "--workers", "1", "--seed", "1"))
+    assert digest_of(tmp_path, r3) != digest_of(tmp_path, r1)
+
+
+def test_config_change_invalidates_exactly_dependent_stages(tmp_path):
+    root = tmp_path / "root"
+    hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    # toy.sums depends on the `objects` section; toy.numbers does not.
+    out = hg(tmp_path, *toy_run_args(root, "--workers", "1", "--set", "objects.max_extent_m=2.0")).stdout
+    assert "toy.numbers" in out and "6 already done, 0 ran" in out.split("toy.numbers")[-1].splitlines()[0]
+    assert "0 already done, 6 ran" in out.split("toy.sums")[-1].splitlines()[0]
+    assert "0 already done, 1 ran" in out.split("toy.total")[-1].splitlines()[0]
+    # toy.numbers depends on `grasps`: everything downstream follows.
+    out = hg(tmp_path, *toy_run_args(root, "--workers", "1", "--set", "grasps.target_count=7")).stdout
+    assert "0 already done, 6 ran" in out.split("toy.numbers")[-1].splitlines()[0]
+
+
+def test_failures_are_recorded_and_the_run_goes_on(tmp_path):
+    root = tmp_path / "root"
+    proc = hg(tmp_path, *toy_run_args(root, "--workers", "1"), check=False, TOY_FAIL="u001", TOY_REJECT="u002")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    store = Store(root)
+    assert store.committed_keys("toy.numbers") == ["u000", "u003", "u004", "u005"]
+    fails = store.failures("toy.numbers")
+    assert fails["u001"].kind == "error" and fails["u001"].attempts == 3
+    assert fails["u001"].exception_type == "RuntimeError" and "on purpose" in fails["u001"].message
+    assert fails["u001"].traceback_digest
+    assert fails["u002"].kind == "rejected" and fails["u002"].attempts == 1
+    status = hg(tmp_path, "status", str(root), "--stage-plugin", str(REPO / "tests" / "engine_stages.py"), check=False)
+    assert status.returncode == 1
+    assert "u002: [rejected] UnitRejected: toy unit u002 rejected on purpose" in status.stdout
+    # Fixed input: the next run completes the failed units and clears their records.
+    hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    assert store.failures("toy.numbers") == {}
+    assert len(store.committed_keys("toy.numbers")) == 6
+
+
+def test_invalid_config_names_the_field(tmp_path):
+    proc = hg(tmp_path, "run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--set", "scenes.render.renderer=vulkan",
+              check=False)
+    assert proc.returncode == 2
+    assert "scenes.render.renderer" in proc.stderr and "'tiny'" in proc.stderr and "'egl'" in proc.stderr
+    proc = hg(tmp_path, "run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--set", "scenes.renderr=1", check=False)
+    assert proc.returncode == 2 and "scenes.renderr" in proc.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_lock_blocks_a_second_writer_and_stale_locks_are_taken_over(tmp_path):
+    store = Store(tmp_path / "root")
+    lock = RunLock(store, "run-a", stale_after_s=60, heartbeat_s=0.2)
+    lock.acquire()
+    try:
+        with pytest.raises(LockHeld, match="run-a"):
+            RunLock(store, "run-b").acquire()
+    finally:
+        lock.release()
+    # A lock left by a dead process on this host is stale at once.
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    (store.meta / "lock.json").write_text(json.dumps({"run_id": "run-dead", "host": os.uname().nodename,
+                                                       "pid": dead.pid, "started": 0.0, "heartbeat": time.time()}))
+    taker = RunLock(store, "run-c")
+    taker.acquire()
+    assert taker.took_over_from is not None and taker.took_over_from.run_id == "run-dead"
+    taker.release()
+    assert not (store.meta / "lock.json").exists()
+
+
+def _kill_run_after(tmp_path: Path, root: Path, seconds: float) -> None:
+    proc = subprocess.Popen(hg_command(*toy_run_args(root, "--workers", "2")), cwd=REPO,
+                            env=hg_env(tmp_path, TOY_DELAY_S="0.3", TOY_UNITS="10"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    time.sleep(seconds)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool workers, like a machine dying
+    proc.wait()
+
+
+def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
+    reference = tmp_path / "reference"
+    hg(tmp_path, *toy_run_args(reference, "--workers", "2"), TOY_UNITS="10")
+    expected = digest_of(tmp_path, reference)
+    for i, delay in enumerate((1.2, 2.5, 4.0)):
+        root = tmp_path / f"killed{i}"
+        _kill_run_after(tmp_path, root, delay)
+        partial = len(Store(root).committed_keys("toy.numbers"))
+        assert partial < 10 or delay > 3.0
+        hg(tmp_path, *toy_run_args(root, "--workers", "2"), TOY_DELAY_S="0.3", TOY_UNITS="10")
+        assert digest_of(tmp_path, root) == expected
+        assert not any((root / "toy.numbers" / ".tmp").glob("*"))
+
+
+def test_a_stage_must_not_use_the_global_numpy_rng(monkeypatch, tmp_path):
+    """Run the toy stages in-process with numpy's module-level RNG functions booby-trapped."""
+    from pipeline.testing import run_stages_for_test
+    from schemas.config import load_config
+
+    def trap(*a, **k):
+        raise AssertionError("a stage used the global numpy RNG")
+
+    for name in ("rand", "randn", "random", "randint", "normal", "uniform", "choice", "shuffle", "permutation",
+                 "seed", "poisson"):
+        monkeypatch.setattr(np.random, name, trap)
+    report = run_stages_for_test(tmp_path / "root", load_config("tiny"), stages=["toy.numbers", "toy.sums"],
+                                 plugins=(str(REPO / "tests" / "engine_stages.py"),))
+    assert report.failed == 0 and report.ran == 12
+
+
+def test_no_global_rng_calls_in_the_code():
+    """Static guard: only Generator/SeedSequence/PCG64 may be touched in numpy.random."""
+    import re
+
+    allowed = {"Generator", "SeedSequence", "PCG64", "default_rng"}
+    bad = []
+    for folder in ("pipeline", "stages", "schemas", "training", "object_sets", "bench"):
+        for path in (REPO / folder).rglob("*.py"):
+            text = path.read_text()
+            for m in re.finditer(r"np\.random\.([A-Za-z_]+)", text):
+                if m.group(1) not in allowed:
+                    bad.append(f"{path.relative_to(REPO)}: np.random.{m.group(1)}")
+            for m in re.finditer(r"np\.random\.default_rng\(\s*\)", text):
+                bad.append(f"{path.relative_to(REPO)}: unseeded default_rng()")
+            if re.search(r"^\s*import random\b|^\s*from random import", text, re.M):
+                bad.append(f"{path.relative_to(REPO)}: imports the random module")
+    assert not bad, bad
