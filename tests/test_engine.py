@@ -162,7 +162,7 @@ def test_no_global_rng_calls_in_the_code():
     for folder in ("pipeline", "stages", "schemas", "training", "object_sets", "bench"):
         for path in (REPO / folder).rglob("*.py"):
             text = path.read_text()
-            for m in re.finditer(r"np\.random\.([A-Za-z_]+)", text):
+            for m in re.finditer(r"np\.random\.([A-Za-z_0-9]+)", text):
                 if m.group(1) not in allowed:
                     bad.append(f"{path.relative_to(REPO)}: np.random.{m.group(1)}")
             for m in re.finditer(r"np\.random\.default_rng\(\s*\)", text):
