@@ -50,6 +50,7 @@ class Workspace(_Record):
     """A horizontal, upward-facing region that can hold objects."""
 
     polygon: tuple[tuple[float, float], ...] = Field(description="Exterior ring (x, y) in m, counter-clockwise, not closed.")
+    holes: tuple[tuple[tuple[float, float], ...], ...] = Field((), description="Interior rings (e.g. around a column).")
     height: float = Field(description="z of the surface (m).")
     area: float = Field(description="Polygon area (m²).")
 

@@ -1,0 +1,166 @@
+"""Robot-based camera sampling spaces of a furniture unit (SPEC §3, thesis §5.2.2, Fig. 5.8).
+
+All regions are 2-D polygons in the unit frame (x-y plane, metres):
+
+- footprint: a concave hull (shapely.concave_hull) of the unit's shadow on the floor,
+  united with the exact shadow so that no part of the unit sticks out of it;
+- camera-origin region: the band at distance [band_min, band_max] from the footprint,
+  minus everything within ``wall_clearance`` of a wall and everything behind a wall
+  (a wall stands for the room wall: the robot cannot stand on its far side);
+- look-to region: the footprint dilated by ``look_to_dilation``.
+
+Both are rasterised on a global grid of ``cell`` m (cell centres at (i + 1/2)·cell).
+Only cells lying entirely inside a region are kept, so that a sample (a random cell
+plus a uniform offset inside it) always satisfies the region's distance constraints.
+
+The sampling helpers take the caller's ``np.random.Generator`` and an annotation
+(``schemas.furniture.FurnitureAnnotation``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPoint, Polygon
+from shapely.geometry.polygon import orient
+
+from schemas.furniture import FurnitureAnnotation, Workspace
+
+# Far side of a wall is cut with a half-plane approximated by a rectangle this large (m).
+HALF_PLANE_M = 100.0
+
+
+def footprint_hull(vertices: np.ndarray, faces: np.ndarray, ratio: float) -> Polygon:
+    """Concave hull of the floor shadow of a mesh.
+
+    vertices: (V, 3) float (m, unit frame); faces: (F, 3) int; ratio: shapely
+    concave_hull ratio (0 = most concave, 1 = convex hull). Returns a hole-free polygon.
+    """
+    tris = np.asarray(vertices)[np.asarray(faces)][:, :, :2]
+    polys = shapely.polygons(np.round(tris, 6))
+    polys = polys[shapely.area(polys) > 1e-10]
+    shadow = shapely.union_all(polys, grid_size=1e-6) if len(polys) else Polygon()
+    hull = shapely.concave_hull(MultiPoint(np.unique(np.round(tris.reshape(-1, 2), 6), axis=0)), ratio=ratio)
+    merged = shapely.make_valid(shapely.union_all([hull, shadow], grid_size=1e-6))
+    if merged.geom_type != "Polygon":
+        merged = merged.convex_hull  # disjoint pieces: join them
+    return orient(Polygon(merged.exterior), sign=1.0)
+
+
+def wall_footprints(wall_sizes: np.ndarray, T_world_wall: np.ndarray) -> list[Polygon]:
+    """(W, 3) wall box sizes and (W, 4, 4) poses -> their floor footprints (rectangles, m)."""
+    out = []
+    for size, T in zip(np.asarray(wall_sizes), np.asarray(T_world_wall)):
+        hx, hy = size[0] / 2, size[1] / 2
+        corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        xy = corners @ T[:2, :2].T + T[:2, 3]
+        out.append(Polygon(xy))
+    return out
+
+
+def _behind(wall: Polygon, centre: np.ndarray) -> Polygon:
+    """The half-plane beyond a wall rectangle, seen from ``centre`` (2,), as a big rectangle."""
+    rect = np.asarray(wall.minimum_rotated_rectangle.exterior.coords)[:4]
+    e0, e1 = rect[1] - rect[0], rect[2] - rect[1]
+    long_, short = (e0, e1) if np.linalg.norm(e0) >= np.linalg.norm(e1) else (e1, e0)
+    u = long_ / np.linalg.norm(long_)
+    n = short / np.linalg.norm(short)
+    c = rect.mean(axis=0)
+    if np.dot(n, centre - c) > 0:
+        n = -n
+    far = c + n * np.linalg.norm(short) / 2  # the wall's far face
+    L = HALF_PLANE_M
+    return Polygon([far - L * u, far + L * u, far + L * u + L * n, far - L * u + L * n])
+
+
+def camera_origin_region(hull: Polygon, walls: list[Polygon], band_min: float, band_max: float,
+                         wall_clearance: float) -> Polygon:
+    """Band [band_min, band_max] m around ``hull`` minus wall clearance and the far side of walls."""
+    region = hull.buffer(band_max).difference(hull.buffer(band_min))
+    centre = np.array(hull.centroid.coords[0])
+    for w in walls:
+        region = region.difference(w.buffer(wall_clearance)).difference(_behind(w, centre))
+    return region
+
+
+def look_to_region(hull: Polygon, dilation: float) -> Polygon:
+    return hull.buffer(dilation)
+
+
+def rasterise(region, cell: float) -> np.ndarray:
+    """Centres (n, 2) of the grid cells (edge ``cell`` m) lying entirely inside ``region``.
+
+    The grid is global (centres at (i + 1/2)·cell), so rasters of different units align;
+    rows are ordered by (y, x).
+    """
+    if region.is_empty:
+        return np.zeros((0, 2))
+    xmin, ymin, xmax, ymax = region.bounds
+    i = np.arange(np.floor(xmin / cell), np.ceil(xmax / cell))
+    j = np.arange(np.floor(ymin / cell), np.ceil(ymax / cell))
+    gi, gj = np.meshgrid(i, j, indexing="xy")
+    centres = np.column_stack([(gi.ravel() + 0.5) * cell, (gj.ravel() + 0.5) * cell])
+    boxes = shapely.box(centres[:, 0] - cell / 2, centres[:, 1] - cell / 2,
+                        centres[:, 0] + cell / 2, centres[:, 1] + cell / 2)
+    shapely.prepare(region)
+    inside = shapely.covers(region, boxes)
+    return np.round(centres[inside], 6)
+
+
+# ---------------------------------------------------------------- sampling helpers
+
+
+def workspace_polygon(ws: Workspace) -> Polygon:
+    return Polygon(ws.polygon, holes=[list(h) for h in ws.holes])
+
+
+def sample_in_polygon(polygon: Polygon, rng: np.random.Generator) -> np.ndarray:
+    """A uniform point (2,) inside ``polygon`` (constrained Delaunay triangles, area-weighted)."""
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(polygon))
+    coords = np.array([np.asarray(t.exterior.coords)[:3] for t in tris])  # (T, 3, 2)
+    areas = shapely.area(tris)
+    k = int(rng.choice(len(tris), p=areas / areas.sum()))
+    r1, r2 = rng.random(2)
+    s = np.sqrt(r1)
+    a, b, c = coords[k]
+    return (1 - s) * a + s * (1 - r2) * b + s * r2 * c
+
+
+def sample_workspace_position(ann: FurnitureAnnotation, rng: np.random.Generator) -> tuple[int, np.ndarray]:
+    """Draw a workspace with probability proportional to its area and a uniform point on it.
+
+    Returns (workspace index, (3,) float64 xyz in the unit frame, z = workspace height).
+    """
+    areas = np.array([w.area for w in ann.workspaces])
+    index = int(rng.choice(len(areas), p=areas / areas.sum()))
+    ws = ann.workspaces[index]
+    xy = sample_in_polygon(workspace_polygon(ws), rng)
+    return index, np.array([xy[0], xy[1], ws.height])
+
+
+def _sample_cell(cells: tuple, cell: float, z_range: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+    centres = np.asarray(cells, dtype=np.float64)
+    k = int(rng.integers(len(centres)))
+    xy = centres[k] + rng.uniform(-cell / 2, cell / 2, size=2)
+    return np.array([xy[0], xy[1], rng.uniform(z_range[0], z_range[1])])
+
+
+def sample_camera_origin(ann: FurnitureAnnotation, rng: np.random.Generator) -> np.ndarray:
+    """(3,) camera origin (m, unit frame): a random camera cell, a uniform offset in it, z ~ U(height range)."""
+    return _sample_cell(ann.camera_cells, ann.cell_size, ann.camera_height_range, rng)
+
+
+def sample_look_to(ann: FurnitureAnnotation, rng: np.random.Generator) -> np.ndarray:
+    """(3,) look-to point (m, unit frame): a random look-to cell, a uniform offset in it, z ~ U(look-to range)."""
+    return _sample_cell(ann.look_to_cells, ann.cell_size, ann.look_to_height_range, rng)
+
+
+def workspace_contains(ann: FurnitureAnnotation, index: int, points_xy: np.ndarray) -> np.ndarray:
+    """(n, 2) x-y points (m, unit frame) -> (n,) bool: inside (or on the edge of) workspace ``index``.
+
+    The drop uses it on an object's projected hull points: any False means the object
+    left its workspace or overhangs its edge.
+    """
+    pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+    poly = workspace_polygon(ann.workspaces[index])
+    return shapely.intersects_xy(poly, pts[:, 0], pts[:, 1])

@@ -1,0 +1,320 @@
+"""Stage ``furniture.annotate``: one unit per furniture unit (SPEC §3, thesis §5.2.2).
+
+Units: procedural ``table-000``… and ``shelf-000``… (config.furniture.n_tables /
+n_shelves), generated from the unit's generator, plus ``ext-<id>`` units from the
+manifests in config.furniture.manifests (user meshes or Gazebo SDF models).
+
+Every unit is annotated from its mesh alone (``stages.workspaces``,
+``stages.camera_regions``) and written as ``annotation.json``, ``furniture.urdf``
+(static, mass 0) and ``visual.obj`` (plus ``collision.obj`` for external meshes,
+used as a static concave triangle mesh in pybullet: static furniture never needs
+a convex decomposition).
+
+Splits (70/15/15, ``config.furniture.split_fractions``): within each procedural
+category the n units get ``largest-remainder`` counts (train first on ties, at
+least one train unit whenever n >= 1), assigned by index: the first units are
+train, then val, then test. Units are independent draws, so index order is as good
+as a shuffle and the assignment is reproducible from the config alone. External
+units take the manifest's split, else a hash of their id (sha256 -> [0, 1)).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.io import furniture as fio
+from pipeline.stage import Stage, UnitContext, UnitRejected
+from schemas.config import HomegraspConfig
+from schemas.config.furniture import FurnitureConfig
+from schemas.furniture import (AnnotationFiles, BoxSpec, FurnitureAnnotation, FurnitureManifest, MeshSource,
+                               ProceduralSource, Workspace)
+from stages import camera_regions as cr
+from stages import procedural_furniture as pf
+from stages.scene_model import FurnitureModel
+from stages.workspaces import extract_workspaces, horizontal_regions
+
+STAGE_NAME = "furniture.annotate"
+PREFIX = {"table": "table", "shelf": "shelf"}
+DIGITS = 6  # coordinates are rounded to micrometres: stable JSON, far below any tolerance
+
+
+def _r(x: float) -> float:
+    return round(float(x), DIGITS)
+
+
+# ---------------------------------------------------------------- splits and keys
+
+
+def split_counts(n: int, fractions: tuple[float, float, float]) -> tuple[int, int, int]:
+    """Largest-remainder split of n units (train first on ties; train >= 1 when n >= 1)."""
+    f = np.asarray(fractions, dtype=np.float64) / np.sum(fractions)
+    raw = f * n
+    counts = np.floor(raw).astype(int)
+    order = sorted(range(3), key=lambda i: (-(raw[i] - counts[i]), i))
+    for i in order[: n - counts.sum()]:
+        counts[i] += 1
+    if n >= 1 and counts[0] == 0:
+        j = int(np.argmax(counts))
+        counts[j] -= 1
+        counts[0] += 1
+    return int(counts[0]), int(counts[1]), int(counts[2])
+
+
+def split_of_index(index: int, n: int, fractions: tuple[float, float, float]) -> str:
+    tr, va, _ = split_counts(n, fractions)
+    return "train" if index < tr else "val" if index < tr + va else "test"
+
+
+def split_of_id(unit_id: str, fractions: tuple[float, float, float]) -> str:
+    u = int.from_bytes(hashlib.sha256(unit_id.encode()).digest()[:8], "little") / 2**64
+    c = np.cumsum(np.asarray(fractions) / np.sum(fractions))
+    return "train" if u < c[0] else "val" if u < c[1] else "test"
+
+
+def external_units(cfg: FurnitureConfig) -> list[tuple[FurnitureManifest, Path]]:
+    out = []
+    for manifest in cfg.manifests:
+        out.extend(fio.read_manifest_file(Path(manifest)))
+    return out
+
+
+def list_units(config: HomegraspConfig) -> list[str]:
+    cfg = config.furniture
+    keys = [f"table-{i:03d}" for i in range(cfg.n_tables)] + [f"shelf-{i:03d}" for i in range(cfg.n_shelves)]
+    keys += [f"ext-{m.id}" for m, _ in external_units(cfg)]
+    return keys
+
+
+# ---------------------------------------------------------------- geometry -> annotation
+
+
+def boxes_to_specs(sizes: np.ndarray, centers: np.ndarray) -> tuple[BoxSpec, ...]:
+    return tuple(BoxSpec(size=tuple(_r(v) for v in s), position=tuple(_r(v) for v in c))
+                 for s, c in zip(sizes, centers))
+
+
+def wall_boxes(vertices: np.ndarray, sides: tuple[tuple[str, float], ...], cfg: FurnitureConfig) -> tuple[BoxSpec, ...]:
+    """Walls against sides ('back' = +y, 'front' = -y, 'left' = -x, 'right' = +x) of the bounding box.
+
+    Each wall is ``wall_thickness_m`` thick, ``wall_height_m`` tall and long enough to
+    span the whole camera band along that side.
+    """
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    t, h = cfg.wall_thickness_m, cfg.wall_height_m
+    reach = 2 * (cfg.camera_band_max_m + cfg.wall_clearance_m)
+    cx, cy = (lo[:2] + hi[:2]) / 2
+    out = []
+    for side, gap in sides:
+        if side in ("back", "front"):
+            length = hi[0] - lo[0] + reach
+            y = hi[1] + gap + t / 2 if side == "back" else lo[1] - gap - t / 2
+            out.append(BoxSpec(size=(_r(length), _r(t), _r(h)), position=(_r(cx), _r(y), _r(h / 2))))
+        else:
+            length = hi[1] - lo[1] + reach
+            x = hi[0] + gap + t / 2 if side == "right" else lo[0] - gap - t / 2
+            out.append(BoxSpec(size=(_r(t), _r(length), _r(h)), position=(_r(x), _r(cy), _r(h / 2))))
+    return tuple(out)
+
+
+def box_arrays(boxes: tuple[BoxSpec, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """BoxSpecs -> ((B, 3) sizes, (B, 4, 4) T_world_box)."""
+    from schemas.conventions import make_transform, quat_to_matrix
+
+    if not boxes:
+        return np.zeros((0, 3)), np.zeros((0, 4, 4))
+    sizes = np.array([b.size for b in boxes], dtype=np.float64)
+    R = quat_to_matrix(np.array([b.quat_wxyz for b in boxes], dtype=np.float64))
+    T = make_transform(R, np.array([b.position for b in boxes], dtype=np.float64))
+    return sizes, T
+
+
+def _ring(coords) -> tuple[tuple[float, float], ...]:
+    pts = list(coords)[:-1]  # shapely rings are closed; ours are not
+    return tuple((_r(x), _r(y)) for x, y in pts)
+
+
+def check_size(vertices: np.ndarray, faces: np.ndarray, cfg: FurnitureConfig) -> None:
+    """Reject empty or implausibly sized units (UnitRejected with the reason)."""
+    if len(faces) == 0 or len(vertices) == 0:
+        raise UnitRejected("empty mesh: no faces")
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    if hi[2] - lo[2] > cfg.max_height_m:
+        raise UnitRejected(f"unit is {hi[2] - lo[2]:.2f} m tall, above max_height_m {cfg.max_height_m} "
+                           "(wrong unit factor?)")
+    extent = float(np.max(hi[:2] - lo[:2]))
+    if extent > cfg.max_footprint_m:
+        raise UnitRejected(f"unit footprint is {extent:.2f} m across, above max_footprint_m {cfg.max_footprint_m} "
+                           "(wrong unit factor?)")
+
+
+def annotate(unit_id: str, category: str, split: str, source, vertices: np.ndarray, faces: np.ndarray,
+             collision_boxes: tuple[BoxSpec, ...], walls: tuple[BoxSpec, ...], cfg: FurnitureConfig,
+             files: AnnotationFiles = AnnotationFiles()) -> FurnitureAnnotation:
+    """Annotate a unit from its mesh ((V, 3) m, unit frame; (F, 3) int) and its wall boxes.
+
+    Raises UnitRejected with a specific reason: empty/oversized mesh, no horizontal
+    upward face, no usable workspace, empty camera-origin or look-to region.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    check_size(vertices, faces, cfg)
+    kept, dropped = extract_workspaces(
+        vertices, faces, normal_tolerance_rad=cfg.normal_tolerance_rad, min_area=cfg.min_workspace_area_m2,
+        min_width=cfg.min_workspace_width_m, min_headroom=cfg.min_headroom_m, ray_spacing=cfg.headroom_ray_spacing_m,
+        min_headroom_fraction=cfg.min_headroom_fraction, height_tol=cfg.height_merge_tol_m)
+    if not kept and not dropped:
+        raise UnitRejected(f"no horizontal upward face (normal within {cfg.normal_tolerance_rad} rad of +z)")
+    if not kept:
+        reasons = sorted({d.reason for d in dropped})
+        raise UnitRejected(f"no usable workspace: {len(dropped)} horizontal regions dropped ({', '.join(reasons)})")
+    workspaces = tuple(Workspace(polygon=_ring(r.polygon.exterior.coords),
+                                 holes=tuple(_ring(h.coords) for h in r.polygon.interiors),
+                                 height=_r(r.height), area=_r(r.area)) for r in kept)
+    hull = cr.footprint_hull(vertices, faces, cfg.concave_hull_ratio)
+    wall_sizes, T_walls = box_arrays(walls)
+    origin_region = cr.camera_origin_region(hull, cr.wall_footprints(wall_sizes, T_walls), cfg.camera_band_min_m,
+                                            cfg.camera_band_max_m, cfg.wall_clearance_m)
+    camera_cells = cr.rasterise(origin_region, cfg.raster_cell_m)
+    if len(camera_cells) == 0:
+        raise UnitRejected("camera-origin region is empty (walls on all sides or too close to the unit)")
+    look_cells = cr.rasterise(cr.look_to_region(hull, cfg.look_to_dilation_m), cfg.raster_cell_m)
+    if len(look_cells) == 0:
+        raise UnitRejected("look-to region is empty")
+    heights = [w.height for w in workspaces]
+    look_range = (_r(min(heights) - cfg.look_to_below_lowest_m), _r(max(heights) + cfg.look_to_above_highest_m))
+    wa = sum(w.area for w in workspaces)
+    lv = len(look_cells) * cfg.raster_cell_m**2 * (look_range[1] - look_range[0])
+    return FurnitureAnnotation(
+        id=unit_id, category=category, split=split, source=source, height=_r(vertices[:, 2].max()),
+        footprint=_ring(hull.exterior.coords), collision_boxes=collision_boxes, walls=walls, workspaces=workspaces,
+        camera_cells=tuple(map(tuple, camera_cells.tolist())), look_to_cells=tuple(map(tuple, look_cells.tolist())),
+        cell_size=cfg.raster_cell_m, camera_height_range=(cfg.camera_height_min_m, cfg.camera_height_max_m),
+        look_to_height_range=look_range, wa=_r(wa), lv=_r(lv), lambda_o=_r(wa / cfg.area_per_object_m2),
+        lambda_i=_r(lv / cfg.volume_per_image_m3), files=files)
+
+
+def parse_key(key: str) -> tuple[str, int]:
+    kind, _, idx = key.partition("-")
+    if kind not in PREFIX or not idx.isdigit():
+        raise UnitRejected(f"not a procedural furniture key: {key!r}")
+    return kind, int(idx)
+
+
+def build_procedural(key: str, cfg: FurnitureConfig, rng: np.random.Generator):
+    """(annotation, mesh, unit) of procedural unit ``key`` drawn from ``rng``."""
+    category, index = parse_key(key)
+    n = cfg.n_tables if category == "table" else cfg.n_shelves
+    unit = pf.generate_unit(category, rng)
+    mesh = pf.boxes_mesh(unit.box_sizes, unit.box_centers)
+    boxes = boxes_to_specs(unit.box_sizes, unit.box_centers)
+    walls = wall_boxes(unit.box_centers + unit.box_sizes / 2, (("back", 0.0),), cfg) if unit.wall_behind else ()
+    if unit.wall_behind:  # bounding box of all boxes, not only their max corners
+        walls = wall_boxes(np.vstack([unit.box_centers - unit.box_sizes / 2, unit.box_centers + unit.box_sizes / 2]),
+                           (("back", 0.0),), cfg)
+    source = ProceduralSource(generator=unit.generator, params=unit.params)
+    ann = annotate(key, category, split_of_index(index, n, cfg.split_fractions), source, mesh.vertices, mesh.faces,
+                   boxes, walls, cfg)
+    return ann, mesh, unit
+
+
+def centre_on_floor(vertices: np.ndarray) -> np.ndarray:
+    """Translate (V, 3) so the unit stands on z = 0 with its x-y bounding box centred on the origin."""
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    return vertices + shift
+
+
+def build_external(manifest: FurnitureManifest, mesh_path: Path, cfg: FurnitureConfig):
+    try:
+        vertices, faces = fio.load_furniture_source(mesh_path, manifest.unit_factor, manifest.up_axis)
+    except FileNotFoundError as exc:
+        raise UnitRejected(str(exc)) from None
+    except Exception as exc:  # a file trimesh cannot parse is bad input, not a transient error
+        raise UnitRejected(f"cannot read furniture mesh {mesh_path.name}: {type(exc).__name__}: {exc}") from None
+    if len(faces) == 0:
+        raise UnitRejected("empty mesh: no faces")
+    vertices = np.round(centre_on_floor(vertices), 9)
+    walls = wall_boxes(vertices, tuple((w.side, w.gap_m) for w in manifest.walls), cfg)
+    source = MeshSource(path=manifest.path, sha256=fio.file_sha256(mesh_path), unit_factor=manifest.unit_factor,
+                        up_axis=manifest.up_axis)
+    split = manifest.split or split_of_id(manifest.id, cfg.split_fractions)
+    files = AnnotationFiles(collision_mesh="visual.obj")
+    ann = annotate(f"ext-{manifest.id}", manifest.category, split, source, vertices, faces, (), walls, cfg, files)
+    return ann, vertices, faces
+
+
+def run_unit(ctx: UnitContext) -> None:
+    cfg = ctx.config.furniture
+    out = Path(ctx.out_dir)
+    if ctx.key.startswith("ext-"):
+        wanted = ctx.key[4:]
+        match = [(m, p) for m, p in external_units(cfg) if m.id == wanted]
+        if not match:
+            raise UnitRejected(f"no manifest entry with id {wanted!r}")
+        ann, vertices, faces = build_external(*match[0], cfg)
+        fio.write_obj(out / ann.files.visual, vertices, faces)
+        fio.write_urdf(out / ann.files.urdf, ann.id, ann.files.visual, (), ann.walls, ann.files.collision_mesh)
+        ctx.count("external_units")
+    else:
+        ann, mesh, _ = build_procedural(ctx.key, cfg, ctx.rng)
+        fio.write_obj(out / ann.files.visual, mesh.vertices, mesh.faces)
+        fio.write_urdf(out / ann.files.urdf, ann.id, ann.files.visual, ann.collision_boxes, ann.walls)
+        ctx.count("procedural_units")
+    ctx.count("workspaces", len(ann.workspaces))
+    fio.write_annotation(out / fio.ANNOTATION_FILE, ann)
+
+
+def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
+    """Violations of a committed unit: files present, regions non-empty, ranges consistent."""
+    problems: list[tuple[str, object, str]] = []
+    try:
+        ann = fio.read_annotation(unit_dir)
+    except Exception as exc:  # any parse/validation error is a violation to report, not a crash
+        return [(fio.ANNOTATION_FILE, None, f"unreadable annotation: {exc}")]
+    for name in (ann.files.urdf, ann.files.visual):
+        if not (Path(unit_dir) / name).is_file():
+            problems.append((name, None, "missing file"))
+    if not ann.workspaces:
+        problems.append((fio.ANNOTATION_FILE, "workspaces", "no workspace"))
+    if not ann.camera_cells or not ann.look_to_cells:
+        problems.append((fio.ANNOTATION_FILE, "cells", "empty camera-origin or look-to raster"))
+    for i, w in enumerate(ann.workspaces):
+        if not (ann.look_to_height_range[0] < w.height < ann.look_to_height_range[1]):
+            problems.append((fio.ANNOTATION_FILE, i, "workspace height outside the look-to height range"))
+    if abs(ann.wa - sum(w.area for w in ann.workspaces)) > 1e-4:
+        problems.append((fio.ANNOTATION_FILE, "wa", "wa differs from the sum of workspace areas"))
+    return problems
+
+
+# ---------------------------------------------------------------- for the scene stage
+
+
+def furniture_model(ann: FurnitureAnnotation, unit_dir: Path) -> FurnitureModel:
+    """The scene-side model of an annotated unit: collision boxes + walls (mask), mesh for external units."""
+    unit_dir = Path(unit_dir)
+    boxes = tuple(ann.collision_boxes) + tuple(ann.walls)
+    sizes, T = box_arrays(boxes)
+    mask = np.array([False] * len(ann.collision_boxes) + [True] * len(ann.walls), dtype=bool)
+    verts = faces = None
+    if ann.files.collision_mesh:
+        verts, faces = fio.read_obj(unit_dir / ann.files.collision_mesh)
+    return FurnitureModel(furniture_id=ann.id, urdf_path=unit_dir / ann.files.urdf, box_sizes=sizes, T_world_box=T,
+                          mesh_vertices=verts, mesh_faces=faces, wall_box_mask=mask)
+
+
+STAGE = Stage(
+    name=STAGE_NAME,
+    inputs=(),
+    config_sections=("furniture",),
+    version="1",
+    list_units=list_units,
+    run_unit=run_unit,
+    check_unit=check_unit,
+    description="Procedural and user furniture: workspaces, camera regions, URDF + mesh (SPEC §3).",
+)
+
+__all__ = ["STAGE", "annotate", "build_procedural", "build_external", "furniture_model", "horizontal_regions",
+           "split_counts", "list_units"]
