@@ -132,7 +132,7 @@ def _settle(world: PhysicsWorld, bodies: Sequence[int], cfg: DropConfig) -> None
             return
 
 
-def _removal_reason(dw: DropWorld, body: int, others: Sequence[int], hulls: Sequence[np.ndarray], ws_index: int,
+def removal_reason(dw: DropWorld, body: int, others: Sequence[int], hulls: Sequence[np.ndarray], ws_index: int,
                     ws_height: float, contains: WorkspaceContains, cfg: DropConfig) -> str | None:
     """Why the settled object must go, or None if it stays (checked in this order)."""
     world = dw.world
@@ -192,7 +192,7 @@ def drop_objects(dw: DropWorld, scene_id: str, furniture: FurnitureModel, lambda
         keep = []
         for p in placed:
             others = [q["body"] for q in placed if q is not p]
-            reason = _removal_reason(dw, p["body"], others, p["hulls"], p["ws"], p["z"], contains, cfg)
+            reason = removal_reason(dw, p["body"], others, p["hulls"], p["ws"], p["z"], contains, cfg)
             if reason is None:
                 keep.append(p)
             else:
