@@ -1,0 +1,124 @@
+"""Pure array functions behind the two training views (numpy only, no I/O).
+
+Frames: camera = OpenCV (x right, y down, z forward); pixel (u, v) = (column, row),
+integer pixel coordinates at pixel centres; quaternions wxyz with w >= 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SEG_FIRST_OBJECT = 3  # segmentation: 0 nothing, 1 floor, 2 furniture, 3 + i object instance i
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit wxyz quaternions -> (..., 3, 3) rotation matrices."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of (..., 4) wxyz quaternions (rotation b first, then a)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def canonical(q: np.ndarray) -> np.ndarray:
+    """(..., 4) wxyz -> unit norm with w >= 0."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def project(K: np.ndarray, p_cam: np.ndarray) -> np.ndarray:
+    """(3, 3) pinhole K and (..., 3) camera-frame points (m, z > 0) -> (..., 2) float pixel (u, v)."""
+    p = np.asarray(p_cam, dtype=np.float64)
+    return np.stack([K[0, 0] * p[..., 0] / p[..., 2] + K[0, 2], K[1, 1] * p[..., 1] / p[..., 2] + K[1, 2]], -1)
+
+
+def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: np.ndarray, width: np.ndarray,
+                      success: np.ndarray, psi: np.ndarray, max_opening_m: float,
+                      depth_range: tuple[float, float]) -> dict[str, np.ndarray]:
+    """Per-pixel GP-net+ targets of one image (thesis §5.3, SPEC §8).
+
+    depth: (H, W) float noisy depth (m, 0 = invalid); seg: (H, W) int segmentation;
+    uv: (n, 2) int pixel of each grasp's visible contact; quat: (n, 4) wxyz R_cam_grasp;
+    width: (n,) m; success: (n,) bool; psi: (n,) rad.
+    Returns
+      success  (H, W) bool: a successful grasp's contact;
+      negative (H, W) bool: a tested, failed grasp's contact, or a non-object pixel
+               (segmentation < 3) whose depth is valid and inside ``depth_range``
+               (outside it the input carries no depth, so the pixel has no label);
+      quat     (4, H, W) float32: the grasp quaternion at grasp pixels, 0 elsewhere;
+      width    (H, W) float32: ν = width / max_opening_m at grasp pixels, 0 elsewhere.
+    Two grasps on one pixel: a success beats a failure, then the smaller psi wins
+    (the projection rule, Algorithm 5.3).
+    """
+    H, W = depth.shape
+    lo, hi = depth_range
+    valid = (depth > 0) & (depth >= lo) & (depth <= hi)
+    negative = (seg < SEG_FIRST_OBJECT) & valid
+    success_mask = np.zeros((H, W), dtype=bool)
+    quat_map = np.zeros((4, H, W), dtype=np.float32)
+    width_map = np.zeros((H, W), dtype=np.float32)
+    if len(uv):
+        uv = np.asarray(uv, dtype=np.int64)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        idx = np.flatnonzero(inside)
+        # winners last: failures before successes, larger psi before smaller psi
+        idx = idx[np.lexsort((-np.asarray(psi)[idx], np.asarray(success)[idx]))]
+        flat = uv[idx, 1] * W + uv[idx, 0]
+        _, last = np.unique(flat[::-1], return_index=True)
+        win = idx[::-1][last]
+        u, v = uv[win, 0], uv[win, 1]
+        s = np.asarray(success, dtype=bool)[win]
+        success_mask[v, u] = s
+        negative[v, u] = ~s
+        quat_map[:, v, u] = np.asarray(quat, dtype=np.float32)[win].T
+        width_map[v, u] = (np.asarray(width, dtype=np.float64)[win] / max_opening_m).astype(np.float32)
+    return {"success": success_mask, "negative": negative, "quat": quat_map, "width": width_map}
+
+
+def vgqcnn_crop(depth: np.ndarray, K: np.ndarray, tcp_cam: np.ndarray, quat: np.ndarray, crop_px: float,
+                out_px: int = 32, align: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
+    """The VGQ-CNN input of one grasp (thesis §3.4): a depth crop centred on the projected TCP.
+
+    depth: (H, W) float depth (m); K: (3, 3); tcp_cam: (3,) TCP in the camera frame (m);
+    quat: (4,) wxyz R_cam_grasp. The crop spans ``crop_px`` source pixels and is
+    resampled to ``out_px`` × ``out_px`` by nearest neighbour (source pixels outside
+    the image read 0 = invalid). With ``align`` the crop is rotated about the TCP pixel
+    so the projected closing axis (grasp x) points right, as in the aligned images of
+    Dex-Net / VG-dset; the quaternion is then expressed in the camera frame rotated
+    by the same angle about its optical axis, so image and pose stay consistent.
+    Returns (crop (out_px, out_px) float32, quat (4,) float32 wxyz, theta rad).
+    """
+    tcp = np.asarray(tcp_cam, dtype=np.float64)
+    uv_t = project(K, tcp)
+    theta = 0.0
+    if align:
+        x_axis = quat_to_matrix(quat)[:, 0]
+        d = project(K, tcp + 0.01 * x_axis) - uv_t
+        theta = float(np.arctan2(d[1], d[0]))
+    c, s = np.cos(theta), np.sin(theta)
+    step = crop_px / out_px
+    offs = (np.arange(out_px) + 0.5 - out_px / 2) * step
+    a, b = np.meshgrid(offs, offs)  # a along the aligned x (columns), b along aligned y (rows)
+    u = np.rint(uv_t[0] + a * c - b * s).astype(np.int64)
+    v = np.rint(uv_t[1] + a * s + b * c).astype(np.int64)
+    H, W = depth.shape
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    crop = np.zeros((out_px, out_px), dtype=np.float32)
+    crop[inside] = depth[v[inside], u[inside]]
+    q_rot = np.array([np.cos(theta / 2), 0.0, 0.0, -np.sin(theta / 2)])  # R_aligned_cam = Rz(-theta)
+    q = canonical(quat_multiply(q_rot, quat)).astype(np.float32)
+    return crop, q, theta
