@@ -55,6 +55,8 @@ class Obstacle:
     objects: tuple[fcl.CollisionObject, ...]
     lo: np.ndarray
     hi: np.ndarray
+    part_lo: np.ndarray | None = None  # (P, 3) per-part bounds, same order as ``objects``
+    part_hi: np.ndarray | None = None
 
 
 def gripper_model(spec: GripperSpec) -> GripperModel:
@@ -108,7 +110,8 @@ def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | No
     if not objects:
         raise ValueError("obstacle_from_hulls needs at least one hull")
     pts = np.concatenate(all_pts)
-    return Obstacle(objects=tuple(objects), lo=pts.min(axis=0), hi=pts.max(axis=0))
+    return Obstacle(objects=tuple(objects), lo=pts.min(axis=0), hi=pts.max(axis=0),
+                    part_lo=np.array([p.min(axis=0) for p in all_pts]), part_hi=np.array([p.max(axis=0) for p in all_pts]))
 
 
 def obstacle_from_mesh(vertices: np.ndarray, faces: np.ndarray, T_obs_part: np.ndarray | None = None) -> Obstacle:
@@ -126,7 +129,9 @@ def obstacle_from_mesh(vertices: np.ndarray, faces: np.ndarray, T_obs_part: np.n
     bvh.addSubModel(v, f)
     bvh.endModel()
     pts = _transform_points(T_obs_part, v)
-    return Obstacle(objects=(fcl.CollisionObject(bvh, _pose(T_obs_part)),), lo=pts.min(axis=0), hi=pts.max(axis=0))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return Obstacle(objects=(fcl.CollisionObject(bvh, _pose(T_obs_part)),), lo=lo, hi=hi,
+                    part_lo=lo[None], part_hi=hi[None])
 
 
 def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
@@ -136,7 +141,9 @@ def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
     objects = tuple(o for ob in obstacles for o in ob.objects)
     lo = np.min([ob.lo for ob in obstacles], axis=0)
     hi = np.max([ob.hi for ob in obstacles], axis=0)
-    return Obstacle(objects=objects, lo=lo, hi=hi)
+    part_lo = np.concatenate([ob.part_lo for ob in obstacles])
+    part_hi = np.concatenate([ob.part_hi for ob in obstacles])
+    return Obstacle(objects=objects, lo=lo, hi=hi, part_lo=part_lo, part_hi=part_hi)
 
 
 def box_poses(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
@@ -178,13 +185,20 @@ def poses_collide(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.nd
     centre = poses[:, :, :3, 3]                                                   # (n, 3, 3)
     gap = np.maximum(0.0, np.maximum(obstacle.lo - centre, centre - obstacle.hi))
     near = np.linalg.norm(gap, axis=-1) <= radius                                 # (n, 3)
+    part_lo = obstacle.part_lo if obstacle.part_lo is not None else np.broadcast_to(obstacle.lo, (len(obstacle.objects), 3))
+    part_hi = obstacle.part_hi if obstacle.part_hi is not None else np.broadcast_to(obstacle.hi, (len(obstacle.objects), 3))
     hit = np.zeros(n, dtype=bool)
     request = fcl.CollisionRequest()
     for i in np.flatnonzero(near.any(axis=1)):
-        for b in np.flatnonzero(near[i]):
+        # the same sphere test per part, so fcl only sees parts the box may reach
+        c = centre[i][:, None, :]                                                 # (3, 1, 3)
+        gap_p = np.maximum(0.0, np.maximum(part_lo[None] - c, c - part_hi[None]))
+        near_p = np.linalg.norm(gap_p, axis=-1) <= radius[:, None]                # (3, P)
+        for b in np.flatnonzero(near_p.any(axis=1)):
             box = gripper.objects[b]
             box.setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
-            if any(fcl.collide(box, part, request, fcl.CollisionResult()) for part in obstacle.objects):
+            if any(fcl.collide(box, obstacle.objects[p], request, fcl.CollisionResult())
+                   for p in np.flatnonzero(near_p[b])):
                 hit[i] = True
                 break
     return hit

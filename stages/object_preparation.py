@@ -106,6 +106,10 @@ def _load(entry: ObjectEntry, ctx_notes: list[str]) -> tuple[trimesh.Trimesh, li
         pieces = None
         cref = collision or visual
         raw = load_obj_pieces(cref.path)
+        if raw is None and cref.path != vref.path:
+            # a separate collision file without o/g blocks: its connected components are the pieces
+            comps = load_mesh_file(cref.path).split(only_watertight=False)
+            raw = [np.asarray(c.vertices) for c in comps] if len(comps) >= 2 else None
         if raw is not None:
             pieces = pieces_if_convex([(p * cref.scale) @ cref.T_link_geom[:3, :3].T + cref.T_link_geom[:3, 3] for p in raw])
             if pieces is None:

@@ -1,0 +1,199 @@
+"""Antipodal grasp sampling with robust force closure (SPEC §2) and stage ``objects.grasps``.
+
+Per batch of contact points (all numpy, one batched ray cast per step):
+1. contact 1: a surface point drawn uniformly by area, outward normal n1;
+2. k = ``axes_per_contact`` closing axes a drawn uniformly inside the friction cone of
+   half-angle atan(μ_s) (μ_s = ``sampling_friction``) around the inward normal −n1;
+3. contact 2: the first surface the ray p1 + ε·a, direction a, leaves the object through
+   (a back face, outward normal n2); the candidate is antipodal if a lies in the cone at
+   contact 2 too (a · n2 ≥ cos atan μ_s) and the width |p2 − p1| ≤ the maximum opening;
+4. ε_FC of every antipodal candidate (``force_closure.robust_force_closure``);
+5. the best candidate per contact point is kept (also when its ε_FC is low: the
+   distribution gives the grasp difficulty; scenes and labels threshold it).
+Sampling stops at ``target_count`` grasps or after ``max_attempts`` contact points.
+
+Grasp frame (TCP, object frame coordinates): origin = contact midpoint; x = unit
+vector from contact 1 to contact 2; **approach z at ω = 0** = the unit vector
+perpendicular to x closest to −z of the object frame (−z projected onto the plane
+⊥ x; if x is parallel to z, −y projected instead); y = z × x. Orientation ω_k rotates
+the frame about its x-axis: T_obj_tcp(ω) = T_obj_tcp · Rx(ω), contacts unchanged.
+The 12-bit mask tells which ω_k leave the open gripper collision-free with the object.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from pipeline.io.objects import GraspTable, read_hulls, read_object, write_grasps
+from pipeline.stage import Stage, UnitContext, UnitRejected
+from schemas.config.grasps import GraspSamplingConfig
+from schemas.conventions import make_transform, orientation_angles, rotation_about_x
+from schemas.gripper import GripperSpec
+from schemas.objects import GraspSummary
+
+from .force_closure import robust_force_closure
+from .gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
+from .object_metrics import grasp_difficulty
+
+__all__ = ["STAGE", "sample_surface", "cone_axes", "sample_antipodal_grasps", "grasp_frames",
+           "collision_free_mask", "APPROACH_RULE"]
+
+APPROACH_RULE = "z(omega=0) = unit vector perpendicular to x closest to -z_obj (else -y_obj)"
+
+
+def sample_surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """n points uniform by area: (points (n, 3) m, outward face normals (n, 3)), object frame."""
+    area = np.asarray(mesh.area_faces, dtype=np.float64)
+    face = rng.choice(len(area), size=n, p=area / area.sum())
+    tri = mesh.triangles[face]
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    w = np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1)
+    return np.einsum("nk,nkj->nj", w, tri), np.asarray(mesh.face_normals[face], dtype=np.float64)
+
+
+def cone_axes(inward: np.ndarray, k: int, mu: float, rng: np.random.Generator) -> np.ndarray:
+    """k unit directions per row, uniform on the spherical cap of half-angle atan(mu) around
+    ``inward`` (n, 3) unit vectors. Returns (n, k, 3)."""
+    n = len(inward)
+    cos_a = np.cos(np.arctan(mu))
+    cos_t = rng.uniform(cos_a, 1.0, size=(n, k))
+    phi = rng.uniform(0.0, 2 * np.pi, size=(n, k))
+    sin_t = np.sqrt(1.0 - cos_t**2)
+    helper = np.where(np.abs(inward[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    u = np.cross(inward, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(inward, u)
+    return (cos_t[..., None] * inward[:, None] + sin_t[..., None] * (np.cos(phi)[..., None] * u[:, None]
+                                                                      + np.sin(phi)[..., None] * v[:, None]))
+
+
+def grasp_frames(contacts: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) contacts -> (N, 4, 4) T_obj_tcp at ω = 0 (see module docstring for the rule)."""
+    c1, c2 = contacts[:, 0], contacts[:, 1]
+    x = c2 - c1
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    ref = np.where(np.abs(x[:, 2:3]) > 1.0 - 1e-9, np.array([[0.0, -1.0, 0.0]]), np.array([[0.0, 0.0, -1.0]]))
+    z = ref - np.einsum("ij,ij->i", ref, x)[:, None] * x
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=2)
+    return make_transform(R, 0.5 * (c1 + c2))
+
+
+def collision_free_mask(T_obj_tcp: np.ndarray, gripper: GripperSpec, hulls: list[np.ndarray], n_orientations: int = 12
+                        ) -> np.ndarray:
+    """(N,) uint16: bit k set iff the fully open gripper at T_obj_tcp · Rx(ω_k) does not touch the hulls."""
+    N = len(T_obj_tcp)
+    if N == 0:
+        return np.zeros(0, dtype=np.uint16)
+    Rx = make_transform(rotation_about_x(orientation_angles(n_orientations)), np.zeros((n_orientations, 3)))
+    T = np.einsum("nij,kjl->nkil", T_obj_tcp, Rx).reshape(-1, 4, 4)
+    hit = poses_collide(gripper_model(gripper), T, gripper.max_opening_m, obstacle_from_hulls(hulls)).reshape(N, n_orientations)
+    bits = (1 << np.arange(n_orientations)).astype(np.uint16)
+    return ((~hit) * bits).sum(axis=1).astype(np.uint16)
+
+
+def sample_antipodal_grasps(mesh: trimesh.Trimesh, cfg: GraspSamplingConfig, max_opening_m: float,
+                            rng: np.random.Generator) -> dict[str, np.ndarray | int]:
+    """Antipodal grasps on ``mesh`` (object frame, m).
+
+    Returns dict: contacts (N, 2, 3) f64, width (N,) f64, eps_fc (N,) f64, plus
+    n_attempts (contact points tried) and n_eps_evaluations (perturbed copies scored).
+    """
+    mu_s = cfg.sampling_friction
+    cos_a = np.cos(np.arctan(mu_s))
+    intersector = mesh.ray
+    contacts, widths, eps_all = [], [], []
+    attempts = evals = 0
+    n_kept = 0
+    while n_kept < cfg.target_count and attempts < cfg.max_attempts:
+        B = min(cfg.batch_contacts, cfg.max_attempts - attempts)
+        attempts += B
+        p1, n1 = sample_surface(mesh, B, rng)
+        axes = cone_axes(-n1, cfg.axes_per_contact, mu_s, rng).reshape(-1, 3)          # (B*k, 3)
+        starts = np.repeat(p1, cfg.axes_per_contact, axis=0)
+        origins = starts + cfg.contact_offset_m * axes
+        tri, ray, loc = intersector.intersects_id(origins, axes, multiple_hits=False, return_locations=True)
+        p2 = np.full_like(origins, np.nan)
+        n2 = np.zeros_like(origins)
+        p2[ray] = loc
+        n2[ray] = mesh.face_normals[tri]
+        hit = np.zeros(len(origins), dtype=bool)
+        hit[ray] = True
+        width = np.linalg.norm(np.nan_to_num(p2) - starts, axis=1)
+        ok = hit & (np.einsum("ij,ij->i", n2, axes) >= cos_a) & (width <= max_opening_m) & (width > 1e-4)
+        eps = np.full(len(origins), -1.0)
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            eps[idx] = robust_force_closure(mesh, 0.5 * (starts[idx] + p2[idx]), axes[idx], max_opening_m,
+                                            cfg.robustness, rng, intersector)
+            evals += len(idx) * cfg.robustness.samples
+        eps = eps.reshape(B, cfg.axes_per_contact)
+        best = eps.argmax(axis=1)                   # first best on ties: deterministic
+        keep = eps[np.arange(B), best] >= 0.0
+        rows = np.flatnonzero(keep) * cfg.axes_per_contact + best[keep]
+        contacts.append(np.stack([starts[rows], p2[rows]], axis=1))
+        widths.append(width[rows])
+        eps_all.append(eps[keep, best[keep]])
+        n_kept += int(keep.sum())
+    contacts_a = np.concatenate(contacts)[: cfg.target_count] if contacts else np.zeros((0, 2, 3))
+    width_a = np.concatenate(widths)[: cfg.target_count] if widths else np.zeros(0)
+    eps_a = np.concatenate(eps_all)[: cfg.target_count] if eps_all else np.zeros(0)
+    return {"contacts": contacts_a, "width": width_a, "eps_fc": eps_a, "n_attempts": attempts,
+            "n_eps_evaluations": evals}
+
+
+def grasp_table(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray], config, rng: np.random.Generator
+                ) -> GraspTable:
+    """Sample, frame and collision-check the grasps of one object (pure computation)."""
+    cfg = config.grasps
+    gripper = config.gripper
+    s = sample_antipodal_grasps(mesh, cfg, gripper.max_opening_m, rng)
+    T = grasp_frames(s["contacts"]) if len(s["width"]) else np.zeros((0, 4, 4))
+    mask = collision_free_mask(T, gripper, hulls, cfg.orientations)
+    summary = GraspSummary(object_id=object_id, n_grasps=len(s["width"]), n_attempts=int(s["n_attempts"]),
+                           n_eps_evaluations=int(s["n_eps_evaluations"]), difficulty=grasp_difficulty(s["eps_fc"]),
+                           fc_threshold=cfg.fc_threshold, gripper=gripper.name, max_opening_m=gripper.max_opening_m,
+                           approach_rule=APPROACH_RULE)
+    return GraspTable(object_id=object_id, contacts=s["contacts"], width=s["width"], eps_fc=s["eps_fc"],
+                      T_obj_tcp=T, collision_free=mask, summary=summary)
+
+
+def load_prepared_mesh(unit_dir: Path) -> trimesh.Trimesh:
+    """The prepared visual mesh (object frame, m) of an ``objects.prepare`` unit."""
+    rec = read_object(unit_dir)
+    mesh = trimesh.load(str(Path(unit_dir) / rec.files.visual), force="mesh", process=False)
+    return trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+
+
+def list_units(config) -> list[str]:
+    from .object_preparation import list_units as prepared_units
+
+    return prepared_units(config)
+
+
+def run_unit(ctx: UnitContext) -> None:
+    if ctx.key not in ctx.inputs.keys("objects.prepare"):
+        raise UnitRejected(f"object {ctx.key} was not prepared (rejected or failed upstream)")
+    unit_dir = ctx.inputs.unit_dir("objects.prepare", ctx.key)
+    mesh = load_prepared_mesh(unit_dir)
+    hulls = read_hulls(unit_dir)
+    table = grasp_table(ctx.key, mesh, hulls, ctx.config, ctx.rng)
+    write_grasps(ctx.out_dir, table)
+    ctx.count("grasps", len(table))
+    ctx.count("eps_fc_evaluations", table.summary.n_eps_evaluations)
+
+
+STAGE = Stage(
+    name="objects.grasps",
+    inputs=("objects.prepare",),
+    config_sections=("grasps", "gripper"),
+    version="1",
+    list_units=list_units,
+    run_unit=run_unit,
+    description="Antipodal grasps with robust force closure and the 12-orientation collision-free mask; one unit per object.",
+)
