@@ -16,7 +16,7 @@ images; a unit none of whose scenes could be built is rejected with the reasons.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -163,6 +163,8 @@ def tested_grasp_records(ctx: UnitContext, scene, inputs: SplitInputs, rng: np.r
                 continue
             for step, seconds in result.cpu_s.items():
                 ctx.count(f"cpu_s.{step}", seconds)
+            for name, value in getattr(result, "counters", {}).items():
+                ctx.count(f"grasp_test.{name}", value)
             outcomes = np.asarray(result.outcomes, dtype=np.uint8)
             for j in range(n):
                 runs = circular_success_runs(outcomes[j])
@@ -194,47 +196,77 @@ def _rot4(omega: float) -> np.ndarray:
     return T
 
 
-def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs) -> SceneOutput:
-    """Build, render, label and project one scene. Failures come back as a record with notes."""
-    from pipeline.io.furniture import read_annotation
+@dataclass(frozen=True)
+class SceneSite:
+    """What a scene needs from its furniture unit: the static model, the expected counts
+    (λ_o, λ_i) and the samplers of its workspaces and camera regions."""
 
+    furniture_id: str
+    model: object                     # stages.scene_model.FurnitureModel
+    lambda_o: float
+    lambda_i: float
+    sample_position: Callable         # (rng) -> (workspace index, (3,) xyz)
+    contains: Callable                # (workspace index, (n, 2) xy) -> (n,) bool
+    sample_origin: Callable           # (rng) -> (3,) camera origin
+    sample_look_to: Callable          # (rng) -> (3,) look-to point
+
+
+def furniture_site(ann, unit_dir: Path) -> SceneSite:
     from .camera_regions import sample_camera_origin, sample_look_to, sample_workspace_position, workspace_contains
     from .furniture import furniture_model
 
-    cfg = ctx.config.scenes
+    return SceneSite(furniture_id=ann.id, model=furniture_model(ann, unit_dir), lambda_o=ann.lambda_o,
+                     lambda_i=ann.lambda_i, sample_position=lambda r: sample_workspace_position(ann, r),
+                     contains=lambda i, xy: workspace_contains(ann, i, xy),
+                     sample_origin=lambda r: sample_camera_origin(ann, r),
+                     sample_look_to=lambda r: sample_look_to(ann, r))
+
+
+def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs) -> SceneOutput:
+    """Draw the furniture unit of scene ``scene_index`` and build the scene on it."""
+    from pipeline.io.furniture import read_annotation
+
     rng = ctx.child_rng(scene_index)
     entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, scene_index)]
     scene_id = f"{split}-{scene_index:06d}"
-    fkey, fdir = inputs.furniture[int(rng.integers(len(inputs.furniture)))]
+    _, fdir = inputs.furniture[int(rng.integers(len(inputs.furniture)))]
     ann = read_annotation(fdir)
-    notes: list[str] = []
-
-    def failed(reason: str, removals=(), n_req: int = 0) -> SceneOutput:
-        return SceneOutput(record=SceneRecord(scene_id=scene_id, split=split, furniture_id=ann.id, seed_entropy=entropy,
-                                              object_ids=[], n_objects_requested=n_req, removals=list(removals),
-                                              notes=[*notes, f"failed: {reason}"]))
-
     if not ann.workspaces:
-        return failed(f"furniture {ann.id} has no usable workspace")
-    model = furniture_model(ann, fdir)
+        return failed_scene(scene_id, split, ann.id, entropy, f"furniture {ann.id} has no usable workspace")
+    return build_scene(ctx, scene_id, split, entropy, furniture_site(ann, fdir), inputs, rng)
+
+
+def failed_scene(scene_id: str, split: str, furniture_id: str, entropy: list[int], reason: str,
+                 removals=(), n_requested: int = 0, notes=()) -> SceneOutput:
+    """A scene that could not be built: kept in the shard's scene list with its reason, no images."""
+    return SceneOutput(record=SceneRecord(scene_id=scene_id, split=split, furniture_id=furniture_id,
+                                          seed_entropy=entropy, object_ids=[], n_objects_requested=n_requested,
+                                          removals=list(removals), notes=[*notes, f"failed: {reason}"]))
+
+
+def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int], site: SceneSite,
+                inputs: SplitInputs, rng: np.random.Generator) -> SceneOutput:
+    """Drop, render + noise, grasp test and projection of one scene on ``site``."""
+    cfg = ctx.config.scenes
+    notes: list[str] = []
     try:
-        dw = DropWorld(model, cfg.drop, renderer=cfg.render.renderer)
-    except Exception as exc:
-        return failed(f"furniture {ann.id} does not load: {exc}")
+        dw = DropWorld(site.model, cfg.drop, renderer=cfg.render.renderer)
+    except Exception as exc:  # a furniture URDF pybullet refuses
+        return failed_scene(scene_id, split, site.furniture_id, entropy, f"furniture does not load: {exc}")
     with dw:
         with _cpu(ctx, "drop"):
-            drop = drop_objects(dw, scene_id, model, ann.lambda_o, inputs.objects,
-                                lambda r: sample_workspace_position(ann, r),
-                                lambda i, xy: workspace_contains(ann, i, xy), cfg.drop, rng)
+            drop = drop_objects(dw, scene_id, site.model, site.lambda_o, inputs.objects, site.sample_position,
+                                site.contains, cfg.drop, rng)
         scene = drop.scene
         if not scene.objects:
-            return failed("every dropped object was removed", drop.removals, drop.n_requested)
+            return failed_scene(scene_id, split, site.furniture_id, entropy, "every dropped object was removed",
+                                drop.removals, drop.n_requested)
         if cfg.render.renderer == "egl" and dw.world.renderer_in_use != "egl":
             notes.append("EGL renderer unavailable: rendered with TinyRenderer")
         with _cpu(ctx, "render"):
-            views, n_rejected = sample_views(dw.world, number_of_images(ann.lambda_i, cfg.render, rng), cfg.render,
-                                             dw.segment_of_body(drop.bodies), lambda r: sample_camera_origin(ann, r),
-                                             lambda r: sample_look_to(ann, r), rng)
+            views, n_rejected = sample_views(dw.world, number_of_images(site.lambda_i, cfg.render, rng), cfg.render,
+                                             dw.segment_of_body(drop.bodies), site.sample_origin,
+                                             site.sample_look_to, rng)
         if not any((v.segmentation >= SEG_FIRST_OBJECT).any() for v in views):
             notes.append("no view sees an object")
         noisy = []
@@ -253,7 +285,7 @@ def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: Split
     ctx.count("images", len(views))
     ctx.count("grasp_records", len(records))
     ctx.count("visible_grasps", sum(len(g["uv"]) for g in per_image))
-    record = SceneRecord(scene_id=scene_id, split=split, furniture_id=ann.id, seed_entropy=entropy,
+    record = SceneRecord(scene_id=scene_id, split=split, furniture_id=site.furniture_id, seed_entropy=entropy,
                          object_ids=[o.object_id for o in scene.objects], n_objects_requested=drop.n_requested,
                          removals=drop.removals, n_images_rejected=n_rejected, notes=notes)
     return SceneOutput(record=record, object_pose=np.stack([o.T_world_obj for o in scene.objects]),

@@ -1,0 +1,168 @@
+"""The scenes.simulate pipeline on a real (small) scene: drop, render + noise, grasp test,
+projection, shard write and read-back; and the stage through the engine on the tiny preset."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+import scenes_fixtures as F
+
+from pipeline.io.objects import GraspTable
+from pipeline.io.shards import (open_shard, read_all_grasps, read_grasp_offsets, read_grasps_of_image, read_image,
+                                read_shard_attrs, write_shard)
+from pipeline.seeding import unit_rng
+from pipeline.stage import UnitContext
+from schemas.config import load_config
+from schemas.objects import GraspSummary
+from schemas.outcomes import SEG_FIRST_OBJECT, Outcome
+from schemas.shard import ShardAttrs
+from stages.scene_simulation import NAME, SceneSite, SplitInputs, build_scene, list_units, scenes_of_unit, shard_arrays
+
+
+def cube_grasps(object_id: str, edge: float, n_offsets: int = 3) -> GraspTable:
+    """Antipodal grasps across opposite side faces of a cube (x and y closing axes), top-down at omega = 0."""
+    rows = []
+    for axis in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
+        side = np.cross([0.0, 0.0, 1.0], axis)
+        for k in np.linspace(-0.25, 0.25, n_offsets) * edge:
+            centre = side * k
+            z = np.array([0.0, 0.0, -1.0])
+            T = np.eye(4)
+            T[:3, :3] = np.stack([axis, np.cross(z, axis), z], axis=1)
+            T[:3, 3] = centre
+            rows.append((np.stack([centre - axis * edge / 2, centre + axis * edge / 2]), T))
+    n = len(rows)
+    summary = GraspSummary(object_id=object_id, n_grasps=n, n_attempts=n, n_eps_evaluations=0, difficulty=None,
+                           fc_threshold=0.5, gripper="pal", max_opening_m=0.08, approach_rule="test")
+    return GraspTable(object_id=object_id, contacts=np.stack([r[0] for r in rows]), width=np.full(n, edge),
+                      eps_fc=np.full(n, 1.0), T_obj_tcp=np.stack([r[1] for r in rows]),
+                      collision_free=np.full(n, 4095, dtype=np.uint16), summary=summary)
+
+
+def _context(tmp_path, config, key="train-00000") -> UnitContext:
+    rng, entropy = unit_rng(config.run.seed, NAME, key)
+    out = tmp_path / "out"
+    out.mkdir(exist_ok=True)
+    return UnitContext(config=config, stage=NAME, key=key, rng=rng, seed_entropy=entropy, out_dir=out, inputs=None,
+                       cache_dir=tmp_path / "cache")
+
+
+def _site(tmp_path) -> SceneSite:
+    top = F.TableTop()
+    return SceneSite(furniture_id="test-table", model=F.table(tmp_path), lambda_o=3.0, lambda_i=2.0,
+                     sample_position=top.sample_position, contains=top.contains,
+                     sample_origin=lambda r: np.array([r.uniform(-0.3, 0.3), -1.0, r.uniform(1.1, 1.4)]),
+                     sample_look_to=lambda r: np.array([r.uniform(-0.2, 0.2), r.uniform(-0.1, 0.1), 0.72]))
+
+
+def _inputs(tmp_path) -> SplitInputs:
+    cubes = [F.cube_object(tmp_path, "cube5", 0.05), F.cube_object(tmp_path, "cube10", 0.10)]
+    inputs = SplitInputs(objects=cubes, object_dirs={}, furniture=[])
+    inputs._grasps.update({"cube5": cube_grasps("cube5", 0.05), "cube10": cube_grasps("cube10", 0.10)})
+    return inputs
+
+
+def _scene(tmp_path, config):
+    ctx = _context(tmp_path, config)
+    out = build_scene(ctx, "train-000000", "train", [1, 2], _site(tmp_path), _inputs(tmp_path), ctx.child_rng(0))
+    return ctx, out
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("scene")
+    config = load_config("tiny")
+    ctx, out = _scene(tmp, config)
+    cfg = config.scenes.render
+    from stages.rendering import intrinsics
+
+    arrays = shard_arrays([out], intrinsics(cfg), cfg.height, cfg.width)
+    attrs = ShardAttrs(schema_version="1", unit_key=ctx.key, scenes=[out.record], image_width=cfg.width,
+                       image_height=cfg.height)
+    write_shard(ctx.out_dir, arrays, attrs, config.store)
+    return tmp, config, ctx, out, arrays
+
+
+def test_scene_is_labelled_and_projected(built):
+    _, config, ctx, out, arrays = built
+    n_inst = len(out.record.object_ids)
+    assert n_inst >= 1 and len(out.depth_clean) >= config.scenes.render.min_images
+    seg = arrays["images/segmentation"]
+    assert seg.max() < SEG_FIRST_OBJECT + n_inst
+    g = {k.split("/")[1]: v for k, v in arrays.items() if k.startswith("grasps/")}
+    assert len(g["uv"]) > 0, "some contacts must be visible"
+    # Every stored contact pixel shows its own object in the segmentation (visibility was
+    # decided by the clean depth and the ray test).
+    offsets = arrays["images/grasp_offsets"]
+    img = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    shown = seg[img, g["uv"][:, 1], g["uv"][:, 0]]
+    assert np.mean(shown == SEG_FIRST_OBJECT + g["instance"]) > 0.95
+    # Labels: the 5 cm cube is graspable from the top, the 10 cm cube is too wide.
+    ids = np.array(out.record.object_ids)[g["instance"]]
+    if (ids == "cube5").any():
+        assert g["success"][ids == "cube5"].any()
+    if (ids == "cube10").any():
+        assert not g["success"][ids == "cube10"].any()
+        assert np.all(g["outcomes"][ids == "cube10"] == Outcome.TOO_WIDE)
+    # A success's stored orientation succeeded; a failure's did not.
+    stored = g["outcomes"][np.arange(len(g["uv"])), g["orientation_index"]]
+    assert np.array_equal(stored == Outcome.SUCCESS, g["success"])
+    assert np.allclose(np.linalg.norm(g["quat_cam"], axis=1), 1.0, atol=1e-5) and np.all(g["quat_cam"][:, 0] >= 0)
+    for step in ("drop", "render", "noise", "projection", "physics"):
+        assert f"cpu_s.{step}" in ctx.counters
+
+
+def test_shard_reads_back(built):
+    tmp, config, ctx, out, arrays = built
+    shard = open_shard(ctx.out_dir)
+    attrs = read_shard_attrs(shard)
+    assert attrs.scenes[0].object_ids == out.record.object_ids
+    offsets = read_grasp_offsets(shard)
+    assert np.array_equal(offsets, arrays["images/grasp_offsets"])
+    last = len(offsets) - 2
+    image = read_image(shard, last)
+    assert np.array_equal(image["depth_noisy"], arrays["images/depth_noisy"][last])
+    assert np.array_equal(image["segmentation"], arrays["images/segmentation"][last])
+    assert image["scene"]["scene_id"] == "train-000000"
+    grasps = read_grasps_of_image(shard, last, offsets)
+    a, b = offsets[last], offsets[last + 1]
+    for name, col in grasps.items():
+        assert np.array_equal(col, arrays[f"grasps/{name}"][a:b])
+    assert len(read_all_grasps(shard)["uv"]) == offsets[-1]
+
+
+def test_scene_is_deterministic(built, tmp_path):
+    _, config, _, out, _ = built
+    _, again = _scene(tmp_path, config)
+    assert again.record == out.record
+    for a, b in zip(out.depth_noisy, again.depth_noisy):
+        assert np.array_equal(a, b)
+    for ga, gb in zip(out.grasps, again.grasps):
+        for k in ga:
+            assert np.array_equal(ga[k], gb[k])
+
+
+def test_unit_keys():
+    config = load_config("tiny", overrides={"run": {"split": "all"}, "scenes": {"scenes_per_shard": 2}})
+    keys = list_units(config)
+    assert keys == ["train-00000", "val-00000", "test-00000"]
+    assert scenes_of_unit(config, "train-00000") == ("train", [0, 1])
+
+
+@pytest.mark.skipif(importlib.util.find_spec("stages.grasp_sampling") is None,
+                    reason="objects.grasps stage not available yet")
+def test_tiny_preset_through_the_engine(tmp_path):
+    from pipeline.testing import run_stages_for_test
+
+    config = load_config("tiny")
+    root = tmp_path / "root"
+    run_stages_for_test(root, config, stages=["objects.prepare", "objects.grasps", "furniture.annotate", NAME])
+    keys = list_units(config)
+    done = [k for k in keys if (root / NAME / k / "zarr.json").is_file()]
+    assert done, "no scenes.simulate unit committed"
+    shard = open_shard(root / NAME / done[0])
+    attrs = read_shard_attrs(shard)
+    assert attrs.unit_key == done[0] and attrs.image_height == config.scenes.render.height
+    assert shard["images/depth_noisy"].shape[1:] == (config.scenes.render.height, config.scenes.render.width)
