@@ -343,7 +343,11 @@ def _check_unit(store: Store, stage: str, key: str, result: CheckResult, ids: _I
         validate_group(udir / GROUP_SUBPATH.get(stage, ""), specs[stage], result)
     from stages import registry
 
-    st = registry().get(stage)
+    try:
+        st = registry().get(stage)
+    except ImportError as exc:
+        result.add(udir, f"stage {stage} cannot be loaded: {exc}")
+        return
     if st is not None and st.check_unit is not None:
         for p, index, message in st.check_unit(udir, ids):
             result.add(p, message, index)

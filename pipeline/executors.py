@@ -101,6 +101,8 @@ class RayExecutor:
         self._ray = ray
         self._owns = False
         env = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")}
+        # The driver's HOMEGRASP_* variables (e.g. the cache location) reach the workers.
+        env.update({k: v for k, v in os.environ.items() if k.startswith("HOMEGRASP_")})
         runtime_env = {"env_vars": env}
         if not ray.is_initialized():
             if address:

@@ -1,33 +1,56 @@
 """homegrasp stages: one module per algorithm of the thesis.
 
-The registry below lists the stage modules in pipeline order; each defines a
-module-level ``STAGE`` (``pipeline.stage.Stage``).
+``STAGE_MODULES`` maps each stage name to the module defining its ``STAGE``
+(``pipeline.stage.Stage``), in pipeline order. Modules are imported only when a
+stage is needed, so a run of some stages never imports the others.
 """
 
 from __future__ import annotations
 
 import importlib
-import importlib.util
+from collections.abc import Iterator, Mapping
 
 from pipeline.stage import Stage
 
-STAGE_MODULES: tuple[str, ...] = (
-    "stages.object_preparation",   # objects.prepare   (SPEC §2)
-    "stages.grasp_sampling",       # objects.grasps    (SPEC §2, antipodal + eps_FC)
-    "stages.furniture",            # furniture.annotate (SPEC §3)
-    "stages.scene_simulation",     # scenes.simulate   (SPEC §4-§6)
-    "stages.balancing",            # dataset.balance   (SPEC §7)
-)
+STAGE_MODULES: dict[str, str] = {
+    "objects.prepare": "stages.object_preparation",     # SPEC §2: load, clean, CoACD, mass, stable poses
+    "objects.grasps": "stages.grasp_sampling",          # SPEC §2: antipodal sampling + eps_FC
+    "furniture.annotate": "stages.furniture",           # SPEC §3: workspaces, camera regions
+    "scenes.simulate": "stages.scene_simulation",       # SPEC §4-§6: Alg. 5.1, 5.2, 5.3
+    "dataset.balance": "stages.balancing",              # SPEC §7
+}
 
 
-def registry(extra: tuple[Stage, ...] = ()) -> dict[str, Stage]:
+class StageRegistry(Mapping):
+    """Stage name -> Stage, importing stage modules lazily; ``extra`` stages (plugins) first-class."""
+
+    def __init__(self, extra: tuple[Stage, ...] = ()):
+        self._extra = {s.name: s for s in extra}
+        self._loaded: dict[str, Stage] = {}
+
+    def __getitem__(self, name: str) -> Stage:
+        if name in self._extra:
+            return self._extra[name]
+        if name not in STAGE_MODULES:
+            raise KeyError(name)
+        if name not in self._loaded:
+            stage = importlib.import_module(STAGE_MODULES[name]).STAGE
+            if stage.name != name:
+                raise RuntimeError(f"{STAGE_MODULES[name]} defines stage {stage.name!r}, registered as {name!r}")
+            self._loaded[name] = stage
+        return self._loaded[name]
+
+    def __iter__(self) -> Iterator[str]:
+        yield from STAGE_MODULES
+        yield from (n for n in self._extra if n not in STAGE_MODULES)
+
+    def __len__(self) -> int:
+        return len(set(STAGE_MODULES) | set(self._extra))
+
+    def __contains__(self, name: object) -> bool:
+        return name in STAGE_MODULES or name in self._extra
+
+
+def registry(extra: tuple[Stage, ...] = ()) -> StageRegistry:
     """All stages by name, in pipeline order (plus ``extra`` ones, e.g. from tests)."""
-    out: dict[str, Stage] = {}
-    for mod_name in STAGE_MODULES:
-        if importlib.util.find_spec(mod_name) is None:
-            continue  # module not written yet
-        stage = importlib.import_module(mod_name).STAGE
-        out[stage.name] = stage
-    for stage in extra:
-        out[stage.name] = stage
-    return out
+    return StageRegistry(extra)

@@ -23,16 +23,16 @@ TOY_LAYOUT = GroupSpec(name="toy", description="toy numbers", arrays=(
 
 
 def _n_units(config) -> int:
-    return int(os.environ.get("TOY_UNITS", "6"))
+    return int(os.environ.get("HOMEGRASP_TOY_UNITS", "6"))
 
 
 def _numbers(ctx: UnitContext) -> None:
-    delay = float(os.environ.get("TOY_DELAY_S", "0"))
+    delay = float(os.environ.get("HOMEGRASP_TOY_DELAY_S", "0"))
     if delay:
         time.sleep(delay)
-    if ctx.key in os.environ.get("TOY_REJECT", "").split(","):
+    if ctx.key in os.environ.get("HOMEGRASP_TOY_REJECT", "").split(","):
         raise UnitRejected(f"toy unit {ctx.key} rejected on purpose")
-    if ctx.key in os.environ.get("TOY_FAIL", "").split(","):
+    if ctx.key in os.environ.get("HOMEGRASP_TOY_FAIL", "").split(","):
         raise RuntimeError(f"toy unit {ctx.key} fails on purpose")
     values = ctx.rng.normal(size=100 + ctx.config.grasps.target_count)
     write_group(ctx.out_dir / "numbers", TOY_LAYOUT, {"values": values})

@@ -65,7 +65,7 @@ def test_config_change_invalidates_exactly_dependent_stages(tmp_path):
 
 def test_failures_are_recorded_and_the_run_goes_on(tmp_path):
     root = tmp_path / "root"
-    proc = hg(tmp_path, *toy_run_args(root, "--workers", "1"), check=False, TOY_FAIL="u001", TOY_REJECT="u002")
+    proc = hg(tmp_path, *toy_run_args(root, "--workers", "1"), check=False, HOMEGRASP_TOY_FAIL="u001", HOMEGRASP_TOY_REJECT="u002")
     assert proc.returncode == 1, proc.stdout + proc.stderr
     store = Store(root)
     assert store.committed_keys("toy.numbers") == ["u000", "u003", "u004", "u005"]
@@ -116,7 +116,7 @@ def test_lock_blocks_a_second_writer_and_stale_locks_are_taken_over(tmp_path):
 
 def _kill_run_after(tmp_path: Path, root: Path, seconds: float) -> None:
     proc = subprocess.Popen(hg_command(*toy_run_args(root, "--workers", "2")), cwd=REPO,
-                            env=hg_env(tmp_path, TOY_DELAY_S="0.3", TOY_UNITS="10"),
+                            env=hg_env(tmp_path, HOMEGRASP_TOY_DELAY_S="0.3", HOMEGRASP_TOY_UNITS="10"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     time.sleep(seconds)
     os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool workers, like a machine dying
@@ -125,14 +125,14 @@ def _kill_run_after(tmp_path: Path, root: Path, seconds: float) -> None:
 
 def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
     reference = tmp_path / "reference"
-    hg(tmp_path, *toy_run_args(reference, "--workers", "2"), TOY_UNITS="10")
+    hg(tmp_path, *toy_run_args(reference, "--workers", "2"), HOMEGRASP_TOY_UNITS="10")
     expected = digest_of(tmp_path, reference)
     for i, delay in enumerate((1.2, 2.5, 4.0)):
         root = tmp_path / f"killed{i}"
         _kill_run_after(tmp_path, root, delay)
         partial = len(Store(root).committed_keys("toy.numbers"))
         assert partial < 10 or delay > 3.0
-        hg(tmp_path, *toy_run_args(root, "--workers", "2"), TOY_DELAY_S="0.3", TOY_UNITS="10")
+        hg(tmp_path, *toy_run_args(root, "--workers", "2"), HOMEGRASP_TOY_DELAY_S="0.3", HOMEGRASP_TOY_UNITS="10")
         assert digest_of(tmp_path, root) == expected
         assert not any((root / "toy.numbers" / ".tmp").glob("*"))
 
