@@ -25,8 +25,8 @@ TABLE_GENERATORS = ("dining_table", "coffee_table", "desk", "sideboard", "nights
 SHELF_GENERATORS = ("bookshelf", "cubby", "wall_unit")
 # Category mix. Tables: the thesis's median is one workspace per table, so most
 # tables are single-surface (dining, single-level coffee tables, closed nightstands).
-TABLE_WEIGHTS = (0.42, 0.16, 0.13, 0.16, 0.13)
-SHELF_WEIGHTS = (0.5, 0.25, 0.25)
+TABLE_WEIGHTS = (0.46, 0.15, 0.13, 0.16, 0.1)
+SHELF_WEIGHTS = (0.55, 0.25, 0.2)
 BOARD_MIN_M = 0.018
 BOARD_MAX_M = 0.03
 MIN_COMPARTMENT_CLEARANCE_M = 0.16
@@ -132,7 +132,7 @@ def dining_table(rng: np.random.Generator) -> ProceduralUnit:
 def coffee_table(rng: np.random.Generator) -> ProceduralUnit:
     round_ = bool(rng.random() < 0.4)
     two_levels = bool(rng.random() < 0.45)
-    H, t = _u(rng, 0.35, 0.5), _u(rng, 0.02, 0.04)
+    H, t = _u(rng, 0.38, 0.55), _u(rng, 0.02, 0.04)
     low_top = _u(rng, 0.061, 0.15)
     b = _Builder()
     if round_:
@@ -207,7 +207,7 @@ def desk(rng: np.random.Generator) -> ProceduralUnit:
     ped_w = _u(rng, 0.35, 0.45)
     plinth = _u(rng, 0.05, 0.1)
     wanted = int(rng.integers(0, 3))
-    open_ = bool(rng.random() < 0.5)  # open compartments, else drawer blocks
+    open_ = bool(rng.random() < 0.4)  # open compartments, else drawer blocks
     b = _Builder()
     b.box((-W / 2, -D / 2, H - t), (W / 2, D / 2, H), support=True)
     sides = (-1, 1) if n_ped == 2 else (1,)
@@ -241,7 +241,7 @@ def sideboard(rng: np.random.Generator) -> ProceduralUnit:
     W, D, H = _u(rng, 1.0, 2.2), _u(rng, 0.35, 0.5), _u(rng, 0.6, 1.0)
     t = _u(rng, BOARD_MIN_M, BOARD_MAX_M)
     plinth = _u(rng, 0.05, 0.12)
-    closed = bool(rng.random() < 0.4)  # doors/drawers: a closed body
+    closed = bool(rng.random() < 0.5)  # doors/drawers: a closed body
     n_cols = int(rng.integers(1, 4))
     n_sh = _max_shelves(H - plinth - 2 * t, t, int(rng.integers(0, 2)))
     b = _Builder()
@@ -275,7 +275,7 @@ def nightstand(rng: np.random.Generator) -> ProceduralUnit:
 
 
 def bookshelf(rng: np.random.Generator) -> ProceduralUnit:
-    bays = int(rng.choice([1, 1, 1, 1, 2, 2, 3]))
+    bays = int(rng.choice([1, 1, 1, 1, 1, 2, 2, 3]))
     W = bays * _u(rng, 0.4, 0.9)
     D, H = _u(rng, 0.25, 0.4), _u(rng, 1.0, 2.18)
     t = _u(rng, BOARD_MIN_M, BOARD_MAX_M)
@@ -296,12 +296,15 @@ def bookshelf(rng: np.random.Generator) -> ProceduralUnit:
 
 
 def _grid(rng: np.random.Generator, name: str, cols: tuple[int, int], rows: tuple[int, int],
-          cell: tuple[float, float], depth: tuple[float, float]) -> ProceduralUnit:
+          cell_w: tuple[float, float], cell_h: tuple[float, float], depth: tuple[float, float],
+          base_probability: float) -> ProceduralUnit:
     t = _u(rng, BOARD_MIN_M, BOARD_MAX_M)
     c = int(rng.integers(cols[0], cols[1] + 1))
     r = int(rng.integers(rows[0], rows[1] + 1))
-    cw, ch = _u(rng, *cell), _u(rng, *cell)
+    cw, ch = _u(rng, *cell_w), _u(rng, *cell_h)
     plinth = _u(rng, 0.0, 0.08)
+    if rng.random() < base_probability:  # a closed cupboard base under the grid
+        plinth = _u(rng, 0.4, 0.8)
     r = min(r, int((2.18 - plinth - t) // (ch + t)))  # stay below 2.18 m
     r = max(r, 1)
     while r * c > 19:
@@ -310,18 +313,18 @@ def _grid(rng: np.random.Generator, name: str, cols: tuple[int, int], rows: tupl
     H = plinth + r * (ch + t) + t
     b = _Builder()
     if plinth > 0:
-        b.box((-W / 2 + t, -D / 2 + 0.02, 0.0), (W / 2 - t, D / 2, plinth))
+        b.box((-W / 2 + t, -D / 2 + (0.02 if plinth < 0.1 else 0.0), 0.0), (W / 2 - t, D / 2, plinth))
     _carcass(b, -W / 2, W / 2, D, plinth, H, t, c, r - 1, top_support=True)
     return b.unit(name, "shelf", dict(width=W, depth=D, height=H, board=t, plinth=plinth, columns=c, rows=r), True)
 
 
 def cubby(rng: np.random.Generator) -> ProceduralUnit:
-    return _grid(rng, "cubby", (2, 4), (2, 5), (0.3, 0.4), (0.3, 0.42))
+    return _grid(rng, "cubby", (2, 3), (2, 4), (0.3, 0.4), (0.3, 0.4), (0.3, 0.42), 0.5)
 
 
 def wall_unit(rng: np.random.Generator) -> ProceduralUnit:
     """A large cupboard/wall unit (2.3–3.2 m wide): the largest look-to volumes of the set."""
-    return _grid(rng, "wall_unit", (3, 5), (3, 5), (0.6, 0.8), (0.5, 0.7))
+    return _grid(rng, "wall_unit", (3, 4), (4, 5), (0.65, 0.85), (0.4, 0.5), (0.5, 0.7), 0.0)
 
 
 GENERATORS = {f.__name__: f for f in (dining_table, coffee_table, desk, sideboard, nightstand,
