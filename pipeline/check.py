@@ -50,6 +50,7 @@ class CheckResult:
     units: int = 0
     arrays: int = 0
     split_counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    stage_checks: bool = True
 
     def add(self, path: str, message: str, index: Any = None) -> None:
         self.violations.append(Violation(str(path), index, message))
@@ -73,8 +74,10 @@ def _model(dotted: str):
 
 
 def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict[str, int] | None = None,
-                   group: zarr.Group | None = None) -> dict[str, np.ndarray]:
+                   group: zarr.Group | None = None, _offsets: list | None = None) -> dict[str, np.ndarray]:
     """Validate a Zarr group against ``spec``; returns the arrays read (by "sub/name")."""
+    top = _offsets is None
+    offsets: list[tuple[str, ArraySpec, np.ndarray]] = [] if top else _offsets
     sizes = {} if sizes is None else sizes
     data: dict[str, np.ndarray] = {}
     if group is None:
@@ -89,7 +92,6 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
         except ValidationError as exc:
             first = exc.errors()[0]
             result.add(f"{path}/zarr.json", f"attributes invalid at {'.'.join(map(str, first['loc']))}: {first['msg']}")
-    offsets: list[tuple[str, ArraySpec, np.ndarray]] = []
     for a in spec.arrays:
         apath = f"{path}/{a.name}"
         if a.name not in group:
@@ -130,6 +132,17 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
         _check_values(apath, a, values, result)
         if a.kind == "offsets":
             offsets.append((apath, a, values))
+    for sub in spec.subgroups:
+        spath = Path(f"{path}/{sub.name}")
+        if sub.name not in group:
+            if not sub.optional:
+                result.add(spath, "missing group")
+            continue
+        sub_data = validate_group(spath, sub, result, sizes, group[sub.name], offsets)
+        data.update({f"{sub.name}/{k}": v for k, v in sub_data.items()})
+    if not top:
+        return data
+    # Offsets last: the tables they index may live in sibling groups.
     for apath, a, values in offsets:
         if values.size == 0 or values[0] != 0:
             result.add(apath, "offsets must start at 0", 0)
@@ -138,14 +151,6 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
         rows = sizes.get(a.offsets_of or "")
         if values.size and rows is not None and values[-1] != rows:
             result.add(apath, f"last offset {int(values[-1])} != table length {rows} ({a.offsets_of})", values.size - 1)
-    for sub in spec.subgroups:
-        spath = Path(f"{path}/{sub.name}")
-        if sub.name not in group:
-            if not sub.optional:
-                result.add(spath, "missing group")
-            continue
-        sub_data = validate_group(spath, sub, result, sizes, group[sub.name])
-        data.update({f"{sub.name}/{k}": v for k, v in sub_data.items()})
     return data
 
 
@@ -301,9 +306,11 @@ def check_shard(path: Path, result: CheckResult, ids: _Ids) -> None:
     c["positives"] += int(d["grasps/success"].sum())
 
 
-def check_path(path: str | Path) -> CheckResult:
+def check_path(path: str | Path, stage_checks: bool = True) -> CheckResult:
+    """Check a root, one committed unit, or a standalone shard. ``stage_checks`` runs the
+    stages' own ``check_unit`` hooks too."""
     path = Path(path)
-    result = CheckResult()
+    result = CheckResult(stage_checks=stage_checks)
     if (path / META).is_dir():
         check_root(path, result)
     elif (path / "zarr.json").is_file() and (path.parent.parent / META).is_dir():
@@ -343,6 +350,8 @@ def _check_unit(store: Store, stage: str, key: str, result: CheckResult, ids: _I
         validate_group(udir / GROUP_SUBPATH.get(stage, ""), specs[stage], result)
     from stages import registry
 
+    if not result.stage_checks:
+        return
     try:
         st = registry().get(stage)
     except ImportError as exc:

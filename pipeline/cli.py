@@ -136,11 +136,12 @@ def check(
     root: Annotated[Path, typer.Argument(help="Dataset root, or one shard directory.")],
     stats: Annotated[bool, typer.Option("--stats", help="Also print counts per split.")] = False,
     max_print: Annotated[int, typer.Option(help="Print at most this many violations.")] = 200,
+    stage_checks: Annotated[bool, typer.Option(help="Also run each stage's own record checks.")] = True,
 ) -> None:
     """Validate layout, dtypes, shapes, ranges, invariants and digests; exit 1 on any violation."""
     from .check import check_path
 
-    result = check_path(root)
+    result = check_path(root, stage_checks=stage_checks)
     for v in result.violations[:max_print]:
         typer.echo(f"VIOLATION {v.path}" + (f"[{v.index}]" if v.index is not None else "") + f": {v.message}")
     if len(result.violations) > max_print:
