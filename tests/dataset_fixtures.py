@@ -60,7 +60,8 @@ def make_shard(rng: np.random.Generator, unit_key: str, split: str, n_scenes: in
             m = s * images_per_scene + k
             eye = np.array([rng.uniform(-0.8, -0.3), rng.uniform(-0.3, 0.3), rng.uniform(1.0, 1.55)])
             T_world_cam[m] = look_at(eye, np.array([0.0, 0.0, 0.7]))
-            boxes = [(3, 4, 13, 14), (5, 16, 15, 28)]              # (v0, u0, v1, u1) of instance 0, 1
+            boxes = [(3 * H // 24, 4 * W // 32, 13 * H // 24, 14 * W // 32),   # (v0, u0, v1, u1) of instance 0
+                     (5 * H // 24, 16 * W // 32, 15 * H // 24, 28 * W // 32)]  # and of instance 1
             for i, (v0, u0, v1, u1) in enumerate(boxes):
                 seg[m, v0:v1, u0:u1] = 3 + i
                 depth_clean[m, v0:v1, u0:u1] = 0.6 + 0.05 * i + 0.002 * np.arange(u1 - u0)[None, :]
@@ -95,8 +96,8 @@ def make_shard(rng: np.random.Generator, unit_key: str, split: str, n_scenes: in
             nv_all.append(np.ones(g, dtype=bool))
             offsets.append(offsets[-1] + g)
     depth_noisy = depth_clean.copy()
-    depth_noisy[:, 20, 0:5] = 0.0                                  # sensor drop-outs on the furniture
-    depth_noisy[:, 8, 5] = 0.0                                     # and one on instance 0
+    depth_noisy[:, 20 * H // 24, 0:5] = 0.0                        # sensor drop-outs on the furniture
+    depth_noisy[:, 8 * H // 24, 5 * W // 32] = 0.0                 # and one on instance 0
     for m in range(n_images):                                      # flag grasps whose noisy depth is invalid
         nv_all[m] = depth_noisy[m, uv_all[m][:, 1], uv_all[m][:, 0]] > 0
     arrays = {

@@ -86,4 +86,4 @@ class ImageStackReader:
         off, nbytes = int(index[within, 0]), int(index[within, 1])
         raw = self._fs.cat_file(self._shard_path(shard), start=off, end=off + nbytes)
         img = np.frombuffer(p["zstd"].decode(raw), dtype=p["dtype"]).reshape(H, W)
-        return img.astype(self.array.dtype, copy=False)
+        return img.astype(self.array.dtype)  # a writable copy (the decoded buffer is read-only)

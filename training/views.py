@@ -95,8 +95,8 @@ def vgqcnn_crop(depth: np.ndarray, K: np.ndarray, tcp_cam: np.ndarray, quat: np.
 
     depth: (H, W) float depth (m); K: (3, 3); tcp_cam: (3,) TCP in the camera frame (m);
     quat: (4,) wxyz R_cam_grasp. The crop spans ``crop_px`` source pixels and is
-    resampled to ``out_px`` × ``out_px`` by nearest neighbour (source pixels outside
-    the image read 0 = invalid). With ``align`` the crop is rotated about the TCP pixel
+    resampled to ``out_px`` × ``out_px`` by nearest neighbour, the TCP pixel landing on
+    output pixel (out_px // 2, out_px // 2) (source pixels outside the image read 0 = invalid). With ``align`` the crop is rotated about the TCP pixel
     so the projected closing axis (grasp x) points right, as in the aligned images of
     Dex-Net / VG-dset; the quaternion is then expressed in the camera frame rotated
     by the same angle about its optical axis, so image and pose stay consistent.
@@ -111,7 +111,7 @@ def vgqcnn_crop(depth: np.ndarray, K: np.ndarray, tcp_cam: np.ndarray, quat: np.
         theta = float(np.arctan2(d[1], d[0]))
     c, s = np.cos(theta), np.sin(theta)
     step = crop_px / out_px
-    offs = (np.arange(out_px) + 0.5 - out_px / 2) * step
+    offs = (np.arange(out_px) - out_px // 2) * step  # the TCP lands on output pixel (out_px // 2, out_px // 2)
     a, b = np.meshgrid(offs, offs)  # a along the aligned x (columns), b along aligned y (rows)
     u = np.rint(uv_t[0] + a * c - b * s).astype(np.int64)
     v = np.rint(uv_t[1] + a * s + b * c).astype(np.int64)
