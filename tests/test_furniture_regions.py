@@ -1,0 +1,126 @@
+"""Camera sampling spaces, sampling helpers, the stage unit run and its scene-side model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pybullet
+import pytest
+import shapely
+from shapely.geometry import Polygon
+
+from pipeline.io.furniture import read_annotation
+from pipeline.stage import UnitContext, UnitRejected
+from schemas.config import load_config
+from stages import camera_regions as cr
+from stages import furniture as F
+
+ROOT = Path(__file__).resolve().parents[1] / "furniture_annotations"
+
+
+def _rng(seed: int) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(seed))
+
+
+@pytest.mark.parametrize("uid", ["table-000", "table-007", "shelf-000", "shelf-004"])
+def test_camera_and_look_to_samples_obey_constraints(uid):
+    ann = read_annotation(ROOT / f"{uid}.json")
+    cfg = load_config("domestic").furniture
+    hull = Polygon(ann.footprint)
+    walls = cr.wall_footprints(*F.box_arrays(ann.walls))
+    rng = _rng(1)
+    cams = np.array([cr.sample_camera_origin(ann, rng) for _ in range(400)])
+    looks = np.array([cr.sample_look_to(ann, rng) for _ in range(400)])
+    d = shapely.distance(hull, shapely.points(cams[:, :2]))
+    assert d.min() >= cfg.camera_band_min_m - 1e-9 and d.max() <= cfg.camera_band_max_m + 1e-9
+    for w in walls:
+        assert shapely.distance(w, shapely.points(cams[:, :2])).min() >= cfg.wall_clearance_m - 1e-9
+        # ...and never on the far side of the wall (the unit and the camera share a side).
+        c = np.array(w.centroid.coords[0])
+        n = np.array([0.0, 1.0]) if w.bounds[2] - w.bounds[0] > w.bounds[3] - w.bounds[1] else np.array([1.0, 0.0])
+        side_unit = np.sign(np.dot(np.array(hull.centroid.coords[0]) - c, n))
+        assert np.all(np.sign((cams[:, :2] - c) @ n) == side_unit)
+    assert np.all((cams[:, 2] >= 1.0) & (cams[:, 2] <= 1.55))
+    dil = hull.buffer(cfg.look_to_dilation_m + 1e-9)
+    assert shapely.contains_xy(dil, looks[:, 0], looks[:, 1]).all()
+    lo, hi = ann.look_to_height_range
+    hs = [w.height for w in ann.workspaces]
+    assert np.isclose(lo, min(hs) - 0.05) and np.isclose(hi, max(hs) + 0.2)
+    assert np.all((looks[:, 2] >= lo) & (looks[:, 2] <= hi))
+    # lv and the expected counts follow eq. 5.1 / 5.2.
+    assert np.isclose(ann.lv, len(ann.look_to_cells) * 0.05**2 * (hi - lo), atol=1e-5)
+    assert np.isclose(ann.lambda_o, ann.wa / 0.16, atol=1e-5) and np.isclose(ann.lambda_i, ann.lv / 0.01, atol=1e-4)
+
+
+def test_workspace_sampling_is_area_weighted_and_inside():
+    ann = read_annotation(ROOT / "shelf-000.json")
+    rng = _rng(2)
+    draws = [cr.sample_workspace_position(ann, rng) for _ in range(3000)]
+    idx = np.array([i for i, _ in draws])
+    for i, p in draws[:300]:
+        assert cr.workspace_contains(ann, i, p[None, :2])[0]
+        assert p[2] == ann.workspaces[i].height
+    areas = np.array([w.area for w in ann.workspaces])
+    freq = np.bincount(idx, minlength=len(areas)) / len(idx)
+    assert np.abs(freq - areas / areas.sum()).max() < 0.03
+    # Points well outside a workspace are reported as outside.
+    far = np.array([[50.0, 50.0], [ann.workspaces[0].polygon[0][0] - 0.05, ann.workspaces[0].polygon[0][1] - 0.05]])
+    assert not cr.workspace_contains(ann, 0, far).any()
+
+
+def test_same_rng_same_samples():
+    ann = read_annotation(ROOT / "table-003.json")
+    a = [cr.sample_camera_origin(ann, _rng(5)), cr.sample_look_to(ann, _rng(5)), cr.sample_workspace_position(ann, _rng(5))[1]]
+    b = [cr.sample_camera_origin(ann, _rng(5)), cr.sample_look_to(ann, _rng(5)), cr.sample_workspace_position(ann, _rng(5))[1]]
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def _ctx(tmp_path: Path, key: str, config, seed_rng: int = 0) -> UnitContext:
+    from pipeline.seeding import unit_rng
+
+    rng, entropy = unit_rng(config.run.seed, F.STAGE_NAME, key)
+    out = tmp_path / key
+    out.mkdir()
+    return UnitContext(config=config, stage=F.STAGE_NAME, key=key, rng=rng, seed_entropy=entropy, out_dir=out,
+                       inputs=None, cache_dir=tmp_path / "cache")
+
+
+def test_run_unit_writes_files_and_model_loads_in_pybullet(tmp_path):
+    config = load_config("domestic")
+    ctx = _ctx(tmp_path, "shelf-001", config)
+    F.run_unit(ctx)
+    ann = read_annotation(ctx.out_dir)
+    # Same as the committed annotation: the stage and the regenerate script agree.
+    assert (ctx.out_dir / "annotation.json").read_text() == (ROOT / "shelf-001.json").read_text()
+    assert F.check_unit(ctx.out_dir, ctx) == []
+    model = F.furniture_model(ann, ctx.out_dir)
+    assert model.box_sizes.shape == (len(ann.collision_boxes) + len(ann.walls), 3)
+    assert model.wall_box_mask.sum() == len(ann.walls) == 1
+    cid = pybullet.connect(pybullet.DIRECT)
+    try:
+        body = pybullet.loadURDF(str(model.urdf_path), useFixedBase=True, physicsClientId=cid)
+        assert pybullet.getDynamicsInfo(body, -1, physicsClientId=cid)[0] == 0.0  # static
+        # A ray straight down onto the top workspace hits the unit at its height.
+        top = max(ann.workspaces, key=lambda w: w.height)
+        x, y = Polygon(top.polygon).representative_point().coords[0]
+        hit = pybullet.rayTest([x, y, 3.0], [x, y, 0.0], physicsClientId=cid)[0]
+        assert hit[0] == body and abs(hit[3][2] - top.height) < 1e-3
+    finally:
+        pybullet.disconnect(cid)
+
+
+def test_small_presets_have_train_units():
+    for preset in ("tiny", "default"):
+        cfg = load_config(preset).furniture
+        for n in (cfg.n_tables, cfg.n_shelves):
+            splits = [F.split_of_index(i, n, cfg.split_fractions) for i in range(n)]
+            assert "train" in splits
+    assert F.split_counts(50, (0.7, 0.15, 0.15)) == (35, 8, 7)
+    assert F.split_counts(6, (0.7, 0.15, 0.15)) == (4, 1, 1)
+    assert F.split_counts(1, (0.7, 0.15, 0.15)) == (1, 0, 0)
+
+
+def test_bad_keys_rejected(tmp_path):
+    with pytest.raises(UnitRejected, match="not a procedural furniture key"):
+        F.run_unit(_ctx(tmp_path, "chair-001", load_config("tiny")))
