@@ -149,6 +149,9 @@ def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True) -> tuple[
     f = np.asarray(mesh.faces, dtype=np.int64)
     if not np.isfinite(v).all():
         raise UnitRejected(f"non-finite vertices: {int((~np.isfinite(v)).any(axis=1).sum())} with NaN/inf coordinates")
+    ext = np.ptp(v, axis=0) if len(v) else np.zeros(3)
+    if ext.min() <= 1e-6 * max(float(ext.max()), 1e-12):
+        raise UnitRejected(f"zero volume: flat mesh, extents {np.round(ext, 6).tolist()}")
     notes: list[str] = []
     m = trimesh.Trimesh(v, f, process=False)
     m.merge_vertices(merge_tex=True, merge_norm=True)

@@ -91,7 +91,36 @@ def mass_properties(mesh: trimesh.Trimesh, hulls: list[np.ndarray]) -> tuple[flo
     return volume, np.asarray(props.center_mass, dtype=np.float64), np.asarray(props.moment_inertia), source
 
 
-def _load(entry: ObjectEntry, ctx_notes: list[str]) -> tuple[trimesh.Trimesh, list[np.ndarray] | None, str, str, bool]:
+def _collision_hulls(path: Path, scale: np.ndarray, T: np.ndarray, visual_path: Path, cfg, cache_dir: Path,
+                     count, notes: list[str]) -> list[np.ndarray] | None:
+    """Hulls from a source collision mesh (scaled by ``scale`` then moved by ``T``): its ``o``
+    blocks if all are convex (V-HACD output), else its connected components -- convex ones
+    kept, concave ones decomposed with CoACD (cached).
+    None if the file is the visual mesh itself and has no convex blocks (one body)."""
+    raw = load_obj_pieces(path)
+    if raw is not None:
+        pieces = pieces_if_convex([(p * scale) @ T[:3, :3].T + T[:3, 3] for p in raw])
+        if pieces is not None:
+            return pieces
+    if path == visual_path:
+        return None
+    mesh = apply_scale(load_mesh_file(path), scale, T)
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    hulls: list[np.ndarray] = []
+    for comp in mesh.split(only_watertight=False):
+        if len(comp.vertices) < 4:
+            continue
+        convex = pieces_if_convex([np.asarray(comp.vertices)])
+        if convex is not None:
+            hulls.extend(convex)
+        else:  # CoACD's own preprocessing also copes with open components
+            hulls.extend(decompose(comp, COACD_PROFILES[cfg.coacd_profile], cache_dir, count))
+            notes.append("concave collision component decomposed with CoACD")
+    return hulls or None
+
+
+def _load(entry: ObjectEntry, cfg, cache_dir: Path, count, notes: list[str]
+          ) -> tuple[trimesh.Trimesh, list[np.ndarray] | None, str, str, bool]:
     """(mesh, hulls or None, decomposition kind, source sha256, is_clean)."""
     if entry.kind == "builtin":
         src = entry.manifest.source
@@ -102,21 +131,10 @@ def _load(entry: ObjectEntry, ctx_notes: list[str]) -> tuple[trimesh.Trimesh, li
         visual, collision = read_urdf_meshes(entry.path)
         vref = visual or collision
         mesh = apply_scale(load_mesh_file(vref.path), vref.scale, vref.T_link_geom)
-        files = [entry.path, vref.path]
-        pieces = None
         cref = collision or visual
-        raw = load_obj_pieces(cref.path)
-        if raw is None and cref.path != vref.path:
-            # a separate collision file without o/g blocks: its connected components are the pieces
-            comps = load_mesh_file(cref.path).split(only_watertight=False)
-            raw = [np.asarray(c.vertices) for c in comps] if len(comps) >= 2 else None
-        if raw is not None:
-            pieces = pieces_if_convex([(p * cref.scale) @ cref.T_link_geom[:3, :3].T + cref.T_link_geom[:3, 3] for p in raw])
-            if pieces is None:
-                ctx_notes.append("collision mesh blocks are not convex: decomposing")
-        if cref.path != vref.path:
-            files.append(cref.path)
-        return mesh, pieces, "source_pieces", _sha256_files(files), False
+        files = [entry.path, vref.path] + ([cref.path] if cref.path != vref.path else [])
+        hulls = _collision_hulls(cref.path, cref.scale, cref.T_link_geom, vref.path, cfg, cache_dir, count, notes)
+        return mesh, hulls, "source_pieces", _sha256_files(files), False
     mesh = load_mesh_file(entry.path)
     raw = load_obj_pieces(entry.path)
     pieces = pieces_if_convex(raw) if raw is not None else None
@@ -131,7 +149,7 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
         raise UnitRejected(entry.problem)
     cfg = config.objects
     notes: list[str] = []
-    mesh, hulls, decomposition, sha, is_clean = _load(entry, notes)
+    mesh, hulls, decomposition, sha, is_clean = _load(entry, cfg, cache_dir, count, notes)
     if not np.isfinite(np.asarray(mesh.vertices)).all():
         raise UnitRejected("non-finite vertices: NaN/inf coordinates")
     s = _scale_factor(entry, mesh, config.gripper.max_opening_m)
