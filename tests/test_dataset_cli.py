@@ -1,0 +1,116 @@
+"""homegrasp inspect / stats / export on an engine-committed root of hand-built shards."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.cli_dataset import (INSPECT_SIZE_PX, STATS_SIZE_PX, approach_segments, compute_stats,
+                                  export_dataset, render_inspection)
+from pipeline.io.export_gpnetplus import count_gpnetplus_images, read_gpnetplus_image
+from pipeline.io.zarr_groups import read_group
+from pipeline.store import Store
+from pipeline.testing import run_stages_for_test
+from schemas.config import load_config
+
+FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("cli") / "root"
+    cfg = load_config("tiny", overrides={"run": {"split": "all"}})
+    run_stages_for_test(root, cfg, stages=["scenes.simulate"], plugins=(FIXTURE,))
+    return root
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    with Image.open(path) as im:
+        im.load()
+        return im.size
+
+
+def test_inspect_writes_png_of_expected_size(root, tmp_path):
+    out = tmp_path / "insp.png"
+    res = CliRunner().invoke(app, ["inspect", str(root), "--shard", "train-00001", "--image", "2", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert _png_size(out) == INSPECT_SIZE_PX
+    with Image.open(out) as im:
+        px = np.asarray(im.convert("RGB"))
+    assert px.std() > 10                                                   # not a blank canvas
+    assert render_inspection(root, "train-00001", 2) == out.read_bytes()   # deterministic
+    bad = CliRunner().invoke(app, ["inspect", str(root), "--image", "99", "-o", str(tmp_path / "x.png")])
+    assert bad.exit_code == 2 and "out of range" in bad.output
+
+
+def test_approach_segments_point_back_along_approach():
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    # approach along +x of the camera (grasp z = camera x): fingers come from the left (smaller u)
+    q = np.array([[np.cos(np.pi / 4), 0, np.sin(np.pi / 4), 0]])
+    seg = approach_segments(K, np.array([[50, 40]]), np.array([0.5]), q, length_m=0.05)
+    assert seg[0, 0].tolist() == [50, 40]
+    assert seg[0, 1, 0] == pytest.approx(50 - 100 * 0.05 / 0.5) and seg[0, 1, 1] == pytest.approx(40)
+
+
+def test_stats_outputs(root, tmp_path):
+    out = tmp_path / "stats"
+    res = CliRunner().invoke(app, ["stats", str(root), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    for name in ("grasps_per_beta.png", "outcomes.png", "density.png", "coverage.png"):
+        assert _png_size(out / name) == STATS_SIZE_PX and (out / name).stat().st_size > 5000
+    md = (out / "summary.md").read_text()
+    st = compute_stats(root)
+    assert st["splits"]["train"]["images"] == 8 and st["splits"]["val"]["images"] == 4
+    assert "| train | 2 | 4 | 8 | 480 |" in md                          # shards, scenes, images, grasps
+    assert sum(st["outcome_counts"].values()) == st["outcome_total"] == 12 * 960
+    assert int(st["beta_n"].sum()) == 960
+
+
+def test_export_round_trips_a_shard(root, tmp_path):
+    out = tmp_path / "export"
+    res = CliRunner().invoke(app, ["export", str(root), "--format", "gpnetplus", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert count_gpnetplus_images(out / "train") == 8 and count_gpnetplus_images(out / "test") == 4
+    g = read_group(Store(root).unit_dir("scenes.simulate", "train-00001"))
+    offsets = np.asarray(g["images/grasp_offsets"][...])
+    K = np.asarray(g["images/intrinsics"][...])
+    T = np.asarray(g["images/T_world_cam"][...])
+    cols = {k: np.asarray(g[f"grasps/{k}"][...]) for k in ("uv", "tcp_cam", "width", "quat_cam", "eps_fc", "success")}
+    for m in range(4):
+        ex = read_gpnetplus_image(out / "train", 4 + m)                     # train-00000 holds images 0-3
+        assert ex["depth_image"].dtype == np.float32
+        assert np.array_equal(ex["depth_image"], np.asarray(g["images/depth_noisy"][m]))
+        seg = np.asarray(g["images/segmentation"][m]).astype(int)
+        assert ex["segmask_image"].dtype == np.uint8
+        assert np.array_equal(ex["segmask_image"], np.where(seg >= 3, seg - 2, 0))
+        r = slice(offsets[m], offsets[m + 1])
+        rows = ex["grasps"]
+        assert rows.dtype == np.float64 and rows.shape == (offsets[m + 1] - offsets[m], 12)
+        tcp = cols["tcp_cam"][r].astype(np.float64)
+        assert np.allclose(rows[:, 0], K[m, 0, 0] * tcp[:, 0] / tcp[:, 2] + K[m, 0, 2])
+        assert np.allclose(rows[:, 1], K[m, 1, 1] * tcp[:, 1] / tcp[:, 2] + K[m, 1, 2])
+        assert np.array_equal(rows[:, 2], tcp[:, 2])
+        assert np.array_equal(rows[:, 3:5], cols["uv"][r].astype(np.float64))
+        assert np.array_equal(rows[:, 5], cols["width"][r].astype(np.float64))
+        assert np.array_equal(rows[:, 6:10], cols["quat_cam"][r].astype(np.float64))
+        assert np.array_equal(rows[:, 10], cols["eps_fc"][r].astype(np.float64))
+        assert np.array_equal(rows[:, 11], cols["success"][r].astype(np.float64))
+        world = tcp @ T[m, :3, :3].T + T[m, :3, 3]
+        assert np.allclose(ex["im_grasp_stats"], np.column_stack([tcp[:, 2], world[:, 2]]))
+        scene = int(np.asarray(g["images/scene_index"][...])[m])
+        assert ex["im_stats"].tolist() == [2 + scene, 2]                  # train-00000 holds scenes 0-1
+        with np.load(out / "train" / f"grasps_{4 + m:07d}.npz") as f:     # what the GP-net+ code does
+            assert list(f.keys()) == ["arr_0"]
+    # byte-identical on a second export
+    out2 = tmp_path / "export2"
+    export_dataset(root, out2)
+    h = lambda d: hashlib.sha256(b"".join(p.read_bytes() for p in sorted(d.rglob("*.npz")))).hexdigest()
+    assert h(out) == h(out2)
+    bad = CliRunner().invoke(app, ["export", str(root), "--format", "vgn", "-o", str(tmp_path / "x")])
+    assert bad.exit_code == 2 and "unknown export format" in bad.output
