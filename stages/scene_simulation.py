@@ -348,6 +348,53 @@ def run_unit(ctx: UnitContext) -> None:
         write_shard(ctx.out_dir, arrays, attrs, ctx.config.store)
 
 
+
+# ---------------------------------------------------------------- checker hook
+def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
+    """Scene-level invariants the generic layout check cannot see (one read per column)."""
+    from pipeline.io.shards import open_shard, read_all_grasps, read_shard_attrs
+
+    try:
+        shard = open_shard(unit_dir)
+        attrs = read_shard_attrs(shard)
+        g = read_all_grasps(shard)
+        seg_max = np.asarray([int(np.max(shard["images/segmentation"][i], initial=0))
+                              for i in range(shard["images/segmentation"].shape[0])])
+        scene_index = np.asarray(shard["images/scene_index"][...])
+        offsets = np.asarray(shard["images/grasp_offsets"][...])
+        obj_off = np.asarray(shard["scenes/object_offsets"][...])
+    except Exception as exc:  # unreadable shard: report, do not crash the checker
+        return [("", None, f"unreadable shard: {type(exc).__name__}: {exc}")]
+    problems: list[tuple[str, object, str]] = []
+    n_scenes = len(attrs.scenes)
+    if len(obj_off) != n_scenes + 1:
+        return [("scenes/object_offsets", None, f"{len(obj_off) - 1} scene rows for {n_scenes} scene records")]
+    n_inst = np.diff(obj_off)
+    for s, rec in enumerate(attrs.scenes):
+        if len(rec.object_ids) != n_inst[s]:
+            problems.append(("scenes/object_offsets", s, f"{n_inst[s]} instances but {len(rec.object_ids)} object ids"))
+    if np.any((scene_index < 0) | (scene_index >= n_scenes)):
+        return problems + [("images/scene_index", None, "scene index out of range")]
+    bad = np.nonzero(seg_max >= SEG_FIRST_OBJECT + n_inst[scene_index])[0]
+    problems += [("images/segmentation", int(i), "segment value beyond the scene's instances") for i in bad]
+    img = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) if len(offsets) else np.zeros(0, int)
+    if len(img) != len(g["uv"]):
+        return problems + [("images/grasp_offsets", None, "offsets do not cover the grasp rows")]
+    w, h = attrs.image_width, attrs.image_height
+    out = np.nonzero((g["uv"][:, 0] >= w) | (g["uv"][:, 1] >= h))[0]
+    problems += [("grasps/uv", int(i), "pixel outside the image") for i in out[:20]]
+    over = np.nonzero(g["instance"] >= n_inst[scene_index[img]])[0]
+    problems += [("grasps/instance", int(i), "instance not in the image's scene") for i in over[:20]]
+    if len(g["uv"]):
+        stored = g["outcomes"][np.arange(len(g["uv"])), np.clip(g["orientation_index"], 0, g["outcomes"].shape[1] - 1)]
+        wrong = np.nonzero((stored == 0) != g["success"])[0]
+        problems += [("grasps/success", int(i), "success flag disagrees with the stored orientation's outcome")
+                     for i in wrong[:20]]
+        pix = (img.astype(np.int64) * h + g["uv"][:, 1]) * w + g["uv"][:, 0]
+        if len(np.unique(pix)) != len(pix):
+            problems.append(("grasps/uv", None, "two records on one pixel of one image"))
+    return problems
+
 STAGE = Stage(
     name=NAME,
     inputs=(OBJECTS_STAGE, GRASPS_STAGE, FURNITURE_STAGE),
@@ -355,5 +402,6 @@ STAGE = Stage(
     version="1",
     list_units=list_units,
     run_unit=run_unit,
+    check_unit=check_unit,
     description="Algorithms 5.1-5.3: drop, render + noise, 12-orientation grasp test, contact projection, one shard per unit.",
 )

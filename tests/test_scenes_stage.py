@@ -166,3 +166,23 @@ def test_tiny_preset_through_the_engine(tmp_path):
     attrs = read_shard_attrs(shard)
     assert attrs.unit_key == done[0] and attrs.image_height == config.scenes.render.height
     assert shard["images/depth_noisy"].shape[1:] == (config.scenes.render.height, config.scenes.render.width)
+
+
+def test_check_unit_finds_violations(built, tmp_path):
+    _, config, ctx, out, arrays = built
+    from stages.scene_simulation import check_unit
+
+    assert check_unit(ctx.out_dir, None) == []
+    bad = dict(arrays)
+    seg = arrays["images/segmentation"].copy()
+    seg[0, 0, 0] = SEG_FIRST_OBJECT + len(out.record.object_ids)
+    bad["images/segmentation"] = seg
+    flags = arrays["grasps/success"].copy()
+    flags[0] = not flags[0]
+    bad["grasps/success"] = flags
+    cfg = config.scenes.render
+    attrs = ShardAttrs(schema_version="1", unit_key=ctx.key, scenes=[out.record], image_width=cfg.width,
+                       image_height=cfg.height)
+    write_shard(tmp_path / "bad", bad, attrs, config.store)
+    found = {(p, i) for p, i, _ in check_unit(tmp_path / "bad", None)}
+    assert ("images/segmentation", 0) in found and ("grasps/success", 0) in found
