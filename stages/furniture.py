@@ -210,10 +210,8 @@ def build_procedural(key: str, cfg: FurnitureConfig, rng: np.random.Generator):
     unit = pf.generate_unit(category, rng)
     mesh = pf.boxes_mesh(unit.box_sizes, unit.box_centers)
     boxes = boxes_to_specs(unit.box_sizes, unit.box_centers)
-    walls = wall_boxes(unit.box_centers + unit.box_sizes / 2, (("back", 0.0),), cfg) if unit.wall_behind else ()
-    if unit.wall_behind:  # bounding box of all boxes, not only their max corners
-        walls = wall_boxes(np.vstack([unit.box_centers - unit.box_sizes / 2, unit.box_centers + unit.box_sizes / 2]),
-                           (("back", 0.0),), cfg)
+    corners = np.vstack([unit.box_centers - unit.box_sizes / 2, unit.box_centers + unit.box_sizes / 2])
+    walls = wall_boxes(corners, (("back", 0.0),), cfg) if unit.wall_behind else ()
     source = ProceduralSource(generator=unit.generator, params=unit.params)
     ann = annotate(key, category, split_of_index(index, n, cfg.split_fractions), source, mesh.vertices, mesh.faces,
                    boxes, walls, cfg)
