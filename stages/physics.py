@@ -146,8 +146,18 @@ class PhysicsWorld:
     def load_object(self, urdf_path: str | Path, T_world_obj: np.ndarray, scale: float,
                     lateral_friction: float = 1.0, rolling_friction: float = 0.001,
                     spinning_friction: float = 0.001) -> int:
-        """A dynamic object (URDF origin = centre of mass) with SPEC §2 friction."""
+        """A dynamic object (URDF origin = centre of mass) with SPEC §2 friction.
+
+        pybullet's globalScaling scales the geometry only; the mass (×s³) and the inertia
+        (×s⁵) of the scaled instance are set here, so a scaled instance is a uniformly
+        scaled solid of the same density.
+        """
         body = self.load_urdf(urdf_path, T_world_obj, scale=scale, fixed=False)
+        info = self.client.getDynamicsInfo(body, -1)
+        s = float(scale)
+        # Mass and inertia together: pybullet recomputes the inertia when only the mass changes.
+        self.client.changeDynamics(body, -1, mass=float(info[0]) * s**3,
+                                   localInertiaDiagonal=[float(v) * s**5 for v in info[2]])
         self.set_friction(body, lateral_friction, rolling_friction, spinning_friction)
         return body
 

@@ -34,6 +34,12 @@ def test_friction_is_set_and_read_back():
         import pybullet_data
         body = world.load_object(f"{pybullet_data.getDataPath()}/cube_small.urdf", T, 1.0, 0.7, 0.002, 0.003)
         assert world.friction(body) == pytest.approx((0.7, 0.002, 0.003))
+        big = world.load_object(f"{pybullet_data.getDataPath()}/cube_small.urdf", T, 1.2)
+        m1, i1 = world.client.getDynamicsInfo(body, -1)[0], world.client.getDynamicsInfo(body, -1)[2]
+        m2, i2 = world.client.getDynamicsInfo(big, -1)[0], world.client.getDynamicsInfo(big, -1)[2]
+        assert m2 == pytest.approx(m1 * 1.2**3) and i2 == pytest.approx([v * 1.2**5 for v in i1])
+        assert world.friction(big) == pytest.approx((1.0, 0.001, 0.001))
+        world.remove_body(big)
         with world.saved_state():
             world.step(world.steps_for(0.5))
             assert world.pose(body)[2, 3] < 0.1
