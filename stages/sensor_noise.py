@@ -81,38 +81,34 @@ def filter_disparity(disp: np.ndarray, valid: np.ndarray, dots: np.ndarray, cfg:
     cand = dots & valid & (n_valid_dots > need)
     rows, cols = np.nonzero(cand)
 
-    # Second test, only at candidate centres: gather each window offset (vectorised over centres).
-    pad_disp = np.pad(disp_v, c)
-    pad_dv = np.pad(dv, c)
+    # Second test, only at candidate centres: for each window offset gather the neighbours
+    # of all candidates at once (flat indices into the zero-padded images).
+    wp = w + 2 * c
+    pad_disp = np.pad(disp_v, c).ravel()
+    pad_dv = np.pad(dv, c).ravel()
     dr, dc, r2 = _window_offsets(k)
     weight = 1.0 / np.where(r2 == 0, 1.0, 1.44 * r2)
+    centre = (rows + c) * wp + (cols + c)
     m = mean[rows, cols]
-    inliers = np.zeros(len(rows))
+    inliers = np.zeros(len(rows), dtype=np.int32)
     for o in range(len(dr)):
-        rr, cc = rows + c + dr[o], cols + c + dc[o]
-        ok = pad_dv[rr, cc] & (np.abs(pad_disp[rr, cc] - m) * weight[o] < cfg.deviation_threshold)
-        inliers += ok
+        nb = centre + (dr[o] * wp + dc[o])
+        inliers += np.take(pad_dv, nb) & (np.abs(np.take(pad_disp, nb) - m) * weight[o] < cfg.deviation_threshold)
     acc = inliers > need[rows, cols]
-    accepted = np.zeros((h, w), dtype=bool)
-    accepted[rows[acc], cols[acc]] = True
-    value = quantise(disp_v, cfg.disparity_quantum_px)
+    centre = centre[acc]
+    value = quantise(disp_v[rows[acc], cols[acc]], cfg.disparity_quantum_px)
 
-    # Fill: visit centre offsets by decreasing weight 1/(1+r²), ties in row-major order of
-    # the centre; the first centre that reaches a pixel keeps it.
-    out = np.full((h, w), np.nan)
-    filled = np.zeros((h, w), dtype=bool)
-    pad_acc = np.pad(accepted, c)
-    pad_val = np.pad(value, c)
-    order = np.lexsort((dc, dr, r2))  # r2 ascending = weight descending; then (dr, dc) row-major
-    for o in order:
+    # Fill: a pixel keeps the accepted centre with the largest 1/(1+r²); ties go to the
+    # centre first in row-major order. Writing offsets from the lowest priority to the
+    # highest lets the last write win (one offset never writes a pixel twice).
+    order = np.lexsort((dc, dr, r2))  # priority: r2 ascending, then the centre p + (dr, dc) row-major
+    out = np.full((h + 2 * c) * wp, np.nan)
+    for o in order[::-1]:
         if r2[o] > cfg.fill_radius_sq:
-            break
-        # centre of pixel p is p + (dr, dc)
-        src_acc = pad_acc[c + dr[o]:c + dr[o] + h, c + dc[o]:c + dc[o] + w]
-        take = src_acc & ~filled
-        out[take] = pad_val[c + dr[o]:c + dr[o] + h, c + dc[o]:c + dc[o] + w][take]
-        filled |= take
-    return out
+            continue
+        # the pixel p reached from centre q is q - (dr, dc) for the offset (dr, dc) of q from p
+        out[centre - (dr[o] * wp + dc[o])] = value
+    return out.reshape(h + 2 * c, wp)[c:c + h, c:c + w]
 
 
 def final_quantisation(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
