@@ -80,7 +80,7 @@ def load_manifest(name_or_path: str) -> tuple[ObjectSetManifest, Path]:
         import pybullet_data
 
         return manifest, Path(pybullet_data.getDataPath()).resolve()
-    return manifest, path.resolve().parent
+    return manifest, (path.resolve().parent / manifest.root).resolve()
 
 
 def _name(rel: Path, name_from: str) -> str:

@@ -8,16 +8,16 @@ source:
   files:
     duck: duck_vhacd.urdf
     teddy: teddy_vhacd.urdf
-    mug: objects/mug.urdf
     jenga: jenga/jenga.urdf
     domino: domino/domino.urdf
-    bunny: bunny.obj
     soccerball: soccerball.obj
-    torus: torus/torus_textured.obj
     toy_cube: toys/cube.obj
     toy_cylinder: toys/cylinder.obj
     toy_prism: toys/prism.obj
     sphere: sphere_smooth.obj
+    torus: torus/torus_textured.obj
+    bunny: bunny.obj
+    mug: objects/mug.urdf
 scale:
   rule: factor
   factor: 1.0

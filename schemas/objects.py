@@ -140,6 +140,8 @@ class ObjectSetManifest(_Model):
 
     name: str = Field(pattern=r"^[A-Za-z0-9._-]+$")
     description: str = ""
+    root: str = Field(".", description="Directory the source paths resolve against, relative to the manifest file "
+                                       "(e.g. the user's download); no source path may leave it.")
     source: Source
     scale: ScaleRule = ScaleRule()
     mass: MassRule = MassRule()

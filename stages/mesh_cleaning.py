@@ -142,7 +142,8 @@ def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True) -> tuple[
 
     Steps: reject NaN/inf; merge duplicate vertices (ignoring UV/normal seams); drop
     degenerate, duplicate and unreferenced elements; reject non-manifold edges; fill
-    holes; make winding and normals consistent (outward).
+    holes; make winding and normals consistent (outward). With ``require_watertight=False``
+    (the source supplies collision pieces) non-manifold and open meshes pass with a note.
     Returns (clean mesh, notes). Raises UnitRejected (see module docstring).
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -167,8 +168,10 @@ def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True) -> tuple[
     edges = np.sort(m.edges, axis=1)
     _, counts = np.unique(edges, axis=0, return_counts=True)
     n_bad = int((counts > 2).sum())
-    if n_bad:
+    if n_bad and require_watertight:
         raise UnitRejected(f"non-manifold: {n_bad} edges shared by more than two faces")
+    if n_bad:  # tolerated for a visual-only mesh: the source's collision pieces are the solid
+        notes.append(f"visual mesh non-manifold ({n_bad} edges)")
     if not m.is_watertight:
         trimesh.repair.fill_holes(m)
         if m.is_watertight:

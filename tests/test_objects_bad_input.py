@@ -1,0 +1,94 @@
+"""The bad-input corpus: every broken object is rejected with its specific reason through
+the real engine, and the good objects of the same set still complete."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from pipeline.store import Store
+from pipeline.testing import run_stages_for_test
+from schemas.config import load_config
+
+
+def _obj_text(v, f):
+    return "\n".join([*(f"v {a} {b} {c}" for a, b, c in v), *(f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f)]) + "\n"
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    base = tmp_path_factory.mktemp("corpus")
+    root = base / "set"
+    root.mkdir()
+    cube = trimesh.creation.box((0.05, 0.05, 0.05))
+    (root / "good.obj").write_text(_obj_text(cube.vertices, cube.faces))
+    (root / "empty.obj").write_bytes(b"")
+    (root / "junk.stl").write_bytes(np.random.Generator(np.random.PCG64(7)).bytes(4096))
+    v = cube.vertices.copy()
+    v[0] = [np.nan, 0.0, np.inf]
+    (root / "nan.obj").write_text(_obj_text(v, cube.faces).replace("inf", "inf"))
+    flat = cube.vertices.copy()
+    flat[:, 2] = 0.0
+    (root / "flat.obj").write_text(_obj_text(flat, cube.faces))
+    # two cubes glued along one edge: that edge bounds four faces (non-manifold shells)
+    c2 = trimesh.creation.box((0.05, 0.05, 0.05))
+    c2.apply_translation((0.05, 0.05, 0.0))
+    both = trimesh.util.concatenate([cube, c2])
+    both.merge_vertices()
+    (root / "nonmanifold.obj").write_text(_obj_text(both.vertices, both.faces))
+    mm = trimesh.creation.box((70.0, 40.0, 30.0))  # a 70 mm box written in mm, declared as metres
+    (root / "mm_as_m.obj").write_text(_obj_text(mm.vertices, mm.faces))
+    big = trimesh.creation.icosphere(2, radius=50.0)
+    (root / "huge.obj").write_text(_obj_text(big.vertices, big.faces))
+    (base / "outside.obj").write_text(_obj_text(cube.vertices, cube.faces))
+    manifest = root / "corpus.yaml"
+    manifest.write_text("""name: corpus
+source:
+  kind: files
+  files:
+    good: good.obj
+    empty: empty.obj
+    junk: junk.stl
+    nan: nan.obj
+    flat: flat.obj
+    nonmanifold: nonmanifold.obj
+    mm_as_m: mm_as_m.obj
+    huge: huge.obj
+    missing: missing.obj
+    escape: ../outside.obj
+""")
+    return manifest
+
+
+EXPECTED = {
+    "empty": "empty file",
+    "junk": ("unreadable mesh", "no geometry"),
+    "nan": "non-finite vertices",
+    "flat": "zero volume",
+    "nonmanifold": "non-manifold",
+    "mm_as_m": "too large",
+    "huge": "too large",
+    "missing": "source file missing",
+    "escape": "source path escapes the manifest root",
+}
+
+
+def test_bad_inputs_rejected_with_specific_reasons(corpus, tmp_path):
+    cfg = load_config("tiny", overrides={"objects": {"sets": [str(corpus)], "max_per_set": None},
+                                         "grasps": {"target_count": 10, "max_attempts": 200}})
+    root = tmp_path / "ds"
+    report = run_stages_for_test(root, cfg, stages=["objects.prepare", "objects.grasps"])
+    store = Store(root)
+    failures = store.failures("objects.prepare")
+    reasons = {key.split("--", 1)[1]: rec for key, rec in failures.items()}
+    assert set(reasons) == set(EXPECTED)
+    for name, expected in EXPECTED.items():
+        rec = reasons[name]
+        assert rec.kind == "rejected", (name, rec.kind, rec.message)
+        prefixes = expected if isinstance(expected, tuple) else (expected,)
+        assert rec.message.startswith(prefixes), (name, rec.message)
+    assert "70" in reasons["mm_as_m"].message and "100" in reasons["huge"].message
+    assert store.committed_keys("objects.prepare") == ["corpus--good"]
+    assert store.committed_keys("objects.grasps") == ["corpus--good"]
+    assert report.failed == 2 * len(EXPECTED)  # downstream grasp units are rejected as well
