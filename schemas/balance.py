@@ -1,11 +1,13 @@
 """Layout and records of one ``dataset.balance`` unit (SPEC §7): a selection index plus statistics.
 
-The unit ``<root>/dataset.balance/<name>.<split>/`` holds
+The unit ``<root>/dataset.balance/<name>.<split>/`` is a Zarr v3 group holding
 
-- ``selection.zarr`` (``SELECTION_LAYOUT``): the kept grasp records as
+- ``SELECTION_LAYOUT``: the kept grasp records as
   (shard, image row, grasp row) triples, sorted, no duplicates; attributes
   ``BalanceAttrs`` (view name, split, the shard keys the ``shard`` column indexes,
   per-bin statistics before and after each step);
+and, next to its ``zarr.json``,
+
 - ``balance.csv`` / ``balance.md``: the per-beta-bin table (pr and counts before/after);
 - ``balance.png``: the plot (positivity rate and counts over beta, like thesis Fig. 3.5).
 """

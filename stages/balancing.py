@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -412,6 +413,52 @@ def run_unit(ctx: UnitContext) -> None:
     ctx.count("records_after", len(sel))
 
 
+def check_unit(unit_dir: Path, ids: object = None) -> list[tuple[str, object, str]]:
+    """Checker hook: the selection matches its layout, is sorted without duplicates, points at existing
+    grasp rows of the named shards (image rows consistent with their offsets), and the report exists."""
+    from pipeline.check import CheckResult, validate_group
+    from pipeline.io.balance import REPORT_FILES, read_selection
+    from pipeline.io.zarr_groups import read_group
+    from schemas.balance import SELECTION_LAYOUT
+
+    unit_dir = Path(unit_dir)
+    res = CheckResult()
+    validate_group(unit_dir, SELECTION_LAYOUT, res)
+    out = [(v.path, v.index, v.message) for v in res.violations]
+    out += [(str(unit_dir / f), None, "missing report file") for f in REPORT_FILES if not (unit_dir / f).is_file()]
+    if res.violations:
+        return out
+    cols, attrs = read_selection(unit_dir)
+    sel_path = str(unit_dir)
+    shard, grow, irow = cols["shard"].astype(np.int64), cols["grasp_row"], cols["image_row"]
+    if len(grow) != attrs.n_records_after:
+        out.append((sel_path, None, f"{len(grow)} rows but attrs.n_records_after = {attrs.n_records_after}"))
+    key = shard * (int(grow.max(initial=0)) + 1) + grow
+    if np.any(np.diff(key) <= 0):
+        out.append((sel_path, int(np.argmax(np.diff(key) <= 0)), "rows not sorted by (shard, grasp_row) or duplicated"))
+    if np.any(shard >= len(attrs.shard_keys)):
+        out.append((f"{sel_path}/shard", int(np.argmax(shard >= len(attrs.shard_keys))), "shard index out of range"))
+        return out
+    root = unit_dir.parent.parent
+    for s, skey in enumerate(attrs.shard_keys):
+        sdir = root / SCENES_STAGE / skey
+        if not sdir.is_dir():
+            out.append((str(sdir), None, f"selection names shard {skey}, which does not exist"))
+            continue
+        offsets = np.asarray(read_group(sdir)["images/grasp_offsets"][...], dtype=np.int64)
+        m = shard == s
+        g, im = grow[m], irow[m]
+        bad = (g >= offsets[-1]) | (im >= len(offsets) - 1)
+        if bad.any():
+            out.append((f"{sel_path}/grasp_row", int(np.flatnonzero(m)[np.argmax(bad)]), f"row beyond shard {skey}"))
+            continue
+        wrong = (offsets[im] > g) | (g >= offsets[im + 1])
+        if wrong.any():
+            out.append((f"{sel_path}/image_row", int(np.flatnonzero(m)[np.argmax(wrong)]),
+                        f"image_row does not hold grasp_row in shard {skey}"))
+    return out
+
+
 STAGE = Stage(
     name="dataset.balance",
     inputs=(SCENES_STAGE,),
@@ -419,5 +466,6 @@ STAGE = Stage(
     version="1",
     list_units=list_units,
     run_unit=run_unit,
+    check_unit=check_unit,
     description="Selection index balancing pr over beta and counts over (phi, beta) (thesis §3.3.2).",
 )

@@ -151,3 +151,38 @@ def test_stage_writes_selection_and_report(tmp_path):
         d = Store(r).unit_dir("dataset.balance", "coarse.train")
         return hashlib.sha256(b"".join(p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file())).hexdigest()
     assert digest(root) == digest(root2)
+
+
+def test_checker_accepts_views_and_catches_bad_selections(tmp_path):
+    from pipeline.check import check_path
+    from pipeline.io.balance import write_report, write_selection
+    from stages.balancing import check_unit
+
+    cfg = load_config("tiny", overrides={"balance": {"beta_bin_deg": 30, "phi_bin_deg": 90, "min_cell_records": 3}})
+    root = tmp_path / "root"
+    run_stages_for_test(root, cfg, stages=["scenes.simulate", "dataset.balance"], plugins=(FIXTURE,))
+    result = check_path(root)
+    assert result.units >= 3
+    assert [v for v in result.violations if "dataset.balance" in v.path] == []
+    unit = Store(root).unit_dir("dataset.balance", "default.train")
+    cols, attrs = read_selection(unit)
+    assert check_unit(unit) == []
+    csv_text, md, png = read_report(unit)
+
+    def bad_view(name, shard, image_row, grasp_row, n):
+        d = root / "dataset.balance" / name
+        write_selection(d, shard, image_row, grasp_row, attrs.model_copy(update={"n_records_after": n}))
+        write_report(d, csv_text, md, png)
+        return [m for _, _, m in check_unit(d)]
+
+    dup = np.r_[0, np.arange(len(cols["shard"]))]
+    msgs = bad_view("dup.train", cols["shard"][dup], cols["image_row"][dup], cols["grasp_row"][dup], len(dup))
+    assert any("duplicated" in m for m in msgs)
+    far = cols["grasp_row"].copy()
+    far[-1] = 10**6
+    msgs = bad_view("far.train", cols["shard"], cols["image_row"], far, len(far))
+    assert any("beyond shard" in m for m in msgs)
+    wrong = cols["image_row"].copy()
+    wrong[0] = (wrong[0] + 1) % 4
+    msgs = bad_view("img.train", cols["shard"], wrong, cols["grasp_row"], len(wrong))
+    assert any("image_row does not hold grasp_row" in m for m in msgs)

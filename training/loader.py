@@ -125,7 +125,7 @@ class GraspDataset:
     def _index(self) -> None:
         selected: dict[int, np.ndarray] = {}
         if self.balanced is not None:
-            sel_url = _join(self.root, BALANCE_STAGE, f"{self.balanced}.{self.split}", "selection.zarr")
+            sel_url = _join(self.root, BALANCE_STAGE, f"{self.balanced}.{self.split}")
             if f"{self.balanced}.{self.split}" not in committed_keys(self.root, BALANCE_STAGE):
                 raise FileNotFoundError(f"balanced view {self.balanced!r} of split {self.split!r} is not committed")
             group = zarr.open_group(sel_url, mode="r", zarr_format=3)

@@ -10,21 +10,25 @@ from schemas.balance import SELECTION_LAYOUT, BalanceAttrs
 
 from .zarr_groups import read_group, write_group
 
-SELECTION_DIR = "selection.zarr"
 REPORT_FILES = ("balance.csv", "balance.md", "balance.png")
 
 
 def write_selection(unit_dir: str | Path, shard: np.ndarray, image_row: np.ndarray, grasp_row: np.ndarray,
                     attrs: BalanceAttrs, zstd_level: int = 3) -> None:
-    """Write the selection index (three (n,) integer columns) with its attributes."""
-    write_group(Path(unit_dir) / SELECTION_DIR, SELECTION_LAYOUT,
-                {"shard": shard, "image_row": image_row, "grasp_row": grasp_row},
+    """Write the selection index (three (n,) integer columns) with its attributes as the Zarr group
+    ``unit_dir`` itself (absent or empty; the report files go next to its zarr.json afterwards)."""
+    unit_dir = Path(unit_dir)
+    if unit_dir.is_dir():
+        if any(unit_dir.iterdir()):
+            raise FileExistsError(f"selection directory {unit_dir.name} is not empty")
+        unit_dir.rmdir()  # write_group creates the group directory itself
+    write_group(unit_dir, SELECTION_LAYOUT, {"shard": shard, "image_row": image_row, "grasp_row": grasp_row},
                 attrs=attrs.model_dump(mode="json"), zstd_level=zstd_level)
 
 
 def read_selection(unit_dir: str | Path) -> tuple[dict[str, np.ndarray], BalanceAttrs]:
     """(columns {"shard", "image_row", "grasp_row"}, attributes) of a balanced view unit."""
-    group = read_group(f"{str(unit_dir).rstrip('/')}/{SELECTION_DIR}")
+    group = read_group(str(unit_dir))
     cols = {name: np.asarray(group[name][...]) for name in ("shard", "image_row", "grasp_row")}
     return cols, BalanceAttrs.model_validate(dict(group.attrs))
 
