@@ -15,6 +15,7 @@ images; a unit none of whose scenes could be built is rejected with the reasons.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -131,17 +132,26 @@ def _cpu(ctx: UnitContext, step: str) -> Iterator[None]:
 
 
 def tested_grasp_records(ctx: UnitContext, scene, inputs: SplitInputs, rng: np.random.Generator,
-                         notes: list[str]) -> GraspRecords:
+                         notes: list[str], visible_instances: set[int] | None = None) -> GraspRecords:
     """Algorithm 5.2 for every instance of a settled scene, as one record per success run
-    (or one per failed grasp), in the world frame."""
+    (or one per failed grasp), in the world frame.
+
+    Instances outside ``visible_instances`` (no pixel in any view) cannot have a visible
+    contact, so their grasps are drawn (keeping the generator's sequence) but not tested.
+    """
     from .grasp_testing import GraspTester, circular_success_runs
 
     cfg = ctx.config.scenes.grasp_test
     omegas = orientation_angles(cfg.orientations)
     cols: dict[str, list] = {k: [] for k in ("contacts", "T_world_tcp", "width", "success", "eps_fc", "instance",
                                              "grasp_index", "run_index", "orientation_index", "outcomes")}
-    with GraspTester(scene, ctx.config.gripper, cfg) as tester:
-        for obj in scene.objects:
+    try:
+        tester = GraspTester(scene, ctx.config.gripper, cfg)
+    except Exception as exc:  # pybullet refused the scene: no labels, the images stay valid
+        notes.append(f"grasp tester could not load the scene: {type(exc).__name__}: {exc}")
+        tester = None
+    with tester if tester is not None else contextlib.nullcontext():
+        for obj in (scene.objects if tester is not None else ()):
             table = inputs.grasps(obj.object_id)
             n_all = len(table.width)
             if n_all == 0:
@@ -156,6 +166,9 @@ def tested_grasp_records(ctx: UnitContext, scene, inputs: SplitInputs, rng: np.r
             contacts = (np.asarray(table.contacts[pick], dtype=np.float64) * s) @ obj.T_world_obj[:3, :3].T \
                 + obj.T_world_obj[:3, 3]
             width = np.asarray(table.width[pick], dtype=np.float64) * s
+            if visible_instances is not None and obj.instance not in visible_instances:
+                ctx.count("grasp_test.skipped_unseen_grasps", n)
+                continue
             try:
                 result = tester.test(obj.instance, T_world_tcp, width, rng)
             except Exception as exc:  # a pybullet error inside a trial: record it, keep the scene
@@ -263,17 +276,24 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
                                 drop.removals, drop.n_requested)
         if cfg.render.renderer == "egl" and dw.world.renderer_in_use != "egl":
             notes.append("EGL renderer unavailable: rendered with TinyRenderer")
-        with _cpu(ctx, "render"):
-            views, n_rejected = sample_views(dw.world, number_of_images(site.lambda_i, cfg.render, rng), cfg.render,
-                                             dw.segment_of_body(drop.bodies), site.sample_origin,
-                                             site.sample_look_to, rng)
+        try:
+            with _cpu(ctx, "render"):
+                views, n_rejected = sample_views(dw.world, number_of_images(site.lambda_i, cfg.render, rng),
+                                                 cfg.render, dw.segment_of_body(drop.bodies), site.sample_origin,
+                                                 site.sample_look_to, rng)
+        except ValueError as exc:  # empty camera regions, or only vertical view directions
+            return failed_scene(scene_id, split, site.furniture_id, entropy, f"no camera view: {exc}",
+                                drop.removals, drop.n_requested, notes)
         if not any((v.segmentation >= SEG_FIRST_OBJECT).any() for v in views):
             notes.append("no view sees an object")
         noisy = []
         with _cpu(ctx, "noise"):
             for v in views:
                 noisy.append(kinect_noise(v.depth, cfg.noise, rng))
-        records = tested_grasp_records(ctx, scene, inputs, rng, notes)
+        seen = set()
+        for v in views:
+            seen.update(int(x) - SEG_FIRST_OBJECT for x in np.unique(v.segmentation) if x >= SEG_FIRST_OBJECT)
+        records = tested_grasp_records(ctx, scene, inputs, rng, notes, seen)
         K = intrinsics(cfg.render)
         body_of_instance = np.array([drop.bodies[i] for i in range(len(scene.objects))], dtype=np.int64)
         per_image = []

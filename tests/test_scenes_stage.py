@@ -186,3 +186,23 @@ def test_check_unit_finds_violations(built, tmp_path):
     write_shard(tmp_path / "bad", bad, attrs, config.store)
     found = {(p, i) for p, i, _ in check_unit(tmp_path / "bad", None)}
     assert ("images/segmentation", 0) in found and ("grasps/success", 0) in found
+
+
+def test_edge_cases_are_recorded(tmp_path):
+    from dataclasses import replace
+
+    config = load_config("tiny")
+    ctx = _context(tmp_path, config)
+    site = _site(tmp_path)
+    off = replace(site, sample_position=lambda r: (0, np.array([0.6, r.uniform(-0.1, 0.1), 0.7])))
+    out = build_scene(ctx, "train-000000", "train", [1], off, _inputs(tmp_path), np.random.default_rng(0))
+    assert not out.depth_clean and out.record.notes[-1] == "failed: every dropped object was removed"
+    assert out.record.removals and all(r.reason == "left_workspace" for r in out.record.removals)
+    # Cameras looking away from the table: views are kept after 25 rejections, with a note.
+    away = replace(site, sample_origin=lambda r: np.array([0.0, -1.0, 1.2]),
+                   sample_look_to=lambda r: np.array([r.uniform(-0.5, 0.5), -3.0, 1.5]))
+    out = build_scene(ctx, "train-000000", "train", [1], away, _inputs(tmp_path), np.random.default_rng(0))
+    assert len(out.depth_clean) == config.scenes.render.min_images
+    assert "no view sees an object" in out.record.notes
+    assert out.record.n_images_rejected == config.scenes.render.min_images * config.scenes.render.max_rejections
+    assert all(len(g["uv"]) == 0 for g in out.grasps)
