@@ -188,8 +188,15 @@ def config_presets() -> None:
         typer.echo(name)
 
 
+CORE_COMMANDS = {"run", "status", "check", "digest", "layout", "config"}
+
+
 def _mount_optional() -> None:
-    # Sub-commands owned by their stage modules; mounted when present.
+    # Sub-commands owned by their stage modules (they import matplotlib, trimesh, ...).
+    # A core command does not pay for importing them: seconds on a busy laptop.
+    words = [a for a in sys.argv[1:] if not a.startswith("-")]
+    if words and words[0] in CORE_COMMANDS and Path(sys.argv[0]).name in ("homegrasp", "cli.py", "-m"):
+        return
     if importlib.util.find_spec("pipeline.cli_furniture") is not None:
         app.add_typer(importlib.import_module("pipeline.cli_furniture").app, name="furniture")
     if importlib.util.find_spec("pipeline.cli_dataset") is not None:
