@@ -80,7 +80,8 @@ def approach_segments(K: np.ndarray, uv: np.ndarray, contact_depth: np.ndarray, 
 
 def render_inspection(root: Path, shard: str | None = None, image: int | None = None,
                       depth_range: tuple[float, float] = (0.2, 1.5)) -> bytes:
-    """PNG (INSPECT_SIZE_PX) of one image: noisy depth (jet), segmentation, visible contacts + approach lines."""
+    """PNG (INSPECT_SIZE_PX) of one image: noisy depth (jet), segmentation, and the visible contacts
+    (green = successful, red = failed) with a short line towards where the gripper comes from."""
     from matplotlib.collections import LineCollection
 
     from pipeline.io.shards import open_shard, read_grasp_offsets, read_grasps_of_image, read_image
@@ -112,7 +113,8 @@ def render_inspection(root: Path, shard: str | None = None, image: int | None = 
     palette = np.concatenate([colours, rng.integers(60, 255, size=(max(int(seg.max()) - 2, 1), 3))]).astype(np.uint8)
     axes[1].imshow(palette[np.clip(seg, 0, len(palette) - 1)], interpolation="nearest")
     axes[1].set_title(f"segmentation ({int((np.unique(seg) >= SEG_FIRST_OBJECT).sum())} objects visible)")
-    grey = np.clip(img["depth_noisy"], depth_range[0], depth_range[1])
+    # contacts over the clean depth: visibility was judged on it, and noise drop-outs would hide the objects
+    grey = np.clip(img["depth_clean"], depth_range[0], depth_range[1])
     axes[2].imshow(grey, cmap="gray", interpolation="nearest", vmin=depth_range[0], vmax=depth_range[1])
     succ = g["success"].astype(bool)
     segs = approach_segments(img["intrinsics"], g["uv"], g["contact_depth"], g["quat_cam"])
@@ -124,7 +126,7 @@ def render_inspection(root: Path, shard: str | None = None, image: int | None = 
     axes[2].set_xlim(-0.5, seg.shape[1] - 0.5)
     axes[2].set_ylim(seg.shape[0] - 0.5, -0.5)
     axes[2].legend(loc="lower right", fontsize=7)
-    axes[2].set_title("visible contacts, lines: approach")
+    axes[2].set_title("visible contacts on clean depth; lines: approach")
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])

@@ -114,3 +114,35 @@ def test_export_round_trips_a_shard(root, tmp_path):
     assert h(out) == h(out2)
     bad = CliRunner().invoke(app, ["export", str(root), "--format", "vgn", "-o", str(tmp_path / "x")])
     assert bad.exit_code == 2 and "unknown export format" in bad.output
+
+
+@pytest.mark.slow
+def test_real_tiny_dataset_end_to_end(tmp_path):
+    """The real pipeline (tiny preset, train split), then balance, loader, inspect, stats and export on it."""
+    from training.loader import GraspDataset
+
+    root = tmp_path / "real"
+    run_stages_for_test(root, load_config("tiny"), cache_dir=tmp_path / "cache")
+    store = Store(root)
+    assert store.committed_keys("dataset.balance") == ["default.train"]
+    shards = store.committed_keys("scenes.simulate")
+    n_images = sum(len(np.asarray(read_group(store.unit_dir("scenes.simulate", k))["images/scene_index"][...]))
+                   for k in shards)
+    ds = GraspDataset(str(root), "train")
+    assert len(ds) == n_images > 0
+    n_pos = 0
+    for i in range(len(ds)):
+        it = ds[i]
+        assert not (it["success"] & it["negative"]).any()
+        assert np.all(it["width"][it["success"]] <= 1.0 + 1e-6)            # ν = w / 0.08 for successes
+        n_pos += int(it["success"].sum())
+    st = compute_stats(root)
+    assert n_pos == st["splits"]["train"]["positives"]                    # one record per pixel
+    out = tmp_path / "insp.png"
+    assert CliRunner().invoke(app, ["inspect", str(root), "-o", str(out)]).exit_code == 0
+    assert _png_size(out) == INSPECT_SIZE_PX
+    res = CliRunner().invoke(app, ["stats", str(root), "-o", str(tmp_path / "stats")])
+    assert res.exit_code == 0 and _png_size(tmp_path / "stats" / "density.png") == STATS_SIZE_PX
+    assert "objects per m² of workspace: median" in (tmp_path / "stats" / "summary.md").read_text()
+    assert export_dataset(root, tmp_path / "export") == {"train": n_images}
+    assert len(GraspDataset(str(root), "train", view="vgqcnn", balanced="default")) > 0
