@@ -205,6 +205,9 @@ def test_views_on_engine_root_and_balanced_selection(tmp_path):
     assert item["z"] == pytest.approx(np.linalg.norm(tcp))
     with pytest.raises(FileNotFoundError):
         GraspDataset(str(root), "train", balanced="nope")
+    url = GraspDataset(root.resolve().as_uri(), "train")                # an fsspec URL reads the same
+    a, b = url[3], full[3]
+    assert all(np.array_equal(a[k], b[k]) for k in ("input", "success", "negative", "quat", "width"))
 
 
 def test_gpnetplus_loss_on_hand_made_tensors():
