@@ -27,7 +27,7 @@ def _lut() -> np.ndarray:
 
 
 JET_LUT: np.ndarray = _lut()  # (256, 3) uint8 RGB
-_CHANNELS = tuple(np.ascontiguousarray(JET_LUT[:, c]) for c in range(3))
+_LUT_CHW = np.ascontiguousarray(JET_LUT.T)  # (3, 256): one gather along axis 1 gives (3, H, W)
 
 
 def normalise_depth(depth: np.ndarray, depth_range: tuple[float, float]) -> np.ndarray:
@@ -59,8 +59,7 @@ def jet(level: np.ndarray) -> np.ndarray:
 
 def jet_chw(level: np.ndarray) -> np.ndarray:
     """(H, W) levels -> (3, H, W) uint8 RGB, channel-first (network layout; per-channel gathers are fast)."""
-    idx = jet_index(level)
-    return np.stack([np.take(c, idx) for c in _CHANNELS])
+    return np.take(_LUT_CHW, jet_index(level), axis=1)
 
 
 def depth_to_jet(depth: np.ndarray, depth_range: tuple[float, float] = (0.2, 1.5),
