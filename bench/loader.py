@@ -3,7 +3,7 @@
 Builds a synthetic root of hand-built 640 × 480 shards (tests/dataset_fixtures.make_shard,
 written with the real zarr writer and done records) in a temporary directory, then
 reads images in a seeded random order. Target (issue 5): >= 200 images/s.
-Prints one summary line and writes JSON (``--out``, default bench/loader.json).
+Prints one summary line and writes JSON (``--out``, default bench/results/loader.json).
 
     .venv/bin/python bench/loader.py [--shards 4] [--images 16] [--reads 400]
 """
@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--images", type=int, default=16, help="images per shard")
     ap.add_argument("--grasps", type=int, default=108, help="visible grasps per image (thesis: 108.6)")
     ap.add_argument("--reads", type=int, default=400)
-    ap.add_argument("--out", default=str(REPO / "bench" / "loader.json"))
+    ap.add_argument("--out", default=str(REPO / "bench" / "results" / "loader.json"))
     args = ap.parse_args()
     from training.loader import GraspDataset
 
@@ -70,6 +70,7 @@ def main() -> None:
     result = {"images_per_s": args.reads / dt, "images_per_cpu_s": args.reads / dc, "load_average_1min": load, "ms_per_image": 1e3 * dt / args.reads, "open_s": t_open,
               "reads": args.reads, "shards": args.shards, "images_per_shard": args.images,
               "grasps_per_image": args.grasps, "image_shape": list(item["input"].shape), "target_images_per_s": 200}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
     print(f"loader gpnetplus: {result['images_per_s']:.0f} images/s ({result['ms_per_image']:.2f} ms/image, "
           f"{args.reads / dc:.0f} per CPU-second, load {load:.1f}, 640x480, {args.grasps} grasps/image, "
