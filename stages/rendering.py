@@ -145,17 +145,44 @@ def number_of_images(lambda_i: float, cfg: RenderConfig, rng: np.random.Generato
     return max(int(rng.poisson(lambda_i)), cfg.min_images)
 
 
+def boxes_outside_frustum(corners_world: np.ndarray, T_world_cam: np.ndarray, K: np.ndarray, width: int,
+                          height: int, far: float, margin_px: float = 1.0) -> np.ndarray:
+    """Conservative culling: (n, 8, 3) box corners (world, m) -> (n,) bool, True where the
+    box certainly projects to no pixel (all corners beyond one plane of the view frustum
+    widened by ``margin_px``, or all in front of the camera plane, or all beyond ``far``)."""
+    c = np.asarray(corners_world, dtype=np.float64)
+    T_cam_world = invert_transform(T_world_cam)
+    p = c @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    m = 0.5 + margin_px
+    outside = [
+        z <= 0.0,                                   # behind the camera
+        z > far,                                    # beyond the far plane: depth 0, no segment
+        fx * x + (cx + m) * z < 0.0,                # left of u = -m
+        (width - 1 + m - cx) * z - fx * x < 0.0,    # right of u = W - 1 + m
+        fy * y + (cy + m) * z < 0.0,                # above v = -m
+        (height - 1 + m - cy) * z - fy * y < 0.0,   # below v = H - 1 + m
+    ]
+    return np.any([o.all(axis=-1) for o in outside], axis=0)
+
+
 def sample_views(world: PhysicsWorld, n_images: int, cfg: RenderConfig, segment_of_body: dict[int, int],
                  sample_origin: Callable[[np.random.Generator], np.ndarray],
                  sample_look_to: Callable[[np.random.Generator], np.ndarray],
-                 rng: np.random.Generator) -> tuple[list[View], int]:
+                 rng: np.random.Generator, object_corners: np.ndarray | None = None) -> tuple[list[View], int]:
     """Render ``n_images`` accepted views (Alg. 5.1 lines 16-27).
 
     A view is kept if an object is visible; after ``cfg.max_rejections`` rejected
     viewpoints in a row the next one is kept anyway. Returns the views and the
     number of rejected viewpoints. Degenerate (vertical) view directions are
     redrawn, at most ``cfg.max_rejections`` times per view.
+
+    object_corners: optional (n, 8, 3) world corners of boxes bounding the objects. A
+    viewpoint whose frustum misses every box is rejected without rendering: it could
+    not have shown an object, so the outcome is the same, only cheaper.
     """
+    K = intrinsics(cfg)
     views: list[View] = []
     rejected = 0
     in_a_row = 0
@@ -168,8 +195,14 @@ def sample_views(world: PhysicsWorld, n_images: int, cfg: RenderConfig, segment_
                 continue
         else:
             raise DegenerateView("camera regions only give vertical view directions")
+        last_chance = in_a_row >= cfg.max_rejections
+        if (object_corners is not None and len(object_corners) and not last_chance
+                and boxes_outside_frustum(object_corners, T, K, cfg.width, cfg.height, cfg.far_m).all()):
+            rejected += 1
+            in_a_row += 1
+            continue
         depth, seg = render(world, T, cfg, segment_of_body)
-        if objects_visible(seg, cfg.min_visible_pixels) or in_a_row >= cfg.max_rejections:
+        if objects_visible(seg, cfg.min_visible_pixels) or last_chance:
             views.append(View(T, depth, seg))
             in_a_row = 0
         else:

@@ -33,7 +33,7 @@ from schemas.shard import SHARD_LAYOUT, Removal, SceneRecord, ShardAttrs
 
 from .contact_projection import GraspRecords, visible_grasps
 from .rendering import intrinsics, number_of_images, sample_views
-from .scene_drop import CandidateObject, DropWorld, drop_objects
+from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
 from .sensor_noise import kinect_noise
 
 NAME = "scenes.simulate"
@@ -235,6 +235,16 @@ def furniture_site(ann, unit_dir: Path) -> SceneSite:
                      sample_look_to=lambda r: sample_look_to(ann, r))
 
 
+def object_box_corners(scene) -> np.ndarray:
+    """(n, 8, 3) world corners of the axis-aligned box around each settled instance's hulls."""
+    out = []
+    for o in scene.objects:
+        pts = world_points(o.hulls, o.T_world_obj)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        out.append([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    return np.asarray(out, dtype=np.float64).reshape(-1, 8, 3)
+
+
 def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs) -> SceneOutput:
     """Draw the furniture unit of scene ``scene_index`` and build the scene on it."""
     from pipeline.io.furniture import read_annotation
@@ -280,7 +290,7 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
             with _cpu(ctx, "render"):
                 views, n_rejected = sample_views(dw.world, number_of_images(site.lambda_i, cfg.render, rng),
                                                  cfg.render, dw.segment_of_body(drop.bodies), site.sample_origin,
-                                                 site.sample_look_to, rng)
+                                                 site.sample_look_to, rng, object_box_corners(scene))
         except ValueError as exc:  # empty camera regions, or only vertical view directions
             return failed_scene(scene_id, split, site.furniture_id, entropy, f"no camera view: {exc}",
                                 drop.removals, drop.n_requested, notes)

@@ -78,3 +78,27 @@ def test_number_of_images_has_a_floor(cfg):
     rng = np.random.default_rng(0)
     assert number_of_images(0.0, cfg, rng) == cfg.min_images
     assert number_of_images(500.0, cfg, rng) > 400
+
+
+def test_frustum_culling_is_conservative(cfg):
+    """Boxes the culling rejects never show up in a rendered view."""
+    from stages.rendering import boxes_outside_frustum
+
+    rng = np.random.default_rng(4)
+    K = intrinsics(cfg)
+    with PhysicsWorld() as world:
+        c = world.client
+        centres = rng.uniform([-1.0, -1.0, 0.2], [1.0, 1.0, 1.2], size=(12, 3))
+        bodies = [c.createMultiBody(0, c.createCollisionShape(c.GEOM_BOX, halfExtents=[0.03] * 3),
+                                    c.createVisualShape(c.GEOM_BOX, halfExtents=[0.03] * 3), p.tolist()) for p in centres]
+        corners = centres[:, None, :] + 0.03 * np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)])
+        culled_any = seen_any = 0
+        for _ in range(6):
+            T = look_at(rng.uniform([-1.5, -1.5, 1.0], [1.5, -1.0, 1.5]), rng.uniform([-0.3, -0.3, 0.4], [0.3, 0.3, 0.8]))
+            _, seg = render(world, T, cfg, {b: SEG_FIRST_OBJECT + i for i, b in enumerate(bodies)})
+            visible = np.isin(np.arange(len(bodies)) + SEG_FIRST_OBJECT, seg)
+            culled = boxes_outside_frustum(corners, T, K, cfg.width, cfg.height, cfg.far_m)
+            assert not np.any(culled & visible)
+            culled_any += culled.sum()
+            seen_any += visible.sum()
+    assert culled_any > 0 and seen_any > 0
