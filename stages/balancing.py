@@ -187,7 +187,6 @@ def balance_records(beta: np.ndarray, psi: np.ndarray, success: np.ndarray, phi:
     beta, psi, phi: (n,) radians (grasp-z vs world +z, grasp-z vs principal ray,
     camera inclination of the record's image); success: (n,) bool.
     """
-    beta = np.asarray(beta, dtype=np.float64)
     success = np.asarray(success, dtype=bool)
     n = len(beta)
     notes: list[str] = []
@@ -200,7 +199,7 @@ def balance_records(beta: np.ndarray, psi: np.ndarray, success: np.ndarray, phi:
     before = np.ones(n, dtype=bool)
     after_psi = before.copy()
     if cfg.drop_psi_ge_90:
-        after_psi &= np.asarray(psi, dtype=np.float64) < np.radians(cfg.psi_max_deg)
+        after_psi &= np.asarray(psi) < np.radians(cfg.psi_max_deg)
     binned = (beta_bin >= 0) & (phi_bin >= 0)
     if (after_psi & ~binned).any():
         notes.append(f"{int((after_psi & ~binned).sum())} records outside the beta/phi ranges dropped")
@@ -376,12 +375,13 @@ def read_split_records(ctx: UnitContext, shard_keys: list[str]) -> dict[str, np.
         parts["shard"].append(np.full(n_grasps, s, dtype=np.int32))
         parts["image_row"].append(image_row.astype(np.int64))
         parts["grasp_row"].append(np.arange(n_grasps, dtype=np.int64))
-        parts["beta"].append(cols["grasps/beta"].astype(np.float64))
-        parts["psi"].append(cols["grasps/psi"].astype(np.float64))
+        # angles stay float32 as stored: a thesis-sized split holds ~50 M records
+        parts["beta"].append(cols["grasps/beta"].astype(np.float32))
+        parts["psi"].append(cols["grasps/psi"].astype(np.float32))
         parts["success"].append(cols["grasps/success"].astype(bool))
-        parts["phi"].append(phi_img[image_row])
-    empty = {"shard": np.int32, "image_row": np.int64, "grasp_row": np.int64, "beta": np.float64,
-             "psi": np.float64, "success": bool, "phi": np.float64}
+        parts["phi"].append(phi_img.astype(np.float32)[image_row])
+    empty = {"shard": np.int32, "image_row": np.int64, "grasp_row": np.int64, "beta": np.float32,
+             "psi": np.float32, "success": bool, "phi": np.float32}
     return {k: (np.concatenate(v) if v else np.zeros(0, dtype=empty[k])) for k, v in parts.items()}
 
 
