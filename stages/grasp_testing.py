@@ -122,6 +122,9 @@ class GraspTester:
         self.spec = gripper
         self.cfg = cfg
         self.world = PhysicsWorld(time_step_s=cfg.time_step_s, solver_iterations=cfg.solver_iterations)
+        # Joint/constraint error reduction (not contacts): pybullet's 0.2 lets the carrying
+        # constraint lag ~4 steps behind a moving target (~6 mm at 0.35 m/s); 0.9 keeps it < 0.2 mm.
+        self.world.client.setPhysicsEngineParameter(erp=cfg.constraint_erp)
         self._base_state: int | None = None
         try:
             self._load()

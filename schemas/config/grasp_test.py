@@ -24,6 +24,10 @@ class GraspTestConfig(Section):
     solver_iterations: int = Field(50, ge=1, description="Same in both modes: it changes the physics, not the work.")
     gripper_friction: float = Field(1.0, ge=0.0, description="Lateral friction of the finger pads and palm.")
     constraint_max_force_n: float = Field(500.0, gt=0.0, description="Force of the fixed constraint carrying the gripper.")
+    constraint_erp: float = Field(
+        0.9, gt=0.0, le=1.0,
+        description="pybullet's non-contact error reduction (joints, constraints); the default 0.2 lets "
+                    "the carrying constraint lag ~4 steps behind its moving target.")
 
     # Trial phases (simulated seconds / speeds).
     approach_speed_m_s: float = Field(0.25, gt=0.0)

@@ -1,0 +1,162 @@
+"""Grasp testing (Algorithm 5.2) with real pybullet and python-fcl: outcomes, both designs, runs."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ helpers
+
+from bench.grasp_scenes import antipodal_grasps, furniture_from_boxes  # noqa: E402
+from schemas.config.grasp_test import GraspTestConfig  # noqa: E402
+from schemas.gripper import GRIPPER_PRESETS  # noqa: E402
+from schemas.outcomes import Outcome  # noqa: E402
+from stages.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
+from stages.gripper_sim import dynamics_mass_inertia  # noqa: E402
+from stages.scene_model import PlacedObject, SettledScene  # noqa: E402
+
+from scenes_fixtures import cube_object, table  # noqa: E402
+
+PAL = GRIPPER_PRESETS["pal"]
+TOP_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # x = world x, z = world -z
+
+
+def _rng(seed: int = 0) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(seed))
+
+
+def _placed(tmp: Path, name: str, edge: float, xyz) -> PlacedObject:
+    cand = cube_object(tmp, name, edge)
+    T = np.eye(4)
+    T[:3, 3] = xyz
+    return PlacedObject(instance=0, object_id=name, urdf_path=cand.urdf_path, scale=1.0, T_world_obj=T,
+                        hulls=cand.hulls, mass_kg=cand.mass_kg)
+
+
+def _grasp(R: np.ndarray, xyz) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = xyz
+    return T[None]
+
+
+def _cube_scene(tmp: Path, edge: float) -> SettledScene:
+    obj = _placed(tmp, f"cube{int(edge * 1000)}", edge, (0.0, 0.0, 0.7 + edge / 2))
+    return SettledScene(scene_id="cube", furniture=table(tmp), objects=(obj,))
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_top_grasp_of_a_5cm_cube_succeeds(tmp_path, reference):
+    scene = _cube_scene(tmp_path, 0.05)
+    with GraspTester(scene, PAL, GraspTestConfig(reference_mode=reference)) as tester:
+        result = tester.test(0, _grasp(TOP_DOWN, (0.0, 0.0, 0.725)), np.array([0.05]), _rng())
+    out = result.outcomes[0]
+    assert out.dtype == np.uint8 and out.shape == (12,)
+    assert out[0] == Outcome.SUCCESS
+    # ω = 180° approaches from below the table top: the fingers sit inside the table.
+    assert out[6] == Outcome.POSE_COLLIDES
+    assert result.counters["physics_trials"] >= 1
+
+
+def test_10cm_cube_is_wider_than_the_gripper(tmp_path):
+    scene = _cube_scene(tmp_path, 0.10)
+    with GraspTester(scene, PAL, GraspTestConfig()) as tester:
+        T = _grasp(TOP_DOWN, (0.0, 0.0, 0.75))
+        wide = tester.test(0, T, np.array([0.10]), _rng())
+        # Claiming a narrower width does not help: the open fingers sit inside the cube.
+        lying = tester.test(0, T, np.array([0.079]), _rng())
+    assert np.all(wide.outcomes == Outcome.TOO_WIDE)
+    assert wide.counters["physics_trials"] == 0
+    assert not np.any(lying.outcomes == Outcome.SUCCESS)
+    assert lying.outcomes[0, 0] == Outcome.POSE_COLLIDES
+
+
+def _shelf(tmp: Path):
+    """A low compartment: bottom board top at z = 0.32, 0.16 m clear height, sides and back."""
+    sizes = np.array([[0.6, 0.35, 0.02], [0.6, 0.35, 0.02], [0.02, 0.35, 0.50], [0.02, 0.35, 0.50],
+                      [0.6, 0.02, 0.50]])
+    centers = np.array([[0.0, 0.0, 0.31], [0.0, 0.0, 0.49], [-0.31, 0.0, 0.25], [0.31, 0.0, 0.25],
+                        [0.0, 0.185, 0.25]])
+    return furniture_from_boxes(tmp, "low_shelf", sizes, centers)
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_top_grasp_inside_a_low_compartment_collides(tmp_path, reference):
+    obj = _placed(tmp_path, "cube50", 0.05, (0.0, 0.0, 0.32 + 0.025))
+    scene = SettledScene(scene_id="shelf", furniture=_shelf(tmp_path), objects=(obj,))
+    with GraspTester(scene, PAL, GraspTestConfig(reference_mode=reference)) as tester:
+        result = tester.test(0, _grasp(TOP_DOWN, (0.0, 0.0, 0.345)), np.array([0.05]), _rng())
+    assert result.outcomes[0, 0] in (Outcome.POSE_COLLIDES, Outcome.APPROACH_COLLIDES)
+    # The same grasp without the upper board is free (see the table test): the board made it collide.
+    assert result.counters["too_wide"] == 0
+
+
+def test_circular_success_runs():
+    S, F = Outcome.SUCCESS, Outcome.FAILED_TO_GRASP
+    row = np.full(12, F, dtype=np.uint8)
+    row[[11, 0, 1]] = S
+    assert circular_success_runs(row) == [(0, 0)]
+    row = np.full(12, F, dtype=np.uint8)
+    row[[2, 3, 4]] = S
+    row[[8, 9]] = S
+    assert circular_success_runs(row) == [(0, 3), (1, 8)]
+    assert circular_success_runs(np.full(12, F, dtype=np.uint8)) == []
+    assert circular_success_runs(np.full(12, S, dtype=np.uint8)) == [(0, 5)]
+    row = np.full(12, Outcome.POSE_COLLIDES, dtype=np.uint8)
+    row[5] = S
+    assert circular_success_runs(row) == [(0, 5)]
+
+
+def _small_scene(tmp: Path) -> SettledScene:
+    """Three blocks on the table, two of them side by side 7 cm apart (clutter)."""
+    objs = []
+    for inst, (name, edge, x) in enumerate((("a", 0.05, -0.035), ("b", 0.05, 0.035), ("c", 0.04, 0.2))):
+        p = _placed(tmp, name, edge, (x, 0.05 * inst, 0.7 + edge / 2))
+        objs.append(PlacedObject(instance=inst, object_id=p.object_id, urdf_path=p.urdf_path, scale=1.0,
+                                 T_world_obj=p.T_world_obj, hulls=p.hulls, mass_kg=p.mass_kg))
+    return SettledScene(scene_id="small", furniture=table(tmp), objects=tuple(objs))
+
+
+def test_fast_design_agrees_with_reference_mode(tmp_path):
+    import trimesh
+
+    scene = _small_scene(tmp_path)
+    rng = _rng(3)
+    grasps = {}
+    for obj in scene.objects:
+        mesh = trimesh.convex.convex_hull(obj.hulls[0])
+        T_obj_tcp, width = antipodal_grasps(mesh, 3, 0.1, rng)
+        grasps[obj.instance] = (obj.T_world_obj @ T_obj_tcp, width)
+    out = {}
+    for reference in (False, True):
+        with GraspTester(scene, PAL, GraspTestConfig(reference_mode=reference)) as tester:
+            out[reference] = np.concatenate([tester.test(i, T, w, rng).outcomes for i, (T, w) in grasps.items()])
+            assert tester.saved_states == 1
+    fast, ref = out[False], out[True]
+    assert fast.shape == ref.shape == (9, 12)
+    assert (ref == Outcome.SUCCESS).any(), "the scene must contain successful grasps to compare"
+    assert (ref != Outcome.SUCCESS).any()
+    assert (fast == ref).mean() >= 0.95
+    assert ((fast == Outcome.SUCCESS).any(1) == (ref == Outcome.SUCCESS).any(1)).mean() >= 8 / 9
+
+
+def test_trials_restore_the_world_and_free_saved_states(tmp_path):
+    scene = _small_scene(tmp_path)
+    with GraspTester(scene, PAL, GraspTestConfig()) as tester:
+        before = {i: dynamics_mass_inertia(tester.world.client, b) for i, b in tester.bodies.items()}
+        assert tester.saved_states == 1
+        for _ in range(3):
+            tester.test(0, _grasp(TOP_DOWN, (-0.035, 0.0, 0.725)), np.array([0.05]), _rng())
+        assert tester.saved_states == 1  # only the trials' start state, however many trials ran
+        after = {i: dynamics_mass_inertia(tester.world.client, b) for i, b in tester.bodies.items()}
+        for i in before:  # neighbours made static for a trial get their mass and inertia back
+            assert after[i][0] == pytest.approx(before[i][0])
+            assert np.allclose(after[i][1], before[i][1])
+        friction = tester.world.friction(tester.gripper.body, 0)[0]
+        assert friction == pytest.approx(1.0)
+        world = tester.world
+    assert world._states == set()
+    assert world.client is None
