@@ -186,3 +186,20 @@ def test_checker_accepts_views_and_catches_bad_selections(tmp_path):
     wrong[0] = (wrong[0] + 1) % 4
     msgs = bad_view("img.train", cols["shard"], wrong, cols["grasp_row"], len(wrong))
     assert any("image_row does not hold grasp_row" in m for m in msgs)
+
+
+def test_two_views_coexist(tmp_path):
+    from training.loader import GraspDataset
+
+    root = tmp_path / "root"
+    base = {"beta_bin_deg": 30, "phi_bin_deg": 90, "min_cell_records": 3}
+    for name, extra in (("pr19", {}), ("raw", {"adjust_positivity": False, "uniform_phi_beta": False,
+                                            "drop_psi_ge_90": False})):
+        cfg = load_config("tiny", overrides={"balance": {**base, "name": name, **extra}})
+        run_stages_for_test(root, cfg, stages=["scenes.simulate", "dataset.balance"], plugins=(FIXTURE,))
+    store = Store(root)
+    assert store.committed_keys("dataset.balance") == ["pr19.train", "raw.train"]
+    _, raw = read_selection(store.unit_dir("dataset.balance", "raw.train"))
+    _, pr19 = read_selection(store.unit_dir("dataset.balance", "pr19.train"))
+    assert raw.n_records_after == raw.n_records_before == 480 > pr19.n_records_after
+    assert len(GraspDataset(str(root), "train", view="vgqcnn", balanced="raw")) == 480
