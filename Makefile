@@ -32,6 +32,8 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON_BOOT) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	# Optional: PyTorch lets the suite train a tiny network on the loader (skipped without it).
+	-$(PY) -m pip install --quiet -e '.[torch]'
 	touch $(STAMP)
 
 dataset: $(STAMP)
