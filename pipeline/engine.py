@@ -117,14 +117,18 @@ class Planner:
         keys = list(stage.list_units(self.config))
         if len(set(keys)) != len(keys):
             raise ValueError(f"stage {name} lists duplicate unit keys")
-        unit_inputs = getattr(stage, "unit_inputs", None)
+        unit_inputs = stage.unit_inputs
+        salts = stage.unit_salts(self.config) if stage.unit_salts else {}
         expected = {}
         for k in keys:
             if unit_inputs is None:
-                expected[k] = _sha([sfp, k, inputs_digest])
+                basis = [sfp, k, inputs_digest]
             else:
-                sel = {dep: {uk: manifest[dep].get(uk) for uk in ks} for dep, ks in unit_inputs(self.config, k).items()}
-                expected[k] = _sha([sfp, k, sel])
+                basis = [sfp, k, {dep: {uk: manifest[dep].get(uk) for uk in ks}
+                                  for dep, ks in unit_inputs(self.config, k).items()}]
+            if k in salts:
+                basis.append(salts[k])
+            expected[k] = _sha(basis)
         return StagePlan(stage=stage, stage_fp=sfp, keys=keys, expected=expected, manifest=manifest)
 
     def settle(self, name: str) -> None:

@@ -68,6 +68,8 @@ class Stage:
     unit_inputs:     optional (config, key) -> {input stage: [keys]} when a unit reads only some
                      upstream units (e.g. objects.grasps/X reads objects.prepare/X); its
                      fingerprint then depends on those units only. Default: all of them.
+    unit_salts:      optional (config) -> {key: text}: per-unit fingerprint material that is
+                     not config (e.g. an object-set manifest's rules for that object).
     check_unit:      optional (unit_dir, checker) -> list of (path, index, message) violations
                      for ``homegrasp check`` beyond the generic digest/layout checks.
     """
@@ -79,5 +81,6 @@ class Stage:
     list_units: Callable[["HomegraspConfig"], list[str]]
     run_unit: Callable[[UnitContext], None]
     unit_inputs: Callable[["HomegraspConfig", str], dict[str, list[str]]] | None = None
+    unit_salts: Callable[["HomegraspConfig"], dict[str, str]] | None = None
     check_unit: Callable[[Path, Any], list[tuple[str, Any, str]]] | None = None
     description: str = ""

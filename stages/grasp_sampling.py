@@ -195,5 +195,8 @@ STAGE = Stage(
     version="1",
     list_units=list_units,
     run_unit=run_unit,
+    # Each object's grasps read only that object's preparation, so preparing another
+    # object (e.g. a new set) does not invalidate them.
+    unit_inputs=lambda config, key: {"objects.prepare": [key]},
     description="Antipodal grasps with robust force closure and the 12-orientation collision-free mask; one unit per object.",
 )

@@ -227,12 +227,20 @@ def run_unit(ctx: UnitContext) -> None:
     ctx.count(f"decomposition_{record.decomposition}", 1)
 
 
+def unit_salts(config) -> dict[str, str]:
+    """Each object's own rules (its set manifest and source), so editing one manifest
+    re-prepares that set's objects only."""
+    return {e.id: f"{e.source}|{e.kind}|{e.problem}|{e.manifest.model_dump_json()}" for e in resolve_sets(config)}
+
+
 STAGE = Stage(
     name="objects.prepare",
     inputs=(),
-    config_sections=("objects", "gripper"),
+    # Which sets and how many objects decide which units exist, not what a unit holds.
+    config_sections=("objects", "!objects.sets", "!objects.max_per_set", "gripper"),
     version="1",
     list_units=list_units,
     run_unit=run_unit,
+    unit_salts=unit_salts,
     description="Load, clean, scale, decompose (cached CoACD), mass/inertia, stable poses, complexity; one unit per object.",
 )

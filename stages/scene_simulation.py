@@ -428,7 +428,7 @@ def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
 STAGE = Stage(
     name=NAME,
     inputs=(OBJECTS_STAGE, GRASPS_STAGE, FURNITURE_STAGE),
-    config_sections=("gripper", "scenes"),
+    config_sections=("gripper", "scenes", "!scenes.scenes_per_split"),
     version="1",
     list_units=list_units,
     run_unit=run_unit,

@@ -70,11 +70,24 @@ class HomegraspConfig(Section):
 
 
 def section_fingerprint(config: HomegraspConfig, sections: tuple[str, ...]) -> str:
-    """Stable sha256 of the named config sections (dotted paths)."""
-    payload = {}
-    for name in sorted(sections):
+    """Stable sha256 of the named config sections (dotted paths).
+
+    An entry ``"!a.b"`` removes field ``b`` of section ``a`` from what is hashed: a
+    field that only decides *which* units exist (e.g. ``scenes.scenes_per_split``)
+    must not invalidate the units that already exist.
+    """
+    payload: dict[str, Any] = {}
+    for name in sorted(s for s in sections if not s.startswith("!")):
         value = config.section(name)
         payload[name] = value.model_dump(mode="json") if isinstance(value, Section | GripperSpec) else value
+    for excluded in (s[1:] for s in sections if s.startswith("!")):
+        for name, value in payload.items():
+            if excluded.startswith(name + ".") and isinstance(value, dict):
+                node = value
+                parts = excluded[len(name) + 1:].split(".")
+                for part in parts[:-1]:
+                    node = node.get(part, {})
+                node.pop(parts[-1], None)
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
