@@ -202,13 +202,12 @@ def prefilter_outcomes(models: PrefilterModels, T_world_tcp: np.ndarray, scene: 
 
 
 def closed_lift_collides(models: PrefilterModels, T_world_tcp: np.ndarray, scene: SceneObstacles,
-                         target: int, lift_distance_m: float) -> np.ndarray:
-    """Would the gripper with shut jaws hit anything (target included) when lifted?
+                         lift_distance_m: float) -> np.ndarray:
+    """Would the gripper with shut jaws hit anything (the target included) when lifted?
 
     (m, 4, 4) TCP poses -> (m,) bool. Used to end a trial early when the jaws closed
     on nothing: only if this lift is clear is the outcome certainly ``failed_to_grasp``.
     """
-    del target  # the target counts as an obstacle too: the empty jaws may rise into it
     return _lift_collides(models.closed, T_world_tcp, scene, lift_distance_m, None)
 
 

@@ -318,7 +318,7 @@ class GraspTester:
         if shut:
             moved = np.linalg.norm(w.pose(target)[:3, 3] - z_target0)
             if moved < cfg.moved_target_m and not closed_lift_collides(
-                    self.models, T_world_tcp[None], self.obstacles, instance, cfg.lift_distance_m)[0]:
+                    self.models, T_world_tcp[None], self.obstacles, cfg.lift_distance_m)[0]:
                 return Outcome.FAILED_TO_GRASP, steps
 
         # Lift.

@@ -160,3 +160,23 @@ def test_trials_restore_the_world_and_free_saved_states(tmp_path):
         world = tester.world
     assert world._states == set()
     assert world.client is None
+
+
+def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
+    from stages.grasp_prefilter import UNDECIDED, prefilter_models, prefilter_outcomes, scene_obstacles
+
+    # One board overhead, z in [0.50, 0.52]; the gripper points down (approach -z world),
+    # so its palm top sits 0.16 m above the TCP and the pre-grasp pose is 0.05 m higher.
+    board = furniture_from_boxes(tmp_path, "board", np.array([[1.0, 1.0, 0.02]]), np.array([[0.0, 0.0, 0.51]]))
+    scene = SettledScene(scene_id="board", furniture=board, objects=())
+    cfg = GraspTestConfig()
+    models = prefilter_models(PAL, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
+    T = np.concatenate([_grasp(TOP_DOWN, (0.0, 0.0, z)) for z in (0.36, 0.32, 0.25)])
+    codes = prefilter_outcomes(models, T, scene_obstacles(scene), target=0, lift_distance_m=cfg.lift_distance_m)
+    assert codes.tolist() == [Outcome.POSE_COLLIDES, Outcome.APPROACH_COLLIDES, UNDECIDED]
+    # A horizontal approach (z = world x, y = world up) under the board: pose and approach are
+    # free (palm top at 0.49 m), lifting 0.05 m raises the palm into the board.
+    side = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    lift = prefilter_outcomes(models, _grasp(side, (0.0, 0.0, 0.46)), scene_obstacles(scene), target=0,
+                              lift_distance_m=cfg.lift_distance_m)
+    assert lift.tolist() == [Outcome.RETREAT_COLLIDES]

@@ -1,0 +1,203 @@
+"""Grasp test (Algorithm 5.2): the fast design vs ``reference_mode`` on identical grasps.
+
+1. Modes: on seeded scenes (procedural tables and shelves, built-in objects dropped with
+   ``stages.scene_drop``, antipodal grasps from ``bench.grasp_scenes``) both designs test
+   the same grasps; reported: tested orientations per CPU-second in each mode and their
+   ratio (target >= 10x), per-orientation and per-grasp (any success) label agreement
+   (target >= 98 %), outcome histograms, and every disagreement.
+2. Steps: the real ``scenes.simulate`` stage (tiny preset objects/furniture, a few scenes)
+   run through the engine; CPU-seconds per scene by step from its ``cpu_s.*`` counters.
+3. Memory: peak RSS after 10 vs 100 scenes of a cheap setup (table + 3 blocks, a tester
+   per scene, a few trials each) in one process.
+
+Prints one summary line and writes JSON (``--out``, default bench/results/grasp_test.json).
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py [--scenes 6] [--objects 5] [--grasps 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))
+
+from schemas.config.grasp_test import GraspTestConfig  # noqa: E402
+from schemas.gripper import GRIPPER_PRESETS  # noqa: E402
+from schemas.outcomes import OUTCOME_NAMES, Outcome  # noqa: E402
+
+
+def _rng(*words: int) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(list(words))))
+
+
+def run_mode(scene, grasps: dict, reference: bool, seed: int) -> dict:
+    from stages.grasp_testing import GraspTester
+
+    cfg = GraspTestConfig(reference_mode=reference)
+    cpu = {"prefilter": 0.0, "physics": 0.0}
+    counters: dict[str, int] = {}
+    outcomes = []
+    t0 = time.process_time()
+    with GraspTester(scene, GRIPPER_PRESETS["pal"], cfg) as tester:
+        setup = time.process_time() - t0
+        for inst, (T, w) in sorted(grasps.items()):
+            r = tester.test(inst, T, w, _rng(seed, inst))
+            outcomes.append(r.outcomes)
+            for k, v in r.cpu_s.items():
+                cpu[k] += v
+            for k, v in r.counters.items():
+                counters[k] = counters.get(k, 0) + int(v)
+    out = np.concatenate(outcomes) if outcomes else np.zeros((0, cfg.orientations), np.uint8)
+    return {"outcomes": out, "cpu_s": cpu, "setup_cpu_s": setup, "counters": counters}
+
+
+def bench_modes(tmp: Path, n_scenes: int, n_objects: int, n_grasps: int, seed: int) -> dict:
+    from bench.grasp_scenes import build_scene
+
+    per_scene, disagreements = [], []
+    totals = {m: {"orientations": 0, "cpu_s": 0.0} for m in ("fast", "reference")}
+    agree_orient, n_orient, agree_grasp, n_grasp = 0, 0, 0, 0
+    hist = {m: np.zeros(len(Outcome), np.int64) for m in ("fast", "reference")}
+    for i in range(n_scenes):
+        category = "table" if i % 2 == 0 else "shelf"
+        bs = build_scene(tmp, i, category, n_objects, n_grasps, _rng(seed, i))
+        res = {m: run_mode(bs.scene, bs.grasps, m == "reference", seed) for m in ("fast", "reference")}
+        a, b = res["fast"]["outcomes"], res["reference"]["outcomes"]
+        tested = a != Outcome.TOO_WIDE
+        row = {"scene": i, "category": category, "furniture_boxes": int(len(bs.scene.furniture.box_sizes)),
+               "objects": len(bs.scene.objects), "grasps": int(len(a)), "drop_cpu_s": round(bs.drop_cpu_s, 3)}
+        for m in ("fast", "reference"):
+            n_tested = int(tested.sum())
+            cpu = res[m]["cpu_s"]["prefilter"] + res[m]["cpu_s"]["physics"]
+            totals[m]["orientations"] += n_tested
+            totals[m]["cpu_s"] += cpu
+            hist[m] += np.bincount(res[m]["outcomes"].ravel(), minlength=len(Outcome))
+            row[m] = {"orientations": n_tested, "cpu_s": {k: round(v, 3) for k, v in res[m]["cpu_s"].items()},
+                      "setup_cpu_s": round(res[m]["setup_cpu_s"], 3), "counters": res[m]["counters"],
+                      "orientations_per_cpu_s": round(n_tested / cpu, 2) if cpu > 0 else None}
+        row["agreement_orientation"] = float((a == b).mean()) if a.size else 1.0
+        row["agreement_grasp"] = float(((a == 0).any(1) == (b == 0).any(1)).mean()) if a.size else 1.0
+        agree_orient += int((a == b).sum())
+        n_orient += a.size
+        agree_grasp += int(((a == 0).any(1) == (b == 0).any(1)).sum())
+        n_grasp += len(a)
+        for g, o in np.argwhere(a != b):
+            disagreements.append({"scene": i, "grasp": int(g), "orientation": int(o),
+                                  "fast": OUTCOME_NAMES[int(a[g, o])], "reference": OUTCOME_NAMES[int(b[g, o])]})
+        per_scene.append(row)
+        print(f"  scene {i} ({category}): {row['grasps']} grasps, fast {row['fast']['orientations_per_cpu_s']}/s, "
+              f"reference {row['reference']['orientations_per_cpu_s']}/s, agree {row['agreement_orientation']:.3f}",
+              file=sys.stderr, flush=True)
+    rate = {m: totals[m]["orientations"] / totals[m]["cpu_s"] if totals[m]["cpu_s"] else 0.0 for m in totals}
+    return {
+        "scenes": per_scene,
+        "orientations_per_cpu_s": {m: round(v, 2) for m, v in rate.items()},
+        "speedup": round(rate["fast"] / rate["reference"], 2) if rate["reference"] else None,
+        "agreement_orientation": agree_orient / n_orient if n_orient else 1.0,
+        "agreement_grasp": agree_grasp / n_grasp if n_grasp else 1.0,
+        "outcome_histogram": {m: {OUTCOME_NAMES[k]: int(v) for k, v in enumerate(h)} for m, h in hist.items()},
+        "disagreements": disagreements,
+    }
+
+
+def bench_steps(tmp: Path, n_scenes: int) -> dict:
+    """Run the real pipeline (tiny preset) and average the scenes stage's CPU counters per scene."""
+    out = tmp / "run"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    overrides = ["--set", f"scenes.scenes_per_split.train={n_scenes}", "--set", "scenes.scenes_per_split.val=0",
+                 "--set", "scenes.scenes_per_split.test=0"]
+    cmd = [str(REPO / ".venv" / "bin" / "homegrasp"), "run", "--preset", "tiny", "--out", str(out), "--workers", "1",
+           "--stages", "objects.prepare,objects.grasps,furniture.annotate,scenes.simulate"]
+    proc = subprocess.run(cmd + overrides, cwd=REPO, env=env, capture_output=True, text=True)
+    if proc.returncode != 0:  # older CLI without --set: run the preset as it is
+        proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
+    done = sorted((out / "_homegrasp" / "done" / "scenes.simulate").glob("*.json"))
+    if proc.returncode != 0 or not done:
+        return {"error": (proc.stderr or proc.stdout)[-2000:]}
+    sums: dict[str, float] = {}
+    scenes = 0
+    for path in done:
+        counters = json.loads(path.read_text())["counters"]
+        scenes += int(counters.get("scenes", 1))
+        for k, v in counters.items():
+            if k.startswith("cpu_s.") or k.startswith("grasp_test."):
+                sums[k] = sums.get(k, 0.0) + float(v)
+    per_scene = {k.removeprefix("cpu_s."): round(v / max(scenes, 1), 4) for k, v in sorted(sums.items())
+                 if k.startswith("cpu_s.")}
+    counts = {k: int(v) for k, v in sorted(sums.items()) if k.startswith("grasp_test.")}
+    return {"preset": "tiny", "scenes": scenes, "cpu_s_per_scene": per_scene, "grasp_test_counters": counts}
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def bench_memory(tmp: Path, n_scenes: int) -> dict:
+    """Peak RSS after 10 and after ``n_scenes`` cheap scenes, each with its own tester."""
+    from scenes_fixtures import cube_object, table
+    from stages.grasp_testing import GraspTester
+    from stages.scene_model import PlacedObject, SettledScene
+
+    furniture = table(tmp / "mem")
+    cands = [cube_object(tmp / "mem", f"c{k}", e) for k, e in enumerate((0.05, 0.04, 0.06))]
+    R = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+    marks = {}
+    for s in range(n_scenes):
+        rng = _rng(7, s)
+        objs = []
+        for k, c in enumerate(cands):
+            T = np.eye(4)
+            T[:3, 3] = (-0.2 + 0.2 * k + rng.uniform(-0.02, 0.02), rng.uniform(-0.1, 0.1), 0.7 + c.hulls[0][:, 2].max())
+            objs.append(PlacedObject(instance=k, object_id=c.object_id, urdf_path=c.urdf_path, scale=1.0,
+                                     T_world_obj=T, hulls=c.hulls, mass_kg=c.mass_kg))
+        scene = SettledScene(scene_id=f"mem{s}", furniture=furniture, objects=tuple(objs))
+        with GraspTester(scene, GRIPPER_PRESETS["pal"], GraspTestConfig()) as tester:
+            for o in objs:
+                G = np.eye(4)
+                G[:3, :3] = R
+                G[:3, 3] = o.T_world_obj[:3, 3]
+                tester.test(o.instance, G[None], np.array([0.05]), rng)
+        if s + 1 in (10, n_scenes):
+            marks[s + 1] = round(_peak_rss_mb(), 1)
+    return {"peak_rss_mb": {str(k): v for k, v in marks.items()},
+            "growth_mb": round(marks[n_scenes] - marks[10], 1) if 10 in marks else None}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=6)
+    ap.add_argument("--objects", type=int, default=5, help="expected objects per scene (Poisson mean)")
+    ap.add_argument("--grasps", type=int, default=4, help="grasps per object")
+    ap.add_argument("--step-scenes", type=int, default=4)
+    ap.add_argument("--memory-scenes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "grasp_test.json")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
+        tmp = Path(tmp)
+        modes = bench_modes(tmp, args.scenes, args.objects, args.grasps, args.seed)
+        steps = bench_steps(tmp, args.step_scenes)
+        memory = bench_memory(tmp, args.memory_scenes)
+    result = {"config": vars(args) | {"out": args.out.name}, "modes": modes, "steps": steps, "memory": memory}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    print(f"grasp_test: {len(modes['scenes'])} scenes, fast {modes['orientations_per_cpu_s']['fast']} vs reference "
+          f"{modes['orientations_per_cpu_s']['reference']} orientations/CPU-s (x{modes['speedup']}), agreement "
+          f"{100 * modes['agreement_orientation']:.2f} % per orientation / {100 * modes['agreement_grasp']:.2f} % per "
+          f"grasp, peak RSS {memory['peak_rss_mb']} MB")
+
+
+if __name__ == "__main__":
+    main()
