@@ -66,7 +66,8 @@ def _inputs(tmp_path) -> SplitInputs:
 
 def _scene(tmp_path, config):
     ctx = _context(tmp_path, config)
-    out = build_scene(ctx, "train-000000", "train", [1, 2], _site(tmp_path), _inputs(tmp_path), ctx.child_rng(0))
+    # Scene generator 1 places both cube sizes (checked below, so a change of draws is noticed).
+    out = build_scene(ctx, "train-000000", "train", [1, 2], _site(tmp_path), _inputs(tmp_path), ctx.child_rng(1))
     return ctx, out
 
 
@@ -101,11 +102,10 @@ def test_scene_is_labelled_and_projected(built):
     assert np.mean(shown == SEG_FIRST_OBJECT + g["instance"]) > 0.95
     # Labels: the 5 cm cube is graspable from the top, the 10 cm cube is too wide.
     ids = np.array(out.record.object_ids)[g["instance"]]
-    if (ids == "cube5").any():
-        assert g["success"][ids == "cube5"].any()
-    if (ids == "cube10").any():
-        assert not g["success"][ids == "cube10"].any()
-        assert np.all(g["outcomes"][ids == "cube10"] == Outcome.TOO_WIDE)
+    assert (ids == "cube5").any() and (ids == "cube10").any()
+    assert g["success"][ids == "cube5"].any()
+    assert not g["success"][ids == "cube10"].any()
+    assert np.all(g["outcomes"][ids == "cube10"] == Outcome.TOO_WIDE)
     # A success's stored orientation succeeded; a failure's did not.
     stored = g["outcomes"][np.arange(len(g["uv"])), g["orientation_index"]]
     assert np.array_equal(stored == Outcome.SUCCESS, g["success"])
@@ -166,6 +166,10 @@ def test_tiny_preset_through_the_engine(tmp_path):
     attrs = read_shard_attrs(shard)
     assert attrs.unit_key == done[0] and attrs.image_height == config.scenes.render.height
     assert shard["images/depth_noisy"].shape[1:] == (config.scenes.render.height, config.scenes.render.width)
+    from pipeline.check import check_path
+
+    result = check_path(root)
+    assert result.violations == [] and result.units > 0
 
 
 def test_check_unit_finds_violations(built, tmp_path):
