@@ -29,11 +29,12 @@ from pipeline.stage import Stage, UnitContext, UnitRejected
 from schemas.config import HomegraspConfig
 from schemas.conventions import orientation_angles, rotation_about_x
 from schemas.outcomes import SEG_FIRST_OBJECT
-from schemas.shard import SHARD_LAYOUT, Removal, SceneRecord, ShardAttrs
+from schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 
 from .contact_projection import GraspRecords, visible_grasps
 from .rendering import intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
+from .scene_model import FurnitureModel, SettledScene
 from .sensor_noise import kinect_noise
 
 NAME = "scenes.simulate"
@@ -131,7 +132,7 @@ def _cpu(ctx: UnitContext, step: str) -> Iterator[None]:
         ctx.count(f"cpu_s.{step}", time.process_time() - t0)
 
 
-def tested_grasp_records(ctx: UnitContext, scene, inputs: SplitInputs, rng: np.random.Generator,
+def tested_grasp_records(ctx: UnitContext, scene: SettledScene, inputs: SplitInputs, rng: np.random.Generator,
                          notes: list[str], visible_instances: set[int] | None = None) -> GraspRecords:
     """Algorithm 5.2 for every instance of a settled scene, as one record per success run
     (or one per failed grasp), in the world frame.
@@ -215,7 +216,7 @@ class SceneSite:
     (λ_o, λ_i) and the samplers of its workspaces and camera regions."""
 
     furniture_id: str
-    model: object                     # stages.scene_model.FurnitureModel
+    model: FurnitureModel
     lambda_o: float
     lambda_i: float
     sample_position: Callable         # (rng) -> (workspace index, (3,) xyz)
@@ -235,7 +236,7 @@ def furniture_site(ann, unit_dir: Path) -> SceneSite:
                      sample_look_to=lambda r: sample_look_to(ann, r))
 
 
-def object_box_corners(scene) -> np.ndarray:
+def object_box_corners(scene: SettledScene) -> np.ndarray:
     """(n, 8, 3) world corners of the axis-aligned box around each settled instance's hulls."""
     out = []
     for o in scene.objects:
@@ -361,6 +362,8 @@ def run_unit(ctx: UnitContext) -> None:
     split, indices = scenes_of_unit(ctx.config, ctx.key)
     if not indices:
         raise UnitRejected(f"unit {ctx.key} holds no scene")
+    for step in STEPS:  # every done record lists every step, even one that cost nothing
+        ctx.count(f"cpu_s.{step}", 0.0)
     inputs = load_split_inputs(ctx, split)
     if not inputs.furniture:
         raise UnitRejected(f"no committed furniture unit of split {split!r}")
