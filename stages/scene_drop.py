@@ -141,7 +141,9 @@ def removal_reason(dw: DropWorld, body: int, others: Sequence[int], hulls: Seque
         return "moving"
     T = world.pose(body)
     pts = world_points(hulls, T)
-    if abs(pts[:, 2].min() - ws_height) > cfg.workspace_height_tolerance_m:
+    # Below its workspace: it fell off (to the floor or a lower shelf). Resting on another
+    # object (higher up) is clutter, not a departure.
+    if pts[:, 2].min() < ws_height - cfg.workspace_height_tolerance_m:
         return "left_workspace"
     if not bool(np.asarray(contains(ws_index, T[None, :2, 3]))[0]):
         return "left_workspace"

@@ -128,3 +128,12 @@ def test_interpenetration_is_detected(tmp_path, drop_cfg):
         T2[0, 3] += 0.03
         dw.world.set_pose(b2, T2)
         assert removal_reason(dw, b1, [b2], cube.hulls, 0, 0.7, top.contains, drop_cfg) is None
+        # Resting on another object is clutter, not leaving the workspace.
+        T3 = T1.copy()
+        T3[2, 3] += 0.05
+        dw.world.set_pose(b2, T3)
+        assert removal_reason(dw, b2, [b1], cube.hulls, 0, 0.7, top.contains, drop_cfg) is None
+        T3[2, 3] = 0.025  # on the floor below the table's workspace height
+        T3[0, 3] = 0.6
+        dw.world.set_pose(b2, T3)
+        assert removal_reason(dw, b2, [b1], cube.hulls, 0, 0.7, top.contains, drop_cfg) == "left_workspace"

@@ -23,7 +23,7 @@ class DropConfig(Section):
     rest_exit_speed_m_s: float = Field(0.005, ge=0.0, description="Settling ends early once every object is slower than this (and turns slower than rest_exit_angular_rad_s) at two checks in a row.")
     rest_exit_angular_rad_s: float = Field(0.05, ge=0.0)
     penetration_tolerance_m: float = Field(0.003, gt=0.0, description="Contact distance below -this counts as interpenetrating.")
-    workspace_height_tolerance_m: float = Field(0.02, gt=0.0, description="An object whose lowest point is farther from its workspace height has left it.")
+    workspace_height_tolerance_m: float = Field(0.02, gt=0.0, description="An object whose lowest point is more than this below its workspace height has left it.")
     solver_iterations: int | None = Field(None, description="pybullet solver iterations during the drop (None: pybullet default).")
 
 
