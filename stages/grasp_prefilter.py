@@ -15,9 +15,11 @@ is a certain ``retreat_collides`` (given the pose and approach are clear). What
 the fingers meet during the lift is left to physics.
 
 Frames: everything in the world frame (z up, m). Gripper boxes come from
-``schemas.gripper.GripperSpec`` via ``stages.gripper_collision``; they are shrunk
-by ``shrink_m`` per side so that a geometric hit means the same as a physics
-contact penetrating deeper than the trial's contact tolerance.
+``schemas.gripper.GripperSpec`` via ``stages.gripper_collision``. A physics
+collision is a contact deeper than the trial's tolerance, and pybullet grows mesh
+hulls by its collision margin (boxes are exact), so against an obstacle with margin
+``m`` the boxes are grown by ``m - tolerance`` per side: a geometric hit then means
+what a physics contact means (exactly on faces; within the margin at edges/corners).
 """
 
 from __future__ import annotations
@@ -45,11 +47,13 @@ class SceneObstacles:
     """The scene as fcl obstacles, one per furniture box / mesh / floor / object.
 
     obstacles: fcl obstacles in the world frame; owner: (k,) int per obstacle,
-    ``FLOOR_OWNER``, ``FURNITURE_OWNER`` or the object instance (>= 0).
+    ``FLOOR_OWNER``, ``FURNITURE_OWNER`` or the object instance (>= 0); margin: (k,)
+    float, how much pybullet grows that obstacle's shape (m).
     """
 
     obstacles: tuple[Obstacle, ...]
     owner: np.ndarray
+    margin: np.ndarray
 
 
 def _box_corners(size: np.ndarray) -> np.ndarray:
@@ -58,11 +62,14 @@ def _box_corners(size: np.ndarray) -> np.ndarray:
     return 0.5 * signs * np.asarray(size, dtype=np.float64)
 
 
-def scene_obstacles(scene: SettledScene, T_world_obj: dict[int, np.ndarray] | None = None) -> SceneObstacles:
+def scene_obstacles(scene: SettledScene, T_world_obj: dict[int, np.ndarray] | None = None,
+                    object_margin: dict[int, float] | None = None) -> SceneObstacles:
     """fcl obstacles of a settled scene.
 
     T_world_obj: optional {instance: (4, 4)} poses overriding ``PlacedObject.T_world_obj``
     (the tester passes the poses its physics world actually holds).
+    object_margin: optional {instance: m} collision margin pybullet applies to the
+    object's hulls (0 when absent; furniture boxes and the floor are exact).
     """
     obstacles: list[Obstacle] = []
     owner: list[int] = []
@@ -82,7 +89,9 @@ def scene_obstacles(scene: SettledScene, T_world_obj: dict[int, np.ndarray] | No
         for hull in obj.hulls:  # one obstacle per hull: tighter bounds for the cheap pre-test
             obstacles.append(obstacle_from_hulls([hull], T))
             owner.append(obj.instance)
-    return SceneObstacles(tuple(obstacles), np.asarray(owner, dtype=np.int64))
+    margins = object_margin or {}
+    margin = [margins.get(o, 0.0) if o >= 0 else 0.0 for o in owner]
+    return SceneObstacles(tuple(obstacles), np.asarray(owner, dtype=np.int64), np.asarray(margin, dtype=np.float64))
 
 
 def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> GripperModel:
@@ -97,64 +106,72 @@ def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> Grip
     return GripperModel(spec=spec, half_extents=0.5 * sizes, centers=centers.copy(), objects=objects)
 
 
-@dataclass(frozen=True)
 class PrefilterModels:
-    """The fcl gripper shapes of the prefilter (built once per tester).
+    """The fcl gripper shapes of the prefilter, built on demand per obstacle margin.
 
-    pose:      palm + open fingers (slots at opening 0: fingers pre-placed at max opening).
-    approach:  the same boxes extended backwards along -z by the pre-grasp distance.
-    palm:      the palm alone (other slots: specks at its centre, inside it).
-    closed:    palm + fingers at opening 0 (jaws shut on nothing).
-    closing:   the region the pads sweep when closing (between them, at max opening).
+    Kinds (all in the TCP frame, boxes grown by ``margin - tolerance_m`` per side):
+    "pose":     palm + open fingers (pre-placed at max opening, used with opening 0);
+    "approach": the same boxes extended backwards along -z by the pre-grasp distance;
+    "palm":     the palm alone (other slots: specks at its centre, inside it);
+    "closed":   palm + fingers at opening 0 (jaws shut on nothing);
+    "closing":  the region the pads sweep when closing (between them, at max opening).
     """
 
-    pose: GripperModel
-    approach: GripperModel
-    palm: GripperModel
-    closed: GripperModel
-    closing: GripperModel
+    KINDS = ("pose", "approach", "palm", "closed", "closing")
+
+    def __init__(self, spec: GripperSpec, pregrasp_distance_m: float, tolerance_m: float):
+        self.spec = spec
+        self.pregrasp_distance_m = float(pregrasp_distance_m)
+        self.tolerance_m = float(tolerance_m)
+        self._cache: dict[tuple[str, float], GripperModel] = {}
+
+    def get(self, kind: str, margin: float = 0.0) -> GripperModel:
+        key = (kind, round(float(margin), 9))
+        if key not in self._cache:
+            self._cache[key] = self._build(kind, float(margin) - self.tolerance_m)
+        return self._cache[key]
+
+    def _build(self, kind: str, grow: float) -> GripperModel:
+        spec = self.spec
+        speck = np.full(3, 1e-6)
+        if kind == "closing":
+            pad = spec.finger_boxes()[0]
+            gap = np.array([spec.max_opening_m, pad.size[1], pad.size[2]])
+            centre = np.array([0.0, 0.0, pad.center[2]])
+            return box_model(spec, np.stack([gap, speck, speck]), np.stack([centre] * 3))
+        boxes = spec.boxes(opening_m=0.0) if kind == "closed" else spec.boxes()
+        sizes = np.array([b.size for b in boxes]) + 2.0 * grow
+        centers = np.array([b.center for b in boxes])
+        if kind == "approach":
+            sizes[:, 2] += self.pregrasp_distance_m
+            centers[:, 2] -= 0.5 * self.pregrasp_distance_m
+        elif kind == "palm":
+            sizes = np.stack([sizes[0], speck, speck])
+            centers = np.stack([centers[0]] * 3)
+        elif kind not in ("pose", "closed"):
+            raise ValueError(f"unknown prefilter shape {kind!r}; allowed: {self.KINDS}")
+        return box_model(spec, sizes, centers)
 
 
-def prefilter_models(spec: GripperSpec, pregrasp_distance_m: float, shrink_m: float) -> PrefilterModels:
-    open_boxes = spec.boxes()
-    sizes = np.array([b.size for b in open_boxes]) - 2.0 * shrink_m
-    centers = np.array([b.center for b in open_boxes])
-    swept_sizes = sizes.copy()
-    swept_sizes[:, 2] += pregrasp_distance_m
-    swept_centers = centers.copy()
-    swept_centers[:, 2] -= 0.5 * pregrasp_distance_m
-    speck = np.full(3, 1e-6)
-    palm_sizes = np.stack([sizes[0], speck, speck])
-    palm_centers = np.stack([centers[0], centers[0], centers[0]])
-    closed = spec.boxes(opening_m=0.0)
-    closed_sizes = np.array([b.size for b in closed]) - 2.0 * shrink_m
-    closed_centers = np.array([b.center for b in closed])
-    pad = open_boxes[1]
-    gap = np.array([[spec.max_opening_m, pad.size[1], pad.size[2]]])
-    closing_sizes = np.concatenate([gap, [speck, speck]])
-    closing_centers = np.array([[0.0, 0.0, pad.center[2]]] * 3)
-    return PrefilterModels(pose=box_model(spec, sizes, centers),
-                           approach=box_model(spec, swept_sizes, swept_centers),
-                           palm=box_model(spec, palm_sizes, palm_centers),
-                           closed=box_model(spec, closed_sizes, closed_centers),
-                           closing=box_model(spec, closing_sizes, closing_centers))
+def prefilter_models(spec: GripperSpec, pregrasp_distance_m: float, tolerance_m: float) -> PrefilterModels:
+    return PrefilterModels(spec, pregrasp_distance_m, tolerance_m)
 
 
-def collides_with(model: GripperModel, T_world_tcp: np.ndarray, scene: SceneObstacles,
+def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, scene: SceneObstacles,
                   owners: np.ndarray | None = None) -> np.ndarray:
-    """Which poses put ``model`` into any obstacle (optionally only those of ``owners``)?
+    """Which poses put the ``kind`` shape into any obstacle (optionally only those of ``owners``)?
 
     T_world_tcp: (m, 4, 4) float64 TCP poses (world, m). Returns (m,) bool.
     """
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     hit = np.zeros(len(T), dtype=bool)
-    for obstacle, who in zip(scene.obstacles, scene.owner):
+    for obstacle, who, margin in zip(scene.obstacles, scene.owner, scene.margin):
         if owners is not None and who not in owners:
             continue
         todo = np.flatnonzero(~hit)
         if len(todo) == 0:
             break
-        hit[todo] |= poses_collide(model, T[todo], 0.0, obstacle)
+        hit[todo] |= poses_collide(models.get(kind, margin), T[todo], 0.0, obstacle)
     return hit
 
 
@@ -167,13 +184,13 @@ def lift_poses(T_world_tcp: np.ndarray, lift_distance_m: float, n_copies: int) -
     return out
 
 
-def _lift_collides(model: GripperModel, T: np.ndarray, scene: SceneObstacles, lift_distance_m: float,
-                   owners: np.ndarray | None) -> np.ndarray:
+def _lift_collides(models: PrefilterModels, kind: str, T: np.ndarray, scene: SceneObstacles,
+                   lift_distance_m: float, owners: np.ndarray | None) -> np.ndarray:
     # Copies 1 cm apart (less than the palm's smallest side): the union lies inside the
     # swept volume, so a hit is a real collision; only thin slivers can be missed.
     n_copies = max(1, int(np.ceil(lift_distance_m / 0.01)))
     lifted = lift_poses(T, lift_distance_m, n_copies)
-    hit = collides_with(model, lifted.reshape(-1, 4, 4), scene, owners)
+    hit = collides_with(models, kind, lifted.reshape(-1, 4, 4), scene, owners)
     return hit.reshape(len(T), n_copies).any(axis=1)
 
 
@@ -189,14 +206,14 @@ def prefilter_outcomes(models: PrefilterModels, T_world_tcp: np.ndarray, scene: 
     """
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     codes = np.full(len(T), UNDECIDED, dtype=np.uint8)
-    pose = collides_with(models.pose, T, scene)
+    pose = collides_with(models, "pose", T, scene)
     codes[pose] = Outcome.POSE_COLLIDES
     rest = np.flatnonzero(~pose)
-    approach = collides_with(models.approach, T[rest], scene)
+    approach = collides_with(models, "approach", T[rest], scene)
     codes[rest[approach]] = Outcome.APPROACH_COLLIDES
     rest = rest[~approach]
     others = np.array([o for o in np.unique(scene.owner) if o != target], dtype=np.int64)
-    retreat = _lift_collides(models.palm, T[rest], scene, lift_distance_m, others)
+    retreat = _lift_collides(models, "palm", T[rest], scene, lift_distance_m, others)
     codes[rest[retreat]] = Outcome.RETREAT_COLLIDES
     return codes
 
@@ -208,7 +225,7 @@ def closed_lift_collides(models: PrefilterModels, T_world_tcp: np.ndarray, scene
     (m, 4, 4) TCP poses -> (m,) bool. Used to end a trial early when the jaws closed
     on nothing: only if this lift is clear is the outcome certainly ``failed_to_grasp``.
     """
-    return _lift_collides(models.closed, T_world_tcp, scene, lift_distance_m, None)
+    return _lift_collides(models, "closed", T_world_tcp, scene, lift_distance_m, None)
 
 
 def closing_volume_owners(models: PrefilterModels, T_world_tcp: np.ndarray, scene: SceneObstacles) -> list[set[int]]:
@@ -219,9 +236,9 @@ def closing_volume_owners(models: PrefilterModels, T_world_tcp: np.ndarray, scen
     """
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     out: list[set[int]] = [set() for _ in range(len(T))]
-    for obstacle, who in zip(scene.obstacles, scene.owner):
+    for obstacle, who, margin in zip(scene.obstacles, scene.owner, scene.margin):
         if who < 0:
             continue
-        for i in np.flatnonzero(poses_collide(models.closing, T, 0.0, obstacle)):
+        for i in np.flatnonzero(poses_collide(models.get("closing", margin), T, 0.0, obstacle)):
             out[i].add(int(who))
     return out

@@ -47,7 +47,7 @@ from schemas.gripper import GripperSpec
 from schemas.outcomes import Outcome
 from stages.grasp_prefilter import (UNDECIDED, closed_lift_collides, closing_volume_owners, prefilter_models,
                                     prefilter_outcomes, scene_obstacles)
-from stages.gripper_sim import GripperBody, contact_points, dynamics_mass_inertia
+from stages.gripper_sim import GripperBody, contact_points, dynamics_mass_inertia, has_mesh_shape
 from stages.physics import PhysicsWorld
 from stages.scene_model import SettledScene
 
@@ -139,9 +139,7 @@ class GraspTester:
         self.furniture = w.load_urdf(self.scene.furniture.urdf_path, fixed=True)
         self.bodies: dict[int, int] = {}
         for obj in self.scene.objects:
-            body = w.load_object(obj.urdf_path, obj.T_world_obj, obj.scale)
-            w.client.changeDynamics(body, -1, collisionMargin=cfg.object_collision_margin_m)
-            self.bodies[obj.instance] = body
+            self.bodies[obj.instance] = w.load_object(obj.urdf_path, obj.T_world_obj, obj.scale)
         self.instance_of = {b: i for i, b in self.bodies.items()}
         self.mass_inertia = {i: dynamics_mass_inertia(w.client, b) for i, b in self.bodies.items()}
         self.gripper = GripperBody(w, self.spec, cfg.gripper_friction, min(cfg.max_force_n, self.spec.max_force_n),
@@ -157,7 +155,9 @@ class GraspTester:
             c = contact_points(w.client, b)
             near = c.body_b[c.distance < cfg.touch_distance_m]
             self.touching[i] = {self.instance_of[int(x)] for x in near if int(x) in self.instance_of}
-        self.obstacles = scene_obstacles(self.scene, self.T_world_obj)
+        margin = {i: cfg.mesh_collision_margin_m if has_mesh_shape(w.client, b) else 0.0
+                  for i, b in self.bodies.items()}
+        self.obstacles = scene_obstacles(self.scene, self.T_world_obj, margin)
         self.models = prefilter_models(self.spec, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
         self.steps = {
             "approach": w.steps_for(cfg.pregrasp_distance_m / cfg.approach_speed_m_s),

@@ -71,6 +71,12 @@ def dynamics_mass_inertia(client, body: int, link: int = -1) -> tuple[float, lis
     return float(info[0]), [float(v) for v in info[2]]
 
 
+def has_mesh_shape(client, body: int, link: int = -1) -> bool:
+    """Does any collision shape of the link come from a mesh (pybullet grows those by a margin)?"""
+    # Row layout: body, link, geometryType, dimensions, filename, localPos, localOrn.
+    return any(int(row[2]) == client.GEOM_MESH for row in client.getCollisionShapeData(body, link))
+
+
 def _box_link_xml(name: str, size, center, mass: float) -> str:
     sx, sy, sz = size
     cx, cy, cz = center

@@ -38,15 +38,15 @@ class GraspTestConfig(Section):
 
     # Contact and success thresholds.
     contact_tolerance_m: float = Field(
-        0.0002, ge=0.0,
-        description="A contact is a collision when the bodies penetrate deeper than this; the fcl "
-                    "prefilter shrinks the gripper boxes by the same amount so both agree.")
+        2e-5, ge=0.0,
+        description="A contact is a collision when the bodies penetrate deeper than this (it only "
+                    "ignores exact touching); the fcl prefilter uses the same threshold.")
     touch_distance_m: float = Field(
         0.001, ge=0.0, description="Bodies closer than this count as touching (holding, resting, support).")
-    object_collision_margin_m: float = Field(
-        0.0, ge=0.0,
-        description="pybullet collision margin of object hulls in the test world. pybullet's default "
-                    "(~1 mm) inflates meshes but not boxes; 0 makes contacts geometrically exact.")
+    mesh_collision_margin_m: float = Field(
+        0.001, ge=0.0,
+        description="pybullet's collision margin on mesh hulls (its URDF importer's default; box "
+                    "primitives are exact). The prefilter grows the gripper by it against mesh objects.")
     stall_speed_m_s: float = Field(0.002, gt=0.0, description="Fingers slower than this count as blocked.")
     stall_steps: int = Field(6, ge=1, description="Consecutive blocked steps that end the closing phase (fast mode).")
     closed_opening_m: float = Field(0.001, ge=0.0, description="Opening below which the jaws count as fully closed.")
