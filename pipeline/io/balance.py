@@ -17,12 +17,7 @@ def write_selection(unit_dir: str | Path, shard: np.ndarray, image_row: np.ndarr
                     attrs: BalanceAttrs, zstd_level: int = 3) -> None:
     """Write the selection index (three (n,) integer columns) with its attributes as the Zarr group
     ``unit_dir`` itself (absent or empty; the report files go next to its zarr.json afterwards)."""
-    unit_dir = Path(unit_dir)
-    if unit_dir.is_dir():
-        if any(unit_dir.iterdir()):
-            raise FileExistsError(f"selection directory {unit_dir.name} is not empty")
-        unit_dir.rmdir()  # write_group creates the group directory itself
-    write_group(unit_dir, SELECTION_LAYOUT, {"shard": shard, "image_row": image_row, "grasp_row": grasp_row},
+    write_group(Path(unit_dir), SELECTION_LAYOUT, {"shard": shard, "image_row": image_row, "grasp_row": grasp_row},
                 attrs=attrs.model_dump(mode="json"), zstd_level=zstd_level)
 
 

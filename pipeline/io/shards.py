@@ -28,13 +28,7 @@ def write_shard(out_dir: str | Path, arrays: dict[str, np.ndarray], attrs: Shard
 
     arrays: "group/array" paths of SHARD_LAYOUT ("images/depth_clean", "grasps/uv", ...).
     """
-    out_dir = Path(out_dir)
-    if out_dir.is_dir():
-        if any(out_dir.iterdir()):
-            raise FileExistsError(f"shard directory {out_dir.name} is not empty")
-        # write_group creates the group directory itself and refuses existing paths.
-        out_dir.rmdir()
-    write_group(out_dir, SHARD_LAYOUT, arrays, attrs.model_dump(mode="json"), zstd_level=store_config.zstd_level,
+    write_group(Path(out_dir), SHARD_LAYOUT, arrays, attrs.model_dump(mode="json"), zstd_level=store_config.zstd_level,
                 images_per_shard=store_config.images_per_zarr_shard)
 
 

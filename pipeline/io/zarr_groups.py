@@ -59,7 +59,7 @@ def is_image_stack(spec: ArraySpec) -> bool:
 
 def write_group(path: str | Path, spec: GroupSpec, arrays: dict[str, Any], attrs: dict | None = None,
                 zstd_level: int = 3, images_per_shard: int = 16) -> None:
-    """Create the group ``path`` (must not exist) holding ``arrays`` laid out as ``spec``.
+    """Create the group ``path`` (absent or an empty directory) holding ``arrays`` laid out as ``spec``.
 
     ``arrays`` maps "sub/array" paths relative to the group to array-likes. Every
     non-optional array of the spec must be present and no other may be.
@@ -78,8 +78,8 @@ def write_group(path: str | Path, spec: GroupSpec, arrays: dict[str, Any], attrs
                 continue
             raise LayoutError(f"missing array {p!r} of layout {spec.name!r}")
         coerced[p] = _coerce(p, a, arrays[p], sizes)
-    if path.exists():
-        raise FileExistsError(f"refusing to overwrite existing group {path}")
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise FileExistsError(f"refusing to overwrite existing {path}")
     root = zarr.open_group(str(path), mode="w-", zarr_format=3)
     if attrs:
         root.attrs.update(attrs)
