@@ -47,7 +47,8 @@ check: $(STAMP)
 
 bench: $(STAMP)
 	mkdir -p bench/results
-	for b in bench/*.py; do echo "== $$b"; $(PY) $$b --out bench/results/$$(basename $$b .py).json || exit 1; done
+	for b in bench/*.py; do grep -q '__main__' $$b || continue; echo "== $$b"; \
+	  $(PY) $$b --out bench/results/$$(basename $$b .py).json || exit 1; done
 
 clean:
 	rm -rf $(OUT) bench/results .pytest_cache
