@@ -9,8 +9,8 @@ One trial per orientation, judged by the same rules in both designs:
    pre-grasp pose ``pregrasp_distance_m`` back, makes such a contact before arrival.
 3. Close both pads with velocity motors limited to ``max_force_n``; lift the
    gripper ``lift_distance_m`` vertically. ``retreat_collides``: during the lift
-   the gripper penetrates a non-target body it was not already touching when the
-   lift began, or the target penetrates a body it was not resting on (or any body
+   the gripper penetrates a non-target body its pads were not already touching when
+   the lift began, or the target penetrates a body it was not resting on (or any body
    once it had come free).
 4. After a short hold: the gripper touching furniture or the floor →
    ``grasped_furniture``; the target touching only the gripper and risen by at least
@@ -164,6 +164,7 @@ class GraspTester:
             "close": w.steps_for(cfg.close_time_s),
             "lift": w.steps_for(cfg.lift_distance_m / cfg.lift_speed_m_s),
             "hold": w.steps_for(cfg.hold_time_s),
+            "stall": max(1, w.steps_for(cfg.stall_time_s)),
         }
 
     def close(self) -> None:
@@ -257,9 +258,12 @@ class GraspTester:
         c = contact_points(self.world.client, body)
         return {int(b) for b in c.body_b[c.distance < -self.cfg.contact_tolerance_m]}
 
-    def _touching(self, body: int) -> set[int]:
+    def _touching(self, body: int, fingers_only: bool = False) -> set[int]:
         c = contact_points(self.world.client, body)
-        return {int(b) for b in c.body_b[c.distance < self.cfg.touch_distance_m]}
+        near = c.distance < self.cfg.touch_distance_m
+        if fingers_only:
+            near &= c.link_a >= 0  # links 0, 1: the pads; -1: the palm
+        return {int(b) for b in c.body_b[near]}
 
     def _trial(self, instance: int, T_world_tcp: np.ndarray) -> tuple[int, int]:
         """Run one orientation; returns (outcome code, physics steps taken)."""
@@ -313,7 +317,7 @@ class GraspTester:
                 shut = True
                 break
             stalled = stalled + 1 if (s >= 2 and np.all(np.abs(v) < cfg.stall_speed_m_s)) else 0
-            if stalled >= cfg.stall_steps:
+            if stalled >= self.steps["stall"]:
                 break
         if shut:
             moved = np.linalg.norm(w.pose(target)[:3, 3] - z_target0)
@@ -323,7 +327,9 @@ class GraspTester:
 
         # Lift.
         c.performCollisionDetection()
-        excused_gripper = self._touching(gbody) - {target}
+        # What the pads hold when the lift begins is a grasp, not a retreat collision;
+        # the palm holds nothing, so any new palm contact during the lift is one.
+        excused_gripper = self._touching(gbody, fingers_only=True) - {target}
         excused_target = self._touching(target) - {gbody}
         z_start = w.pose(target)[2, 3]
         freed = False

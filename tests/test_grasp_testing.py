@@ -148,9 +148,10 @@ def test_trials_restore_the_world_and_free_saved_states(tmp_path):
     with GraspTester(scene, PAL, GraspTestConfig()) as tester:
         before = {i: dynamics_mass_inertia(tester.world.client, b) for i, b in tester.bodies.items()}
         assert tester.saved_states == 1
-        for _ in range(3):
-            tester.test(0, _grasp(TOP_DOWN, (-0.035, 0.0, 0.725)), np.array([0.05]), _rng())
+        runs = [tester.test(0, _grasp(TOP_DOWN, (-0.035, 0.0, 0.725)), np.array([0.05]), _rng()) for _ in range(3)]
         assert tester.saved_states == 1  # only the trials' start state, however many trials ran
+        assert all(np.array_equal(r.outcomes, runs[0].outcomes) for r in runs)  # every trial starts alike
+        assert runs[0].counters["physics_trials"] > 0
         after = {i: dynamics_mass_inertia(tester.world.client, b) for i, b in tester.bodies.items()}
         for i in before:  # neighbours made static for a trial get their mass and inertia back
             assert after[i][0] == pytest.approx(before[i][0])

@@ -48,7 +48,10 @@ class GraspTestConfig(Section):
         description="pybullet's collision margin on mesh hulls (its URDF importer's default; box "
                     "primitives are exact). The prefilter grows the gripper by it against mesh objects.")
     stall_speed_m_s: float = Field(0.002, gt=0.0, description="Fingers slower than this count as blocked.")
-    stall_steps: int = Field(6, ge=1, description="Consecutive blocked steps that end the closing phase (fast mode).")
+    stall_time_s: float = Field(
+        0.05, gt=0.0,
+        description="Fast mode ends the closing phase once both pads have been blocked this long (the "
+                    "reference closes for the full close_time_s); shorter settles marginal grips less.")
     closed_opening_m: float = Field(0.001, ge=0.0, description="Opening below which the jaws count as fully closed.")
     success_min_rise_m: float = Field(
         0.025, gt=0.0, description="The target must end at least this much higher than before the lift.")
