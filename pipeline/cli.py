@@ -98,7 +98,12 @@ def _root_config(root: Path) -> HomegraspConfig:
         typer.echo(f"error: {root} is not a homegrasp dataset root ({exc})", err=True)
         raise typer.Exit(2) from None
     _ = Store
-    return HomegraspConfig.model_validate(attrs["config"])
+    try:
+        return HomegraspConfig.model_validate(attrs["config"])
+    except (KeyError, ValueError) as exc:
+        typer.echo(f"error: the configuration stored in {root} does not match this homegrasp version "
+                   f"({attrs.get('software_version', '?')}, schema {attrs.get('schema_version', '?')}):\n{exc}", err=True)
+        raise typer.Exit(2) from None
 
 
 @app.command()
