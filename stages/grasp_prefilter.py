@@ -15,11 +15,17 @@ is a certain ``retreat_collides`` (given the pose and approach are clear). What
 the fingers meet during the lift is left to physics.
 
 Frames: everything in the world frame (z up, m). Gripper boxes come from
-``schemas.gripper.GripperSpec`` via ``stages.gripper_collision``. A physics
-collision is a contact deeper than the trial's tolerance, and pybullet grows mesh
-hulls by its collision margin (boxes are exact), so against an obstacle with margin
-``m`` the boxes are grown by ``m - tolerance`` per side: a geometric hit then means
-what a physics contact means (exactly on faces; within the margin at edges/corners).
+``schemas.gripper.GripperSpec`` via ``stages.gripper_collision``.
+
+Exactness with respect to pybullet (measured, pybullet 3.2.7): box against box
+(gripper against furniture boxes or box-primitive objects) is exact, with sharp
+corners. Against a mesh hull or the floor plane the contact goes through GJK with
+margins: the gripper box is its *core* (half extents minus r_b = 1 mm) rounded by
+r_b, a mesh hull is grown by r_m = 1 mm, the plane is exact. A physics collision is
+a contact deeper than the tolerance t, i.e. ``distance(gripper core, obstacle) <
+rounding + margin - t``. The prefilter evaluates exactly that: fcl boxes grown by
+``margin - t`` find the candidates (a superset), the gripper's cores decide the
+certain hits, and fcl distances settle the thin band between them.
 """
 
 from __future__ import annotations
@@ -31,8 +37,8 @@ import numpy as np
 
 from schemas.gripper import GripperSpec
 from schemas.outcomes import Outcome
-from stages.gripper_collision import (GripperModel, Obstacle, gripper_model, obstacle_from_hulls,
-                                      obstacle_from_mesh, poses_collide)
+from stages.gripper_collision import (GripperModel, Obstacle, box_poses, obstacle_from_hulls, obstacle_from_mesh,
+                                      poses_collide)
 from stages.scene_model import SettledScene
 
 # Code of an orientation the prefilter could not decide (physics must run it).
@@ -48,12 +54,14 @@ class SceneObstacles:
 
     obstacles: fcl obstacles in the world frame; owner: (k,) int per obstacle,
     ``FLOOR_OWNER``, ``FURNITURE_OWNER`` or the object instance (>= 0); margin: (k,)
-    float, how much pybullet grows that obstacle's shape (m).
+    float, how much pybullet grows that obstacle's shape (m); rounding: (k,) float, how
+    much pybullet rounds the gripper's boxes against it (m; 0 for box-box pairs).
     """
 
     obstacles: tuple[Obstacle, ...]
     owner: np.ndarray
     margin: np.ndarray
+    rounding: np.ndarray
 
 
 def _box_corners(size: np.ndarray) -> np.ndarray:
@@ -63,35 +71,35 @@ def _box_corners(size: np.ndarray) -> np.ndarray:
 
 
 def scene_obstacles(scene: SettledScene, T_world_obj: dict[int, np.ndarray] | None = None,
-                    object_margin: dict[int, float] | None = None) -> SceneObstacles:
+                    object_margin: dict[int, float] | None = None, box_margin_m: float = 0.0) -> SceneObstacles:
     """fcl obstacles of a settled scene.
 
     T_world_obj: optional {instance: (4, 4)} poses overriding ``PlacedObject.T_world_obj``
     (the tester passes the poses its physics world actually holds).
     object_margin: optional {instance: m} collision margin pybullet applies to the
-    object's hulls (0 when absent; furniture boxes and the floor are exact).
+    object's hulls (0 when absent: a box primitive, exact against the gripper's boxes).
+    box_margin_m: pybullet's rounding of the gripper's boxes against meshes and the floor.
     """
-    obstacles: list[Obstacle] = []
-    owner: list[int] = []
+    margins = object_margin or {}
+    rows: list[tuple[Obstacle, int, float, float]] = []  # obstacle, owner, margin, gripper rounding
     floor = np.eye(4)
     floor[2, 3] = scene.floor_z - 0.5
-    obstacles.append(obstacle_from_hulls([_box_corners((2 * _FLOOR_HALF, 2 * _FLOOR_HALF, 1.0))], floor))
-    owner.append(FLOOR_OWNER)
+    rows.append((obstacle_from_hulls([_box_corners((2 * _FLOOR_HALF, 2 * _FLOOR_HALF, 1.0))], floor),
+                 FLOOR_OWNER, 0.0, box_margin_m))  # the plane is exact, the gripper's boxes are rounded
     furn = scene.furniture
     for size, T in zip(np.asarray(furn.box_sizes, dtype=np.float64), np.asarray(furn.T_world_box)):
-        obstacles.append(obstacle_from_hulls([_box_corners(size)], T))
-        owner.append(FURNITURE_OWNER)
+        rows.append((obstacle_from_hulls([_box_corners(size)], T), FURNITURE_OWNER, 0.0, 0.0))  # box-box: exact
     if furn.mesh_vertices is not None and furn.mesh_faces is not None and len(furn.mesh_faces):
-        obstacles.append(obstacle_from_mesh(furn.mesh_vertices, furn.mesh_faces))
-        owner.append(FURNITURE_OWNER)
+        rows.append((obstacle_from_mesh(furn.mesh_vertices, furn.mesh_faces), FURNITURE_OWNER,
+                     margins.get(FURNITURE_OWNER, box_margin_m), box_margin_m))
     for obj in scene.objects:
         T = obj.T_world_obj if T_world_obj is None else T_world_obj.get(obj.instance, obj.T_world_obj)
+        m = margins.get(obj.instance, 0.0)
         for hull in obj.hulls:  # one obstacle per hull: tighter bounds for the cheap pre-test
-            obstacles.append(obstacle_from_hulls([hull], T))
-            owner.append(obj.instance)
-    margins = object_margin or {}
-    margin = [margins.get(o, 0.0) if o >= 0 else 0.0 for o in owner]
-    return SceneObstacles(tuple(obstacles), np.asarray(owner, dtype=np.int64), np.asarray(margin, dtype=np.float64))
+            rows.append((obstacle_from_hulls([hull], T), obj.instance, m, box_margin_m if m > 0.0 else 0.0))
+    return SceneObstacles(tuple(r[0] for r in rows), np.array([r[1] for r in rows], dtype=np.int64),
+                          np.array([r[2] for r in rows], dtype=np.float64),
+                          np.array([r[3] for r in rows], dtype=np.float64))
 
 
 def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> GripperModel:
@@ -109,7 +117,8 @@ def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> Grip
 class PrefilterModels:
     """The fcl gripper shapes of the prefilter, built on demand per obstacle margin.
 
-    Kinds (all in the TCP frame, boxes grown by ``margin - tolerance_m`` per side):
+    Kinds (all in the TCP frame; ``get(kind, grow)`` grows the nominal boxes by ``grow``
+    per side, negative = shrink):
     "pose":     palm + open fingers (pre-placed at max opening, used with opening 0);
     "approach": the same boxes extended backwards along -z by the pre-grasp distance;
     "palm":     the palm alone (other slots: specks at its centre, inside it);
@@ -125,10 +134,10 @@ class PrefilterModels:
         self.tolerance_m = float(tolerance_m)
         self._cache: dict[tuple[str, float], GripperModel] = {}
 
-    def get(self, kind: str, margin: float = 0.0) -> GripperModel:
-        key = (kind, round(float(margin), 9))
+    def get(self, kind: str, grow: float = 0.0) -> GripperModel:
+        key = (kind, round(float(grow), 9))
         if key not in self._cache:
-            self._cache[key] = self._build(kind, float(margin) - self.tolerance_m)
+            self._cache[key] = self._build(kind, float(grow))
         return self._cache[key]
 
     def _build(self, kind: str, grow: float) -> GripperModel:
@@ -157,6 +166,19 @@ def prefilter_models(spec: GripperSpec, pregrasp_distance_m: float, tolerance_m:
     return PrefilterModels(spec, pregrasp_distance_m, tolerance_m)
 
 
+def _min_distance(model: GripperModel, T: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """(m,) smallest fcl distance (m) between the model's boxes at poses T (m, 4, 4) and the obstacle."""
+    poses = box_poses(model, T, 0.0)
+    out = np.full(len(T), np.inf)
+    request = fcl.DistanceRequest()
+    for i in range(len(T)):
+        for b, box in enumerate(model.objects):
+            box.setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
+            for part in obstacle.objects:
+                out[i] = min(out[i], fcl.distance(box, part, request, fcl.DistanceResult()))
+    return out
+
+
 def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, scene: SceneObstacles,
                   owners: np.ndarray | None = None) -> np.ndarray:
     """Which poses put the ``kind`` shape into any obstacle (optionally only those of ``owners``)?
@@ -165,13 +187,24 @@ def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, s
     """
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     hit = np.zeros(len(T), dtype=bool)
-    for obstacle, who, margin in zip(scene.obstacles, scene.owner, scene.margin):
+    tol = models.tolerance_m
+    for obstacle, who, margin, r_grip in zip(scene.obstacles, scene.owner, scene.margin, scene.rounding):
         if owners is not None and who not in owners:
             continue
         todo = np.flatnonzero(~hit)
         if len(todo) == 0:
             break
-        hit[todo] |= poses_collide(models.get(kind, margin), T[todo], 0.0, obstacle)
+        threshold = r_grip + margin - tol  # collision iff distance(gripper cores, obstacle) < threshold
+        cand = todo[poses_collide(models.get(kind, margin - tol), T[todo], 0.0, obstacle)]
+        if len(cand) == 0 or threshold <= 0.0:
+            hit[cand] = True
+            continue
+        core = models.get(kind, -r_grip)
+        certain = poses_collide(core, T[cand], 0.0, obstacle)
+        hit[cand[certain]] = True
+        band = cand[~certain]
+        if len(band):
+            hit[band[_min_distance(core, T[band], obstacle) < threshold]] = True
     return hit
 
 

@@ -155,9 +155,10 @@ class GraspTester:
             c = contact_points(w.client, b)
             near = c.body_b[c.distance < cfg.touch_distance_m]
             self.touching[i] = {self.instance_of[int(x)] for x in near if int(x) in self.instance_of}
+        # Box-primitive objects meet the gripper's boxes exactly (box-box); meshes with margins.
         margin = {i: cfg.mesh_collision_margin_m if has_mesh_shape(w.client, b) else 0.0
                   for i, b in self.bodies.items()}
-        self.obstacles = scene_obstacles(self.scene, self.T_world_obj, margin)
+        self.obstacles = scene_obstacles(self.scene, self.T_world_obj, margin, cfg.box_collision_margin_m)
         self.models = prefilter_models(self.spec, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
         self.steps = {
             "approach": w.steps_for(cfg.pregrasp_distance_m / cfg.approach_speed_m_s),

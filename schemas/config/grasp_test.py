@@ -48,6 +48,10 @@ class GraspTestConfig(Section):
         description="pybullet's collision margin on mesh hulls (its URDF importer's default; box "
                     "primitives are exact). The prefilter grows the gripper by it against mesh objects.")
     stall_speed_m_s: float = Field(0.002, gt=0.0, description="Fingers slower than this count as blocked.")
+    box_collision_margin_m: float = Field(
+        0.001, ge=0.0,
+        description="pybullet's margin of box primitives: against meshes and the floor plane a box is its "
+                    "core (half extents minus this) rounded by this radius; box against box is exact (measured).")
     stall_time_s: float = Field(
         0.05, gt=0.0,
         description="Fast mode ends the closing phase once both pads have been blocked this long (the "
