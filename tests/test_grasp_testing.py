@@ -181,3 +181,37 @@ def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
     lift = prefilter_outcomes(models, _grasp(side, (0.0, 0.0, 0.46)), scene_obstacles(scene), target=0,
                               lift_distance_m=cfg.lift_distance_m)
     assert lift.tolist() == [Outcome.RETREAT_COLLIDES]
+
+
+def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path):
+    """The fcl pose test must decide exactly what pybullet's contacts decide (mesh objects, boxes, floor)."""
+    from bench.grasp_scenes import object_candidate
+    from stages.grasp_prefilter import collides_with
+
+    objs = []
+    for inst, (gen, name, xy) in enumerate((("procedural-household", "001-can", (-0.06, 0.0)),
+                                            ("procedural-household", "004-mug", (0.07, 0.02)),
+                                            ("blocks", "cuboid-080x050x030", (0.0, 0.12)))):
+        cand, mesh = object_candidate(tmp_path / "objects", gen, name)
+        T = np.eye(4)
+        T[:2, 3] = xy
+        T[2, 3] = 0.7 - min(h[:, 2].min() for h in cand.hulls)
+        objs.append((PlacedObject(instance=inst, object_id=cand.object_id, urdf_path=cand.urdf_path, scale=1.0,
+                                  T_world_obj=T, hulls=cand.hulls, mass_kg=cand.mass_kg), mesh))
+    scene = SettledScene(scene_id="exact", furniture=table(tmp_path), objects=tuple(o for o, _ in objs))
+    rng = _rng(5)
+    with GraspTester(scene, PAL, GraspTestConfig()) as tester:
+        poses = []
+        for obj, mesh in objs:
+            T_obj_tcp, _ = antipodal_grasps(mesh, 4, 0.08, rng)
+            poses.append(orientation_poses(tester.T_world_obj[obj.instance] @ T_obj_tcp, 12).reshape(-1, 4, 4))
+        P = np.concatenate(poses)
+        fcl_hit = collides_with(tester.models, "pose", P, tester.obstacles)
+        physics_hit = np.zeros(len(P), dtype=bool)
+        for k, T in enumerate(P):
+            tester.world.restore_state(tester._base_state)
+            tester.gripper.teleport(T)
+            tester.world.client.performCollisionDetection()
+            physics_hit[k] = bool(tester._penetrating(tester.gripper.body))
+    assert 0 < physics_hit.sum() < len(P)  # both kinds occur
+    assert np.array_equal(fcl_hit, physics_hit), np.flatnonzero(fcl_hit != physics_hit)
