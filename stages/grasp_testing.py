@@ -26,10 +26,13 @@ Designs:
   (and a certain rule-3 hit of the palm) geometrically; survivors start at the grasp
   pose (the approach is known to be free) in a world where only the target, the
   objects touching it (transitively) and the objects reaching between the pads are
-  dynamic -- all others are static for the trial but still count as collisions; the
-  closing ends when the pads stall, and a trial stops as soon as its outcome is
-  known. Bodies are loaded once per tester; every trial starts from one saved state
-  (restored, never leaked).
+  dynamic -- all others are static (loaded with a fixed base, once per tested
+  target) but still count as collisions; the closing ends when the pads stall, and a
+  trial stops as soon as its outcome is known. Every trial starts from one saved
+  state of its world (restored, freed when the world closes).
+  Why not switch the neighbours' mass to 0 and back in one world: measured with
+  pybullet 3.2.7, a body whose mass went 0 and back behaves differently in later
+  grasps (same reported dynamics), which changed labels.
 
 Frames: world z up (m); grasp poses are T_world_tcp (x closing axis, z approach).
 """
@@ -47,9 +50,26 @@ from schemas.gripper import GripperSpec
 from schemas.outcomes import Outcome
 from stages.grasp_prefilter import (UNDECIDED, closed_lift_collides, closing_volume_owners, prefilter_models,
                                     prefilter_outcomes, scene_obstacles)
-from stages.gripper_sim import GripperBody, contact_points, dynamics_mass_inertia, has_mesh_shape
+from stages.gripper_sim import GripperBody, contact_points, has_mesh_shape
 from stages.physics import PhysicsWorld
 from stages.scene_model import SettledScene
+
+@dataclass
+class _Sim:
+    """One loaded pybullet world of the tester and the trials' saved start state."""
+
+    world: PhysicsWorld
+    floor: int
+    furniture: int
+    bodies: dict[int, int]
+    gripper: GripperBody
+    state: int
+
+    def close(self) -> None:
+        if self.world.client is not None:
+            self.world.remove_state(self.state)
+            self.world.close()
+
 
 # Simulated seconds the freshly loaded scene settles before the trials' saved state is
 # taken: re-created contacts find their rest first, so every trial starts calm.
@@ -121,33 +141,55 @@ class GraspTester:
         self.scene = scene
         self.spec = gripper
         self.cfg = cfg
-        self.world = PhysicsWorld(time_step_s=cfg.time_step_s, solver_iterations=cfg.solver_iterations)
-        # Joint/constraint error reduction (not contacts): pybullet's 0.2 lets the carrying
-        # constraint lag ~4 steps behind a moving target (~6 mm at 0.35 m/s); 0.9 keeps it < 0.2 mm.
-        self.world.client.setPhysicsEngineParameter(erp=cfg.constraint_erp)
-        self._base_state: int | None = None
+        self._main = self._build_sim(frozenset(), None)  # every object dynamic
         try:
-            self._load()
+            self._activate(self._main)
+            self._analyse()
         except Exception:
-            self.world.close()
+            self._main.close()
             raise
 
     # -- setup ---------------------------------------------------------------------------------
-    def _load(self) -> None:
+    def _build_sim(self, static: frozenset[int], T_world_obj: dict[int, np.ndarray] | None) -> "_Sim":
+        """A loaded world: floor, furniture, objects (those in ``static`` with a fixed base),
+        the gripper; settled briefly and saved as the trials' start state."""
+        cfg = self.cfg
+        w = PhysicsWorld(time_step_s=cfg.time_step_s, solver_iterations=cfg.solver_iterations)
+        try:
+            # Joint/constraint error reduction (not contacts): pybullet's 0.2 lets the carrying
+            # constraint lag ~4 steps behind a moving target (~6 mm at 0.35 m/s); 0.9 keeps it < 0.2 mm.
+            w.client.setPhysicsEngineParameter(erp=cfg.constraint_erp)
+            floor = w.load_floor()
+            furniture = w.load_urdf(self.scene.furniture.urdf_path, fixed=True)
+            bodies: dict[int, int] = {}
+            for obj in self.scene.objects:
+                T = obj.T_world_obj if T_world_obj is None else T_world_obj[obj.instance]
+                if obj.instance in static:
+                    # Static at load time: switching the mass of a loaded body to 0 and back
+                    # leaves hidden state that changes its later grasps (measured), so never toggle.
+                    body = w.load_urdf(obj.urdf_path, T, scale=obj.scale, fixed=True)
+                    w.set_friction(body, 1.0, 0.001, 0.001)
+                else:
+                    body = w.load_object(obj.urdf_path, T, obj.scale)
+                bodies[obj.instance] = body
+            gripper = GripperBody(w, self.spec, cfg.gripper_friction, min(cfg.max_force_n, self.spec.max_force_n),
+                                  cfg.constraint_max_force_n)
+            w.step(w.steps_for(SETTLE_BEFORE_TRIALS_S))
+            return _Sim(world=w, floor=floor, furniture=furniture, bodies=bodies, gripper=gripper,
+                        state=w.save_state())
+        except Exception:
+            w.close()
+            raise
+
+    def _activate(self, sim: "_Sim") -> None:
+        self._sim = sim
+        self.world, self.floor, self.furniture = sim.world, sim.floor, sim.furniture
+        self.bodies, self.gripper, self._base_state = sim.bodies, sim.gripper, sim.state
+
+    def _analyse(self) -> None:
         w, cfg = self.world, self.cfg
-        self.floor = w.load_floor()
-        self.furniture = w.load_urdf(self.scene.furniture.urdf_path, fixed=True)
-        self.bodies: dict[int, int] = {}
-        for obj in self.scene.objects:
-            self.bodies[obj.instance] = w.load_object(obj.urdf_path, obj.T_world_obj, obj.scale)
         self.instance_of = {b: i for i, b in self.bodies.items()}
-        self.mass_inertia = {i: dynamics_mass_inertia(w.client, b) for i, b in self.bodies.items()}
-        self.gripper = GripperBody(w, self.spec, cfg.gripper_friction, min(cfg.max_force_n, self.spec.max_force_n),
-                                   cfg.constraint_max_force_n)
-        w.step(w.steps_for(SETTLE_BEFORE_TRIALS_S))
         self.T_world_obj = {i: w.pose(b) for i, b in self.bodies.items()}
-        self._base_state = w.save_state()
-        self._static: set[int] = set()
         # Which objects touch which (at the trials' start state): a moved target moves these.
         w.client.performCollisionDetection()
         self.touching: dict[int, set[int]] = {}
@@ -169,10 +211,9 @@ class GraspTester:
         }
 
     def close(self) -> None:
-        if self._base_state is not None:
-            self.world.remove_state(self._base_state)
-            self._base_state = None
-        self.world.close()
+        if self._sim is not self._main:
+            self._sim.close()
+        self._main.close()
 
     def __enter__(self) -> "GraspTester":
         return self
@@ -182,8 +223,8 @@ class GraspTester:
 
     @property
     def saved_states(self) -> int:
-        """Snapshots this tester holds (1 while open: the trials' start state)."""
-        return len(self.world._states)
+        """Snapshots this tester holds (1 while open: the trials' start state of its world)."""
+        return len(self._main.world._states) if self._main.world.client is not None else 0
 
     # -- public API -------------------------------------------------------------------------------
     def test(self, instance: int, T_world_tcp: np.ndarray, widths: np.ndarray,
@@ -221,27 +262,28 @@ class GraspTester:
             todo = todo[~decided]
             cpu["prefilter"] = time.process_time() - t0
         t0 = time.process_time()
-        for g, o in todo:
-            code, steps = self._trial(instance, poses[g, o])
-            outcomes[g, o] = code
-            counters["physics_trials"] += 1
-            counters["physics_steps"] += steps
+        if len(todo) and not cfg.reference_mode:
+            dynamic: set[int] = set()
+            for g, o in todo:
+                dynamic |= self._dynamic_set(instance, poses[g, o])
+            static = frozenset(self.bodies) - dynamic
+            if static:  # a world of this target where the other bodies are static
+                self._activate(self._build_sim(static, self.T_world_obj))
+                counters["worlds_built"] = 1
+        try:
+            for g, o in todo:
+                code, steps = self._trial(instance, poses[g, o])
+                outcomes[g, o] = code
+                counters["physics_trials"] += 1
+                counters["physics_steps"] += steps
+        finally:
+            if self._sim is not self._main:
+                self._sim.close()
+                self._activate(self._main)
         cpu["physics"] = time.process_time() - t0
-        self._set_static(set())
         return GraspTestResult(outcomes=outcomes, cpu_s=cpu, counters=counters)
 
     # -- one trial --------------------------------------------------------------------------------
-    def _set_static(self, static: set[int]) -> None:
-        """Make exactly the instances in ``static`` static (mass 0), restoring the others' mass
-        and inertia from the file (pybullet recomputes inertia when only the mass changes)."""
-        c = self.world.client
-        for i in self._static - static:
-            mass, inertia = self.mass_inertia[i]
-            c.changeDynamics(self.bodies[i], -1, mass=mass, localInertiaDiagonal=inertia)
-        for i in static - self._static:
-            c.changeDynamics(self.bodies[i], -1, mass=0.0)
-        self._static = set(static)
-
     def _dynamic_set(self, instance: int, T_world_tcp: np.ndarray) -> set[int]:
         """Target + objects reaching between the pads, closed over the touching relation."""
         seeds = {instance} | closing_volume_owners(self.models, T_world_tcp[None], self.obstacles)[0]
@@ -274,8 +316,6 @@ class GraspTester:
         target = self.bodies[instance]
         gbody = grip.body
         w.restore_state(self._base_state)
-        if not reference:
-            self._set_static(set(self.bodies) - self._dynamic_set(instance, T_world_tcp))
         steps = 0
         label: int | None = None
 

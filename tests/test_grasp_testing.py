@@ -15,7 +15,6 @@ from schemas.config.grasp_test import GraspTestConfig  # noqa: E402
 from schemas.gripper import GRIPPER_PRESETS  # noqa: E402
 from schemas.outcomes import Outcome  # noqa: E402
 from stages.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
-from stages.gripper_sim import dynamics_mass_inertia  # noqa: E402
 from stages.scene_model import PlacedObject, SettledScene  # noqa: E402
 
 from scenes_fixtures import cube_object, table  # noqa: E402
@@ -146,21 +145,17 @@ def test_fast_design_agrees_with_reference_mode(tmp_path):
 def test_trials_restore_the_world_and_free_saved_states(tmp_path):
     scene = _small_scene(tmp_path)
     with GraspTester(scene, PAL, GraspTestConfig()) as tester:
-        before = {i: dynamics_mass_inertia(tester.world.client, b) for i, b in tester.bodies.items()}
         assert tester.saved_states == 1
+        main_world = tester.world
         runs = [tester.test(0, _grasp(TOP_DOWN, (-0.035, 0.0, 0.725)), np.array([0.05]), _rng()) for _ in range(3)]
         assert tester.saved_states == 1  # only the trials' start state, however many trials ran
+        assert tester.world is main_world  # the per-target world with static neighbours is gone again
         assert all(np.array_equal(r.outcomes, runs[0].outcomes) for r in runs)  # every trial starts alike
-        assert runs[0].counters["physics_trials"] > 0
-        after = {i: dynamics_mass_inertia(tester.world.client, b) for i, b in tester.bodies.items()}
-        for i in before:  # neighbours made static for a trial get their mass and inertia back
-            assert after[i][0] == pytest.approx(before[i][0])
-            assert np.allclose(after[i][1], before[i][1])
+        assert runs[0].counters["physics_trials"] > 0 and runs[0].counters.get("worlds_built") == 1
         friction = tester.world.friction(tester.gripper.body, 0)[0]
         assert friction == pytest.approx(1.0)
-        world = tester.world
-    assert world._states == set()
-    assert world.client is None
+    assert main_world._states == set()
+    assert main_world.client is None
 
 
 def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
