@@ -50,3 +50,14 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not present")
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory) -> Path:
+    """A real dataset of the tiny preset (every stage, train split), built once per session
+    with 2 workers through the CLI. Tests must only read it."""
+    base = tmp_path_factory.mktemp("tiny_dataset")
+    root = base / "root"
+    out = hg(base, "run", "--preset", "tiny", "--out", str(root), "--workers", "2", timeout=900).stdout
+    assert "0 failed" in out.splitlines()[-1], out
+    return root

@@ -116,13 +116,11 @@ def test_export_round_trips_a_shard(root, tmp_path):
     assert bad.exit_code == 2 and "unknown export format" in bad.output
 
 
-@pytest.mark.slow
-def test_real_tiny_dataset_end_to_end(tmp_path):
+def test_real_tiny_dataset_end_to_end(tmp_path, tiny_dataset):
     """The real pipeline (tiny preset, train split), then balance, loader, inspect, stats and export on it."""
     from training.loader import GraspDataset
 
-    root = tmp_path / "real"
-    run_stages_for_test(root, load_config("tiny"), cache_dir=tmp_path / "cache")
+    root = tiny_dataset
     store = Store(root)
     assert store.committed_keys("dataset.balance") == ["default.train"]
     shards = store.committed_keys("scenes.simulate")

@@ -5,18 +5,15 @@ from __future__ import annotations
 from conftest import digest_of, hg
 
 
-def test_tiny_pipeline_same_digest_with_one_and_two_workers(tmp_path):
-    roots = {}
-    for workers in ("1", "2"):
-        root = tmp_path / f"w{workers}"
-        out = hg(tmp_path, "run", "--preset", "tiny", "--out", str(root), "--workers", workers, timeout=900).stdout
-        assert "0 failed" in out.splitlines()[-1], out
-        roots[workers] = root
-    d1, d2 = digest_of(tmp_path, roots["1"]), digest_of(tmp_path, roots["2"])
+def test_tiny_pipeline_same_digest_with_one_and_two_workers(tmp_path, tiny_dataset):
+    root = tmp_path / "w1"
+    out = hg(tmp_path, "run", "--preset", "tiny", "--out", str(root), "--workers", "1", timeout=900).stdout
+    assert "0 failed" in out.splitlines()[-1], out
+    d1, d2 = digest_of(tmp_path, root), digest_of(tmp_path, tiny_dataset)
     assert d1 == d2
-    check = hg(tmp_path, "check", str(roots["2"]), "--stats", timeout=600).stdout
+    check = hg(tmp_path, "check", str(tiny_dataset), "--stats", timeout=600).stdout
     assert "0 violations" in check and "train:" in check
     # A no-op re-run changes nothing.
-    again = hg(tmp_path, "run", "--preset", "tiny", "--out", str(roots["2"]), "--workers", "2").stdout
+    again = hg(tmp_path, "run", "--preset", "tiny", "--out", str(root), "--workers", "1").stdout
     assert "nothing to do" in again
-    assert digest_of(tmp_path, roots["2"]) == d2
+    assert digest_of(tmp_path, root) == d1

@@ -289,3 +289,31 @@ def test_torch_dataloader_workers_and_tiny_fcn_learns(tmp_path):
         opt.step()
         losses.append(float(out["loss"].detach()))
     assert losses[-1] < 0.5 * losses[0]
+
+
+def test_tiny_fcn_learns_on_the_real_tiny_dataset(tiny_dataset):
+    """A few dozen steps of a tiny FCN on real pipeline output: the GP-net+ loss decreases."""
+    torch = _torch()
+    from torch.utils.data import DataLoader
+
+    from training.losses import gpnetplus_loss_torch
+    from training.torch_dataset import TorchGraspDataset
+
+    ds = TorchGraspDataset(str(tiny_dataset), "train")
+    assert len(ds) >= 8
+    batch = next(iter(DataLoader(ds, batch_size=8, num_workers=2, shuffle=False)))
+    assert bool(batch["success"].any()) and bool(batch["negative"].any())
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Conv2d(3, 16, 3, padding=1), torch.nn.ReLU(),
+                              torch.nn.Conv2d(16, 16, 3, padding=1), torch.nn.ReLU(), torch.nn.Conv2d(16, 6, 1))
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(40):
+        y = net(batch["input"])
+        gc, q, nu = torch.sigmoid(y[:, 0]), y[:, 1:5], torch.sigmoid(y[:, 5])
+        out = gpnetplus_loss_torch(gc, q, nu, batch["success"], batch["negative"], batch["quat"], batch["width"])
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(float(out["loss"].detach()))
+    assert losses[-1] < 0.7 * losses[0], losses
