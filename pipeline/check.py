@@ -16,7 +16,6 @@ Checks, each reported with its path and index:
 from __future__ import annotations
 
 import importlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any

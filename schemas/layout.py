@@ -10,7 +10,7 @@ checker requires one consistent size per symbol within a group.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 Kind = Literal["plain", "unit_quaternion", "offsets", "enum", "bool"]

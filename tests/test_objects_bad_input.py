@@ -1,7 +1,6 @@
 """The bad-input corpus: every broken object is rejected with its specific reason through
 the real engine, and the good objects of the same set still complete."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

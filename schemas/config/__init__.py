@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import Field, ValidationError, field_validator
+from pydantic import ValidationError, field_validator
 
 from ..gripper import GRIPPER_PRESETS, GripperSpec
 from .balance import BalanceConfig
