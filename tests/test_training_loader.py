@@ -259,11 +259,30 @@ def test_torch_loss_matches_numpy():
         assert float(t[k]) == pytest.approx(ref[k], rel=1e-9)
 
 
+def _train_tiny_fcn(torch, batch, steps: int = 40) -> list[float]:
+    """Train a 3-layer FCN (GP-net+ heads: grasp confidence, quaternion, width) on one batch."""
+    from training.losses import gpnetplus_loss_torch
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Conv2d(3, 16, 3, padding=1), torch.nn.ReLU(),
+                              torch.nn.Conv2d(16, 16, 3, padding=1), torch.nn.ReLU(), torch.nn.Conv2d(16, 6, 1))
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(steps):
+        y = net(batch["input"])
+        gc, q, nu = torch.sigmoid(y[:, 0]), y[:, 1:5], torch.sigmoid(y[:, 5])
+        out = gpnetplus_loss_torch(gc, q, nu, batch["success"], batch["negative"], batch["quat"], batch["width"])
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(float(out["loss"].detach()))
+    return losses
+
+
 def test_torch_dataloader_workers_and_tiny_fcn_learns(tmp_path):
     torch = _torch()
     from torch.utils.data import DataLoader
 
-    from training.losses import gpnetplus_loss_torch
     from training.torch_dataset import TorchGraspDataset
 
     root = _fixture_root(tmp_path)
@@ -274,20 +293,7 @@ def test_torch_dataloader_workers_and_tiny_fcn_learns(tmp_path):
     assert batches[0]["input"].dtype == torch.float32 and float(batches[0]["input"].max()) <= 1.0
     single = ds[0]
     assert torch.equal(batches[0]["success"][0], single["success"])
-    torch.manual_seed(0)
-    net = torch.nn.Sequential(torch.nn.Conv2d(3, 16, 3, padding=1), torch.nn.ReLU(),
-                              torch.nn.Conv2d(16, 16, 3, padding=1), torch.nn.ReLU(), torch.nn.Conv2d(16, 6, 1))
-    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
-    batch = batches[0]
-    losses = []
-    for _ in range(40):
-        y = net(batch["input"])
-        gc, q, nu = torch.sigmoid(y[:, 0]), y[:, 1:5], torch.sigmoid(y[:, 5])
-        out = gpnetplus_loss_torch(gc, q, nu, batch["success"], batch["negative"], batch["quat"], batch["width"])
-        opt.zero_grad()
-        out["loss"].backward()
-        opt.step()
-        losses.append(float(out["loss"].detach()))
+    losses = _train_tiny_fcn(torch, batches[0])
     assert losses[-1] < 0.5 * losses[0]
 
 
@@ -296,24 +302,11 @@ def test_tiny_fcn_learns_on_the_real_tiny_dataset(tiny_dataset):
     torch = _torch()
     from torch.utils.data import DataLoader
 
-    from training.losses import gpnetplus_loss_torch
     from training.torch_dataset import TorchGraspDataset
 
     ds = TorchGraspDataset(str(tiny_dataset), "train")
     assert len(ds) >= 8
     batch = next(iter(DataLoader(ds, batch_size=8, num_workers=2, shuffle=False)))
     assert bool(batch["success"].any()) and bool(batch["negative"].any())
-    torch.manual_seed(0)
-    net = torch.nn.Sequential(torch.nn.Conv2d(3, 16, 3, padding=1), torch.nn.ReLU(),
-                              torch.nn.Conv2d(16, 16, 3, padding=1), torch.nn.ReLU(), torch.nn.Conv2d(16, 6, 1))
-    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(40):
-        y = net(batch["input"])
-        gc, q, nu = torch.sigmoid(y[:, 0]), y[:, 1:5], torch.sigmoid(y[:, 5])
-        out = gpnetplus_loss_torch(gc, q, nu, batch["success"], batch["negative"], batch["quat"], batch["width"])
-        opt.zero_grad()
-        out["loss"].backward()
-        opt.step()
-        losses.append(float(out["loss"].detach()))
+    losses = _train_tiny_fcn(torch, batch)
     assert losses[-1] < 0.7 * losses[0], losses
