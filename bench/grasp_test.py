@@ -1,8 +1,12 @@
 """Grasp test (Algorithm 5.2): the fast design vs ``reference_mode`` on identical grasps.
 
-1. Modes: on seeded scenes (procedural tables and shelves, built-in objects dropped with
-   ``stages.scene_drop``, antipodal grasps from ``bench.grasp_scenes``) both designs test
-   the same grasps; reported: tested orientations per CPU-second in each mode and their
+1. Modes: a temporary dataset root built by the real engine (``objects.prepare``,
+   ``objects.grasps`` with ε_FC-scored grasps, ``furniture.annotate`` with procedural
+   tables and shelves; ``bench.grasp_scenes.BENCH_OVERRIDES``), then seeded scenes built
+   with the scene stage's own code (``furniture_site``, ``scene_drop.drop_objects``,
+   ``instance_grasps``: sampled grasps drawn without replacement, moved by the drop scale
+   and settled pose), alternating tables and shelves. Both designs test the same grasps;
+   reported: tested orientations per CPU-second in each mode and their
    ratio (target >= 10x), per-orientation and per-grasp (any success) label agreement
    (target >= 98 %), outcome histograms, and every disagreement.
 2. Steps: the real ``scenes.simulate`` stage (tiny preset objects/furniture, a few scenes)
@@ -12,7 +16,7 @@
 
 Prints one summary line and writes JSON (``--out``, default bench/results/grasp_test.json).
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py [--scenes 6] [--objects 5] [--grasps 4]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py [--scenes 6] [--objects 5] [--grasps 4] [--workers 2]
 """
 
 from __future__ import annotations
@@ -63,21 +67,29 @@ def run_mode(scene, grasps: dict, reference: bool, seed: int) -> dict:
     return {"outcomes": out, "cpu_s": cpu, "setup_cpu_s": setup, "counters": counters}
 
 
-def bench_modes(tmp: Path, n_scenes: int, n_objects: int, n_grasps: int, seed: int) -> dict:
-    from bench.grasp_scenes import build_scene
+def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed: int, workers: int = 2) -> dict:
+    from bench.grasp_scenes import bench_config, build_dataset, build_scene, open_dataset
 
+    config = bench_config()
+    dataset = build_dataset(tmp / "data" / "root", config, workers=workers)
+    data = open_dataset(tmp / "data" / "root", config)
+    dataset |= {"split": "train", "objects": len(data.inputs.objects),
+                "furniture": {c: [k for k, _ in v] for c, v in sorted(data.by_category.items())}}
+    print(f"  dataset: {dataset['units']} units in {dataset['seconds']} s", file=sys.stderr, flush=True)
     per_scene, disagreements = [], []
     totals = {m: {"orientations": 0, "cpu_s": 0.0} for m in ("fast", "reference")}
     agree_orient, n_orient, agree_grasp, n_grasp = 0, 0, 0, 0
     hist = {m: np.zeros(len(Outcome), np.int64) for m in ("fast", "reference")}
     for i in range(n_scenes):
         category = "table" if i % 2 == 0 else "shelf"
-        bs = build_scene(tmp, i, category, n_objects, n_grasps, _rng(seed, i))
+        bs = build_scene(data, i, category, _rng(seed, i), n_objects, n_grasps)
         res = {m: run_mode(bs.scene, bs.grasps, m == "reference", seed) for m in ("fast", "reference")}
         a, b = res["fast"]["outcomes"], res["reference"]["outcomes"]
         tested = a != Outcome.TOO_WIDE
-        row = {"scene": i, "category": category, "furniture_boxes": int(len(bs.scene.furniture.box_sizes)),
-               "objects": len(bs.scene.objects), "grasps": int(len(a)), "drop_cpu_s": round(bs.drop_cpu_s, 3)}
+        row = {"scene": i, "category": category, "furniture": bs.furniture_key,
+               "furniture_boxes": int(len(bs.scene.furniture.box_sizes)), "lambda_o": bs.lambda_o,
+               "objects": len(bs.scene.objects), "object_ids": [o.object_id for o in bs.scene.objects],
+               "grasps": int(len(a)), "drop_cpu_s": round(bs.drop_cpu_s, 3)}
         for m in ("fast", "reference"):
             n_tested = int(tested.sum())
             cpu = res[m]["cpu_s"]["prefilter"] + res[m]["cpu_s"]["physics"]
@@ -97,11 +109,13 @@ def bench_modes(tmp: Path, n_scenes: int, n_objects: int, n_grasps: int, seed: i
             disagreements.append({"scene": i, "grasp": int(g), "orientation": int(o),
                                   "fast": OUTCOME_NAMES[int(a[g, o])], "reference": OUTCOME_NAMES[int(b[g, o])]})
         per_scene.append(row)
-        print(f"  scene {i} ({category}): {row['grasps']} grasps, fast {row['fast']['orientations_per_cpu_s']}/s, "
+        print(f"  scene {i} ({category} {bs.furniture_key}, {row['objects']} objects): {row['grasps']} grasps, "
+              f"fast {row['fast']['orientations_per_cpu_s']}/s, "
               f"reference {row['reference']['orientations_per_cpu_s']}/s, agree {row['agreement_orientation']:.3f}",
               file=sys.stderr, flush=True)
     rate = {m: totals[m]["orientations"] / totals[m]["cpu_s"] if totals[m]["cpu_s"] else 0.0 for m in totals}
     return {
+        "dataset": dataset,
         "scenes": per_scene,
         "orientations_per_cpu_s": {m: round(v, 2) for m, v in rate.items()},
         "speedup": round(rate["fast"] / rate["reference"], 2) if rate["reference"] else None,
@@ -178,16 +192,18 @@ def bench_memory(tmp: Path, n_scenes: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=6)
-    ap.add_argument("--objects", type=int, default=5, help="expected objects per scene (Poisson mean)")
+    ap.add_argument("--objects", type=float, default=5.0,
+                    help="expected objects per scene (Poisson mean; <= 0: the furniture unit's own lambda_o)")
     ap.add_argument("--grasps", type=int, default=4, help="grasps per object")
     ap.add_argument("--step-scenes", type=int, default=4)
     ap.add_argument("--memory-scenes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=2, help="engine workers for the benchmark dataset")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "grasp_test.json")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
         tmp = Path(tmp)
-        modes = bench_modes(tmp, args.scenes, args.objects, args.grasps, args.seed)
+        modes = bench_modes(tmp, args.scenes, args.objects, args.grasps, args.seed, args.workers)
         steps = bench_steps(tmp, args.step_scenes)
         memory = bench_memory(tmp, args.memory_scenes)
     result = {"config": vars(args) | {"out": args.out.name}, "modes": modes, "steps": steps, "memory": memory}

@@ -6,7 +6,9 @@ from pathlib import Path
 
 from schemas.config import HomegraspConfig
 
-from .engine import RunReport, run_pipeline
+from .engine import Planner, RunReport, run_pipeline
+from .inputs import StageInputs
+from .store import Store
 
 
 def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[str] | None = None,
@@ -15,3 +17,13 @@ def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[
     cache = Path(cache_dir) if cache_dir else Path(root).parent / ".homegrasp-cache"
     return run_pipeline(config, root, stages=stages, executor="local", workers=workers, plugins=plugins,
                         cache_dir=cache, show_progress=False, echo=lambda s: None)
+
+
+def committed_inputs(root: str | Path, config: HomegraspConfig, stage: str) -> StageInputs:
+    """The read-only inputs a unit of ``stage`` would be handed on ``root`` for ``config``:
+    the committed upstream units matching the configuration (the engine's own plan)."""
+    from stages import registry
+
+    store = Store(root)
+    plan = Planner(config, store, registry()).plan(stage)
+    return StageInputs(store, plan.stage.inputs, plan.manifest)

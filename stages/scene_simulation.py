@@ -34,7 +34,7 @@ from schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 from .contact_projection import GraspRecords, visible_grasps
 from .rendering import intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
-from .scene_model import FurnitureModel, SettledScene
+from .scene_model import FurnitureModel, PlacedObject, SettledScene
 from .sensor_noise import kinect_noise
 
 NAME = "scenes.simulate"
@@ -85,15 +85,24 @@ class SplitInputs:
 
 
 def load_split_inputs(ctx: UnitContext, split: str) -> SplitInputs:
+    return split_inputs(ctx.inputs, split)
+
+
+def split_inputs(inputs, split: str) -> SplitInputs:
+    """The committed objects with a grasp table and the furniture units of ``split``.
+
+    ``inputs``: the unit's ``StageInputs`` (``ctx.inputs``) or any object with the same
+    ``keys(stage)`` / ``unit_dir(stage, key)`` (e.g. ``pipeline.testing.committed_inputs``).
+    """
     from pipeline.io.furniture import read_annotation
     from pipeline.io.objects import read_hulls, read_object
 
-    grasp_keys = set(ctx.inputs.keys(GRASPS_STAGE))
+    grasp_keys = set(inputs.keys(GRASPS_STAGE))
     objects, dirs = [], {}
-    for key in ctx.inputs.keys(OBJECTS_STAGE):
+    for key in inputs.keys(OBJECTS_STAGE):
         if key not in grasp_keys:
             continue  # no grasp table: it cannot be labelled
-        unit = ctx.inputs.unit_dir(OBJECTS_STAGE, key)
+        unit = inputs.unit_dir(OBJECTS_STAGE, key)
         rec = read_object(unit)
         if rec.split != split:
             continue
@@ -101,10 +110,10 @@ def load_split_inputs(ctx: UnitContext, split: str) -> SplitInputs:
         objects.append(CandidateObject(object_id=rec.id, urdf_path=unit / rec.files.urdf, hulls=hulls,
                                        mass_kg=rec.mass_kg,
                                        friction=(rec.lateral_friction, rec.rolling_friction, rec.spinning_friction)))
-        dirs[rec.id] = ctx.inputs.unit_dir(GRASPS_STAGE, key)
+        dirs[rec.id] = inputs.unit_dir(GRASPS_STAGE, key)
     furniture = []
-    for key in ctx.inputs.keys(FURNITURE_STAGE):
-        unit = ctx.inputs.unit_dir(FURNITURE_STAGE, key)
+    for key in inputs.keys(FURNITURE_STAGE):
+        unit = inputs.unit_dir(FURNITURE_STAGE, key)
         if read_annotation(unit).split == split:
             furniture.append((key, unit))
     return SplitInputs(objects=objects, object_dirs=dirs, furniture=furniture)
@@ -130,6 +139,36 @@ def _cpu(ctx: UnitContext, step: str) -> Iterator[None]:
         yield
     finally:
         ctx.count(f"cpu_s.{step}", time.process_time() - t0)
+
+
+@dataclass(frozen=True)
+class InstanceGrasps:
+    """Grasps drawn for one settled instance, in the world frame (n rows)."""
+
+    pick: np.ndarray          # (n,) int64, sorted rows of the object's grasp table
+    T_world_tcp: np.ndarray   # (n, 4, 4) f64 at omega = 0
+    contacts: np.ndarray      # (n, 2, 3) f64, m
+    width: np.ndarray         # (n,) f64, m
+
+
+def instance_grasps(table, obj: PlacedObject, max_grasps: int, rng: np.random.Generator) -> InstanceGrasps:
+    """Draw min(``max_grasps``, N) rows of ``table`` (a ``GraspTable``, object frame) without
+    replacement (one ``rng.choice`` call, rows sorted) and move them to the world by the
+    instance's drop scale s (TCP position, contacts and width times s) and settled pose.
+    An empty table draws nothing and leaves ``rng`` untouched."""
+    n_all = len(table.width)
+    if n_all == 0:
+        return InstanceGrasps(np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros((0, 2, 3)), np.zeros(0))
+    n = min(max_grasps, n_all)
+    pick = np.sort(rng.choice(n_all, size=n, replace=False))
+    s = obj.scale
+    T_obj_tcp = np.array(table.T_obj_tcp[pick], dtype=np.float64)
+    T_obj_tcp[:, :3, 3] *= s  # contacts, TCP position and width scale with the instance
+    T_world_tcp = obj.T_world_obj @ T_obj_tcp
+    contacts = (np.asarray(table.contacts[pick], dtype=np.float64) * s) @ obj.T_world_obj[:3, :3].T \
+        + obj.T_world_obj[:3, 3]
+    width = np.asarray(table.width[pick], dtype=np.float64) * s
+    return InstanceGrasps(pick=pick, T_world_tcp=T_world_tcp, contacts=contacts, width=width)
 
 
 def tested_grasp_records(ctx: UnitContext, scene: SettledScene, inputs: SplitInputs, rng: np.random.Generator,
@@ -158,15 +197,9 @@ def tested_grasp_records(ctx: UnitContext, scene: SettledScene, inputs: SplitInp
             if n_all == 0:
                 notes.append(f"instance {obj.instance} ({obj.object_id}): no sampled grasps")
                 continue
-            n = min(cfg.max_grasps_per_object, n_all)
-            pick = np.sort(rng.choice(n_all, size=n, replace=False))
-            s = obj.scale
-            T_obj_tcp = np.array(table.T_obj_tcp[pick], dtype=np.float64)
-            T_obj_tcp[:, :3, 3] *= s  # contacts, TCP position and width scale with the instance
-            T_world_tcp = obj.T_world_obj @ T_obj_tcp
-            contacts = (np.asarray(table.contacts[pick], dtype=np.float64) * s) @ obj.T_world_obj[:3, :3].T \
-                + obj.T_world_obj[:3, 3]
-            width = np.asarray(table.width[pick], dtype=np.float64) * s
+            drawn = instance_grasps(table, obj, cfg.max_grasps_per_object, rng)
+            n, pick, T_world_tcp, contacts, width = (len(drawn.pick), drawn.pick, drawn.T_world_tcp, drawn.contacts,
+                                                     drawn.width)
             if visible_instances is not None and obj.instance not in visible_instances:
                 ctx.count("grasp_test.skipped_unseen_grasps", n)
                 continue

@@ -10,12 +10,14 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ helpers
 
-from bench.grasp_scenes import antipodal_grasps, furniture_from_boxes  # noqa: E402
+from bench.grasp_scenes import box_furniture  # noqa: E402
+from schemas.config import SPLITS, load_config  # noqa: E402
 from schemas.config.grasp_test import GraspTestConfig  # noqa: E402
 from schemas.gripper import GRIPPER_PRESETS  # noqa: E402
 from schemas.outcomes import Outcome  # noqa: E402
 from stages.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
 from stages.scene_model import PlacedObject, SettledScene  # noqa: E402
+from stages.scene_simulation import instance_grasps, split_inputs  # noqa: E402
 
 from scenes_fixtures import cube_object, table  # noqa: E402
 
@@ -25,6 +27,30 @@ TOP_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # x 
 
 def _rng(seed: int = 0) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(seed))
+
+
+# A small real dataset (objects.prepare, objects.grasps with eps_FC, furniture.annotate),
+# built once for this module by the engine: the first 5 household objects and blocks,
+# one procedural table and one shelf (both train).
+STAGE_OVERRIDES = {"objects": {"sets": ["procedural-household", "blocks"], "max_per_set": 5},
+                   "grasps": {"target_count": 20, "max_attempts": 400},
+                   "furniture": {"n_tables": 1, "n_shelves": 1}}
+
+
+@pytest.fixture(scope="module")
+def stage_data(tmp_path_factory):
+    from bench.grasp_scenes import build_dataset, open_dataset
+    from pipeline.testing import committed_inputs
+
+    root = tmp_path_factory.mktemp("grasp_stage_data") / "root"
+    config = load_config("default", overrides=STAGE_OVERRIDES)
+    build_dataset(root, config, workers=2)
+    inputs = committed_inputs(root, config, "scenes.simulate")
+    objects = {}  # object id -> (CandidateObject, GraspTable), every split
+    for split in SPLITS:
+        si = split_inputs(inputs, split)
+        objects.update({c.object_id: (c, si.grasps(c.object_id)) for c in si.objects})
+    return {"config": config, "train": open_dataset(root, config, "train"), "objects": objects}
 
 
 def _placed(tmp: Path, name: str, edge: float, xyz) -> PlacedObject:
@@ -79,7 +105,7 @@ def _shelf(tmp: Path):
                       [0.6, 0.02, 0.50]])
     centers = np.array([[0.0, 0.0, 0.31], [0.0, 0.0, 0.49], [-0.31, 0.0, 0.25], [0.31, 0.0, 0.25],
                         [0.0, 0.185, 0.25]])
-    return furniture_from_boxes(tmp, "low_shelf", sizes, centers)
+    return box_furniture(tmp / "low_shelf", "low_shelf", sizes, centers)
 
 
 @pytest.mark.parametrize("reference", [False, True])
@@ -122,13 +148,17 @@ def _small_scene(tmp: Path) -> SettledScene:
 def test_fast_design_agrees_with_reference_mode(tmp_path):
     import trimesh
 
+    from stages.grasp_sampling import grasp_table
+
     scene = _small_scene(tmp_path)
+    config = load_config("tiny")
     rng = _rng(3)
     grasps = {}
-    for obj in scene.objects:
-        mesh = trimesh.convex.convex_hull(obj.hulls[0])
-        T_obj_tcp, width = antipodal_grasps(mesh, 3, 0.1, rng)
-        grasps[obj.instance] = (obj.T_world_obj @ T_obj_tcp, width)
+    for obj in scene.objects:  # the real eps_FC sampler on each cube, 3 grasps drawn like the scene stage
+        edge = float(np.ptp(obj.hulls[0][:, 0]))
+        rows = grasp_table(obj.object_id, trimesh.creation.box((edge, edge, edge)), list(obj.hulls), config, rng)
+        drawn = instance_grasps(rows, obj, 3, rng)
+        grasps[obj.instance] = (drawn.T_world_tcp, drawn.width)
     out = {}
     for reference in (False, True):
         with GraspTester(scene, PAL, GraspTestConfig(reference_mode=reference)) as tester:
@@ -163,7 +193,7 @@ def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
 
     # One board overhead, z in [0.50, 0.52]; the gripper points down (approach -z world),
     # so its palm top sits 0.16 m above the TCP and the pre-grasp pose is 0.05 m higher.
-    board = furniture_from_boxes(tmp_path, "board", np.array([[1.0, 1.0, 0.02]]), np.array([[0.0, 0.0, 0.51]]))
+    board = box_furniture(tmp_path / "board", "board", np.array([[1.0, 1.0, 0.02]]), np.array([[0.0, 0.0, 0.51]]))
     scene = SettledScene(scene_id="board", furniture=board, objects=())
     cfg = GraspTestConfig()
     models = prefilter_models(PAL, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
@@ -178,28 +208,30 @@ def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
     assert lift.tolist() == [Outcome.RETREAT_COLLIDES]
 
 
-def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path):
+def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path, stage_data):
     """The fcl pose test must decide exactly what pybullet's contacts decide (mesh objects, boxes, floor)."""
-    from bench.grasp_scenes import object_candidate
+    import dataclasses
+
     from stages.grasp_prefilter import collides_with
 
     objs = []
-    for inst, (gen, name, xy) in enumerate((("procedural-household", "001-can", (-0.06, 0.0)),
-                                            ("procedural-household", "004-mug", (0.07, 0.02)),
-                                            ("blocks", "cuboid-080x050x030", (0.0, 0.12)))):
-        cand, mesh = object_candidate(tmp_path / "objects", gen, name)
+    for inst, (object_id, xy) in enumerate((("procedural-household--001-can", (-0.06, 0.0)),
+                                            ("procedural-household--004-mug", (0.07, 0.02)),
+                                            ("blocks--cuboid-080x050x030", (0.0, 0.12)))):
+        cand, rows = stage_data["objects"][object_id]
         T = np.eye(4)
         T[:2, 3] = xy
         T[2, 3] = 0.7 - min(h[:, 2].min() for h in cand.hulls)
         objs.append((PlacedObject(instance=inst, object_id=cand.object_id, urdf_path=cand.urdf_path, scale=1.0,
-                                  T_world_obj=T, hulls=cand.hulls, mass_kg=cand.mass_kg), mesh))
+                                  T_world_obj=T, hulls=cand.hulls, mass_kg=cand.mass_kg), rows))
     scene = SettledScene(scene_id="exact", furniture=table(tmp_path), objects=tuple(o for o, _ in objs))
     rng = _rng(5)
     with GraspTester(scene, PAL, GraspTestConfig()) as tester:
         poses = []
-        for obj, mesh in objs:
-            T_obj_tcp, _ = antipodal_grasps(mesh, 4, 0.08, rng)
-            poses.append(orientation_poses(tester.T_world_obj[obj.instance] @ T_obj_tcp, 12).reshape(-1, 4, 4))
+        for obj, grasp_rows in objs:  # the object's sampled grasps at the pose pybullet reports
+            at_rest = dataclasses.replace(obj, T_world_obj=tester.T_world_obj[obj.instance])
+            drawn = instance_grasps(grasp_rows, at_rest, 4, rng)
+            poses.append(orientation_poses(drawn.T_world_tcp, 12).reshape(-1, 4, 4))
         P = np.concatenate(poses)
         fcl_hit = collides_with(tester.models, "pose", P, tester.obstacles)
         physics_hit = np.zeros(len(P), dtype=bool)
@@ -210,3 +242,28 @@ def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path):
             physics_hit[k] = bool(tester._penetrating(tester.gripper.body))
     assert 0 < physics_hit.sum() < len(P)  # both kinds occur
     assert np.array_equal(fcl_hit, physics_hit), np.flatnonzero(fcl_hit != physics_hit)
+
+
+def test_bench_scenes_come_from_the_stages(stage_data):
+    """bench.grasp_scenes: scenes on committed furniture units with the objects' sampled grasps."""
+    from bench.grasp_scenes import build_scene
+
+    data = stage_data["train"]
+    assert set(data.by_category) == {"table", "shelf"}
+    for index, category in enumerate(("table", "shelf")):
+        bs = build_scene(data, index, category, _rng(11 + index), n_objects=3.0, grasps_per_object=4)
+        again = build_scene(data, index, category, _rng(11 + index), n_objects=3.0, grasps_per_object=4)
+        assert bs.category == category and bs.furniture_key.startswith(category)
+        assert bs.scene.objects, "the drop kept no object"
+        assert [o.object_id for o in again.scene.objects] == [o.object_id for o in bs.scene.objects]
+        for obj in bs.scene.objects:
+            T_world_tcp, width = bs.grasps[obj.instance]
+            rows = data.inputs.grasps(obj.object_id)
+            pick = bs.picks[obj.instance]
+            assert len(pick) == min(4, len(rows)) and np.all(np.diff(pick) > 0)  # without replacement
+            T_obj_tcp = rows.T_obj_tcp[pick].copy()
+            T_obj_tcp[:, :3, 3] *= obj.scale
+            np.testing.assert_allclose(T_world_tcp, obj.T_world_obj @ T_obj_tcp)
+            np.testing.assert_allclose(width, rows.width[pick] * obj.scale)
+            np.testing.assert_array_equal(again.picks[obj.instance], pick)
+            np.testing.assert_array_equal(again.grasps[obj.instance][0], T_world_tcp)  # deterministic
