@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +34,12 @@ def _numbers(ctx: UnitContext) -> None:
         time.sleep(delay)
     if ctx.key in os.environ.get("HOMEGRASP_TOY_REJECT", "").split(","):
         raise UnitRejected(f"toy unit {ctx.key} rejected on purpose")
+    crash_dir = os.environ.get("HOMEGRASP_TOY_CRASH_ONCE_DIR")
+    if crash_dir and ctx.key in os.environ.get("HOMEGRASP_TOY_CRASH", "").split(","):
+        marker = Path(crash_dir) / f"{ctx.key}.crashed"
+        if not marker.exists():
+            marker.write_text("the worker process died here once")
+            os.kill(os.getpid(), signal.SIGKILL)  # like an OOM kill: no exception, no cleanup
     if ctx.key in os.environ.get("HOMEGRASP_TOY_FAIL", "").split(","):
         raise RuntimeError(f"toy unit {ctx.key} fails on purpose")
     values = ctx.rng.normal(size=100 + ctx.config.grasps.target_count)

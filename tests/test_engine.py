@@ -170,3 +170,37 @@ def test_no_global_rng_calls_in_the_code():
             if re.search(r"^\s*import random\b|^\s*from random import", text, re.M):
                 bad.append(f"{path.relative_to(REPO)}: imports the random module")
     assert not bad, bad
+
+
+def test_a_killed_pool_worker_is_replaced_and_its_units_rerun(tmp_path):
+    reference = tmp_path / "reference"
+    hg(tmp_path, *toy_run_args(reference, "--workers", "2"))
+    markers = tmp_path / "markers"
+    markers.mkdir()
+    root = tmp_path / "crashy"
+    out = hg(tmp_path, *toy_run_args(root, "--workers", "2"), HOMEGRASP_TOY_CRASH="u002,u004",
+             HOMEGRASP_TOY_CRASH_ONCE_DIR=str(markers)).stdout
+    assert sorted(p.name for p in markers.iterdir()) == ["u002.crashed", "u004.crashed"]
+    assert "13 units ran, 0 failed" in out
+    assert digest_of(tmp_path, root) == digest_of(tmp_path, reference)
+
+
+def test_unit_listing_fields_do_not_invalidate_existing_units(tmp_path):
+    """More scenes (or another object set) must not re-run the scenes/objects already made."""
+    from pipeline.engine import Planner
+    from schemas.config import load_config
+    from stages import registry
+
+    store = Store(tmp_path / "empty")
+    small = load_config("tiny")
+    more = load_config("tiny", overrides={"scenes": {"scenes_per_split": {"train": 5}},
+                                          "objects": {"max_per_set": 6}})
+    a = Planner(small, store, registry()).plan("scenes.simulate").expected
+    b = Planner(more, store, registry()).plan("scenes.simulate").expected
+    assert set(a) < set(b) and all(a[k] == b[k] for k in a)
+    pa = Planner(small, store, registry()).plan("objects.prepare").expected
+    pb = Planner(more, store, registry()).plan("objects.prepare").expected
+    assert set(pa) < set(pb) and all(pa[k] == pb[k] for k in pa)
+    changed = load_config("tiny", overrides={"scenes": {"drop": {"scale_max": 1.1}}})
+    c = Planner(changed, store, registry()).plan("scenes.simulate").expected
+    assert all(a[k] != c[k] for k in a)
