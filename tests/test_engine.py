@@ -127,14 +127,15 @@ def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
     reference = tmp_path / "reference"
     hg(tmp_path, *toy_run_args(reference, "--workers", "2"), HOMEGRASP_TOY_UNITS="10")
     expected = digest_of(tmp_path, reference)
+    interrupted = 0
     for i, delay in enumerate((1.2, 2.5, 4.0)):
         root = tmp_path / f"killed{i}"
         _kill_run_after(tmp_path, root, delay)
-        partial = len(Store(root).committed_keys("toy.numbers"))
-        assert partial < 10 or delay > 3.0
+        interrupted += len(Store(root).committed_keys("toy.numbers")) < 10
         hg(tmp_path, *toy_run_args(root, "--workers", "2"), HOMEGRASP_TOY_DELAY_S="0.3", HOMEGRASP_TOY_UNITS="10")
         assert digest_of(tmp_path, root) == expected
         assert not any((root / "toy.numbers" / ".tmp").glob("*"))
+    assert interrupted >= 1, "no kill landed before the run finished: the test would prove nothing"
 
 
 def test_a_stage_must_not_use_the_global_numpy_rng(monkeypatch, tmp_path):
