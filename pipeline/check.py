@@ -182,23 +182,21 @@ class _Ids:
 
     def __init__(self, store: Store | None):
         self.store = store
-        self._objects: set[str] | None = None
-        self._furniture: set[str] | None = None
+        self._keys: dict[str, set[str]] = {}
         self._grasp_counts: dict[str, int] = {}
 
-    def objects(self) -> set[str] | None:
+    def _committed(self, stage: str) -> set[str] | None:
         if self.store is None:
             return None
-        if self._objects is None:
-            self._objects = set(self.store.committed_keys("objects.prepare"))
-        return self._objects
+        if stage not in self._keys:
+            self._keys[stage] = set(self.store.committed_keys(stage))
+        return self._keys[stage]
+
+    def objects(self) -> set[str] | None:
+        return self._committed("objects.prepare")
 
     def furniture(self) -> set[str] | None:
-        if self.store is None:
-            return None
-        if self._furniture is None:
-            self._furniture = set(self.store.committed_keys("furniture.annotate"))
-        return self._furniture
+        return self._committed("furniture.annotate")
 
     def grasp_count(self, object_id: str) -> int | None:
         if self.store is None:
@@ -274,8 +272,8 @@ def check_shard(path: Path, result: CheckResult, ids: _Ids) -> None:
         if gi is not None and ids.store is not None and inst.size and not bad.any():
             # Grasp counts per instance row of the shard, then one vectorised comparison.
             oids = [oid for rec in attrs.scenes for oid in rec.object_ids]
-            limit = np.array([ids.grasp_count(o) if ids.grasp_count(o) is not None else np.iinfo(np.int64).max
-                              for o in oids] or [0], dtype=np.int64)
+            counts_of = [ids.grasp_count(o) for o in oids]
+            limit = np.array([np.iinfo(np.int64).max if c is None else c for c in counts_of] or [0], dtype=np.int64)
             row = obj_off[scene_index[image_of_grasp]] + inst
             over = gi >= limit[row]
             if over.any():
