@@ -215,14 +215,15 @@ class GraspSummary(_Model):
     fc_threshold: float
     gripper: str
     max_opening_m: float
-    approach_rule: str
+    approach_rule: str = Field(description="How the omega = 0 approach of T_obj_tcp was chosen (stages/grasp_sampling.APPROACH_RULE).")
 
 
 GRASP_TABLE_LAYOUT = GroupSpec(
     name="grasps",
     description=("Antipodal grasps of one object (SPEC §2), object frame (origin at the COM). "
-                 "Row i is one grasp; the approach at omega = 0 is the unit vector perpendicular to x "
-                 "closest to -z of the object frame (see stages/grasp_sampling.py)."),
+                 "Row i is one grasp; its approach at omega = 0 is drawn uniformly about the closing axis x "
+                 "(one angle per grasp from the unit generator; rule in the approach_rule attribute and "
+                 "stages/grasp_sampling.py)."),
     attrs_model="schemas.objects.GraspSummary",
     arrays=(
         ArraySpec(name="contacts", dtype="float64", shape=("N", 2, 3), unit="m", frame="object",
@@ -232,7 +233,7 @@ GRASP_TABLE_LAYOUT = GroupSpec(
         ArraySpec(name="eps_fc", dtype="float64", shape=("N",), min=0.0, max=1.0,
                   description="Robust force closure: fraction of perturbed copies in force closure."),
         ArraySpec(name="T_obj_tcp", dtype="float64", shape=("N", 4, 4), unit="m", frame="object",
-                  description="TCP pose at omega = 0 (origin = contact midpoint)."),
+                  description="TCP pose at omega = 0 (origin = contact midpoint; approach uniform about x)."),
         ArraySpec(name="collision_free", dtype="uint16", shape=("N",), min=0, max=4095,
                   description="Bit k set: the open gripper at omega_k = k*30 deg is collision-free against the object."),
     ),

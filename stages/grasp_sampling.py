@@ -13,11 +13,17 @@ Per batch of contact points (all numpy, one batched ray cast per step):
 Sampling stops at ``target_count`` grasps or after ``max_attempts`` contact points.
 
 Grasp frame (TCP, object frame coordinates): origin = contact midpoint; x = unit
-vector from contact 1 to contact 2; **approach z at ω = 0** = the unit vector
-perpendicular to x closest to −z of the object frame (−z projected onto the plane
-⊥ x; if x is parallel to z, −y projected instead); y = z × x. Orientation ω_k rotates
-the frame about its x-axis: T_obj_tcp(ω) = T_obj_tcp · Rx(ω), contacts unchanged.
-The 12-bit mask tells which ω_k leave the open gripper collision-free with the object.
+vector from contact 1 to contact 2; **approach z at ω = 0** = the reference direction
+z_ref rotated about x by an angle α ~ U[0, 2π) drawn per grasp from the unit's
+generator (after sampling, one draw per kept grasp); z_ref is only a deterministic
+origin for α: the unit vector perpendicular to x closest to −z of the object frame
+(−z projected onto the plane ⊥ x; if x is parallel to z, −y projected instead).
+y = z × x. So the ω = 0 approach is uniform about the contact axis and carries no
+trace of the object frame's axes: the tested orientations ω_k = α + k·30° (relative to
+z_ref) are not quantised to multiples of 30° of any fixed direction. Orientation ω_k
+rotates the frame about its x-axis: T_obj_tcp(ω) = T_obj_tcp · Rx(ω), contacts unchanged.
+The 12-bit mask tells which ω_k (relative to the stored ω = 0) leave the open gripper
+collision-free with the object.
 """
 
 from __future__ import annotations
@@ -39,9 +45,10 @@ from .gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 from .object_metrics import grasp_difficulty
 
 __all__ = ["STAGE", "sample_surface", "cone_axes", "sample_antipodal_grasps", "grasp_frames",
-           "collision_free_mask", "APPROACH_RULE"]
+           "reference_frames", "draw_approach_angles", "approach_angles", "collision_free_mask", "APPROACH_RULE"]
 
-APPROACH_RULE = "z(omega=0) = unit vector perpendicular to x closest to -z_obj (else -y_obj)"
+APPROACH_RULE = ("z(omega=0) = z_ref rotated about x by alpha ~ U[0, 2pi), one draw per grasp from the unit "
+                 "generator; z_ref = unit vector perpendicular to x closest to -z_obj (else -y_obj)")
 
 
 def sample_surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -71,8 +78,13 @@ def cone_axes(inward: np.ndarray, k: int, mu: float, rng: np.random.Generator) -
                                                                       + np.sin(phi)[..., None] * v[:, None]))
 
 
-def grasp_frames(contacts: np.ndarray) -> np.ndarray:
-    """(N, 2, 3) contacts -> (N, 4, 4) T_obj_tcp at ω = 0 (see module docstring for the rule)."""
+def reference_frames(contacts: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) contacts (object frame, m) -> (N, 4, 4) reference TCP frames (α = 0).
+
+    Origin = contact midpoint, x = unit vector contact 1 -> 2, z = z_ref (the unit vector
+    perpendicular to x closest to -z of the object frame; -y if x is parallel to z),
+    y = z × x. Only the origin of the approach angle α; never a stored frame by itself.
+    """
     c1, c2 = contacts[:, 0], contacts[:, 1]
     x = c2 - c1
     x /= np.linalg.norm(x, axis=1, keepdims=True)
@@ -82,6 +94,35 @@ def grasp_frames(contacts: np.ndarray) -> np.ndarray:
     y = np.cross(z, x)
     R = np.stack([x, y, z], axis=2)
     return make_transform(R, 0.5 * (c1 + c2))
+
+
+def draw_approach_angles(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n,) approach angles α ~ U[0, 2π) (rad) about each grasp's contact axis, from ``rng``."""
+    return rng.uniform(0.0, 2.0 * np.pi, size=n)
+
+
+def grasp_frames(contacts: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) contacts and (N,) approach angles α (rad) -> (N, 4, 4) T_obj_tcp at ω = 0.
+
+    T_obj_tcp = reference_frames(contacts) · Rx(α): the ω = 0 approach is z_ref rotated
+    by α about the closing axis x (module docstring); contacts and origin unchanged.
+    """
+    alpha = np.asarray(alpha, dtype=np.float64).reshape(-1)
+    if len(alpha) != len(contacts):
+        raise ValueError(f"{len(contacts)} grasps but {len(alpha)} approach angles")
+    return reference_frames(contacts) @ make_transform(rotation_about_x(alpha), np.zeros((len(alpha), 3)))
+
+
+def approach_angles(T_obj_tcp: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) T_obj_tcp at ω = 0 -> (N,) α in [0, 2π) (rad): the angle of the ω = 0 approach
+    z about x, measured from z_ref (towards y_ref). Inverse of ``grasp_frames`` for the angle."""
+    T = np.asarray(T_obj_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    x, z = T[:, :3, 0], T[:, :3, 2]
+    c2 = T[:, :3, 3] + x                       # any point on the axis beyond the midpoint
+    ref = reference_frames(np.stack([T[:, :3, 3] - x, c2], axis=1))
+    cos_a = np.einsum("ij,ij->i", z, ref[:, :3, 2])
+    sin_a = -np.einsum("ij,ij->i", z, ref[:, :3, 1])
+    return np.mod(np.arctan2(sin_a, cos_a), 2.0 * np.pi)
 
 
 def collision_free_mask(T_obj_tcp: np.ndarray, gripper: GripperSpec, hulls: list[np.ndarray], n_orientations: int = 12
@@ -153,7 +194,9 @@ def grasp_table(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray], 
     cfg = config.grasps
     gripper = config.gripper
     s = sample_antipodal_grasps(mesh, cfg, gripper.max_opening_m, rng)
-    T = grasp_frames(s["contacts"]) if len(s["width"]) else np.zeros((0, 4, 4))
+    # One approach angle per kept grasp, drawn after sampling (contacts and ε_FC do not depend on it).
+    alpha = draw_approach_angles(len(s["width"]), rng)
+    T = grasp_frames(s["contacts"], alpha) if len(s["width"]) else np.zeros((0, 4, 4))
     mask = collision_free_mask(T, gripper, hulls, cfg.orientations)
     summary = GraspSummary(object_id=object_id, n_grasps=len(s["width"]), n_attempts=int(s["n_attempts"]),
                            n_eps_evaluations=int(s["n_eps_evaluations"]), difficulty=grasp_difficulty(s["eps_fc"]),
@@ -192,7 +235,7 @@ STAGE = Stage(
     name="objects.grasps",
     inputs=("objects.prepare",),
     config_sections=("grasps", "gripper"),
-    version="1",
+    version="2",  # 2: the omega = 0 approach is drawn uniformly about the contact axis (was a fixed rule)
     list_units=list_units,
     run_unit=run_unit,
     # Each object's grasps read only that object's preparation, so preparing another

@@ -6,7 +6,7 @@ import trimesh
 from schemas.config import load_config
 from schemas.config.grasps import RobustnessNoise
 from stages.force_closure import antipodal_closure, robust_force_closure
-from stages.grasp_sampling import grasp_frames, grasp_table
+from stages.grasp_sampling import approach_angles, grasp_frames, grasp_table, reference_frames
 from stages.object_metrics import (angular_deficit_entropy, grasp_difficulty, select_by_complexity,
                                    stable_poses)
 
@@ -70,13 +70,20 @@ def test_sphere_grasps_pass_through_centre():
 
 def test_grasp_frame_convention():
     contacts = np.array([[[-0.02, 0, 0], [0.02, 0, 0]], [[0, 0, -0.02], [0, 0, 0.02]]])
-    T = grasp_frames(contacts)
-    R = T[:, :3, :3]
+    ref = reference_frames(contacts)
+    R = ref[:, :3, :3]
     assert np.allclose(np.einsum("nij,nik->njk", R, R), np.eye(3))
     assert np.allclose(np.linalg.det(R), 1.0)
-    assert np.allclose(R[0, :, 0], [1, 0, 0]) and np.allclose(R[0, :, 2], [0, 0, -1])  # approach from above
+    assert np.allclose(R[0, :, 0], [1, 0, 0]) and np.allclose(R[0, :, 2], [0, 0, -1])  # z_ref from above
     assert np.allclose(R[1, :, 2], [0, -1, 0])  # x parallel to z: fallback -y
-    assert np.allclose(T[:, :3, 3], 0.0)
+    assert np.allclose(ref[:, :3, 3], 0.0)
+    # The stored omega = 0 frame is z_ref turned by alpha about x: alpha = 90 deg turns -z into +y
+    # (Rx(alpha) takes z to (0, -sin, cos) in the reference frame: -y_ref = +y of the object here).
+    T = grasp_frames(contacts, np.array([np.pi / 2, 0.0]))
+    assert np.allclose(T[0, :3, 0], [1, 0, 0]) and np.allclose(T[0, :3, 2], [0, 1, 0])
+    assert np.allclose(T[1], ref[1])
+    assert np.allclose(approach_angles(T), [np.pi / 2, 0.0])
+    assert np.allclose(np.linalg.det(T[:, :3, :3]), 1.0) and np.allclose(T[:, :3, 3], 0.0)
 
 
 def test_box_stable_poses_are_six_faces():
