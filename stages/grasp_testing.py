@@ -9,9 +9,9 @@ One trial per orientation, judged by the same rules in both designs:
    pre-grasp pose ``pregrasp_distance_m`` back, makes such a contact before arrival.
 3. Close both pads with velocity motors limited to ``max_force_n``; lift the
    gripper ``lift_distance_m`` vertically. ``retreat_collides``: during the lift
-   the gripper penetrates a non-target body its pads were not already touching when
-   the lift began, or the target penetrates a body it was not resting on (or any body
-   once it had come free).
+   the palm penetrates any non-target body, a pad penetrates a non-target body other
+   than one it has touched without a break since the lift began, or the target
+   penetrates a body it was not resting on (or any body once it had come free).
 4. After a short hold: the gripper touching furniture or the floor →
    ``grasped_furniture``; the target touching only the gripper and risen by at least
    ``success_min_rise_m`` → ``success``; the gripper touching another object →
@@ -50,7 +50,7 @@ from schemas.gripper import GripperSpec
 from schemas.outcomes import Outcome
 from stages.grasp_prefilter import (UNDECIDED, closed_lift_collides, closing_volume_owners, prefilter_models,
                                     prefilter_outcomes, scene_obstacles)
-from stages.gripper_sim import GripperBody, contact_points, has_mesh_shape
+from stages.gripper_sim import Contacts, GripperBody, contact_points, has_mesh_shape
 from stages.physics import PhysicsWorld
 from stages.scene_model import SettledScene
 
@@ -301,12 +301,15 @@ class GraspTester:
         c = contact_points(self.world.client, body)
         return {int(b) for b in c.body_b[c.distance < -self.cfg.contact_tolerance_m]}
 
-    def _touching(self, body: int, fingers_only: bool = False) -> set[int]:
+    def _pad_contacts(self, c: Contacts) -> set[tuple[int, int]]:
+        """(pad link 0/1, other body) pairs of the gripper's contacts ``c`` closer than the
+        touch distance (the palm, link -1, is left out)."""
+        near = (c.distance < self.cfg.touch_distance_m) & (c.link_a >= 0)
+        return {(int(a), int(b)) for a, b in zip(c.link_a[near], c.body_b[near])}
+
+    def _touching(self, body: int) -> set[int]:
         c = contact_points(self.world.client, body)
-        near = c.distance < self.cfg.touch_distance_m
-        if fingers_only:
-            near &= c.link_a >= 0  # links 0, 1: the pads; -1: the palm
-        return {int(b) for b in c.body_b[near]}
+        return {int(b) for b in c.body_b[c.distance < self.cfg.touch_distance_m]}
 
     def _trial(self, instance: int, T_world_tcp: np.ndarray) -> tuple[int, int]:
         """Run one orientation; returns (outcome code, physics steps taken)."""
@@ -368,9 +371,13 @@ class GraspTester:
 
         # Lift.
         c.performCollisionDetection()
-        # What the pads hold when the lift begins is a grasp, not a retreat collision;
-        # the palm holds nothing, so any new palm contact during the lift is one.
-        excused_gripper = self._touching(gbody, fingers_only=True) - {target}
+        # What each pad touches when the lift begins is a grasp, not a retreat collision,
+        # for as long as that pad keeps touching it (once it has separated, e.g. lifted off
+        # the support board, meeting that body again is a collision). The palm holds
+        # nothing and is never excused, not even against a body a pad touches: the
+        # furniture is one body, and a pad on the lower board must not excuse the palm
+        # hitting the board above.
+        excused_pads = self._pad_contacts(contact_points(c, gbody)) - {(0, target), (1, target)}
         excused_target = self._touching(target) - {gbody}
         z_start = w.pose(target)[2, 3]
         freed = False
@@ -383,7 +390,11 @@ class GraspTester:
             steps += 1
             if label is not None:
                 continue
-            hit = self._penetrating(gbody) - {target} - excused_gripper
+            g_contacts = contact_points(c, gbody)
+            excused_pads &= self._pad_contacts(g_contacts)
+            deep = g_contacts.distance < -cfg.contact_tolerance_m
+            hit = {(int(a), int(b)) for a, b in zip(g_contacts.link_a[deep], g_contacts.body_b[deep])
+                   if b != target} - excused_pads
             t_touch = self._touching(target) - {gbody}
             if not t_touch:
                 freed = True

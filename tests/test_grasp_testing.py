@@ -267,3 +267,57 @@ def test_bench_scenes_come_from_the_stages(stage_data):
             np.testing.assert_allclose(width, rows.width[pick] * obj.scale)
             np.testing.assert_array_equal(again.picks[obj.instance], pick)
             np.testing.assert_array_equal(again.grasps[obj.instance][0], T_world_tcp)  # deterministic
+
+
+
+def _flat_box(tmp: Path, size, xyz) -> PlacedObject:
+    from scenes_fixtures import box_urdf, box_vertices
+
+    tmp.mkdir(parents=True, exist_ok=True)
+    path = tmp / "flat.urdf"
+    path.write_text(box_urdf("flat", size, 0.1))
+    T = np.eye(4)
+    T[:3, 3] = xyz
+    return PlacedObject(instance=0, object_id="flat", urdf_path=path, scale=1.0, T_world_obj=T,
+                        hulls=(box_vertices(size),), mass_kg=0.1)
+
+
+# A horizontal approach along world +x, closing along world y, gripper y = world up, TCP at
+# z = 0.345: the pads (x -0.10..0.01, z 0.32-0.37) rest on the lower board (touching, not
+# penetrating: pybullet reports box-box contacts only from distance 0); the palm
+# (x -0.16..-0.12, z 0.315-0.375) is in front of the lower board's front edge (x = -0.11).
+SIDE = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+LOWER_BOARD = ([0.30, 0.35, 0.02], [0.04, 0.0, 0.31])  # size, centre: top z = 0.32, x from -0.11
+BOARDS_ABOVE = {  # one furniture body with the lower board; bottom z = 0.40
+    "palm": ([0.14, 0.35, 0.02], [-0.18, 0.0, 0.41]),  # x -0.25..-0.11: above the palm only
+    "pads": ([0.14, 0.35, 0.02], [-0.04, 0.0, 0.41]),  # x -0.11..0.03: above the pads only
+}
+
+
+@pytest.mark.parametrize("reference", [False, True])
+@pytest.mark.parametrize("above", sorted(BOARDS_ABOVE))
+def test_lifting_into_the_board_above_is_a_retreat_collision(tmp_path, reference, above):
+    """Issue 9 item 7: a pad resting on the lower board excuses neither the palm hitting the
+    board above (the same furniture body) during the lift, nor that pad hitting it once it
+    has left the lower board."""
+    # A flat box (top z = 0.34, 0.39 after the lift) between the pads: it never reaches the
+    # board above, the palm (top 0.375) and the pads (top 0.37) do during the 5 cm lift.
+    obj = _flat_box(tmp_path, (0.05, 0.05, 0.02), (-0.02, 0.0, 0.33))
+    T = _grasp(SIDE, (0.0, 0.0, 0.345))
+    cfg = GraspTestConfig(reference_mode=reference)
+    sizes, centers = zip(LOWER_BOARD, BOARDS_ABOVE[above])
+    shelf = box_furniture(tmp_path / above, f"shelf_{above}", np.array(sizes), np.array(centers))
+    with GraspTester(SettledScene(scene_id=above, furniture=shelf, objects=(obj,)), PAL, cfg) as tester:
+        result = tester.test(0, T, np.array([0.05]), _rng())
+        w = tester.world
+        w.restore_state(tester._base_state)
+        tester.gripper.teleport(T[0])
+        w.client.performCollisionDetection()
+        pads = tester._pad_contacts(tester.gripper.contacts())  # the pads do touch the lower board
+        assert (0, tester.furniture) in pads and (1, tester.furniture) in pads
+        assert not tester._penetrating(tester.gripper.body)
+    assert result.outcomes[0, 0] == Outcome.RETREAT_COLLIDES
+    if reference:  # the lift would otherwise succeed: only the board above made it collide
+        low = box_furniture(tmp_path / "low_only", "low_only", np.array([sizes[0]]), np.array([centers[0]]))
+        with GraspTester(SettledScene(scene_id="low", furniture=low, objects=(obj,)), PAL, cfg) as tester:
+            assert tester.test(0, T, np.array([0.05]), _rng()).outcomes[0, 0] == Outcome.SUCCESS
