@@ -42,8 +42,11 @@ class MeshSource(_Record):
     kind: Literal["mesh"] = "mesh"
     path: str = Field(description="Mesh or SDF path as given in the manifest (relative, never absolute).")
     sha256: str = Field(description="sha256 of the source file's bytes.")
-    unit_factor: float
-    up_axis: UpAxis
+    unit_factor: float = Field(description="Metres per source unit applied (a manifest override, a COLLADA file's "
+                                           "<unit>, else 1; an SDF's meshes are listed in notes).")
+    up_axis: UpAxis = Field(description="Source up axis rotated onto +z (manifest override, COLLADA <up_axis>, else z).")
+    notes: tuple[str, ...] = Field((), description="What ingestion applied: units and scale per mesh, SDF parts read, "
+                                                   "fallbacks (e.g. no visual mesh: the collision geometry renders).")
 
 
 class Workspace(_Record):
@@ -94,13 +97,19 @@ class WallDecl(_Record):
 
 
 class FurnitureManifest(_Record):
-    """One user furniture unit: a mesh (OBJ/STL/PLY/GLB/DAE) or a Gazebo SDF model."""
+    """One user furniture unit: a mesh (OBJ/STL/PLY/GLB/DAE) or a Gazebo SDF model.
+
+    ``unit_factor`` / ``up_axis`` override what the files declare, only when given: a
+    COLLADA file's ``<unit meter>`` and ``<up_axis>`` apply by default, other formats
+    are metres and z up. For an SDF they apply to its mesh files (SDF numbers are metres).
+    """
 
     id: str = Field(pattern=r"^[A-Za-z0-9._-]+$")
     path: str = Field(description="Relative to the manifest file.")
     category: Category = "table"
-    unit_factor: float = Field(1.0, gt=0.0, description="Multiply coordinates by this to get metres (cm: 0.01, inch: 0.0254).")
-    up_axis: UpAxis = "z"
+    unit_factor: float | None = Field(None, gt=0.0, description="Multiply coordinates by this to get metres (cm: 0.01, "
+                                                           "inch: 0.0254); default: the file's declaration, else 1.")
+    up_axis: UpAxis | None = Field(None, description="Source axis that points up; default: the file's declaration, else z.")
     walls: tuple[WallDecl, ...] = ()
     split: Split | None = Field(None, description="Force a split; default: deterministic from the id.")
 

@@ -75,10 +75,29 @@ def split_of_id(unit_id: str, fractions: tuple[float, float, float]) -> str:
 
 
 def external_units(cfg: FurnitureConfig) -> list[tuple[FurnitureManifest, Path]]:
+    """(manifest entry, source path) of every user unit of the configured manifests."""
+    return [(m, p) for m, p, _ in external_units_with_dirs(cfg)]
+
+
+def external_units_with_dirs(cfg: FurnitureConfig) -> list[tuple[FurnitureManifest, Path, Path]]:
+    """(manifest entry, source path, the manifest file's folder) of every user unit."""
     out = []
     for manifest in cfg.manifests:
-        out.extend(fio.read_manifest_file(Path(manifest)))
+        out.extend((m, p, Path(manifest).parent) for m, p in fio.read_manifest_file(Path(manifest)))
     return out
+
+
+# Version of the external-unit reader: part of each ext unit's fingerprint, so roots
+# annotated by an older reader (SDF collision = visual, no COLLADA units) re-annotate
+# their user units only; procedural units keep theirs.
+EXTERNAL_READER_VERSION = "2"
+
+
+def unit_salts(config: HomegraspConfig) -> dict[str, str]:
+    """Per external unit: the reader version and its manifest entry (editing one entry
+    re-annotates that unit only). Procedural units have no salt."""
+    return {f"ext-{m.id}": f"reader {EXTERNAL_READER_VERSION}|{m.model_dump_json()}"
+            for m, _ in external_units(config.furniture)}
 
 
 def list_units(config: HomegraspConfig) -> list[str]:
@@ -225,23 +244,49 @@ def centre_on_floor(vertices: np.ndarray) -> np.ndarray:
     return vertices + shift
 
 
-def build_external(manifest: FurnitureManifest, mesh_path: Path, cfg: FurnitureConfig):
+def build_external_geometry(manifest: FurnitureManifest, mesh_path: Path, cfg: FurnitureConfig,
+                            manifest_dir: Path | None = None):
+    """(annotation, collision (V, 3), (F, 3), visual (V', 3), (F', 3)) of a user unit, centred on the floor.
+
+    Workspaces and camera regions come from the collision geometry (what objects rest
+    on); the visual geometry is what renders. Gazebo ``model://`` URIs search
+    ``cfg.model_path``, GAZEBO_MODEL_PATH / GZ_SIM_RESOURCE_PATH and ``manifest_dir``
+    (default: the source's folder) with its parents. Raises UnitRejected for bad input.
+    """
+    mesh_path = Path(mesh_path)
+    search = fio.model_search_path(cfg.model_path, manifest_dir if manifest_dir is not None else mesh_path.parent)
     try:
-        vertices, faces = fio.load_furniture_source(mesh_path, manifest.unit_factor, manifest.up_axis)
+        geo = fio.load_furniture_geometry(mesh_path, manifest.unit_factor, manifest.up_axis, search)
     except FileNotFoundError as exc:
         raise UnitRejected(str(exc)) from None
+    except ImportError:  # a missing declared dependency is a broken install, not bad input
+        raise
     except Exception as exc:  # a file trimesh cannot parse is bad input, not a transient error
         raise UnitRejected(f"cannot read furniture mesh {mesh_path.name}: {type(exc).__name__}: {exc}") from None
-    if len(faces) == 0:
-        raise UnitRejected("empty mesh: no faces")
-    vertices = np.round(centre_on_floor(vertices), 9)
+    if len(geo.collision_faces) == 0:
+        raise UnitRejected("empty mesh: no faces" + (" (no collision geometry in the SDF)"
+                                                     if mesh_path.suffix.lower() == ".sdf" else ""))
+    lo, hi = geo.collision_vertices.min(axis=0), geo.collision_vertices.max(axis=0)
+    shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    vertices = np.round(geo.collision_vertices + shift, 9)
+    faces = geo.collision_faces
+    separate = geo.visual_vertices is not geo.collision_vertices and not (
+        geo.visual_vertices.shape == geo.collision_vertices.shape and np.array_equal(geo.visual_vertices, geo.collision_vertices)
+        and np.array_equal(geo.visual_faces, geo.collision_faces))
+    vis_v = np.round(geo.visual_vertices + shift, 9) if separate else vertices
+    vis_f = geo.visual_faces if separate else faces
     walls = wall_boxes(vertices, tuple((w.side, w.gap_m) for w in manifest.walls), cfg)
-    source = MeshSource(path=manifest.path, sha256=fio.file_sha256(mesh_path), unit_factor=manifest.unit_factor,
-                        up_axis=manifest.up_axis)
+    source = MeshSource(path=manifest.path, sha256=fio.file_sha256(mesh_path), unit_factor=geo.unit_factor,
+                        up_axis=geo.up_axis, notes=tuple(geo.notes))
     split = manifest.split or split_of_id(manifest.id, cfg.split_fractions)
-    files = AnnotationFiles(collision_mesh="visual.obj")
+    files = AnnotationFiles(collision_mesh="collision.obj" if separate else "visual.obj")
     ann = annotate(f"ext-{manifest.id}", manifest.category, split, source, vertices, faces, (), walls, cfg, files)
-    return ann, vertices, faces
+    return ann, vertices, faces, vis_v, vis_f
+
+
+def build_external(manifest: FurnitureManifest, mesh_path: Path, cfg: FurnitureConfig, manifest_dir: Path | None = None):
+    """(annotation, collision vertices (V, 3), faces (F, 3)) of a user unit (see build_external_geometry)."""
+    return build_external_geometry(manifest, mesh_path, cfg, manifest_dir)[:3]
 
 
 def run_unit(ctx: UnitContext) -> None:
@@ -249,11 +294,14 @@ def run_unit(ctx: UnitContext) -> None:
     out = Path(ctx.out_dir)
     if ctx.key.startswith("ext-"):
         wanted = ctx.key[4:]
-        match = [(m, p) for m, p in external_units(cfg) if m.id == wanted]
+        match = [u for u in external_units_with_dirs(cfg) if u[0].id == wanted]
         if not match:
             raise UnitRejected(f"no manifest entry with id {wanted!r}")
-        ann, vertices, faces = build_external(*match[0], cfg)
-        fio.write_obj(out / ann.files.visual, vertices, faces)
+        manifest, mesh_path, manifest_dir = match[0]
+        ann, vertices, faces, vis_v, vis_f = build_external_geometry(manifest, mesh_path, cfg, manifest_dir)
+        fio.write_obj(out / ann.files.visual, vis_v, vis_f)
+        if ann.files.collision_mesh != ann.files.visual:
+            fio.write_obj(out / ann.files.collision_mesh, vertices, faces)
         fio.write_urdf(out / ann.files.urdf, ann.id, ann.files.visual, (), ann.walls, ann.files.collision_mesh)
         ctx.count("external_units")
     else:
@@ -306,13 +354,16 @@ def furniture_model(ann: FurnitureAnnotation, unit_dir: Path) -> FurnitureModel:
 STAGE = Stage(
     name=STAGE_NAME,
     inputs=(),
-    config_sections=("furniture",),
+    # model_path only says where to look for model:// files: the files' content (sha256,
+    # mesh data) is what the output depends on.
+    config_sections=("furniture", "!furniture.model_path"),
     version="1",
     list_units=list_units,
     run_unit=run_unit,
+    unit_salts=unit_salts,
     check_unit=check_unit,
     description="Procedural and user furniture: workspaces, camera regions, URDF + mesh (SPEC §3).",
 )
 
-__all__ = ["STAGE", "annotate", "build_procedural", "build_external", "furniture_model", "horizontal_regions",
+__all__ = ["STAGE", "annotate", "build_procedural", "build_external", "build_external_geometry", "furniture_model", "horizontal_regions",
            "split_counts", "list_units"]
