@@ -5,6 +5,16 @@
 - Camera frame: OpenCV (x right, y down, z forward). Pixel (u, v) = (column, row).
 - Quaternions: scalar-first (w, x, y, z), unit norm, w >= 0.
 - Transforms are 4×4 float64 matrices named ``T_to_from``: p_to = T_to_from @ p_from.
+- Object frame: the frame a prepared object's meshes (visual.obj, collision.obj), hulls
+  (hulls.npz) and grasp table are written in (origin at the centre of mass, axes those of
+  the source mesh, metres before the drop scale). ``T_world_obj`` in a shard, in a
+  ``SettledScene`` and everywhere else is the pose of this frame, i.e. of the URDF's
+  base *link* frame. pybullet's own base poses speak about the base *inertial* frame,
+  which ``URDF_USE_INERTIA_FROM_FILE`` rotates onto the principal axes of an inertia
+  tensor with off-diagonal terms (pybullet duck 35.6°, torus 16.5°, bunny 9.3°; a box
+  0°). Choice: objects stay in their source axes; only the physics wrapper
+  (``stages.physics.PhysicsWorld``) knows the inertial frame and converts every pose it
+  reads or writes, T_world_link = T_world_inertial · T_link_inertial⁻¹.
 """
 
 from __future__ import annotations

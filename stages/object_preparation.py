@@ -3,9 +3,9 @@
 Per object: load (mesh file, URDF-referenced meshes, or a built-in generator), apply the
 set's scale rule, clean and validate, find convex hulls (built-in parts, source pieces,
 a single hull for convex meshes, or cached CoACD), compute mass properties from the
-mesh, **recentre so the object frame origin is the centre of mass** (pybullet reports
-base poses of the inertial frame, so with the COM at the link origin
-``getBasePositionAndOrientation`` is exactly T_world_obj), then stable poses and the
+mesh, **recentre so the object frame origin is the centre of mass** (the axes stay
+those of the source; pybullet's principal-axes inertial frame is converted away by
+``stages.physics``, see ``schemas.conventions``), then stable poses and the
 EGAD shape complexity. Writes record.json, object.urdf, visual.obj, collision.obj
 (one ``o`` per hull) and hulls.npz into the unit directory.
 """

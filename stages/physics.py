@@ -2,11 +2,26 @@
 
 The world owns its own ``BulletClient(DIRECT)`` (several worlds may live in one
 process), silences pybullet's C-level prints by redirecting file descriptors, and
-converts at the boundary: poses go in and out as 4×4 ``T_world_body`` matrices
+converts at the boundary: poses go in and out as 4×4 ``T_world_link`` matrices
 (wxyz conventions of ``schemas.conventions``; pybullet's xyzw stays in here).
 
-Frames: world z up, floor plane z = 0, gravity -9.81 m/s². A body's pose is the
-pose of its base frame; for our prepared objects that is the centre of mass.
+Frames: world z up, floor plane z = 0, gravity -9.81 m/s². Every pose this wrapper
+takes or returns is ``T_world_link``: the pose of the base *link* frame, the frame the
+URDF's meshes (and our hulls and grasp tables) are written in. pybullet itself speaks
+about the base's *inertial* frame in ``getBasePositionAndOrientation`` /
+``resetBasePositionAndOrientation``; with ``URDF_USE_INERTIA_FROM_FILE`` and an inertia
+tensor with off-diagonal terms that frame is rotated onto the principal axes (pybullet
+duck: 35.6°), and a URDF ``<inertial><origin>`` shifts it. The conversion happens here
+and only here (``schemas.conventions`` documents the choice):
+
+    T_world_link = T_world_inertial · T_link_inertial⁻¹,
+    T_link_inertial = getDynamicsInfo(body, -1)[3:5]   (already times globalScaling).
+
+Measured with pybullet 3.2.7 (tests/test_physics_frames.py): ``loadURDF``'s
+basePosition/Orientation is the link pose; the local inertial offset is scaled by
+``globalScaling``; with ``useFixedBase`` the principal-axes rotation is not applied
+(the URDF's inertial origin still is); ``getMeshData`` returns collision vertices in
+the inertial frame. Velocities are those of the centre of mass.
 """
 
 from __future__ import annotations
@@ -19,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.conventions import GRAVITY, make_transform, matrix_to_quat, quat_to_matrix, wxyz_to_xyzw, xyzw_to_wxyz
+from schemas.conventions import (GRAVITY, invert_transform, make_transform, matrix_to_quat, quat_to_matrix, wxyz_to_xyzw,
+                                 xyzw_to_wxyz)
 
 
 class PhysicsError(RuntimeError):
@@ -127,10 +143,11 @@ class PhysicsWorld:
         self.floor_id = body
         return body
 
-    def load_urdf(self, urdf_path: str | Path, T_world_body: np.ndarray | None = None, scale: float = 1.0,
+    def load_urdf(self, urdf_path: str | Path, T_world_link: np.ndarray | None = None, scale: float = 1.0,
                   fixed: bool = False) -> int:
-        """Load a URDF at a pose (4×4, world), scaled by ``scale``; raises PhysicsError on failure."""
-        T = np.eye(4) if T_world_body is None else T_world_body
+        """Load a URDF with its base link frame at ``T_world_link`` (4×4, world; pybullet's
+        loadURDF takes the link pose), scaled by ``scale``; raises PhysicsError on failure."""
+        T = np.eye(4) if T_world_link is None else T_world_link
         pos, orn = matrix_to_pose(T)
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE
         try:
@@ -146,7 +163,7 @@ class PhysicsWorld:
     def load_object(self, urdf_path: str | Path, T_world_obj: np.ndarray, scale: float,
                     lateral_friction: float = 1.0, rolling_friction: float = 0.001,
                     spinning_friction: float = 0.001) -> int:
-        """A dynamic object (URDF origin = centre of mass) with SPEC §2 friction.
+        """A dynamic object with its object (link) frame at ``T_world_obj``, SPEC §2 friction.
 
         pybullet's globalScaling scales the geometry only; the mass (×s³) and the inertia
         (×s⁵) of the scaled instance are set here, so a scaled instance is a uniformly
@@ -195,14 +212,34 @@ class PhysicsWorld:
         return int(np.ceil(seconds / self.time_step_s - 1e-9))
 
     # -- state -----------------------------------------------------------------------
-    def pose(self, body: int) -> np.ndarray:
-        """(4, 4) T_world_body of the base frame."""
+    def link_inertial(self, body: int) -> np.ndarray:
+        """(4, 4) T_link_inertial: pybullet's base inertial frame in the base link frame
+        (scaled with the body; identity when the two coincide)."""
+        info = self.client.getDynamicsInfo(body, -1)
+        return pose_to_matrix(info[3], info[4])
+
+    def inertial_pose(self, body: int) -> np.ndarray:
+        """(4, 4) T_world_inertial as pybullet reports it (for tests and diagnostics)."""
         pos, orn = self.client.getBasePositionAndOrientation(body)
         return pose_to_matrix(pos, orn)
 
-    def set_pose(self, body: int, T_world_body: np.ndarray) -> None:
-        pos, orn = matrix_to_pose(T_world_body)
+    def pose(self, body: int) -> np.ndarray:
+        """(4, 4) T_world_link: the pose of the base link frame (the object frame)."""
+        return self.inertial_pose(body) @ invert_transform(self.link_inertial(body))
+
+    def set_pose(self, body: int, T_world_link: np.ndarray) -> None:
+        """Move the base link frame to ``T_world_link`` (4×4, world); velocities unchanged."""
+        pos, orn = matrix_to_pose(np.asarray(T_world_link, dtype=np.float64) @ self.link_inertial(body))
         self.client.resetBasePositionAndOrientation(body, pos, orn)
+
+    def collision_vertices(self, body: int) -> np.ndarray:
+        """(n, 3) float64 world positions (m) of the base's collision-mesh vertices as pybullet
+        holds them (``getMeshData``, inertial frame, moved by pybullet's own base pose): an
+        engine-side witness of where the geometry is, independent of ``pose``."""
+        _, verts = self.client.getMeshData(body, -1)
+        v = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+        T = self.inertial_pose(body)
+        return v @ T[:3, :3].T + T[:3, 3]
 
     def velocity(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         """Linear (m/s) and angular (rad/s) base velocity in the world frame, each (3,)."""
