@@ -17,7 +17,7 @@ Split = Literal["train", "val", "test"]
 UpAxis = Literal["x", "y", "z", "-x", "-y", "-z"]
 WallSide = Literal["back", "front", "left", "right"]
 
-ANNOTATION_VERSION = 1
+ANNOTATION_VERSION = 2  # 2: true camera-origin / look-to regions stored; lv from the true area
 
 
 class _Record(BaseModel):
@@ -58,6 +58,13 @@ class Workspace(_Record):
     area: float = Field(description="Polygon area (m²).")
 
 
+class RegionPart(_Record):
+    """One polygon of a 2-D sampling region (unit frame, m): exterior ring and holes, not closed."""
+
+    exterior: tuple[tuple[float, float], ...]
+    holes: tuple[tuple[tuple[float, float], ...], ...] = ()
+
+
 class AnnotationFiles(_Record):
     """File names inside the unit directory."""
 
@@ -77,13 +84,15 @@ class FurnitureAnnotation(_Record):
     collision_boxes: tuple[BoxSpec, ...] = Field(description="Exact collision boxes (procedural units; empty for meshes).")
     walls: tuple[BoxSpec, ...] = Field(description="Wall boxes standing behind/next to the unit.")
     workspaces: tuple[Workspace, ...]
-    camera_cells: tuple[tuple[float, float], ...] = Field(description="Camera-origin cell centres (x, y), m.")
-    look_to_cells: tuple[tuple[float, float], ...] = Field(description="Look-to cell centres (x, y), m.")
+    camera_region: tuple[RegionPart, ...] = Field(description="The true camera-origin region (band minus walls).")
+    look_to_region: tuple[RegionPart, ...] = Field(description="The true look-to region (dilated footprint).")
+    camera_cells: tuple[tuple[float, float], ...] = Field(description="Centres (x, y), m, of the cells meeting the camera-origin region.")
+    look_to_cells: tuple[tuple[float, float], ...] = Field(description="Centres (x, y), m, of the cells meeting the look-to region.")
     cell_size: float = Field(description="Raster cell edge (m); samples add U[-cell/2, cell/2] offsets.")
     camera_height_range: tuple[float, float]
     look_to_height_range: tuple[float, float]
     wa: float = Field(description="Total workspace area wa(f) (m²).")
-    lv: float = Field(description="Look-to volume lv(f) = look-to area × look-to height range (m³).")
+    lv: float = Field(description="Look-to volume lv(f) = true look-to region area × look-to height range (m³).")
     lambda_o: float = Field(description="Expected objects wa / area_per_object (eq. 5.1).")
     lambda_i: float = Field(description="Expected images lv / volume_per_image (eq. 5.2).")
     files: AnnotationFiles = AnnotationFiles()

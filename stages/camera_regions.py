@@ -9,9 +9,18 @@ All regions are 2-D polygons in the unit frame (x-y plane, metres):
   (a wall stands for the room wall: the robot cannot stand on its far side);
 - look-to region: the footprint dilated by ``look_to_dilation``.
 
-Both are rasterised on a global grid of ``cell`` m (cell centres at (i + 1/2)·cell).
-Only cells lying entirely inside a region are kept, so that a sample (a random cell
-plus a uniform offset inside it) always satisfies the region's distance constraints.
+Both regions are stored as polygons (the true regions) and rasterised on a global grid
+of ``cell`` m (cell centres at (i + 1/2)·cell): every cell meeting a region (with a
+positive intersection area) is kept. A sample takes a random cell plus a uniform offset
+inside it and is rejected (cell and offset drawn again) while it falls outside the true
+region, so samples are uniform over the true region and satisfy its distance
+constraints, and the band reaches from band_min to band_max. lv uses the true area.
+
+Polygonal buffers: GEOS puts the vertices of a round buffer corner on the circle, so the
+chords lie inside it. A band's outer buffer therefore never reaches beyond band_max; the
+buffers that are *subtracted* (the inner band edge, the wall clearance) are grown by
+1/cos(half the corner segment angle) so that no point of the region is nearer than the
+nominal distance.
 
 The sampling helpers take the caller's ``np.random.Generator`` and an annotation
 (``schemas.furniture.FurnitureAnnotation``).
@@ -19,15 +28,25 @@ The sampling helpers take the caller's ``np.random.Generator`` and an annotation
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import shapely
 from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
-from schemas.furniture import FurnitureAnnotation, Workspace
+from schemas.furniture import FurnitureAnnotation, RegionPart, Workspace
 
 # Far side of a wall is cut with a half-plane approximated by a rectangle this large (m).
 HALF_PLANE_M = 100.0
+# Segments per quarter circle of every buffer (shapely's default).
+QUAD_SEGS = 8
+# A rejection sampler gives up after this many draws in a row outside the true region.
+MAX_REJECTIONS = 1000
+
+
+class RegionSamplingError(RuntimeError):
+    """A region's cells and its true polygon disagree: no sample inside after MAX_REJECTIONS draws."""
 
 
 def footprint_hull(vertices: np.ndarray, faces: np.ndarray, ratio: float) -> Polygon:
@@ -73,25 +92,37 @@ def _behind(wall: Polygon, centre: np.ndarray) -> Polygon:
     return Polygon([far - L * u, far + L * u, far + L * u + L * n, far - L * u + L * n])
 
 
+def _exclusion(geom, distance: float):
+    """``geom`` grown by at least ``distance`` m everywhere (round corners circumscribe the circle)."""
+    return geom.buffer(distance / np.cos(np.pi / (4 * QUAD_SEGS)), quad_segs=QUAD_SEGS)
+
+
 def camera_origin_region(hull: Polygon, walls: list[Polygon], band_min: float, band_max: float,
-                         wall_clearance: float) -> Polygon:
-    """Band [band_min, band_max] m around ``hull`` minus wall clearance and the far side of walls."""
-    region = hull.buffer(band_max).difference(hull.buffer(band_min))
+                         wall_clearance: float):
+    """Band [band_min, band_max] m around ``hull`` minus wall clearance and the far side of walls.
+
+    Every point of the result is at distance in [band_min, band_max] from ``hull`` and at
+    least ``wall_clearance`` from every wall (module docstring: polygonal buffers).
+    Returns a shapely (Multi)Polygon, possibly empty.
+    """
+    region = hull.buffer(band_max, quad_segs=QUAD_SEGS).difference(_exclusion(hull, band_min))
     centre = np.array(hull.centroid.coords[0])
     for w in walls:
-        region = region.difference(w.buffer(wall_clearance)).difference(_behind(w, centre))
+        region = region.difference(_exclusion(w, wall_clearance)).difference(_behind(w, centre))
     return region
 
 
 def look_to_region(hull: Polygon, dilation: float) -> Polygon:
-    return hull.buffer(dilation)
+    """``hull`` dilated by ``dilation`` m (its true area enters lv)."""
+    return hull.buffer(dilation, quad_segs=QUAD_SEGS)
 
 
 def rasterise(region, cell: float) -> np.ndarray:
-    """Centres (n, 2) of the grid cells (edge ``cell`` m) lying entirely inside ``region``.
+    """Centres (n, 2) of the grid cells (edge ``cell`` m) meeting ``region`` with a positive area.
 
     The grid is global (centres at (i + 1/2)·cell), so rasters of different units align;
-    rows are ordered by (y, x).
+    rows are ordered by (y, x). The cells cover the region: a random cell plus a uniform
+    offset, rejected outside the region, is uniform over it (``sample_in_region``).
     """
     if region.is_empty:
         return np.zeros((0, 2))
@@ -103,8 +134,29 @@ def rasterise(region, cell: float) -> np.ndarray:
     boxes = shapely.box(centres[:, 0] - cell / 2, centres[:, 1] - cell / 2,
                         centres[:, 0] + cell / 2, centres[:, 1] + cell / 2)
     shapely.prepare(region)
-    inside = shapely.covers(region, boxes)
-    return np.round(centres[inside], 6)
+    meets = shapely.intersects(region, boxes)
+    meets[meets] = shapely.area(shapely.intersection(region, boxes[meets])) > 0.0
+    return np.round(centres[meets], 6)
+
+
+def region_parts(region, decimals: int = 6) -> tuple[RegionPart, ...]:
+    """A shapely (Multi)Polygon -> its polygons as records (rings rounded to ``decimals``, not closed)."""
+    def ring(coords) -> tuple[tuple[float, float], ...]:
+        return tuple((round(float(x), decimals), round(float(y), decimals)) for x, y in list(coords)[:-1])
+
+    parts = [g for g in shapely.get_parts(region) if g.geom_type == "Polygon" and not g.is_empty]
+    return tuple(RegionPart(exterior=ring(orient(g, sign=1.0).exterior.coords),
+                            holes=tuple(ring(h.coords) for h in orient(g, sign=1.0).interiors)) for g in parts)
+
+
+def region_geometry(parts: tuple[RegionPart, ...]):
+    """Records -> a shapely MultiPolygon (the stored true region)."""
+    return shapely.MultiPolygon([Polygon(p.exterior, holes=[list(h) for h in p.holes]) for p in parts])
+
+
+def region_area(parts: tuple[RegionPart, ...]) -> float:
+    """True area (m²) of a stored region."""
+    return float(sum(Polygon(p.exterior, holes=[list(h) for h in p.holes]).area for p in parts))
 
 
 # ---------------------------------------------------------------- sampling helpers
@@ -138,21 +190,37 @@ def sample_workspace_position(ann: FurnitureAnnotation, rng: np.random.Generator
     return index, np.array([xy[0], xy[1], ws.height])
 
 
-def _sample_cell(cells: tuple, cell: float, z_range: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+@lru_cache(maxsize=64)
+def _prepared_region(parts: tuple[RegionPart, ...]):
+    geom = region_geometry(parts)
+    shapely.prepare(geom)
+    return geom
+
+
+def sample_in_region(cells: tuple, cell: float, parts: tuple[RegionPart, ...], rng: np.random.Generator) -> np.ndarray:
+    """A uniform point (2,) of the true region ``parts`` (m): a random cell of ``cells``
+    (centres, edge ``cell``) plus a uniform offset in it, both drawn again while the point
+    lies outside the region. Raises RegionSamplingError after MAX_REJECTIONS draws."""
     centres = np.asarray(cells, dtype=np.float64)
-    k = int(rng.integers(len(centres)))
-    xy = centres[k] + rng.uniform(-cell / 2, cell / 2, size=2)
-    return np.array([xy[0], xy[1], rng.uniform(z_range[0], z_range[1])])
+    region = _prepared_region(tuple(parts))
+    for _ in range(MAX_REJECTIONS):
+        k = int(rng.integers(len(centres)))
+        xy = centres[k] + rng.uniform(-cell / 2, cell / 2, size=2)
+        if shapely.contains_xy(region, xy[0], xy[1]):
+            return xy
+    raise RegionSamplingError(f"no point inside the region after {MAX_REJECTIONS} draws from {len(centres)} cells")
 
 
 def sample_camera_origin(ann: FurnitureAnnotation, rng: np.random.Generator) -> np.ndarray:
-    """(3,) camera origin (m, unit frame): a random camera cell, a uniform offset in it, z ~ U(height range)."""
-    return _sample_cell(ann.camera_cells, ann.cell_size, ann.camera_height_range, rng)
+    """(3,) camera origin (m, unit frame): uniform in the true camera-origin region, z ~ U(height range)."""
+    xy = sample_in_region(ann.camera_cells, ann.cell_size, ann.camera_region, rng)
+    return np.array([xy[0], xy[1], rng.uniform(*ann.camera_height_range)])
 
 
 def sample_look_to(ann: FurnitureAnnotation, rng: np.random.Generator) -> np.ndarray:
-    """(3,) look-to point (m, unit frame): a random look-to cell, a uniform offset in it, z ~ U(look-to range)."""
-    return _sample_cell(ann.look_to_cells, ann.cell_size, ann.look_to_height_range, rng)
+    """(3,) look-to point (m, unit frame): uniform in the true look-to region, z ~ U(look-to range)."""
+    xy = sample_in_region(ann.look_to_cells, ann.cell_size, ann.look_to_region, rng)
+    return np.array([xy[0], xy[1], rng.uniform(*ann.look_to_height_range)])
 
 
 def workspace_contains(ann: FurnitureAnnotation, index: int, points_xy: np.ndarray) -> np.ndarray:

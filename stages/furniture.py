@@ -196,19 +196,22 @@ def annotate(unit_id: str, category: str, split: str, source, vertices: np.ndarr
     wall_sizes, T_walls = box_arrays(walls)
     origin_region = cr.camera_origin_region(hull, cr.wall_footprints(wall_sizes, T_walls), cfg.camera_band_min_m,
                                             cfg.camera_band_max_m, cfg.wall_clearance_m)
-    camera_cells = cr.rasterise(origin_region, cfg.raster_cell_m)
+    camera_parts = cr.region_parts(origin_region)
+    camera_cells = cr.rasterise(cr.region_geometry(camera_parts), cfg.raster_cell_m)
     if len(camera_cells) == 0:
         raise UnitRejected("camera-origin region is empty (walls on all sides or too close to the unit)")
-    look_cells = cr.rasterise(cr.look_to_region(hull, cfg.look_to_dilation_m), cfg.raster_cell_m)
+    look_parts = cr.region_parts(cr.look_to_region(hull, cfg.look_to_dilation_m))
+    look_cells = cr.rasterise(cr.region_geometry(look_parts), cfg.raster_cell_m)
     if len(look_cells) == 0:
         raise UnitRejected("look-to region is empty")
     heights = [w.height for w in workspaces]
     look_range = (_r(min(heights) - cfg.look_to_below_lowest_m), _r(max(heights) + cfg.look_to_above_highest_m))
     wa = sum(w.area for w in workspaces)
-    lv = len(look_cells) * cfg.raster_cell_m**2 * (look_range[1] - look_range[0])
+    lv = cr.region_area(look_parts) * (look_range[1] - look_range[0])  # true area, not whole cells (eq. 5.2)
     return FurnitureAnnotation(
         id=unit_id, category=category, split=split, source=source, height=_r(vertices[:, 2].max()),
         footprint=_ring(hull.exterior.coords), collision_boxes=collision_boxes, walls=walls, workspaces=workspaces,
+        camera_region=camera_parts, look_to_region=look_parts,
         camera_cells=tuple(map(tuple, camera_cells.tolist())), look_to_cells=tuple(map(tuple, look_cells.tolist())),
         cell_size=cfg.raster_cell_m, camera_height_range=(cfg.camera_height_min_m, cfg.camera_height_max_m),
         look_to_height_range=look_range, wa=_r(wa), lv=_r(lv), lambda_o=_r(wa / cfg.area_per_object_m2),
@@ -332,6 +335,9 @@ def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
             problems.append((fio.ANNOTATION_FILE, i, "workspace height outside the look-to height range"))
     if abs(ann.wa - sum(w.area for w in ann.workspaces)) > 1e-4:
         problems.append((fio.ANNOTATION_FILE, "wa", "wa differs from the sum of workspace areas"))
+    lv = cr.region_area(ann.look_to_region) * (ann.look_to_height_range[1] - ann.look_to_height_range[0])
+    if abs(ann.lv - lv) > 1e-4:
+        problems.append((fio.ANNOTATION_FILE, "lv", "lv differs from the look-to region's area times its height range"))
     return problems
 
 
@@ -357,7 +363,7 @@ STAGE = Stage(
     # model_path only says where to look for model:// files: the files' content (sha256,
     # mesh data) is what the output depends on.
     config_sections=("furniture", "!furniture.model_path"),
-    version="1",
+    version="2",  # 2: true camera-origin and look-to regions, lv from the true area
     list_units=list_units,
     run_unit=run_unit,
     unit_salts=unit_salts,

@@ -33,9 +33,9 @@ def test_camera_and_look_to_samples_obey_constraints(uid):
     cams = np.array([cr.sample_camera_origin(ann, rng) for _ in range(400)])
     looks = np.array([cr.sample_look_to(ann, rng) for _ in range(400)])
     d = shapely.distance(hull, shapely.points(cams[:, :2]))
-    assert d.min() >= cfg.camera_band_min_m - 1e-9 and d.max() <= cfg.camera_band_max_m + 1e-9
+    assert d.min() >= cfg.camera_band_min_m - 1e-6 and d.max() <= cfg.camera_band_max_m + 1e-6
     for w in walls:
-        assert shapely.distance(w, shapely.points(cams[:, :2])).min() >= cfg.wall_clearance_m - 1e-9
+        assert shapely.distance(w, shapely.points(cams[:, :2])).min() >= cfg.wall_clearance_m - 1e-6
         # ...and never on the far side of the wall (the unit and the camera share a side).
         c = np.array(w.centroid.coords[0])
         n = np.array([0.0, 1.0]) if w.bounds[2] - w.bounds[0] > w.bounds[3] - w.bounds[1] else np.array([1.0, 0.0])
@@ -48,8 +48,9 @@ def test_camera_and_look_to_samples_obey_constraints(uid):
     hs = [w.height for w in ann.workspaces]
     assert np.isclose(lo, min(hs) - 0.05) and np.isclose(hi, max(hs) + 0.2)
     assert np.all((looks[:, 2] >= lo) & (looks[:, 2] <= hi))
-    # lv and the expected counts follow eq. 5.1 / 5.2.
-    assert np.isclose(ann.lv, len(ann.look_to_cells) * 0.05**2 * (hi - lo), atol=1e-5)
+    # lv and the expected counts follow eq. 5.1 / 5.2, with the true look-to area.
+    assert np.isclose(ann.lv, cr.region_area(ann.look_to_region) * (hi - lo), atol=1e-5)
+    assert np.isclose(cr.region_area(ann.look_to_region), dil.area, rtol=1e-3)
     assert np.isclose(ann.lambda_o, ann.wa / 0.16, atol=1e-5) and np.isclose(ann.lambda_i, ann.lv / 0.01, atol=1e-4)
 
 
@@ -124,3 +125,95 @@ def test_small_presets_have_train_units():
 def test_bad_keys_rejected(tmp_path):
     with pytest.raises(UnitRejected, match="not a procedural furniture key"):
         F.run_unit(_ctx(tmp_path, "chair-001", load_config("tiny")))
+
+
+# ---------------------------------------------------------------- true region areas (issue 9, item 7)
+
+
+def _block_table(size=(1.2, 0.8, 0.75), yaw_deg=20.0, wall_sides=()):
+    """A solid block 'table' (its top is the workspace), rotated by ``yaw_deg`` so the raster
+    grid does not line up with its edges; annotated by the real stage function."""
+    import trimesh
+
+    from schemas.furniture import ProceduralSource
+
+    cfg = load_config("domestic").furniture
+    box = trimesh.creation.box(size)
+    box.apply_translation([0.0, 0.0, size[2] / 2])
+    box.apply_transform(trimesh.transformations.rotation_matrix(np.radians(yaw_deg), (0, 0, 1)))
+    v, f = np.asarray(box.vertices), np.asarray(box.faces)
+    walls = F.wall_boxes(v, tuple((s, 0.0) for s in wall_sides), cfg)
+    ann = F.annotate("test-block", "table", "train", ProceduralSource(generator="test", params={}), v, f, (), walls, cfg)
+    return ann, cfg
+
+
+def test_lambda_i_is_the_analytic_value_for_a_rectangular_footprint():
+    a, b, h = 1.2, 0.8, 0.75
+    ann, cfg = _block_table((a, b, h))
+    d = cfg.look_to_dilation_m
+    area = a * b + 2 * d * (a + b) + np.pi * d**2               # rectangle dilated by d (rounded corners)
+    height_range = (h + cfg.look_to_above_highest_m) - (h - cfg.look_to_below_lowest_m)
+    lam = area * height_range / cfg.volume_per_image_m3
+    assert np.isclose(ann.lv, area * height_range, rtol=1e-3)
+    assert np.isclose(ann.lambda_i, lam, rtol=1e-3)
+    # Whole cells inside the region alone would have undercounted it by several per cent.
+    assert len(ann.look_to_cells) * ann.cell_size**2 > 1.05 * area   # the cells cover it...
+    assert np.isclose(cr.region_area(ann.look_to_region), area, rtol=1e-3)  # ...the stored region is it
+    assert np.isclose(ann.lambda_o, a * b / cfg.area_per_object_m2, rtol=1e-3)
+    assert all(cr.region_geometry(p).is_valid for p in (ann.camera_region, ann.look_to_region))
+
+
+@pytest.mark.parametrize("wall_sides", [(), ("back",)])
+def test_camera_origins_span_the_whole_band_and_avoid_walls(wall_sides):
+    ann, cfg = _block_table(wall_sides=wall_sides)
+    rng = _rng(7)
+    cams = np.array([cr.sample_camera_origin(ann, rng) for _ in range(6000)])
+    hull = Polygon(ann.footprint)
+    d = shapely.distance(hull, shapely.points(cams[:, :2]))
+    lo, hi = cfg.camera_band_min_m, cfg.camera_band_max_m
+    assert d.min() >= lo - 1e-6 and d.max() <= hi + 1e-6
+    assert d.min() < lo + 0.01 and d.max() > hi - 0.01  # covers ≈[0.1, 1.0] m, not the cell centres' 0.13–0.96
+    # Uniform over the true band: share of samples nearer than the middle distance vs the area share.
+    region = cr.region_geometry(ann.camera_region)
+    mid = 0.5 * (lo + hi)
+    near_area = region.intersection(hull.buffer(mid, quad_segs=64)).area / region.area
+    share = (d < mid).mean()
+    assert abs(share - near_area) < 4 * np.sqrt(near_area * (1 - near_area) / len(d))
+    walls = cr.wall_footprints(*F.box_arrays(ann.walls))
+    assert len(walls) == len(wall_sides)
+    for w in walls:
+        dw = shapely.distance(w, shapely.points(cams[:, :2]))
+        assert dw.min() >= cfg.wall_clearance_m - 1e-6     # never within 0.3 m of a wall
+        assert dw.min() < cfg.wall_clearance_m + 0.02      # ...but right up to the clearance
+    assert np.all((cams[:, 2] >= cfg.camera_height_min_m) & (cams[:, 2] <= cfg.camera_height_max_m))
+
+
+def test_look_to_samples_fill_the_true_dilated_footprint():
+    ann, cfg = _block_table()
+    rng = _rng(8)
+    looks = np.array([cr.sample_look_to(ann, rng) for _ in range(3000)])
+    hull = Polygon(ann.footprint)
+    d = shapely.distance(hull, shapely.points(looks[:, :2]))
+    assert d.max() <= cfg.look_to_dilation_m + 1e-6 and d.max() > cfg.look_to_dilation_m - 0.005
+    inside = shapely.contains_xy(hull, looks[:, 0], looks[:, 1]).mean()
+    assert abs(inside - hull.area / cr.region_area(ann.look_to_region)) < 0.03
+
+
+def test_sampler_rejects_cells_that_miss_the_region():
+    ann, _ = _block_table()
+    far = ((50.025, 50.025),)
+    with pytest.raises(cr.RegionSamplingError, match="no point inside the region"):
+        cr.sample_in_region(far, ann.cell_size, ann.camera_region, _rng(0))
+
+
+def test_committed_regions_are_valid_and_cover_their_cells():
+    for path in sorted(ROOT.glob("*.json"))[::7]:
+        ann = read_annotation(path)
+        for parts, cells in ((ann.camera_region, ann.camera_cells), (ann.look_to_region, ann.look_to_cells)):
+            region = cr.region_geometry(parts)
+            assert region.is_valid and region.area > 0
+            c = np.asarray(cells)
+            h = ann.cell_size / 2
+            boxes = shapely.box(c[:, 0] - h, c[:, 1] - h, c[:, 0] + h, c[:, 1] + h)
+            assert (shapely.area(shapely.intersection(region, boxes)) > 0).all()
+            assert np.isclose(shapely.union_all(boxes).intersection(region).area, region.area, rtol=1e-6)
