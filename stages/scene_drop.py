@@ -7,7 +7,9 @@ with probability 0.5, else uniformly random), lowers it so its lowest hull point
 0.01 m above the workspace, and settles the world for at most 3.0 s of simulated
 time (earlier once everything rests). Objects still faster than 0.1 m/s, off their
 workspace, overhanging its edge or interpenetrating another body are removed, and
-the removal is recorded with its reason.
+the removal is recorded with its reason. After the last attempt, a final settle (and
+check) follows while the last check removed anything, so the stored scene -- which is
+rendered and grasp-tested -- is the world at rest without the removed objects.
 """
 
 from __future__ import annotations
@@ -156,6 +158,22 @@ def removal_reason(dw: DropWorld, body: int, others: Sequence[int], hulls: Seque
     return None
 
 
+def _remove_departed(dw: DropWorld, placed: list[dict], contains: WorkspaceContains, cfg: DropConfig,
+                     removals: list[Removal]) -> tuple[list[dict], bool]:
+    """Remove (from the world, recording the reason in ``removals``) every placed object that
+    must go (``removal_reason``); returns the survivors in order and whether any went."""
+    keep = []
+    for p in placed:
+        others = [q["body"] for q in placed if q is not p]
+        reason = removal_reason(dw, p["body"], others, p["hulls"], p["ws"], p["z"], contains, cfg)
+        if reason is None:
+            keep.append(p)
+        else:
+            dw.world.remove_body(p["body"])
+            removals.append(Removal(object_id=p["cand"].object_id, attempt=p["attempt"], reason=reason))
+    return keep, len(keep) < len(placed)
+
+
 def drop_objects(dw: DropWorld, scene_id: str, furniture: FurnitureModel, lambda_o: float,
                  candidates: Sequence[CandidateObject], sample_position: SamplePosition,
                  contains: WorkspaceContains, cfg: DropConfig, rng: np.random.Generator) -> DropResult:
@@ -172,6 +190,7 @@ def drop_objects(dw: DropWorld, scene_id: str, furniture: FurnitureModel, lambda
     max_attempts = cfg.attempts_per_object * n_req
     removals: list[Removal] = []
     placed: list[dict] = []  # body, candidate, scale, ws index, ws height
+    removed = False          # did the last check remove an object (after the last settle)?
     attempts = 0
     while len(placed) < n_req and attempts < max_attempts:
         attempt = attempts
@@ -191,16 +210,13 @@ def drop_objects(dw: DropWorld, scene_id: str, furniture: FurnitureModel, lambda
                        "z": float(xyz[2]), "hulls": hulls, "attempt": attempt})
         _settle(world, [p["body"] for p in placed], cfg)
         # Check every present object: a newcomer may have knocked an earlier one off.
-        keep = []
-        for p in placed:
-            others = [q["body"] for q in placed if q is not p]
-            reason = removal_reason(dw, p["body"], others, p["hulls"], p["ws"], p["z"], contains, cfg)
-            if reason is None:
-                keep.append(p)
-            else:
-                world.remove_body(p["body"])
-                removals.append(Removal(object_id=p["cand"].object_id, attempt=p["attempt"], reason=reason))
-        placed = keep
+        placed, removed = _remove_departed(dw, placed, contains, cfg, removals)
+    # The final settle: a last removal may have left a neighbour unsupported, so settle (and
+    # check) again until a pass removes nothing. What is stored, rendered and grasp-tested is
+    # then the world at rest. Bounded: every repeat removes at least one object.
+    while removed and placed:
+        _settle(world, [p["body"] for p in placed], cfg)
+        placed, removed = _remove_departed(dw, placed, contains, cfg, removals)
 
     objects, bodies, heights = [], {}, {}
     for inst, p in enumerate(placed):

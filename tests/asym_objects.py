@@ -51,3 +51,39 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
         path.write_text(yaml.safe_dump(data, sort_keys=True))
         paths.append(str(path))
     return paths
+
+
+def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] = ("objects.prepare",),
+            overrides: dict | None = None, ocrtoc_names: list[str] | None = None):
+    """Run ``stages`` of the real engine on ``tmp/root`` for the asymmetric objects (tiny
+    preset otherwise); returns (root, config). Fails when any unit failed."""
+    from pipeline.testing import run_stages_for_test
+    from schemas.config import load_config
+
+    sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names)
+    data = {"objects": {"sets": sets, "max_per_set": None}}
+    for key, value in (overrides or {}).items():
+        data[key] = {**data.get(key, {}), **value}
+    config = load_config("tiny", overrides=data)
+    root = Path(tmp) / "root"
+    report = run_stages_for_test(root, config, stages=list(stages), cache_dir=Path(tmp) / "cache")
+    assert report.failed == 0, report
+    return root, config
+
+
+def candidates(root: Path) -> dict:
+    """object id -> ``CandidateObject`` of every committed ``objects.prepare`` unit of ``root``."""
+    import numpy as np
+
+    from pipeline.io.objects import read_hulls, read_object
+    from stages.scene_drop import CandidateObject
+
+    out = {}
+    for unit in sorted((Path(root) / "objects.prepare").iterdir()):
+        if (unit / "record.json").is_file():
+            rec = read_object(unit)
+            out[rec.id] = CandidateObject(object_id=rec.id, urdf_path=unit / rec.files.urdf,
+                                          hulls=tuple(np.asarray(h) for h in read_hulls(unit)), mass_kg=rec.mass_kg,
+                                          friction=(rec.lateral_friction, rec.rolling_friction,
+                                                    rec.spinning_friction))
+    return out

@@ -13,14 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from asym_objects import write_manifests
+from asym_objects import candidates, prepare
 from conftest import SHARED_DATA
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from pipeline.io.objects import read_hulls, read_object
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
 from schemas.conventions import make_transform
 from stages.physics import PhysicsWorld
 
@@ -28,17 +25,8 @@ TOL_M = 1e-4  # SPEC of issue 9: vertices where the pose says within 0.1 mm
 
 
 def _prepare(tmp, shared: bool) -> dict[str, object]:
-    sets = write_manifests(tmp / "sets", SHARED_DATA if shared else None)
-    config = load_config("tiny", overrides={"objects": {"sets": sets, "max_per_set": None}})
-    root = tmp / "root"
-    report = run_stages_for_test(root, config, stages=["objects.prepare"], cache_dir=tmp / "cache")
-    assert report.failed == 0
-    units = {}
-    for unit in sorted((root / "objects.prepare").iterdir()):
-        if (unit / "record.json").is_file():
-            rec = read_object(unit)
-            units[rec.id] = (unit / rec.files.urdf, read_hulls(unit))
-    return units
+    root, _ = prepare(tmp, SHARED_DATA if shared else None)
+    return {oid: (c.urdf_path, list(c.hulls)) for oid, c in candidates(root).items()}
 
 
 @pytest.fixture(scope="module")

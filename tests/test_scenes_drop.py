@@ -9,7 +9,8 @@ import scenes_fixtures as F
 from schemas.config import load_config
 from schemas.config.scenes import DropConfig
 from stages.physics import PhysicsWorld
-from stages.scene_drop import CandidateObject, DropWorld, drop_objects, drop_pose, number_of_objects, removal_reason
+from stages.scene_drop import (CandidateObject, DropWorld, drop_objects, drop_pose, number_of_objects, removal_reason,
+                               world_points)
 
 
 @pytest.fixture
@@ -137,3 +138,104 @@ def test_interpenetration_is_detected(tmp_path, drop_cfg):
         T3[0, 3] = 0.6
         dw.world.set_pose(b2, T3)
         assert removal_reason(dw, b2, [b1], cube.hulls, 0, 0.7, top.contains, drop_cfg) == "left_workspace"
+
+
+class _InOrder:
+    """Candidates handed out in a fixed order whatever index the drop draws (the drop's
+    ``candidates[int(rng.integers(n))]``), to stage a known sequence of placements."""
+
+    def __init__(self, *objects):
+        self.objects, self.calls = objects, 0
+
+    def __len__(self):
+        return len(self.objects)
+
+    def __bool__(self):
+        return True
+
+    def __getitem__(self, index):
+        obj = self.objects[min(self.calls, len(self.objects) - 1)]
+        self.calls += 1
+        return obj
+
+
+def test_final_settle_after_the_last_removal(tmp_path, drop_cfg):
+    """A slab is removed by the last check while a cube rests on it: the cube must settle
+    onto the table before the scene is stored (it must not float at the slab's top)."""
+    fm = F.table(tmp_path)
+    slab = F.cube_object(tmp_path, "slab", 0.05)
+    slab_size = (0.2, 0.2, 0.05)
+    slab.urdf_path.write_text(F.box_urdf("slab", slab_size, 0.3))
+    slab = CandidateObject(object_id="slab", urdf_path=slab.urdf_path, hulls=(F.box_vertices(slab_size),), mass_kg=0.3)
+    cube = F.cube_object(tmp_path, "cube", 0.04)
+    top = F.TableTop()
+    armed = {"calls": 0}
+
+    def sample_position(rng):  # the slab at x = -0.1, then the cube on top of it
+        armed["calls"] += 1
+        return (0, np.array([-0.1, 0.0, 0.7])) if armed["calls"] == 1 else (0, np.array([-0.05, 0.0, 0.75]))
+
+    def contains(index, xy):  # once the cube is placed, the slab's outer half counts as off the workspace
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        inside = top.contains(index, xy)
+        return inside & (xy[:, 0] > -0.12) if armed["calls"] >= 2 else inside
+
+    cfg = drop_cfg.model_copy(update={"min_objects": 2, "max_objects": 2, "attempts_per_object": 1,
+                                      "upright_probability": 1.0, "workspace_height_tolerance_m": 0.08})
+    with DropWorld(fm, cfg) as dw:
+        r = drop_objects(dw, "s", fm, 2.0, _InOrder(slab, cube), sample_position, contains, cfg,
+                         np.random.default_rng(0))
+        assert [x.object_id for x in r.removals] == ["slab"] and r.removals[0].reason == "overhangs"
+        assert [o.object_id for o in r.scene.objects] == ["cube"]
+        o = r.scene.objects[0]
+        lowest = world_points(o.hulls, o.T_world_obj)[:, 2].min()
+        assert lowest == pytest.approx(F.TABLE_SIZE[2], abs=0.003)  # on the table, not at the slab's 0.75 m
+        # and at rest: the stored pose is where the world stays
+        dw.world.step(dw.world.steps_for(0.5))
+        assert np.abs(world_points(o.hulls, dw.world.pose(r.bodies[0])) - world_points(o.hulls, o.T_world_obj)).max() < 1e-3
+
+
+@pytest.fixture(scope="module")
+def asym(tmp_path_factory):
+    from asym_objects import candidates, prepare
+
+    root, config = prepare(tmp_path_factory.mktemp("asym_drop"))
+    return config, candidates(root)
+
+
+def test_grasp_trials_start_where_the_scene_was_stored(tmp_path, asym):
+    """Asymmetric meshes in clutter: the grasp tester's worlds (the one with every object
+    dynamic, and a per-target world with static neighbours) start their trials with every
+    object within 1 mm of the pose the drop stored (= the rendered pose)."""
+    from stages.grasp_testing import GraspTester
+
+    config, cands = asym
+    cfg = config.scenes.drop
+    fm = F.table(tmp_path)
+    top = F.TableTop(margin=0.12)
+    worst = 0.0
+    n_objects = 0
+    for seed in (1, 2):
+        with DropWorld(fm, cfg) as dw:
+            r = drop_objects(dw, f"s{seed}", fm, 6.0, [cands[k] for k in sorted(cands)], top.sample_position,
+                             top.contains, cfg, np.random.default_rng(seed))
+        scene = r.scene
+        assert len(scene.objects) >= 3
+        n_objects += len(scene.objects)
+        with GraspTester(scene, config.gripper, config.scenes.grasp_test) as tester:
+            for o in scene.objects:
+                stored = world_points(o.hulls, o.T_world_obj)
+                worst = max(worst, np.linalg.norm(world_points(o.hulls, tester.T_world_obj[o.instance]) - stored,
+                                                  axis=1).max())
+                # the per-target world of the fast mode: neighbours static (fixed base)
+            static = frozenset(tester.bodies) - {0}
+            sim = tester._build_sim(static, tester.T_world_obj)
+            try:
+                for o in scene.objects:
+                    T = sim.world.pose(sim.bodies[o.instance])
+                    worst = max(worst, np.linalg.norm(world_points(o.hulls, T) - world_points(o.hulls, o.T_world_obj),
+                                                      axis=1).max())
+            finally:
+                sim.close()
+    assert {o.object_id.split("--")[0] for o in scene.objects} <= {"asym", "pmug"}
+    assert n_objects >= 6 and worst <= 1e-3, worst
