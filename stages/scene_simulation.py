@@ -10,12 +10,14 @@ view (``contact_projection``). The unit writes all its scenes into one shard
 Unit keys: ``<split>-<batch:05d>``; batch b holds scenes b·k … b·k + k − 1 of the
 split (k = scenes_per_shard). A scene that cannot be built (no workspace, every
 object removed, ...) is kept in the shard's scene list with its reason and no
-images; a unit none of whose scenes could be built is rejected with the reasons.
+images; a unit none of whose scenes could be built is rejected with the reasons, and
+so is a unit with a furniture URDF that pybullet refuses (``PhysicsError``). Any other
+exception (a bug) propagates: the engine retries the unit, then records the failure --
+it never becomes a note in a committed shard.
 """
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -32,7 +34,8 @@ from schemas.outcomes import SEG_FIRST_OBJECT
 from schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 
 from .contact_projection import GraspRecords, visible_grasps
-from .rendering import intrinsics, number_of_images, sample_views
+from .physics import PhysicsError
+from .rendering import DegenerateView, intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
 from .scene_model import FurnitureModel, PlacedObject, SettledScene
 from .sensor_noise import kinect_noise
@@ -185,13 +188,11 @@ def tested_grasp_records(ctx: UnitContext, scene: SettledScene, inputs: SplitInp
     omegas = orientation_angles(cfg.orientations)
     cols: dict[str, list] = {k: [] for k in ("contacts", "T_world_tcp", "width", "success", "eps_fc", "instance",
                                              "grasp_index", "run_index", "orientation_index", "outcomes")}
-    try:
-        tester = GraspTester(scene, ctx.config.gripper, cfg)
-    except Exception as exc:  # pybullet refused the scene: no labels, the images stay valid
-        notes.append(f"grasp tester could not load the scene: {type(exc).__name__}: {exc}")
-        tester = None
-    with tester if tester is not None else contextlib.nullcontext():
-        for obj in (scene.objects if tester is not None else ()):
+    # No exception is turned into a note here: the tester loads the bodies the drop world
+    # just loaded, so any error in it or in a trial is a bug -- it fails the unit (the
+    # engine retries it, then records the failure) instead of committing a shard without labels.
+    with GraspTester(scene, ctx.config.gripper, cfg) as tester:
+        for obj in scene.objects:
             table = inputs.grasps(obj.object_id)
             n_all = len(table.width)
             if n_all == 0:
@@ -203,11 +204,7 @@ def tested_grasp_records(ctx: UnitContext, scene: SettledScene, inputs: SplitInp
             if visible_instances is not None and obj.instance not in visible_instances:
                 ctx.count("grasp_test.skipped_unseen_grasps", n)
                 continue
-            try:
-                result = tester.test(obj.instance, T_world_tcp, width, rng)
-            except Exception as exc:  # a pybullet error inside a trial: record it, keep the scene
-                notes.append(f"instance {obj.instance} ({obj.object_id}): grasp test failed: {type(exc).__name__}: {exc}")
-                continue
+            result = tester.test(obj.instance, T_world_tcp, width, rng)
             for step, seconds in result.cpu_s.items():
                 ctx.count(f"cpu_s.{step}", seconds)
             for name, value in getattr(result, "counters", {}).items():
@@ -290,6 +287,9 @@ def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: Split
     ann = read_annotation(fdir)
     if not ann.workspaces:
         return failed_scene(scene_id, split, ann.id, entropy, f"furniture {ann.id} has no usable workspace")
+    if not ann.camera_cells or not ann.look_to_cells:
+        return failed_scene(scene_id, split, ann.id, entropy, f"furniture {ann.id} has an empty camera-origin or "
+                                                              "look-to region")
     return build_scene(ctx, scene_id, split, entropy, furniture_site(ann, fdir), inputs, rng)
 
 
@@ -308,8 +308,8 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
     notes: list[str] = []
     try:
         dw = DropWorld(site.model, cfg.drop, renderer=cfg.render.renderer)
-    except Exception as exc:  # a furniture URDF pybullet refuses
-        return failed_scene(scene_id, split, site.furniture_id, entropy, f"furniture does not load: {exc}")
+    except PhysicsError as exc:  # bad input: a furniture URDF pybullet refuses (any other error is a bug)
+        raise UnitRejected(f"scene {scene_id}: furniture {site.furniture_id} does not load: {exc}") from None
     with dw:
         with _cpu(ctx, "drop"):
             drop = drop_objects(dw, scene_id, site.model, site.lambda_o, inputs.objects, site.sample_position,
@@ -325,7 +325,7 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
                 views, n_rejected = sample_views(dw.world, number_of_images(site.lambda_i, cfg.render, rng),
                                                  cfg.render, dw.segment_of_body(drop.bodies), site.sample_origin,
                                                  site.sample_look_to, rng, object_box_corners(scene))
-        except ValueError as exc:  # empty camera regions, or only vertical view directions
+        except DegenerateView as exc:  # the camera regions only give vertical view directions
             return failed_scene(scene_id, split, site.furniture_id, entropy, f"no camera view: {exc}",
                                 drop.removals, drop.n_requested, notes)
         if not any((v.segmentation >= SEG_FIRST_OBJECT).any() for v in views):

@@ -210,3 +210,38 @@ def test_edge_cases_are_recorded(tmp_path):
     assert "no view sees an object" in out.record.notes
     assert out.record.n_images_rejected == config.scenes.render.min_images * config.scenes.render.max_rejections
     assert all(len(g["uv"]) == 0 for g in out.grasps)
+
+
+def test_furniture_pybullet_refuses_rejects_the_unit(tmp_path):
+    """Bad input: a furniture URDF pybullet cannot load is a UnitRejected with the reason."""
+    from dataclasses import replace
+
+    from pipeline.stage import UnitRejected
+
+    config = load_config("tiny")
+    ctx = _context(tmp_path, config)
+    site = _site(tmp_path)
+    broken = tmp_path / "broken_table.urdf"
+    broken.write_text("<robot name='t'><link name='a'>")
+    bad = replace(site, model=replace(site.model, urdf_path=broken))
+    with pytest.raises(UnitRejected, match="furniture test-table does not load"):
+        build_scene(ctx, "train-000000", "train", [1], bad, _inputs(tmp_path), np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("reference_mode", [False, True])
+def test_an_error_inside_the_grasp_test_fails_the_unit(tmp_path, reference_mode):
+    """A grasp table with degenerate (all-zero) rotations makes the real grasp tester raise;
+    the scene stage lets it propagate (the engine then retries and records a failure)
+    instead of committing a shard with a note and no labels."""
+    from dataclasses import replace
+
+    config = load_config("tiny", overrides={"scenes": {"grasp_test": {"reference_mode": reference_mode}}})
+    ctx = _context(tmp_path, config)
+    inputs = _inputs(tmp_path)
+    for oid in ("cube5", "cube10"):
+        table = inputs._grasps[oid]
+        T = table.T_obj_tcp.copy()
+        T[:, :3, :3] = 0.0
+        inputs._grasps[oid] = replace(table, T_obj_tcp=T, width=np.full(len(table.width), 0.03))
+    with pytest.raises(ValueError, match="rotation matrix"):
+        build_scene(ctx, "train-000000", "train", [1, 2], _site(tmp_path), inputs, ctx.child_rng(1))
