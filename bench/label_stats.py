@@ -43,7 +43,8 @@ def beta_records(root: Path, split: str | None) -> dict[str, np.ndarray]:
     from pipeline.store import Store
 
     store = Store(root)
-    cols: dict[str, list[np.ndarray]] = {"beta": [], "psi": [], "success": [], "orientation_index": []}
+    cols: dict[str, list[np.ndarray]] = {"beta": [], "psi": [], "success": [], "orientation_index": [], "grasp_key": []}
+    n_shards = 0
     for s, keys in committed_shards(root).items():
         if split is not None and s != split:
             continue
@@ -53,6 +54,12 @@ def beta_records(root: Path, split: str | None) -> dict[str, np.ndarray]:
             cols["psi"].append(np.degrees(g["psi"].astype(np.float64)))
             cols["success"].append(g["success"].astype(bool))
             cols["orientation_index"].append(g["orientation_index"].astype(np.int64))
+            # One tested grasp (and run) of one instance is seen in many images: its id.
+            ids = np.stack([np.full(len(g["success"]), n_shards), g["instance"], g["grasp_index"], g["run_index"]], 1)
+            cols["grasp_key"].append(ids.astype(np.int64))
+            n_shards += 1
+    if not cols["grasp_key"]:
+        cols["grasp_key"] = [np.zeros((0, 4), np.int64)]
     return {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in cols.items()}
 
 
@@ -64,14 +71,23 @@ def lattice_share(beta_deg: np.ndarray, tol_deg: float = 1.0, step_deg: float = 
     return float((off <= tol_deg).mean())
 
 
-def beta_bins(beta_deg: np.ndarray, success: np.ndarray, width_deg: float = BIN_DEG) -> list[dict]:
-    """Per β bin over [0, 180): lower edge (deg), records, positives, rate."""
+def beta_bins(beta_deg: np.ndarray, success: np.ndarray, width_deg: float = BIN_DEG,
+              grasp_key: np.ndarray | None = None) -> list[dict]:
+    """Per β bin over [0, 180): lower edge (deg), records, positives, rate; with ``grasp_key``
+    ((n, k) int ids of the tested grasp behind each record) also the distinct grasps and
+    distinct positive grasps (a grasp seen in many images is one physical trial)."""
     edges = np.arange(0.0, 180.0 + 1e-9, width_deg)
     b = np.clip(np.searchsorted(edges, beta_deg, side="right") - 1, 0, len(edges) - 2)
     n = np.bincount(b, minlength=len(edges) - 1)
     p = np.bincount(b[success], minlength=len(edges) - 1)
-    return [{"lo_deg": float(edges[i]), "n": int(n[i]), "pos": int(p[i]),
-             "rate": (float(p[i] / n[i]) if n[i] else None)} for i in range(len(edges) - 1)]
+    out = [{"lo_deg": float(edges[i]), "n": int(n[i]), "pos": int(p[i]),
+            "rate": (float(p[i] / n[i]) if n[i] else None)} for i in range(len(edges) - 1)]
+    if grasp_key is not None:
+        for i, row in enumerate(out):
+            m = b == i
+            row["distinct"] = int(len(np.unique(grasp_key[m], axis=0))) if m.any() else 0
+            row["distinct_pos"] = int(len(np.unique(grasp_key[m & success], axis=0))) if (m & success).any() else 0
+    return out
 
 
 def neighbour_ratios(bins: list[dict], below_deg: float, min_records: int, min_rate: float) -> list[dict]:
@@ -83,7 +99,8 @@ def neighbour_ratios(bins: list[dict], below_deg: float, min_records: int, min_r
         ok = all(x["n"] >= min_records and x["rate"] is not None and x["rate"] >= min_rate for x in (a, b))
         if ok:
             out.append({"bins_deg": [a["lo_deg"], b["lo_deg"]], "rates": [a["rate"], b["rate"]],
-                        "ratio": max(a["rate"], b["rate"]) / min(a["rate"], b["rate"])})
+                        "ratio": max(a["rate"], b["rate"]) / min(a["rate"], b["rate"]),
+                        "distinct_pos": [a.get("distinct_pos"), b.get("distinct_pos")]})
     return out
 
 
@@ -93,7 +110,7 @@ def label_stats(root: Path, split: str | None = None, tol_deg: float = 1.0, min_
 
     rec = beta_records(root, split)
     beta, success = rec["beta"], rec["success"]
-    bins = beta_bins(beta, success)
+    bins = beta_bins(beta, success, grasp_key=rec["grasp_key"])
     ratios = neighbour_ratios(bins, 90.0, min_records, min_rate)
     st = compute_stats(root)
     rows = [r for s, r in st["splits"].items() if split is None or s == split]
@@ -105,6 +122,7 @@ def label_stats(root: Path, split: str | None = None, tol_deg: float = 1.0, min_
     out = {
         "root": str(root), "split": split or "all",
         "records": int(len(beta)), "positives": int(success.sum()),
+        "distinct_grasps": int(len(np.unique(rec["grasp_key"], axis=0))),
         "lattice_tol_deg": tol_deg,
         "lattice_share_positives": lattice_share(beta[success], tol_deg),
         "lattice_share_failures": lattice_share(beta[~success], tol_deg),
