@@ -132,6 +132,14 @@ def status(
         for key, f in list(fails.items())[:errors]:
             bad = True
             typer.echo(f"    {key}: [{f.kind}] {f.exception_type}: {f.message.splitlines()[0] if f.message else ''}")
+        if name == "objects.prepare":
+            from .io.report import repair_notes
+
+            repaired = {k: n for k, n in repair_notes(root).items() if k in current}
+            if repaired:
+                typer.echo(f"    repaired {len(repaired)} (see `homegrasp objects report ROOT`):")
+            for key, notes in list(repaired.items())[:errors]:
+                typer.echo(f"    {key}: " + "; ".join(notes))
     raise typer.Exit(1 if bad else 0)
 
 
@@ -203,6 +211,8 @@ def _mount_optional() -> None:
         return
     if importlib.util.find_spec("pipeline.cli_furniture") is not None:
         app.add_typer(importlib.import_module("pipeline.cli_furniture").app, name="furniture")
+    if importlib.util.find_spec("pipeline.cli_objects") is not None:
+        app.add_typer(importlib.import_module("pipeline.cli_objects").app, name="objects")
     if importlib.util.find_spec("pipeline.cli_dataset") is not None:
         importlib.import_module("pipeline.cli_dataset").register(app)
 

@@ -1,4 +1,5 @@
-"""``homegrasp furniture ...``: previews (thesis Fig. 5.8) and set statistics (Fig. 5.6, 5.7, 5.9).
+"""``homegrasp furniture ...``: previews (thesis Fig. 5.8), set statistics (Fig. 5.6, 5.7, 5.9)
+and the ingestion report of a dataset root (``furniture report ROOT``).
 
 Both commands read the committed ``furniture_annotations/`` by default, or a dataset
 root's ``furniture.annotate/`` units with ``--root``.
@@ -171,6 +172,20 @@ def stats(output: Annotated[Path, typer.Option("-o", "--output", help="Directory
         plt.close(fig)
     typer.echo("\n".join(summary[1:]))
     typer.echo(f"wrote {output}")
+
+
+@app.command()
+def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
+           output: Annotated[Path | None, typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
+           width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
+    """Every furniture unit of the root: prepared / rejected (why), units applied, extents, workspaces and heights."""
+    from pipeline.io.report import FURNITURE_COLUMNS, format_table, furniture_report, write_report
+
+    rows = furniture_report(root)
+    typer.echo(format_table(rows, FURNITURE_COLUMNS, width))
+    if output is not None:
+        write_report(rows, output)
+        typer.echo(f"wrote {output}")
 
 
 if __name__ == "__main__":

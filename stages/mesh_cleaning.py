@@ -5,11 +5,20 @@ stops a run. Reasons (prefixes are stable, tests match them):
 
 - ``empty file``, ``unreadable mesh``, ``no geometry``, ``unsupported format``
 - ``non-finite vertices``            NaN/inf coordinates
-- ``non-manifold``                   edges shared by more than two faces
+- ``non-manifold``                   edges shared by more than two faces that repair could not fix
 - ``not watertight``                 open after hole filling (and no source hulls)
 - ``zero volume``                    flat or degenerate
 - ``too large`` / ``too small``      extent outside the configured range (wrong units)
 - ``urdf``                           a URDF without a usable mesh, or a missing mesh file
+
+Repairs come before any rejection (``repair_nonmanifold``): trimesh's repair functions
+(merge, degenerate/duplicate faces, hole filling, winding), then the closed shells a
+non-manifold surface is made of are separated at its bad edges, open sheets hanging
+at them (fins) dropped, and the shells united with manifold3d; voxel re-meshing
+(manifold3d level set over the filled voxel grid) only as a last resort, accepted
+only within ``max_voxel_volume_change`` of the input's enclosed volume. Every repair
+is a note starting with ``REPAIR_PREFIX`` (the object record's ``notes``), besides the
+older ``filled holes`` / ``dropped … faces`` notes (``is_repair_note``).
 
 Frames: meshes stay in their source frame (scaled); recentring is done by preparation.
 """
@@ -26,6 +35,14 @@ import trimesh
 from pipeline.stage import UnitRejected
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
+REPAIR_PREFIX = "repaired: "
+_OLD_REPAIR_NOTES = ("filled holes", "dropped ")
+VOXEL_CELLS = (96, 160)  # voxels along the longest extent, tried in order (last resort only)
+
+
+def is_repair_note(note: str) -> bool:
+    """True for a note that says the mesh was changed to make it a valid solid."""
+    return note.startswith(REPAIR_PREFIX) or note.startswith(_OLD_REPAIR_NOTES)
 
 
 @dataclass(frozen=True)
@@ -91,8 +108,12 @@ def load_mesh_file(path: Path) -> trimesh.Trimesh:
         raise UnitRejected(f"unsupported format: {path.suffix or path.name}")
     if path.stat().st_size == 0:
         raise UnitRejected(f"empty file: {path.name}")
+    from pipeline.io.meshes import read_mesh
+
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False, skip_materials=True)
+        loaded, _ = read_mesh(path)  # COLLADA: the file's <unit> and <up_axis> applied
+    except ImportError:  # a declared dependency missing: a broken install, not bad input
+        raise
     except Exception as exc:  # trimesh raises many types for junk input
         raise UnitRejected(f"unreadable mesh: {path.name}: {type(exc).__name__}: {str(exc)[:120]}") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0 or len(loaded.vertices) == 0:
@@ -137,14 +158,151 @@ def apply_scale(mesh: trimesh.Trimesh, scale: np.ndarray | float, T: np.ndarray 
     return out
 
 
-def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True) -> tuple[trimesh.Trimesh, list[str]]:
+def nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
+    """(k, 2) sorted vertex pairs of the edges used by more than two of ``faces`` (F, 3)."""
+    f = np.asarray(faces, dtype=np.int64)
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    return uniq[counts > 2]
+
+
+def _shells_at_manifold_edges(m: trimesh.Trimesh) -> list[np.ndarray]:
+    """Face index arrays of the patches of ``m`` connected through edges used by exactly two faces."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    edges = m.edges_sorted
+    _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    ok = counts[inverse] == 2
+    order = np.argsort(inverse[ok], kind="stable")
+    faces_of = m.edges_face[ok][order].reshape(-1, 2)
+    n = len(m.faces)
+    graph = coo_matrix((np.ones(len(faces_of)), (faces_of[:, 0], faces_of[:, 1])), shape=(n, n))
+    n_comp, labels = connected_components(graph, directed=False)
+    return [np.flatnonzero(labels == c) for c in range(n_comp)]
+
+
+def _voxel_remesh(m: trimesh.Trimesh, cells: int) -> trimesh.Trimesh | None:
+    """A closed 2-manifold surface of the solid that ``m`` (any closed-looking surface)
+    encloses, from its filled voxel grid (``cells`` voxels along the longest extent),
+    meshed by manifold3d's level set. None if nothing is enclosed."""
+    import manifold3d
+    from scipy import ndimage
+
+    pitch = float(m.extents.max()) / cells
+    surface = m.voxelized(pitch)
+    grid = surface.copy().fill()
+    filled = np.asarray(grid.matrix, dtype=bool)
+    if not filled.any() or filled.shape != surface.matrix.shape:
+        return None
+    # voxels touching the surface straddle it: the true surface lies between the
+    # interior voxels and the outer boundary of the filled ones, so count them half
+    occ = np.pad(0.5 * filled + 0.5 * (filled & ~np.asarray(surface.matrix, dtype=bool)), 2)
+    field = ndimage.gaussian_filter(occ, 0.5) - 0.5  # > 0 inside
+    T = np.asarray(grid.transform, dtype=np.float64)  # voxel index -> point (of the unpadded grid)
+    origin = T[:3, 3] - 2 * pitch
+    shape = np.array(field.shape) - 1
+
+    nx, ny, nz = field.shape
+    flat = field.ravel().tolist()  # pure-Python lookups: manifold3d calls this once per grid point
+    ox, oy, oz = (float(c) for c in origin)
+    inv = 1.0 / pitch
+    sy, sx = nz, ny * nz
+
+    def sdf(x: float, y: float, z: float) -> float:
+        gx, gy, gz = (x - ox) * inv, (y - oy) * inv, (z - oz) * inv
+        i, j, k = min(max(int(gx), 0), nx - 2), min(max(int(gy), 0), ny - 2), min(max(int(gz), 0), nz - 2)
+        tx, ty, tz = gx - i, gy - j, gz - k  # the level-set box lies inside the grid
+        b = i * sx + j * sy + k
+        c00 = flat[b] * (1 - tz) + flat[b + 1] * tz
+        c01 = flat[b + sy] * (1 - tz) + flat[b + sy + 1] * tz
+        c10 = flat[b + sx] * (1 - tz) + flat[b + sx + 1] * tz
+        c11 = flat[b + sx + sy] * (1 - tz) + flat[b + sx + sy + 1] * tz
+        return (c00 * (1 - ty) + c01 * ty) * (1 - tx) + (c10 * (1 - ty) + c11 * ty) * tx
+
+    lo = origin + 0.5 * pitch
+    hi = origin + (shape - 0.5) * pitch
+    solid = manifold3d.Manifold.level_set(sdf, [*lo, *hi], 1.5 * pitch)
+    mesh = solid.to_mesh()
+    v, f = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3], np.asarray(mesh.tri_verts, dtype=np.int64)
+    return trimesh.Trimesh(v, f, process=False) if len(f) else None
+
+
+def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
+                       ) -> tuple[trimesh.Trimesh, list[str]]:
+    """Make a surface with edges shared by more than two faces a closed 2-manifold solid.
+
+    m: merged, degenerate-free triangle mesh (metres, source frame). 1) split it into
+    the patches joined by manifold edges (so each bad edge gets one copy per patch);
+    close small holes of each patch; patches that stay open or enclose no volume are
+    fins/sheets and dropped; 2) unite the closed shells with manifold3d (touching or
+    overlapping shells become one solid). 3) Last resort: voxel re-meshing, accepted
+    only if the enclosed volume changes by at most ``max_voxel_volume_change`` (fraction).
+    Returns (repaired mesh, notes); raises UnitRejected (``non-manifold: …``) if no
+    repair gives a solid.
+    """
+    n_bad = len(nonmanifold_edges(m.faces))
+    what = f"{n_bad} edges shared by more than two faces"
+    shells, dropped_faces, dropped_area = [], 0, 0.0
+    for idx in _shells_at_manifold_edges(m):
+        part = m.submesh([idx], append=True, repair=False)
+        part = trimesh.Trimesh(part.vertices, part.faces, process=False)
+        if not part.is_watertight:
+            trimesh.repair.fill_holes(part)
+        if part.is_watertight:
+            trimesh.repair.fix_winding(part)
+            trimesh.repair.fix_inversion(part)
+        if part.is_watertight and len(nonmanifold_edges(part.faces)) == 0 and part.volume > 1e-15:
+            shells.append(part)
+        else:
+            dropped_faces += len(idx)
+            dropped_area += float(part.area)
+    ref_volume = abs(float(m.volume))
+    solid = None
+    if shells:
+        try:
+            solid = shells[0] if len(shells) == 1 else trimesh.boolean.union(shells, engine="manifold")
+        except Exception:  # noqa: BLE001  (manifold3d refuses some inputs; the voxel fallback follows)
+            solid = None
+        if solid is not None and not (solid.is_watertight and solid.volume > 0):
+            solid = None
+    if solid is not None:
+        notes = [f"{REPAIR_PREFIX}non-manifold ({what}): separated into {len(shells)} closed shell(s)"
+                 + (" and united with manifold3d" if len(shells) > 1 else "")
+                 + f", volume {float(solid.volume):.6g} m^3"]
+        if dropped_faces:
+            notes.append(f"{REPAIR_PREFIX}dropped {dropped_faces} faces of open sheets/fins at non-manifold edges "
+                         f"(area {dropped_area:.3g} m^2, no volume)")
+        return solid, notes
+    if ref_volume <= 0:
+        raise UnitRejected(f"non-manifold: {what}; no closed shell after separating at them and no enclosed "
+                           "volume to re-mesh")
+    tried = []
+    for cells in VOXEL_CELLS:
+        vox = _voxel_remesh(m, cells)
+        if vox is None or not vox.is_watertight:
+            tried.append(f"{cells} voxels: no closed surface")
+            continue
+        change = float(vox.volume) / ref_volume - 1.0
+        if abs(change) <= max_voxel_volume_change:
+            return vox, [f"{REPAIR_PREFIX}non-manifold ({what}): voxel re-meshed at {cells} voxels across "
+                         f"(pitch {float(m.extents.max()) / cells * 1000:.3g} mm), volume change {100 * change:+.2f} %"]
+        tried.append(f"{cells} voxels: volume change {100 * change:+.1f} %")
+    raise UnitRejected(f"non-manifold: {what}; repair failed (no closed shells; voxel re-meshing "
+                       f"{'; '.join(tried)}, limit {100 * max_voxel_volume_change:g} %)")
+
+
+def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel_volume_change: float = 0.02
+               ) -> tuple[trimesh.Trimesh, list[str]]:
     """Clean and repair a raw triangle mesh.
 
     Steps: reject NaN/inf; merge duplicate vertices (ignoring UV/normal seams); drop
-    degenerate, duplicate and unreferenced elements; reject non-manifold edges; fill
-    holes; make winding and normals consistent (outward). With ``require_watertight=False``
-    (the source supplies collision pieces) non-manifold and open meshes pass with a note.
-    Returns (clean mesh, notes). Raises UnitRejected (see module docstring).
+    degenerate, duplicate and unreferenced elements; repair non-manifold edges
+    (``repair_nonmanifold``); fill holes; make winding and normals consistent (outward).
+    With ``require_watertight=False`` (the source supplies collision pieces) non-manifold
+    and open meshes pass with a note. Returns (clean mesh, notes). Raises UnitRejected
+    (see module docstring).
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
@@ -164,21 +322,25 @@ def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True) -> tuple[
         notes.append(f"dropped {n0 - len(m.faces)} degenerate/duplicate faces")
     if len(m.faces) < 4:
         raise UnitRejected(f"zero volume: only {len(m.faces)} valid faces")
-    # an edge used by more than two faces cannot bound a solid: no repair makes it one
-    edges = np.sort(m.edges, axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    n_bad = int((counts > 2).sum())
+    n_bad = len(nonmanifold_edges(m.faces))
     if n_bad and require_watertight:
-        raise UnitRejected(f"non-manifold: {n_bad} edges shared by more than two faces")
-    if n_bad:  # tolerated for a visual-only mesh: the source's collision pieces are the solid
+        m, repair_notes = repair_nonmanifold(m, max_voxel_volume_change)
+        notes += repair_notes
+    elif n_bad:  # tolerated for a visual-only mesh: the source's collision pieces are the solid
         notes.append(f"visual mesh non-manifold ({n_bad} edges)")
     if not m.is_watertight:
         trimesh.repair.fill_holes(m)
         if m.is_watertight:
             notes.append("filled holes")
+    before = np.asarray(m.faces).copy()
     trimesh.repair.fix_winding(m)
     trimesh.repair.fix_inversion(m, multibody=True)
+    if require_watertight and len(before) == len(m.faces):
+        flipped = int((np.asarray(m.faces) != before).any(axis=1).sum())
+        if flipped:
+            notes.append(f"{REPAIR_PREFIX}winding made consistent and outward ({flipped} of {len(before)} faces flipped)")
     if require_watertight and not m.is_watertight:
+        _, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
         n_open = int((counts == 1).sum())
         raise UnitRejected(f"not watertight: {n_open} open boundary edges remain after hole filling")
     return m, notes

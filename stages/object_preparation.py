@@ -157,7 +157,8 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
         mesh = apply_scale(mesh, s)
         hulls = [h * s for h in hulls] if hulls is not None else None
     if not is_clean:
-        mesh, clean_notes = clean_mesh(mesh, require_watertight=hulls is None)
+        mesh, clean_notes = clean_mesh(mesh, require_watertight=hulls is None,
+                                       max_voxel_volume_change=cfg.repair_max_volume_change)
         notes += clean_notes
     validate_extent(mesh, cfg.min_extent_m, cfg.max_extent_m)
     if hulls is None:

@@ -1,5 +1,6 @@
 """The bad-input corpus: every broken object is rejected with its specific reason through
-the real engine, and the good objects of the same set still complete."""
+the real engine, and the good objects of the same set still complete (a repairable
+non-manifold solid among them, with its repair in the record's notes)."""
 
 
 import numpy as np
@@ -36,6 +37,11 @@ def corpus(tmp_path_factory):
     both = trimesh.util.concatenate([cube, c2])
     both.merge_vertices()
     (root / "nonmanifold.obj").write_text(_obj_text(both.vertices, both.faces))
+    # three open sheets hinged on one edge: non-manifold and enclosing nothing (no repair)
+    hinge = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.05]]
+    pages = [[0.05 * np.cos(a), 0.05 * np.sin(a), z] for a in (0.0, 2.1, 4.2) for z in (0.0, 0.05)]
+    sheets = [[0, 2 + 2 * k, 3 + 2 * k] for k in range(3)] + [[0, 3 + 2 * k, 1] for k in range(3)]
+    (root / "sheets.obj").write_text(_obj_text(np.array(hinge + pages), sheets))
     mm = trimesh.creation.box((70.0, 40.0, 30.0))  # a 70 mm box written in mm, declared as metres
     (root / "mm_as_m.obj").write_text(_obj_text(mm.vertices, mm.faces))
     big = trimesh.creation.icosphere(2, radius=50.0)
@@ -52,6 +58,7 @@ source:
     nan: nan.obj
     flat: flat.obj
     nonmanifold: nonmanifold.obj
+    sheets: sheets.obj
     mm_as_m: mm_as_m.obj
     huge: huge.obj
     missing: missing.obj
@@ -65,7 +72,7 @@ EXPECTED = {
     "junk": ("unreadable mesh", "no geometry"),
     "nan": "non-finite vertices",
     "flat": "zero volume",
-    "nonmanifold": "non-manifold",
+    "sheets": "non-manifold",
     "mm_as_m": "too large",
     "huge": "too large",
     "missing": "source file missing",
@@ -88,6 +95,12 @@ def test_bad_inputs_rejected_with_specific_reasons(corpus, tmp_path):
         prefixes = expected if isinstance(expected, tuple) else (expected,)
         assert rec.message.startswith(prefixes), (name, rec.message)
     assert "70" in reasons["mm_as_m"].message and "100" in reasons["huge"].message
-    assert store.committed_keys("objects.prepare") == ["corpus--good"]
-    assert store.committed_keys("objects.grasps") == ["corpus--good"]
+    assert "no closed shell" in reasons["sheets"].message
+    assert store.committed_keys("objects.prepare") == ["corpus--good", "corpus--nonmanifold"]
+    assert store.committed_keys("objects.grasps") == ["corpus--good", "corpus--nonmanifold"]
+    from pipeline.io.objects import read_object
+
+    rec = read_object(store.unit_dir("objects.prepare", "corpus--nonmanifold"))
+    assert rec.watertight and any(n.startswith("repaired: non-manifold (1 edges") for n in rec.notes), rec.notes
+    assert abs(rec.volume_m3 / (2 * 0.05**3) - 1) < 0.01
     assert report.failed == 2 * len(EXPECTED)  # downstream grasp units are rejected as well

@@ -43,4 +43,7 @@ class ObjectsConfig(Section):
     complexity_edge_fraction: float = Field(
         0.05, gt=0.0, le=1.0, description="Subdivide to edges <= this fraction of the bbox diagonal before the angular-deficit histogram.")
     complexity_bits_per_level: float = Field(1.0, gt=0.0, description="Entropy bits per shape-complexity value (0..7).")
+    repair_max_volume_change: float = Field(
+        0.02, gt=0.0, le=0.1, description="Voxel re-meshing (last-resort repair of a non-manifold mesh) is accepted only "
+                                          "if the enclosed volume changes by at most this fraction.")
     convex_volume_ratio: float = Field(0.98, gt=0.0, le=1.0, description="volume/hull volume above this: one hull, no CoACD.")

@@ -1,0 +1,139 @@
+"""``homegrasp objects ...``: the ingestion report and a preview of one prepared object.
+
+- ``objects report ROOT [-o FILE.csv|.json]``: every object of the root's configured
+  sets with its outcome (prepared / repaired (what) / rejected (why) / failed /
+  pending), scale, extents, hull count, grasps found (``pipeline.io.report``).
+- ``objects preview ID --root ROOT -o x.png``: the visual mesh, the convex hulls and a
+  few sampled grasps drawn as grippers (``draw_object_preview``), object frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import numpy as np
+import typer
+
+app = typer.Typer(help="Objects: ingestion report and previews.", no_args_is_help=True)
+PREVIEW_SIZE_PX = (1400, 700)
+_DPI = 100
+MAX_DRAWN_FACES = 6000
+
+
+def _box_edges(size, center, T: np.ndarray) -> np.ndarray:
+    """(12, 2, 3) edges of a box (full extents ``size``, centre ``center`` in frame A) mapped by T_B_A (4, 4)."""
+    s = np.asarray(size, dtype=np.float64) / 2
+    c = np.asarray(center, dtype=np.float64)
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64) * s + c
+    idx = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
+    p = corners @ T[:3, :3].T + T[:3, 3]
+    return np.array([[p[a], p[b]] for a, b in idx])
+
+
+def gripper_segments(gripper, T_obj_tcp: np.ndarray, width: float) -> np.ndarray:
+    """(36, 2, 3) line segments (object frame, m) of the palm and both pads of ``gripper``
+    (a ``GripperSpec``) opened to ``width`` at the TCP pose ``T_obj_tcp`` (4, 4)."""
+    return np.concatenate([_box_edges(b.size, b.center, T_obj_tcp) for b in gripper.boxes(min(width, gripper.max_opening_m))])
+
+
+def pick_grasps(eps_fc: np.ndarray, n: int) -> np.ndarray:
+    """Indices of ``n`` grasps spread over the quality ranking (best first), deterministic."""
+    order = np.argsort(-np.asarray(eps_fc), kind="stable")
+    if len(order) <= n:
+        return order
+    return order[np.unique(np.linspace(0, len(order) - 1, n).round().astype(int))]
+
+
+def draw_object_preview(unit_dir: Path, grasp_dir: Optional[Path], gripper, out: Path, n_grasps: int = 6) -> dict:
+    """Render the prepared object in ``unit_dir`` (visual mesh + grippers | hulls) to ``out`` (PNG,
+    ``PREVIEW_SIZE_PX``). Returns what was drawn: {faces, hulls, grasps}."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+    from pipeline.io.furniture import read_obj
+    from pipeline.io.objects import read_grasps, read_hulls, read_object
+
+    rec = read_object(unit_dir)
+    v, f = read_obj(Path(unit_dir) / rec.files.visual)
+    step = max(1, int(np.ceil(len(f) / MAX_DRAWN_FACES)))
+    hulls = read_hulls(Path(unit_dir) / rec.files.hulls)
+    segs = np.zeros((0, 2, 3))
+    chosen = np.zeros(0, dtype=int)
+    if grasp_dir is not None and (Path(grasp_dir) / "grasps").exists():
+        table = read_grasps(grasp_dir)
+        chosen = pick_grasps(table.eps_fc, n_grasps)
+        if len(chosen):
+            segs = np.concatenate([gripper_segments(gripper, table.T_obj_tcp[i], float(table.width[i])) for i in chosen])
+    fig = Figure(figsize=(PREVIEW_SIZE_PX[0] / _DPI, PREVIEW_SIZE_PX[1] / _DPI), dpi=_DPI)
+    lim_pts = np.vstack([v, segs.reshape(-1, 3)]) if len(segs) else v
+    centre = (lim_pts.min(0) + lim_pts.max(0)) / 2
+    half = float(np.ptp(lim_pts, axis=0).max()) / 2
+    cmap = matplotlib.colormaps["tab20"]
+    for i, title in enumerate((f"{rec.id}: visual mesh + {len(chosen)} grasps", f"{rec.n_hulls} convex hulls ({rec.decomposition})")):
+        ax = fig.add_subplot(1, 2, i + 1, projection="3d")
+        if i == 0:
+            ax.add_collection3d(Poly3DCollection(v[f[::step]], facecolor="steelblue", edgecolor="none", alpha=0.85))
+            if len(segs):
+                ax.add_collection3d(Line3DCollection(segs, colors="crimson", linewidths=0.7))
+        else:
+            import trimesh
+
+            for k, h in enumerate(hulls):
+                hm = trimesh.convex.convex_hull(h)
+                ax.add_collection3d(Poly3DCollection(hm.vertices[hm.faces], facecolor=cmap(k % 20), edgecolor="k",
+                                                     linewidths=0.2, alpha=0.7))
+        for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+            setlim(c - half, c + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.set_title(title, fontsize=9)
+    extents = " x ".join(f"{1000 * e:.0f}" for e in rec.extents_m)
+    fig.suptitle(f"{rec.name} ({rec.set}), {extents} mm, {rec.mass_kg:.3f} kg, object frame (origin = COM)", fontsize=10)
+    fig.savefig(out, format="png", dpi=_DPI, metadata={"Software": None})
+    return {"faces": int(len(f[::step])), "hulls": len(hulls), "grasps": int(len(chosen))}
+
+
+def _root_gripper(root: Path):
+    from pipeline.io.report import _config
+
+    return _config(root).gripper
+
+
+@app.command()
+def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
+           output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
+           width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
+    """Every object of the root's sets: prepared / repaired (what) / rejected (why), scale, extents, hulls, grasps."""
+    from pipeline.io.report import OBJECT_COLUMNS, format_table, object_report, write_report
+
+    rows = object_report(root)
+    typer.echo(format_table(rows, OBJECT_COLUMNS, width))
+    if output is not None:
+        write_report(rows, output)
+        typer.echo(f"wrote {output}")
+
+
+@app.command()
+def preview(uid: Annotated[str, typer.Argument(help="Object id, e.g. ocrtoc--mug.")],
+            output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")],
+            root: Annotated[Path, typer.Option(help="Dataset root holding objects.prepare (and objects.grasps).")],
+            grasps: Annotated[int, typer.Option(help="How many grasps to draw.")] = 4) -> None:
+    """Visual mesh, convex hulls and a few sampled grasps drawn as grippers (object frame)."""
+    from pipeline.store import Store
+
+    store = Store(root)
+    if uid not in store.committed_keys("objects.prepare"):
+        raise typer.BadParameter(f"no prepared object {uid!r} in {root} (see `homegrasp objects report`)")
+    gdir = store.unit_dir("objects.grasps", uid) if uid in store.committed_keys("objects.grasps") else None
+    drawn = draw_object_preview(store.unit_dir("objects.prepare", uid), gdir, _root_gripper(root), output, grasps)
+    typer.echo(f"wrote {output} ({drawn['faces']} faces, {drawn['hulls']} hulls, {drawn['grasps']} grasps)")
+
+
+if __name__ == "__main__":
+    app()
