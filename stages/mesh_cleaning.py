@@ -37,7 +37,7 @@ from pipeline.stage import UnitRejected
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 REPAIR_PREFIX = "repaired: "
 _OLD_REPAIR_NOTES = ("filled holes", "dropped ")
-VOXEL_CELLS = (96, 160)  # voxels along the longest extent, tried in order (last resort only)
+VOXEL_CELLS = (64, 128)  # voxels along the longest extent, tried in order (last resort only)
 
 
 def is_repair_note(note: str) -> bool:
@@ -229,8 +229,8 @@ def _voxel_remesh(m: trimesh.Trimesh, cells: int) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(v, f, process=False) if len(f) else None
 
 
-def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
-                       ) -> tuple[trimesh.Trimesh, list[str]]:
+def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02,
+                       voxel_cells: tuple[int, ...] = VOXEL_CELLS) -> tuple[trimesh.Trimesh, list[str]]:
     """Make a surface with edges shared by more than two faces a closed 2-manifold solid.
 
     m: merged, degenerate-free triangle mesh (metres, source frame). 1) split it into
@@ -238,7 +238,8 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
     close small holes of each patch; patches that stay open or enclose no volume are
     fins/sheets and dropped; 2) unite the closed shells with manifold3d (touching or
     overlapping shells become one solid). 3) Last resort: voxel re-meshing, accepted
-    only if the enclosed volume changes by at most ``max_voxel_volume_change`` (fraction).
+    only if the enclosed volume changes by at most ``max_voxel_volume_change`` (fraction),
+    at each of ``voxel_cells`` resolutions (voxels along the longest extent) in turn.
     Returns (repaired mesh, notes); raises UnitRejected (``non-manifold: …``) if no
     repair gives a solid.
     """
@@ -279,7 +280,7 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
         raise UnitRejected(f"non-manifold: {what}; no closed shell after separating at them and no enclosed "
                            "volume to re-mesh")
     tried = []
-    for cells in VOXEL_CELLS:
+    for cells in voxel_cells:
         vox = _voxel_remesh(m, cells)
         if vox is None or not vox.is_watertight:
             tried.append(f"{cells} voxels: no closed surface")
