@@ -149,20 +149,56 @@ def check(
     stats: Annotated[bool, typer.Option("--stats", help="Also print counts per split.")] = False,
     max_print: Annotated[int, typer.Option(help="Print at most this many violations.")] = 200,
     stage_checks: Annotated[bool, typer.Option(help="Also run each stage's own record checks.")] = True,
+    deep: Annotated[bool, typer.Option("--deep", help="Also check image-label consistency on a sample of images: "
+                                       "visual meshes at the stored poses vs segmentation and clean depth, grasp "
+                                       "contacts on the surfaces, contact de-projection (a dataset root only).")] = False,
+    sample: Annotated[int, typer.Option(help="--deep: number of images checked (seeded sample).", min=1)] = 20,
+    seed: Annotated[int, typer.Option(help="--deep: seed of the image sample.", min=0)] = 0,
 ) -> None:
     """Validate layout, dtypes, shapes, ranges, invariants and digests; exit 1 on any violation."""
     from .check import check_path
 
     result = check_path(root, stage_checks=stage_checks)
-    for v in result.violations[:max_print]:
+    violations = list(result.violations)
+    deep_result = None
+    if deep:
+        from schemas.config.check import DeepCheckConfig
+
+        from .check_deep import check_deep
+
+        deep_result = check_deep(root, DeepCheckConfig(sample_images=sample, seed=seed))
+        violations += deep_result.violations
+    for v in violations[:max_print]:
         typer.echo(f"VIOLATION {v.path}" + (f"[{v.index}]" if v.index is not None else "") + f": {v.message}")
-    if len(result.violations) > max_print:
-        typer.echo(f"... and {len(result.violations) - max_print} more")
+    if len(violations) > max_print:
+        typer.echo(f"... and {len(violations) - max_print} more")
     typer.echo(f"checked {result.units} units, {result.arrays} arrays: {len(result.violations)} violations")
+    if deep_result is not None:
+        _echo_deep(deep_result)
     if stats:
         for split, counts in sorted(result.split_counts.items()):
             typer.echo(f"  {split}: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
-    raise typer.Exit(1 if result.violations else 0)
+    raise typer.Exit(1 if violations else 0)
+
+
+def _echo_deep(res) -> None:
+    """Per-object medians of a deep check, then its summary line."""
+    cols = ("instances", "coverage", "depth_share", "depth_median_mm", "grasps", "contact_mm", "table_mm",
+            "deprojection_mm")
+    typer.echo("deep check, per-object medians (coverage and depth_share are shares; distances in mm):")
+    typer.echo(f"  {'object':40s} " + " ".join(f"{c:>15s}" for c in cols))
+
+    def fmt(row: dict, c: str) -> str:
+        if c not in row:
+            return f"{'-':>15s}"
+        return f"{row[c]:15d}" if c in ("instances", "grasps") else f"{row[c]:15.4f}"
+
+    for oid, row in res.medians().items():
+        typer.echo(f"  {oid:40s} " + " ".join(fmt(row, c) for c in cols))
+    typer.echo(f"  {'(all)':40s} " + " ".join(fmt({**res.overall(), "instances": res.instances, "grasps": res.grasps}, c)
+                                            for c in cols))
+    typer.echo(f"deep-checked {res.images} images, {res.instances} instances, {res.grasps} grasps: "
+               f"{len(res.violations)} violations")
 
 
 @app.command()

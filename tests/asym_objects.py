@@ -20,10 +20,12 @@ OCRTOC_DIR = "objects/ocrtoc"
 PROCEDURAL_OTHERS = ["*-box", "*-can", "*-bottle", "*-cup", "*-bowl", "*-plate", "*-tube", "*-tool"]
 
 
-def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names: list[str] | None = None) -> list[str]:
+def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names: list[str] | None = None,
+                    builtin: bool = True) -> list[str]:
     """Write the object-set manifests into ``folder``; returns their paths for ``objects.sets``.
 
-    Every object is in the train split. ``ocrtoc_names`` restricts the OCRTOC set (None: all).
+    Every object is in the train split. ``ocrtoc_names`` restricts the OCRTOC set (None: all);
+    ``builtin=False`` leaves out the pybullet_data and procedural objects.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -36,6 +38,8 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
                  "scale": {"rule": "keep"}, "mass": {"rule": "density", "density": 500.0},
                  "exclude": PROCEDURAL_OTHERS, "split": {"rule": "explicit", "train": [MUG]}},
     }
+    if not builtin:
+        sets.clear()
     if shared_data is not None and (Path(shared_data) / OCRTOC_DIR).is_dir():
         root = (Path(shared_data) / OCRTOC_DIR).resolve()
         names = sorted(p.parent.name for p in root.glob("*/model.urdf"))
@@ -54,13 +58,13 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
 
 
 def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] = ("objects.prepare",),
-            overrides: dict | None = None, ocrtoc_names: list[str] | None = None):
+            overrides: dict | None = None, ocrtoc_names: list[str] | None = None, builtin: bool = True):
     """Run ``stages`` of the real engine on ``tmp/root`` for the asymmetric objects (tiny
     preset otherwise); returns (root, config). Fails when any unit failed."""
     from pipeline.testing import run_stages_for_test
     from schemas.config import load_config
 
-    sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names)
+    sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names, builtin)
     data = {"objects": {"sets": sets, "max_per_set": None}}
     for key, value in (overrides or {}).items():
         data[key] = {**data.get(key, {}), **value}

@@ -17,7 +17,7 @@ import numpy as np
 
 from schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary, ObjectRecord
 
-__all__ = ["write_object", "read_object", "write_hulls", "read_hulls", "write_obj", "write_urdf",
+__all__ = ["write_object", "read_object", "read_visual_mesh", "write_hulls", "read_hulls", "write_obj", "write_urdf",
            "GraspTable", "write_grasps", "read_grasps", "GRASPS_GROUP"]
 
 GRASPS_GROUP = "grasps"
@@ -33,6 +33,16 @@ def write_object(unit_dir: Path, record: ObjectRecord) -> Path:
 def read_object(unit_dir: Path) -> ObjectRecord:
     """The ``ObjectRecord`` of an ``objects.prepare`` unit directory."""
     return ObjectRecord.model_validate_json((Path(unit_dir) / "record.json").read_text())
+
+
+def read_visual_mesh(unit_dir: Path):
+    """The prepared visual mesh of an ``objects.prepare`` unit as a ``trimesh.Trimesh``
+    (object frame, m, unscaled), vertices and faces exactly as written (no processing)."""
+    import trimesh
+
+    rec = read_object(unit_dir)
+    mesh = trimesh.load(str(Path(unit_dir) / rec.files.visual), force="mesh", process=False)
+    return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
 
 
 def write_hulls(path: Path, hulls: list[np.ndarray]) -> None:
