@@ -62,7 +62,8 @@ SHARD_LAYOUT = GroupSpec(
                 ArraySpec(name="object_offsets", dtype="int64", shape=("n_scenes+1",), kind="offsets",
                           offsets_of="n_instances", description="Instance rows of each scene."),
                 ArraySpec(name="object_pose", dtype="float64", shape=("n_instances", 4, 4), unit="m", frame="world",
-                          description="T_world_object of each settled instance (object frame = its centre of mass)."),
+                          description="T_world_object of each settled instance: the frame of its meshes, hulls and grasp table "
+                                      "(origin at the centre of mass; schemas.conventions)."),
                 ArraySpec(name="object_scale", dtype="float64", shape=("n_instances",), min=0.5, max=2.0,
                           description="Drop-time scale s of each instance."),
             ),
