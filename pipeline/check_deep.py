@@ -125,6 +125,9 @@ def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> De
     root = Path(root)
     store = Store(root)
     result = DeepResult()
+    if not store.meta.is_dir():
+        result.add(root, "--deep needs a dataset root (it reads the objects' meshes and grasp tables)")
+        return result
     try:
         attrs = RootAttrs.model_validate(dict(zarr.open_group(str(root), mode="r", zarr_format=3).attrs))
         config = config_from_json(json.dumps(attrs.config))
