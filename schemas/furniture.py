@@ -84,8 +84,10 @@ class FurnitureAnnotation(_Record):
     collision_boxes: tuple[BoxSpec, ...] = Field(description="Exact collision boxes (procedural units; empty for meshes).")
     walls: tuple[BoxSpec, ...] = Field(description="Wall boxes standing behind/next to the unit.")
     workspaces: tuple[Workspace, ...]
-    camera_region: tuple[RegionPart, ...] = Field(description="The true camera-origin region (band minus walls).")
-    look_to_region: tuple[RegionPart, ...] = Field(description="The true look-to region (dilated footprint).")
+    camera_region: tuple[RegionPart, ...] = Field((), description="The true camera-origin region (band minus walls); "
+                                                                  "absent in version-1 annotations (cells fully inside).")
+    look_to_region: tuple[RegionPart, ...] = Field((), description="The true look-to region (dilated footprint); "
+                                                                   "absent in version-1 annotations.")
     camera_cells: tuple[tuple[float, float], ...] = Field(description="Centres (x, y), m, of the cells meeting the camera-origin region.")
     look_to_cells: tuple[tuple[float, float], ...] = Field(description="Centres (x, y), m, of the cells meeting the look-to region.")
     cell_size: float = Field(description="Raster cell edge (m); samples add U[-cell/2, cell/2] offsets.")

@@ -211,15 +211,26 @@ def sample_in_region(cells: tuple, cell: float, parts: tuple[RegionPart, ...], r
     raise RegionSamplingError(f"no point inside the region after {MAX_REJECTIONS} draws from {len(centres)} cells")
 
 
+def _sample_xy(ann: FurnitureAnnotation, cells: tuple, parts: tuple[RegionPart, ...], rng: np.random.Generator
+               ) -> np.ndarray:
+    if parts:
+        return sample_in_region(cells, ann.cell_size, parts, rng)
+    if ann.version >= 2:
+        raise RegionSamplingError(f"annotation {ann.id} (version {ann.version}) stores no region polygon")
+    # A version-1 annotation (an older dataset) kept only cells lying fully inside its region.
+    centres = np.asarray(cells, dtype=np.float64)
+    return centres[int(rng.integers(len(centres)))] + rng.uniform(-ann.cell_size / 2, ann.cell_size / 2, size=2)
+
+
 def sample_camera_origin(ann: FurnitureAnnotation, rng: np.random.Generator) -> np.ndarray:
     """(3,) camera origin (m, unit frame): uniform in the true camera-origin region, z ~ U(height range)."""
-    xy = sample_in_region(ann.camera_cells, ann.cell_size, ann.camera_region, rng)
+    xy = _sample_xy(ann, ann.camera_cells, ann.camera_region, rng)
     return np.array([xy[0], xy[1], rng.uniform(*ann.camera_height_range)])
 
 
 def sample_look_to(ann: FurnitureAnnotation, rng: np.random.Generator) -> np.ndarray:
     """(3,) look-to point (m, unit frame): uniform in the true look-to region, z ~ U(look-to range)."""
-    xy = sample_in_region(ann.look_to_cells, ann.cell_size, ann.look_to_region, rng)
+    xy = _sample_xy(ann, ann.look_to_cells, ann.look_to_region, rng)
     return np.array([xy[0], xy[1], rng.uniform(*ann.look_to_height_range)])
 
 

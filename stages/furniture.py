@@ -335,8 +335,10 @@ def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
             problems.append((fio.ANNOTATION_FILE, i, "workspace height outside the look-to height range"))
     if abs(ann.wa - sum(w.area for w in ann.workspaces)) > 1e-4:
         problems.append((fio.ANNOTATION_FILE, "wa", "wa differs from the sum of workspace areas"))
+    if ann.version >= 2 and not (ann.camera_region and ann.look_to_region):
+        problems.append((fio.ANNOTATION_FILE, "regions", "no camera-origin or look-to region polygon"))
     lv = cr.region_area(ann.look_to_region) * (ann.look_to_height_range[1] - ann.look_to_height_range[0])
-    if abs(ann.lv - lv) > 1e-4:
+    if ann.version >= 2 and abs(ann.lv - lv) > 1e-4:
         problems.append((fio.ANNOTATION_FILE, "lv", "lv differs from the look-to region's area times its height range"))
     return problems
 

@@ -217,3 +217,17 @@ def test_committed_regions_are_valid_and_cover_their_cells():
             boxes = shapely.box(c[:, 0] - h, c[:, 1] - h, c[:, 0] + h, c[:, 1] + h)
             assert (shapely.area(shapely.intersection(region, boxes)) > 0).all()
             assert np.isclose(shapely.union_all(boxes).intersection(region).area, region.area, rtol=1e-6)
+
+
+def test_version_1_annotations_still_read_and_sample_from_their_cells():
+    """An older dataset's annotation (no region polygons; cells lying fully inside) stays readable."""
+    ann = read_annotation(ROOT / "table-003.json")
+    old = ann.model_copy(update={"version": 1, "camera_region": (), "look_to_region": ()})
+    again = type(ann).model_validate_json(old.model_dump_json(exclude={"camera_region", "look_to_region"}))
+    assert again.camera_region == () and again.version == 1
+    cam = cr.sample_camera_origin(again, _rng(3))
+    centres = np.asarray(again.camera_cells)
+    assert np.abs(centres - cam[:2]).max(axis=1).min() <= again.cell_size / 2
+    broken = ann.model_copy(update={"camera_region": ()})
+    with pytest.raises(cr.RegionSamplingError, match="stores no region polygon"):
+        cr.sample_camera_origin(broken, _rng(3))
