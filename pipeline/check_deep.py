@@ -38,6 +38,8 @@ from .check import Violation
 from .store import Store
 
 SCENES_STAGE = "scenes.simulate"
+_PIXEL_SLACK = 1e-3          # px
+_DEPROJECTION_SLACK_M = 1e-5  # m
 METRICS = ("coverage", "depth_share", "depth_median_mm", "contact_mm", "table_mm", "deprojection_mm")
 
 
@@ -237,14 +239,16 @@ def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: di
             result.add(f"{shard}/grasps/grasp_index", f"instance {j} ({oid}): contacts {what}", first_row + int(rows[k]))
     visible = nearer_of_two(c_cam)
     err = deprojection_error(grasps["uv"], visible, depth_clean, K)
-    pix = np.round(project(visible, K)).astype(np.int64) if n else np.zeros((0, 2), np.int64)
+    proj = project(visible, K)
+    # The records store float32 poses: allow their rounding (~1e-4 px, ~1e-7 m) at the limits.
+    off_pixel = np.abs(proj - grasps["uv"]).max(axis=1) > 0.5 + _PIXEL_SLACK
     for k in range(n):
         oid = scene.ids[inst[k]] if inst[k] < len(scene.ids) else "?"
         if np.isfinite(err[k]):
             result.per_object[oid]["deprojection_mm"].append(1e3 * float(err[k]))
-        if not np.array_equal(pix[k], grasps["uv"][k].astype(np.int64)):
+        if off_pixel[k]:
             result.add(f"{shard}/grasps/uv", f"pixel {grasps['uv'][k].tolist()} is not the projection "
-                       f"{pix[k].tolist()} of the visible contact", first_row + k)
-        elif not err[k] < max_deproj:
+                       f"{np.round(proj[k], 2).tolist()} of the visible contact", first_row + k)
+        elif not err[k] < max_deproj + _DEPROJECTION_SLACK_M:
             result.add(f"{shard}/grasps/uv", f"visible contact de-projects from depth_clean with "
                        f"{1e3 * err[k]:.1f} mm error (>= {1e3 * max_deproj:g} mm)", first_row + k)
