@@ -93,6 +93,7 @@ def _sdf_pose(elem) -> np.ndarray:
 GAZEBO_MODEL_PATH_VARS = ("GAZEBO_MODEL_PATH", "GZ_SIM_RESOURCE_PATH", "IGN_GAZEBO_RESOURCE_PATH")
 GAZEBO_RESOURCE_PATH_VARS = ("GAZEBO_RESOURCE_PATH",)
 MAX_INCLUDE_DEPTH = 8
+SDF_SUFFIXES = (".sdf", ".world")
 
 
 def model_search_path(model_path: tuple[str, ...] = (), manifest_dir: Path | None = None,
@@ -366,7 +367,7 @@ def load_furniture_geometry(path: Path, unit_factor: float | None = None, up_axi
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"furniture mesh not found: {path.name}")
-    if path.suffix.lower() == ".sdf":
+    if path.suffix.lower() in SDF_SUFFIXES:
         model = load_sdf_model(path, search, unit_factor, up_axis)
         col, vis = model.mesh("collision"), model.mesh("visual")
         notes = list(model.notes)
