@@ -128,3 +128,22 @@ def test_voxel_last_resort_keeps_the_volume():
     assert any("voxel re-meshed" in n for n in notes), notes
     with pytest.raises(UnitRejected, match="non-manifold: 1 edges.*repair failed.*32 voxels.*limit 0.01 %"):
         repair_nonmanifold(pinched, max_voxel_volume_change=0.0001, voxel_cells=(32,))
+
+
+def test_collada_object_in_millimetres_y_up(tmp_path):
+    """An object COLLADA file is read in the units and up axis its <asset> declares (the
+    torus is asymmetric along the up axis once offset, so a wrong rotation shows)."""
+    import re
+
+    from stages.mesh_cleaning import load_mesh_file
+
+    torus = trimesh.creation.torus(0.04, 0.012)
+    torus.apply_translation((0.01, 0.02, 0.05))  # z-up, metres
+    v = np.asarray(torus.vertices) * 1000.0
+    v = np.stack([v[:, 0], v[:, 2], -v[:, 1]], axis=1)  # written Y-up: (x, y, z)_zup -> (x, z, -y)
+    text = trimesh.exchange.dae.export_collada(trimesh.Trimesh(v, torus.faces, process=False))
+    text = text.decode() if isinstance(text, bytes) else text
+    text = re.sub(r"<up_axis>\w+</up_axis>", '<unit name="millimeter" meter="0.001"/><up_axis>Y_UP</up_axis>', text)
+    (tmp_path / "torus.dae").write_text(text)
+    mesh = load_mesh_file(tmp_path / "torus.dae")
+    np.testing.assert_allclose(mesh.bounds, torus.bounds, atol=1e-9)
