@@ -147,3 +147,12 @@ def test_collada_object_in_millimetres_y_up(tmp_path):
     (tmp_path / "torus.dae").write_text(text)
     mesh = load_mesh_file(tmp_path / "torus.dae")
     np.testing.assert_allclose(mesh.bounds, torus.bounds, atol=1e-9)
+
+
+def test_inconsistent_winding_and_a_small_hole_are_repaired_and_noted():
+    box = _box((0, 0, 0), (0.06, 0.04, 0.03))
+    f = np.asarray(box.faces).copy()
+    f[[0, 5]] = f[[0, 5]][:, ::-1]  # two faces wound inwards
+    mesh, notes = clean_mesh(trimesh.Trimesh(box.vertices, f[:-1], process=False))  # and one face missing
+    assert mesh.is_watertight and abs(mesh.volume / (0.06 * 0.04 * 0.03) - 1) < 1e-9
+    assert "filled holes" in notes and any(n.startswith("repaired: winding made consistent") for n in notes), notes
