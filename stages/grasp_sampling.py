@@ -115,7 +115,7 @@ def grasp_frames(contacts: np.ndarray, alpha: np.ndarray) -> np.ndarray:
 
 def approach_angles(T_obj_tcp: np.ndarray) -> np.ndarray:
     """(N, 4, 4) T_obj_tcp at ω = 0 -> (N,) α in [0, 2π) (rad): the angle of the ω = 0 approach
-    z about x, measured from z_ref (towards y_ref). Inverse of ``grasp_frames`` for the angle."""
+    z about x, measured from z_ref (positive towards -y_ref, as Rx). Inverse of ``grasp_frames`` for the angle."""
     T = np.asarray(T_obj_tcp, dtype=np.float64).reshape(-1, 4, 4)
     x, z = T[:, :3, 0], T[:, :3, 2]
     c2 = T[:, :3, 3] + x                       # any point on the axis beyond the midpoint
