@@ -121,6 +121,8 @@ class FurnitureManifest(_Record):
     unit_factor: float | None = Field(None, gt=0.0, description="Multiply coordinates by this to get metres (cm: 0.01, "
                                                            "inch: 0.0254); default: the file's declaration, else 1.")
     up_axis: UpAxis | None = Field(None, description="Source axis that points up; default: the file's declaration, else z.")
+    model: str | None = Field(None, description="For a Gazebo world file (.world/.sdf with <world>): the <model> or "
+                                                "<include> to take, by name (needed unless the world holds one).")
     walls: tuple[WallDecl, ...] = ()
     split: Split | None = Field(None, description="Force a split; default: deterministic from the id.")
 

@@ -259,7 +259,7 @@ def build_external_geometry(manifest: FurnitureManifest, mesh_path: Path, cfg: F
     mesh_path = Path(mesh_path)
     search = fio.model_search_path(cfg.model_path, manifest_dir if manifest_dir is not None else mesh_path.parent)
     try:
-        geo = fio.load_furniture_geometry(mesh_path, manifest.unit_factor, manifest.up_axis, search)
+        geo = fio.load_furniture_geometry(mesh_path, manifest.unit_factor, manifest.up_axis, search, manifest.model)
     except FileNotFoundError as exc:
         raise UnitRejected(str(exc)) from None
     except ImportError:  # a missing declared dependency is a broken install, not bad input

@@ -262,3 +262,33 @@ def test_shared_gazebo_and_aws_models(sdf):
     if name == "cafe_table":  # boxes collide, the inch COLLADA renders
         assert "collision_box 3" in notes and "unit 0.0254 m (file)" in notes
         assert abs(float(vis_v[:, 2].max()) - 0.775) < 0.01
+
+
+def test_world_file_picks_a_model(tmp_path):
+    """A Gazebo world: the manifest names one of its models (an <include> or an inline <model>);
+    ``model://`` finds the package's ``models/`` folder as a ROS package exports it."""
+    sdf = _model_tree(tmp_path)
+    worlds = tmp_path / "world_pkg" / "worlds"
+    worlds.mkdir()
+    (worlds / "shop.world").write_text(_sdf("""\
+        <world name="shop">
+          <include><uri>model://ground_plane</uri></include>
+          <include><uri>model://sun</uri></include>
+          <include><name>my_desk</name><uri>model://desk</uri><pose>3 4 0 0 0 0.7</pose></include>
+          <model name="crate"><static>true</static><pose>-2 0 0 0 0 0</pose>
+            <link name="l"><collision name="c"><pose>0 0 0.2 0 0 0</pose>
+              <geometry><box><size>0.5 0.4 0.4</size></box></geometry></collision></link></model>
+        </world>
+        """))
+    cfg = CFG.model_copy(update={"model_path": (str(tmp_path / "gz_models"),)})
+    world = worlds / "shop.world"
+    with pytest.raises(UnitRejected, match=r"SDF world with 2 models: name one.*'my_desk', 'crate'"):
+        F.build_external(FurnitureManifest(id="w", path="shop.world"), world, cfg)
+    with pytest.raises(UnitRejected, match="no model 'sofa' in the world"):
+        F.build_external(FurnitureManifest(id="w", path="shop.world", model="sofa"), world, cfg)
+    desk_alone = F.build_external(FurnitureManifest(id="d", path="model.sdf"), sdf, cfg)[0]
+    ann = F.build_external(FurnitureManifest(id="w", path="shop.world", model="my_desk"), world, cfg)[0]
+    assert ann.workspaces == desk_alone.workspaces  # its own frame: the world pose (incl. yaw 0.7) is dropped
+    assert "world shop.world: model 'my_desk'" in " ".join(ann.source.notes)
+    crate = F.build_external(FurnitureManifest(id="c", path="shop.world", model="crate"), world, cfg)[0]
+    assert [round(w.height, 4) for w in crate.workspaces] == [0.4] and abs(crate.workspaces[0].area - 0.2) < 1e-6

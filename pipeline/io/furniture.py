@@ -119,11 +119,20 @@ def model_search_path(model_path: tuple[str, ...] = (), manifest_dir: Path | Non
     return tuple(uniq)
 
 
+def _model_bases(sdf_dir: Path, search: tuple[Path, ...]) -> list[Path]:
+    """Folders that may hold model folders for ``model://``: the SDF's folder's parent and its
+    parents (a model inside its model path), ``search``, then ``models/`` next to the SDF's
+    folder and its parents (where ROS packages such as pal_gazebo_worlds export their models)."""
+    up = [sdf_dir.parent, *sdf_dir.parent.parents]
+    return up + list(search) + [d / "models" for d in [sdf_dir, *sdf_dir.parents]]
+
+
 def resolve_uri(uri: str, sdf_dir: Path, search: tuple[Path, ...]) -> Path:
     """The file a Gazebo SDF ``<uri>`` names.
 
     ``model://NAME/rest`` (also ``model:///NAME``): ``<dir>/NAME/rest`` for the first
-    ``dir`` of: the SDF's model folder's parent and its parents, then ``search``.
+    ``dir`` of ``_model_bases``: the SDF's model folder's parent and its parents, then
+    ``search``, then ``models/`` folders beside the SDF's folder and its parents.
     ``file:///abs`` and ``/abs``: that path. ``file://rel`` and ``rel``: relative to the
     SDF's folder, its parents, then ``search`` (how AWS RoboMaker's
     ``file://models/<model>/...`` resolves from the world's package). Raises
@@ -133,7 +142,7 @@ def resolve_uri(uri: str, sdf_dir: Path, search: tuple[Path, ...]) -> Path:
     text = uri.strip()
     if text.startswith("model://"):
         rel = text[len("model://"):].lstrip("/")
-        bases = [sdf_dir.parent, *sdf_dir.parent.parents, *search]
+        bases = _model_bases(sdf_dir, search)
     else:
         rel = text[len("file://"):] if text.startswith("file://") else text
         if rel.startswith("/"):
@@ -288,7 +297,7 @@ def _read_include(inc, T_parent: np.ndarray, sdf_dir: Path, search: tuple[Path, 
     uri = uri_node.text.strip().rstrip("/")
     if uri.startswith("model://"):
         name = uri[len("model://"):].lstrip("/")
-        bases = [sdf_dir.parent, *sdf_dir.parent.parents, *search]
+        bases = _model_bases(sdf_dir, search)
         model_dir = next((b / name for b in bases if (b / name).is_dir()), None)
     else:
         p = Path(uri[len("file://"):] if uri.startswith("file://") else uri)
@@ -307,8 +316,23 @@ def _read_include(inc, T_parent: np.ndarray, sdf_dir: Path, search: tuple[Path, 
     _read_model(model, T_parent, inc_sdf.parent, search, unit_factor, up_axis, out, depth, pose_override=pose)
 
 
+def _world_entries(world) -> list[tuple[str, object]]:
+    """(name, element) of a world's ``<model>`` and ``<include>`` entries; an include is
+    named by its ``<name>``, else by its model URI's last part."""
+    out = []
+    for elem in world:
+        if elem.tag == "model":
+            out.append((elem.get("name", ""), elem))
+        elif elem.tag == "include":
+            name = (elem.findtext("name") or "").strip()
+            if not name:
+                name = (elem.findtext("uri") or "").strip().rstrip("/").rsplit("/", 1)[-1]
+            out.append((name, elem))
+    return out
+
+
 def load_sdf_model(path: Path, search: tuple[Path, ...] = (), unit_factor: float | None = None,
-                   up_axis: str | None = None) -> SdfModel:
+                   up_axis: str | None = None, model_name: str | None = None) -> SdfModel:
     """A Gazebo SDF model read as Gazebo reads it: every link (pose in the model frame),
     every collision and visual (pose in the link frame; box, cylinder, capsule, sphere,
     ellipsoid or mesh with ``<scale>``), nested ``<model>`` and ``<include>`` (an
@@ -317,17 +341,42 @@ def load_sdf_model(path: Path, search: tuple[Path, ...] = (), unit_factor: float
     file's units/up axis (COLLADA ``<unit>``/``<up_axis>``) unless ``unit_factor`` /
     ``up_axis`` override them; SDF numbers are metres. Model frame, metres, z up.
 
+    An SDF world: the ``<model>`` or ``<include>`` named ``model_name`` (needed unless
+    the world holds exactly one), in its own model frame (its pose in the world is
+    dropped: a unit stands at the scene origin).
+
     Raises FileNotFoundError (a collision mesh or an included model missing) and
-    ValueError (not an SDF model, malformed geometry).
+    ValueError (not an SDF model, malformed geometry, no such model in the world).
     """
     path = Path(path)
     root = ET.parse(path).getroot()
-    model = root.find("model")
-    if model is None:
-        if root.find("world") is not None:
-            raise ValueError(f"{path.name} is an SDF world: point the manifest at one model's SDF")
-        raise ValueError(f"{path.name} holds no <model>")
     out = SdfModel()
+    world = root.find("world")
+    model = root.find("model")
+    if model is None and world is not None:
+        entries = [(n, e) for n, e in _world_entries(world) if n not in ("ground_plane", "sun")]
+        names = [n for n, _ in entries]
+        if model_name is None and len(entries) != 1:
+            raise ValueError(f"{path.name} is an SDF world with {len(entries)} models: name one in the manifest "
+                             f"(model: …) of {names[:20]}")
+        chosen = [e for n, e in entries if model_name is None or n == model_name]
+        if not chosen:
+            raise ValueError(f"{path.name}: no model {model_name!r} in the world (it has {names[:20]})")
+        elem = chosen[0]
+        out.notes.append(f"world {path.name}: model {model_name or names[0]!r}, its world pose dropped")
+        if elem.tag == "include":
+            inc = ET.fromstring(ET.tostring(elem))
+            for pose in inc.findall("pose"):
+                inc.remove(pose)
+            _read_include(inc, np.eye(4), path.parent, tuple(search), unit_factor, up_axis, out, 1)
+        else:
+            _read_model(elem, np.eye(4), path.parent, tuple(search), unit_factor, up_axis, out, 0,
+                        pose_override=np.eye(4))
+        return out
+    if model is None:
+        raise ValueError(f"{path.name} holds no <model>")
+    if model_name is not None and model.get("name") != model_name:
+        raise ValueError(f"{path.name} holds model {model.get('name')!r}, not {model_name!r}")
     _read_model(model, np.eye(4), path.parent, tuple(search), unit_factor, up_axis, out, 0)
     return out
 
@@ -357,18 +406,19 @@ class FurnitureGeometry:
 
 
 def load_furniture_geometry(path: Path, unit_factor: float | None = None, up_axis: str | None = None,
-                            search: tuple[Path, ...] = ()) -> FurnitureGeometry:
+                            search: tuple[Path, ...] = (), model_name: str | None = None) -> FurnitureGeometry:
     """A user mesh or Gazebo SDF model as collision + visual geometry (metres, z up).
 
     Meshes: one mesh is both. ``unit_factor`` / ``up_axis`` (manifest fields, None when
-    not given) override what a file declares. SDF: see ``load_sdf_model``; without a
-    visual, the collision geometry renders (noted). Raises FileNotFoundError / ValueError.
+    not given) override what a file declares. SDF (``.sdf``/``.world``; ``model_name``
+    picks a world's model): see ``load_sdf_model``; without a visual, the collision
+    geometry renders (noted). Raises FileNotFoundError / ValueError.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"furniture mesh not found: {path.name}")
     if path.suffix.lower() in SDF_SUFFIXES:
-        model = load_sdf_model(path, search, unit_factor, up_axis)
+        model = load_sdf_model(path, search, unit_factor, up_axis, model_name)
         col, vis = model.mesh("collision"), model.mesh("visual")
         notes = list(model.notes)
         notes.insert(0, "sdf: " + ", ".join(f"{k} {v}" for k, v in sorted(model.counts.items())))
