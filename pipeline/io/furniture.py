@@ -98,10 +98,10 @@ SDF_SUFFIXES = (".sdf", ".world")
 
 def model_search_path(model_path: tuple[str, ...] = (), manifest_dir: Path | None = None,
                       environ: dict[str, str] | None = None) -> tuple[Path, ...]:
-    """The folders Gazebo looks in for ``model://NAME`` (each holds model folders), in order:
-    ``model_path`` (config ``furniture.model_path``), the ``GAZEBO_MODEL_PATH`` /
+    """The configured folders to look in for ``model://NAME`` (each holds model folders), in
+    order: ``model_path`` (config ``furniture.model_path``), the ``GAZEBO_MODEL_PATH`` /
     ``GZ_SIM_RESOURCE_PATH`` environment variables, then ``manifest_dir`` and its parents.
-    A model's own SDF adds its model folder's parent at resolution time."""
+    ``resolve_uri`` tries the folders around the SDF itself before these (``_model_bases``)."""
     import os
 
     env = os.environ if environ is None else environ

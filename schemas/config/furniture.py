@@ -9,9 +9,9 @@ class FurnitureConfig(Section):
     n_tables: int = Field(50, ge=0)
     n_shelves: int = Field(50, ge=0)
     manifests: tuple[str, ...] = Field((), description="Extra furniture manifests (YAML) of user meshes.")
-    model_path: tuple[str, ...] = Field((), description="Folders holding Gazebo model folders, searched first for "
-                                                        "model://NAME (then GAZEBO_MODEL_PATH / GZ_SIM_RESOURCE_PATH, "
-                                                        "then the manifest's folder and its parents).")
+    model_path: tuple[str, ...] = Field((), description="Folders holding Gazebo model folders for model://NAME, searched "
+                                                        "after the folders around the SDF itself, before GAZEBO_MODEL_PATH / "
+                                                        "GZ_SIM_RESOURCE_PATH and the manifest's folder and its parents.")
     max_height_m: float = Field(2.2, gt=0.0)
     max_footprint_m: float = Field(5.0, gt=0.0, description="Largest allowed footprint extent (catches cm meshes read as m).")
     normal_tolerance_rad: float = Field(0.02, gt=0.0)
