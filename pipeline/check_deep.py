@@ -118,11 +118,11 @@ def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
 
 def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> DeepResult:
     """Run checks (a)-(c) on a sample of ``cfg.sample_images`` images of the dataset ``root``."""
-    from pipeline.io.shards import open_shard, read_grasp_offsets, read_image, read_scene_objects, read_shard_attrs
+    from pipeline.io.shards import (open_shard, read_grasp_offsets, read_grasps_of_image, read_image, read_scene_objects,
+                                    read_shard_attrs)
+    from pipeline.io.zarr_groups import read_group
     from schemas.config import config_from_json
     from schemas.records import RootAttrs
-
-    import zarr
 
     root = Path(root)
     store = Store(root)
@@ -131,7 +131,7 @@ def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> De
         result.add(root, "--deep needs a dataset root (it reads the objects' meshes and grasp tables)")
         return result
     try:
-        attrs = RootAttrs.model_validate(dict(zarr.open_group(str(root), mode="r", zarr_format=3).attrs))
+        attrs = RootAttrs.model_validate(dict(read_group(root).attrs))
         config = config_from_json(json.dumps(attrs.config))
     except Exception as exc:  # noqa: BLE001 - reported as a violation: the root cannot be read
         result.add(root / "zarr.json", f"no readable dataset configuration: {type(exc).__name__}: {exc}")
@@ -148,16 +148,15 @@ def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> De
         sattrs = read_shard_attrs(shard)
         scene_objs = read_scene_objects(shard)
         offsets = read_grasp_offsets(shard)
-        grasp_cols = ("uv", "quat_cam", "tcp_cam", "width", "instance", "grasp_index")
         for i in images:
             img = read_image(shard, i)
             s = img["scene_index"]
             a, b = int(scene_objs["object_offsets"][s]), int(scene_objs["object_offsets"][s + 1])
             scene = _SceneView(ids=list(sattrs.scenes[s].object_ids), poses=scene_objs["object_pose"][a:b],
                                scales=scene_objs["object_scale"][a:b])
-            g0, g1 = int(offsets[i]), int(offsets[i + 1])
-            grasps = {c: np.asarray(shard[f"grasps/{c}"][g0:g1]) for c in grasp_cols}
-            _check_image(result, f"{shard_path}", i, g0, img, scene, grasps, objects, cfg, render, max_deproj)
+            grasps = read_grasps_of_image(shard, i, offsets)
+            _check_image(result, f"{shard_path}", i, int(offsets[i]), img, scene, grasps, objects, cfg, render,
+                         max_deproj)
             result.images += 1
     return result
 
