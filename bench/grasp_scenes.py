@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.config import HomegraspConfig, load_config
-from stages.scene_model import FurnitureModel, SettledScene
-from stages.scene_simulation import SplitInputs
+from homegrasp.schemas.config import HomegraspConfig, load_config
+from homegrasp.stages.scene_model import FurnitureModel, SettledScene
+from homegrasp.stages.scene_simulation import SplitInputs
 
 DATA_STAGES = ["objects.prepare", "objects.grasps", "furniture.annotate"]
 
@@ -48,7 +48,7 @@ def bench_config(overrides: dict | None = None) -> HomegraspConfig:
 def build_dataset(root: Path, config: HomegraspConfig, workers: int = 2) -> dict:
     """Run ``DATA_STAGES`` on ``root`` with the real engine; returns a small summary.
     Raises RuntimeError if any unit failed (the benchmark must not silently shrink)."""
-    from pipeline.testing import run_stages_for_test
+    from homegrasp.pipeline.testing import run_stages_for_test
 
     t0 = time.perf_counter()
     report = run_stages_for_test(root, config, stages=DATA_STAGES, workers=workers)
@@ -69,9 +69,9 @@ class BenchDataset:
 
 
 def open_dataset(root: Path, config: HomegraspConfig, split: str = "train") -> BenchDataset:
-    from pipeline.io.furniture import read_annotation
-    from pipeline.testing import committed_inputs
-    from stages.scene_simulation import NAME, split_inputs
+    from homegrasp.pipeline.io.furniture import read_annotation
+    from homegrasp.pipeline.testing import committed_inputs
+    from homegrasp.stages.scene_simulation import NAME, split_inputs
 
     inputs = split_inputs(committed_inputs(root, config, NAME), split)
     by_category: dict[str, list[tuple[str, Path]]] = {}
@@ -100,9 +100,9 @@ def build_scene(data: BenchDataset, index: int, category: str, rng: np.random.Ge
     ``n_objects``: the Poisson mean of the drop (None or <= 0: the unit's own λ_o).
     Each instance gets min(``grasps_per_object``, N) of its object's sampled grasps.
     """
-    from pipeline.io.furniture import read_annotation
-    from stages.scene_drop import DropWorld, drop_objects
-    from stages.scene_simulation import furniture_site, instance_grasps
+    from homegrasp.pipeline.io.furniture import read_annotation
+    from homegrasp.stages.scene_drop import DropWorld, drop_objects
+    from homegrasp.stages.scene_simulation import furniture_site, instance_grasps
 
     units = data.by_category.get(category)
     if not units:
@@ -129,10 +129,10 @@ def build_scene(data: BenchDataset, index: int, category: str, rng: np.random.Ge
 def box_furniture(unit_dir: Path, name: str, sizes: np.ndarray, centers: np.ndarray) -> FurnitureModel:
     """A static unit of axis-aligned boxes ((B, 3) sizes and centres, m), written like a
     procedural ``furniture.annotate`` unit (``furniture.urdf`` + ``visual.obj``), no walls."""
-    from pipeline.io import furniture as fio
-    from schemas.furniture import AnnotationFiles
-    from stages.furniture import box_arrays, boxes_to_specs
-    from stages.procedural_furniture import boxes_mesh
+    from homegrasp.pipeline.io import furniture as fio
+    from homegrasp.schemas.furniture import AnnotationFiles
+    from homegrasp.stages.furniture import box_arrays, boxes_to_specs
+    from homegrasp.stages.procedural_furniture import boxes_mesh
 
     unit_dir = Path(unit_dir)
     unit_dir.mkdir(parents=True, exist_ok=True)

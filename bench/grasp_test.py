@@ -37,9 +37,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
-from schemas.config.grasp_test import GraspTestConfig  # noqa: E402
-from schemas.gripper import GRIPPER_PRESETS  # noqa: E402
-from schemas.outcomes import OUTCOME_NAMES, Outcome  # noqa: E402
+from homegrasp.schemas.config.grasp_test import GraspTestConfig  # noqa: E402
+from homegrasp.schemas.gripper import GRIPPER_PRESETS  # noqa: E402
+from homegrasp.schemas.outcomes import OUTCOME_NAMES, Outcome  # noqa: E402
 
 
 def _rng(*words: int) -> np.random.Generator:
@@ -47,7 +47,7 @@ def _rng(*words: int) -> np.random.Generator:
 
 
 def run_mode(scene, grasps: dict, reference: bool, seed: int) -> dict:
-    from stages.grasp_testing import GraspTester
+    from homegrasp.stages.grasp_testing import GraspTester
 
     cfg = GraspTestConfig(reference_mode=reference)
     cpu = {"prefilter": 0.0, "physics": 0.0}
@@ -161,8 +161,8 @@ def _peak_rss_mb() -> float:
 def bench_memory(tmp: Path, n_scenes: int) -> dict:
     """Peak RSS after 10 and after ``n_scenes`` cheap scenes, each with its own tester."""
     from scenes_fixtures import cube_object, table
-    from stages.grasp_testing import GraspTester
-    from stages.scene_model import PlacedObject, SettledScene
+    from homegrasp.stages.grasp_testing import GraspTester
+    from homegrasp.stages.scene_model import PlacedObject, SettledScene
 
     furniture = table(tmp / "mem")
     cands = [cube_object(tmp / "mem", f"c{k}", e) for k, e in enumerate((0.05, 0.04, 0.06))]

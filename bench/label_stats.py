@@ -38,9 +38,9 @@ BIN_DEG = 5.0
 
 def beta_records(root: Path, split: str | None) -> dict[str, np.ndarray]:
     """β (deg), ψ (deg), success and stored orientation index of every visible grasp record."""
-    from pipeline.cli_dataset import SCENES_STAGE, committed_shards
-    from pipeline.io.shards import open_shard, read_all_grasps
-    from pipeline.store import Store
+    from homegrasp.pipeline.cli_dataset import SCENES_STAGE, committed_shards
+    from homegrasp.pipeline.io.shards import open_shard, read_all_grasps
+    from homegrasp.pipeline.store import Store
 
     store = Store(root)
     cols: dict[str, list[np.ndarray]] = {"beta": [], "psi": [], "success": [], "orientation_index": [], "grasp_key": []}
@@ -106,7 +106,7 @@ def neighbour_ratios(bins: list[dict], below_deg: float, min_records: int, min_r
 
 def label_stats(root: Path, split: str | None = None, tol_deg: float = 1.0, min_records: int = 200,
                 min_rate: float = 0.05) -> dict:
-    from pipeline.cli_dataset import compute_stats
+    from homegrasp.pipeline.cli_dataset import compute_stats
 
     rec = beta_records(root, split)
     beta, success = rec["beta"], rec["success"]

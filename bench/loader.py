@@ -29,8 +29,8 @@ def build_root(root: Path, n_shards: int, images: int, grasps: int) -> None:
     import zarr
 
     from dataset_fixtures import make_shard
-    from pipeline.io.zarr_groups import write_group
-    from schemas.shard import SHARD_LAYOUT
+    from homegrasp.pipeline.io.zarr_groups import write_group
+    from homegrasp.schemas.shard import SHARD_LAYOUT
 
     rng = np.random.Generator(np.random.PCG64(0))
     zarr.open_group(str(root), mode="w", zarr_format=3).attrs["config"] = {"gripper": {"max_opening_m": 0.08}}
@@ -52,7 +52,7 @@ def main() -> None:
     ap.add_argument("--reads", type=int, default=400)
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "loader.json"))
     args = ap.parse_args()
-    from training.loader import GraspDataset
+    from homegrasp.training.loader import GraspDataset
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "root"

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from object_sets import resolve_set
-from pipeline.io.objects import read_hulls
-from schemas.config import load_config
-from stages.grasp_sampling import grasp_table, load_prepared_mesh
-from stages.object_preparation import prepare_object, write_prepared
+from homegrasp.object_sets import resolve_set
+from homegrasp.pipeline.io.objects import read_hulls
+from homegrasp.schemas.config import load_config
+from homegrasp.stages.grasp_sampling import grasp_table, load_prepared_mesh
+from homegrasp.stages.object_preparation import prepare_object, write_prepared
 
 MIX = (("procedural-household", 8), ("blocks", 4), ("pybullet-random", 4), ("pybullet-household", 4))
 

@@ -21,12 +21,12 @@ sys.path.insert(0, str(REPO / "tests"))
 
 import scenes_fixtures as F  # noqa: E402
 
-from schemas.config import load_config  # noqa: E402
-from schemas.conventions import make_transform  # noqa: E402
-from stages.contact_projection import GraspRecords, visible_grasps  # noqa: E402
-from stages.physics import PhysicsWorld  # noqa: E402
-from stages.rendering import intrinsics, look_at, render  # noqa: E402
-from stages.sensor_noise import kinect_noise  # noqa: E402
+from homegrasp.schemas.config import load_config  # noqa: E402
+from homegrasp.schemas.conventions import make_transform  # noqa: E402
+from homegrasp.stages.contact_projection import GraspRecords, visible_grasps  # noqa: E402
+from homegrasp.stages.physics import PhysicsWorld  # noqa: E402
+from homegrasp.stages.rendering import intrinsics, look_at, render  # noqa: E402
+from homegrasp.stages.sensor_noise import kinect_noise  # noqa: E402
 
 
 def _cpu(fn, repeats: int) -> float:

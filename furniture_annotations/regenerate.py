@@ -13,10 +13,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from pipeline.io.furniture import annotation_json
-from pipeline.seeding import unit_rng
-from schemas.config import HomegraspConfig, load_config
-from stages.furniture import STAGE_NAME, build_procedural, list_units
+from homegrasp.pipeline.io.furniture import annotation_json
+from homegrasp.pipeline.seeding import unit_rng
+from homegrasp.schemas.config import HomegraspConfig, load_config
+from homegrasp.stages.furniture import STAGE_NAME, build_procedural, list_units
 
 HERE = Path(__file__).resolve().parent
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import yaml
 
-from schemas.objects import ObjectSetManifest, object_id, sanitise_name
+from homegrasp.schemas.objects import ObjectSetManifest, object_id, sanitise_name
 
 __all__ = ["ObjectEntry", "BUILTIN_SETS", "load_manifest", "resolve_set", "resolve_sets", "manifest_path"]
 
@@ -111,7 +111,7 @@ def _file_entry(manifest: ObjectSetManifest, root: Path, name: str, rel_text: st
 def resolve_set(name_or_path: str, max_objects: int | None = None) -> list[ObjectEntry]:
     """Ordered entries of one set: manifest order for file lists, sorted paths for globs,
     the generator's order for built-ins; then the first ``max_objects``."""
-    from stages.procedural_objects import generator_names
+    from homegrasp.stages.procedural_objects import generator_names
 
     manifest, root = load_manifest(name_or_path)
     src = manifest.source

@@ -24,10 +24,10 @@ import numpy as np
 import zarr
 from pydantic import ValidationError
 
-import schemas
-from schemas.layout import ArraySpec, GroupSpec
-from schemas.outcomes import SEG_FIRST_OBJECT, Outcome
-from schemas.records import DoneRecord, RootAttrs
+from homegrasp import schemas
+from homegrasp.schemas.layout import ArraySpec, GroupSpec
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
+from homegrasp.schemas.records import DoneRecord, RootAttrs
 
 from .layout_doc import layout_specs
 from .store import META, Store, digest_dir
@@ -213,7 +213,7 @@ class _Ids:
 
 def check_shard(path: Path, result: CheckResult, ids: _Ids) -> None:
     """Layout + invariants of one scene shard."""
-    from schemas.shard import SHARD_LAYOUT, ShardAttrs
+    from homegrasp.schemas.shard import SHARD_LAYOUT, ShardAttrs
 
     d = validate_group(path, SHARD_LAYOUT, result)
     try:
@@ -345,7 +345,7 @@ def _check_unit(store: Store, stage: str, key: str, result: CheckResult, ids: _I
         check_shard(udir, result, ids)
     elif stage in specs:
         validate_group(udir / GROUP_SUBPATH.get(stage, ""), specs[stage], result)
-    from stages import registry
+    from homegrasp.stages import registry
 
     if not result.stage_checks:
         return

@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.config.check import DeepCheckConfig
-from schemas.conventions import invert_transform
-from schemas.outcomes import SEG_FIRST_OBJECT
+from homegrasp.schemas.config.check import DeepCheckConfig
+from homegrasp.schemas.conventions import invert_transform
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 
 from .check import Violation
 from .store import Store
@@ -88,14 +88,14 @@ class _Objects:
 
     def mesh(self, oid: str):
         if oid not in self._mesh:
-            from pipeline.io.objects import read_visual_mesh
+            from homegrasp.pipeline.io.objects import read_visual_mesh
 
             self._mesh[oid] = read_visual_mesh(self.store.unit_dir("objects.prepare", oid))
         return self._mesh[oid]
 
     def table(self, oid: str):
         if oid not in self._table:
-            from pipeline.io.objects import read_grasps
+            from homegrasp.pipeline.io.objects import read_grasps
 
             self._table[oid] = read_grasps(self.store.unit_dir("objects.grasps", oid))
         return self._table[oid]
@@ -104,7 +104,7 @@ class _Objects:
 def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
     """(unit key, image index) of ``n`` images drawn without replacement over every
     committed shard (all images when there are fewer), sorted."""
-    from pipeline.io.shards import open_shard
+    from homegrasp.pipeline.io.shards import open_shard
 
     pool = []
     for key in sorted(store.committed_keys(SCENES_STAGE)):
@@ -118,11 +118,11 @@ def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
 
 def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> DeepResult:
     """Run checks (a)-(c) on a sample of ``cfg.sample_images`` images of the dataset ``root``."""
-    from pipeline.io.shards import (open_shard, read_grasp_offsets, read_grasps_of_image, read_image, read_scene_objects,
+    from homegrasp.pipeline.io.shards import (open_shard, read_grasp_offsets, read_grasps_of_image, read_image, read_scene_objects,
                                     read_shard_attrs)
-    from pipeline.io.zarr_groups import read_group
-    from schemas.config import config_from_json
-    from schemas.records import RootAttrs
+    from homegrasp.pipeline.io.zarr_groups import read_group
+    from homegrasp.schemas.config import config_from_json
+    from homegrasp.schemas.records import RootAttrs
 
     root = Path(root)
     store = Store(root)
@@ -170,9 +170,9 @@ class _SceneView:
 
 def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: dict, scene: _SceneView, grasps: dict,
                  objects: _Objects, cfg: DeepCheckConfig, render, max_deproj: float) -> None:
-    from stages.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
+    from homegrasp.stages.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
                                           record_contacts, surface_distance, transform_points)
-    from stages.rendering import project
+    from homegrasp.stages.rendering import project
 
     seg, depth_clean, K = img["segmentation"], img["depth_clean"], img["intrinsics"]
     H, W = seg.shape

@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 import typer
 import yaml
 
-from schemas.config import ConfigError, HomegraspConfig, list_presets, load_config
+from homegrasp.schemas.config import ConfigError, HomegraspConfig, list_presets, load_config
 
 app = typer.Typer(help="homegrasp: resumable, deterministic generation of 6-DoF grasp datasets in domestic scenes.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
@@ -88,7 +88,7 @@ def run(
 
 
 def _root_config(root: Path) -> HomegraspConfig:
-    from pipeline.store import Store
+    from homegrasp.pipeline.store import Store
     import zarr
 
     try:
@@ -115,7 +115,7 @@ def status(
     from .engine import Planner, topo_order
     from .store import Store
     from .worker import load_plugin_stages
-    from stages import registry
+    from homegrasp.stages import registry
 
     cfg = _root_config(root)
     store = Store(root)
@@ -162,7 +162,7 @@ def check(
     violations = list(result.violations)
     deep_result = None
     if deep:
-        from schemas.config.check import DeepCheckConfig
+        from homegrasp.schemas.config.check import DeepCheckConfig
 
         from .check_deep import check_deep
 
@@ -245,12 +245,12 @@ def _mount_optional() -> None:
     words = [a for a in sys.argv[1:] if not a.startswith("-")]
     if words and words[0] in CORE_COMMANDS and Path(sys.argv[0]).name in ("homegrasp", "cli.py", "-m"):
         return
-    if importlib.util.find_spec("pipeline.cli_furniture") is not None:
-        app.add_typer(importlib.import_module("pipeline.cli_furniture").app, name="furniture")
-    if importlib.util.find_spec("pipeline.cli_objects") is not None:
-        app.add_typer(importlib.import_module("pipeline.cli_objects").app, name="objects")
-    if importlib.util.find_spec("pipeline.cli_dataset") is not None:
-        importlib.import_module("pipeline.cli_dataset").register(app)
+    if importlib.util.find_spec("homegrasp.pipeline.cli_furniture") is not None:
+        app.add_typer(importlib.import_module("homegrasp.pipeline.cli_furniture").app, name="furniture")
+    if importlib.util.find_spec("homegrasp.pipeline.cli_objects") is not None:
+        app.add_typer(importlib.import_module("homegrasp.pipeline.cli_objects").app, name="objects")
+    if importlib.util.find_spec("homegrasp.pipeline.cli_dataset") is not None:
+        importlib.import_module("homegrasp.pipeline.cli_dataset").register(app)
 
 
 _mount_optional()

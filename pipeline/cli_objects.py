@@ -54,8 +54,8 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Optional[Path], gripper, out:
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    from pipeline.io.furniture import read_obj
-    from pipeline.io.objects import read_grasps, read_hulls, read_object
+    from homegrasp.pipeline.io.furniture import read_obj
+    from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
 
     rec = read_object(unit_dir)
     v, f = read_obj(Path(unit_dir) / rec.files.visual)
@@ -100,7 +100,7 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Optional[Path], gripper, out:
 
 
 def _root_gripper(root: Path):
-    from pipeline.io.report import _config
+    from homegrasp.pipeline.io.report import _config
 
     return _config(root).gripper
 
@@ -110,7 +110,7 @@ def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
            output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
            width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
     """Every object of the root's sets: prepared / repaired (what) / rejected (why), scale, extents, hulls, grasps."""
-    from pipeline.io.report import OBJECT_COLUMNS, format_table, object_report, write_report
+    from homegrasp.pipeline.io.report import OBJECT_COLUMNS, format_table, object_report, write_report
 
     rows = object_report(root)
     typer.echo(format_table(rows, OBJECT_COLUMNS, width))
@@ -125,7 +125,7 @@ def preview(uid: Annotated[str, typer.Argument(help="Object id, e.g. ocrtoc--mug
             root: Annotated[Path, typer.Option(help="Dataset root holding objects.prepare (and objects.grasps).")],
             grasps: Annotated[int, typer.Option(help="How many grasps to draw.")] = 4) -> None:
     """Visual mesh, convex hulls and a few sampled grasps drawn as grippers (object frame)."""
-    from pipeline.store import Store
+    from homegrasp.pipeline.store import Store
 
     store = Store(root)
     if uid not in store.committed_keys("objects.prepare"):

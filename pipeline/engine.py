@@ -25,9 +25,9 @@ from pathlib import Path
 
 import zarr
 
-import schemas
-from schemas.config import HomegraspConfig, section_fingerprint
-from schemas.records import RootAttrs
+from homegrasp import schemas
+from homegrasp.schemas.config import HomegraspConfig, section_fingerprint
+from homegrasp.schemas.records import RootAttrs
 
 from . import __version__
 from .progress import Progress
@@ -211,7 +211,7 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, *, stages: list[str]
                  plugins: tuple[str, ...] = (), cache_dir: Path | None = None, show_progress: bool | None = None,
                  echo: Callable[[str], None] = print) -> RunReport:
     """Run the selected stages (default: all) on ``root``; return what happened."""
-    from stages import registry
+    from homegrasp.stages import registry
 
     plugins = tuple(str(Path(p).resolve()) for p in plugins)
     all_stages = registry(load_plugin_stages(plugins))

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import importlib
 
-import schemas
-from schemas.layout import GroupSpec, describe_markdown
-from pipeline.store import __doc__ as STORE_DOC
+from homegrasp import schemas
+from homegrasp.schemas.layout import GroupSpec, describe_markdown
+from homegrasp.pipeline.store import __doc__ as STORE_DOC
 
 # Layout specs of each stage's Zarr outputs: (stage, "module:ATTR").
 LAYOUT_SPECS: tuple[tuple[str, str], ...] = (
-    ("objects.grasps", "schemas.objects:GRASP_TABLE_LAYOUT"),
-    ("scenes.simulate", "schemas.shard:SHARD_LAYOUT"),
-    ("dataset.balance", "schemas.balance:SELECTION_LAYOUT"),
+    ("objects.grasps", "homegrasp.schemas.objects:GRASP_TABLE_LAYOUT"),
+    ("scenes.simulate", "homegrasp.schemas.shard:SHARD_LAYOUT"),
+    ("dataset.balance", "homegrasp.schemas.balance:SELECTION_LAYOUT"),
 )
 
 

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from schemas.config import HomegraspConfig
+    from homegrasp.schemas.config import HomegraspConfig
 
     from .inputs import StageInputs
 

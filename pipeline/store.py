@@ -30,7 +30,7 @@ import time
 import uuid
 from pathlib import Path
 
-from schemas.records import DoneRecord, FailureRecord, LockRecord
+from homegrasp.schemas.records import DoneRecord, FailureRecord, LockRecord
 
 META = "_homegrasp"
 _SAFE = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from schemas.config import HomegraspConfig
+from homegrasp.schemas.config import HomegraspConfig
 
 from .engine import Planner, RunReport, run_pipeline
 from .inputs import StageInputs
@@ -22,7 +22,7 @@ def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[
 def committed_inputs(root: str | Path, config: HomegraspConfig, stage: str) -> StageInputs:
     """The read-only inputs a unit of ``stage`` would be handed on ``root`` for ``config``:
     the committed upstream units matching the configuration (the engine's own plan)."""
-    from stages import registry
+    from homegrasp.stages import registry
 
     store = Store(root)
     plan = Planner(config, store, registry()).plan(stage)

@@ -20,8 +20,8 @@ import traceback
 from functools import lru_cache
 from pathlib import Path
 
-from schemas.config import HomegraspConfig, config_from_json
-from schemas.records import DoneRecord, FailureRecord
+from homegrasp.schemas.config import HomegraspConfig, config_from_json
+from homegrasp.schemas.records import DoneRecord, FailureRecord
 
 from .inputs import StageInputs
 from .seeding import unit_rng
@@ -61,7 +61,7 @@ def load_plugin_stages(files: tuple[str, ...]) -> tuple[Stage, ...]:
 
 @lru_cache(maxsize=4)
 def _registry(plugins: tuple[str, ...]) -> dict[str, Stage]:
-    from stages import registry
+    from homegrasp.stages import registry
 
     return registry(load_plugin_stages(plugins))
 

@@ -60,7 +60,7 @@ class BalanceAttrs(BaseModel):
 SELECTION_LAYOUT = GroupSpec(
     name="selection",
     description="Kept grasp records of one balanced view of one split, sorted by (shard, grasp_row).",
-    attrs_model="schemas.balance.BalanceAttrs",
+    attrs_model="homegrasp.schemas.balance.BalanceAttrs",
     arrays=(
         ArraySpec(name="shard", dtype="int32", shape=("n_selected",), min=0,
                   description="Index into attrs.shard_keys."),

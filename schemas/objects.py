@@ -224,7 +224,7 @@ GRASP_TABLE_LAYOUT = GroupSpec(
                  "Row i is one grasp; its approach at omega = 0 is drawn uniformly about the closing axis x "
                  "(one angle per grasp from the unit generator; rule in the approach_rule attribute and "
                  "stages/grasp_sampling.py)."),
-    attrs_model="schemas.objects.GraspSummary",
+    attrs_model="homegrasp.schemas.objects.GraspSummary",
     arrays=(
         ArraySpec(name="contacts", dtype="float64", shape=("N", 2, 3), unit="m", frame="object",
                   description="Contact 1 and contact 2; x of the grasp frame points from 1 to 2."),

@@ -53,7 +53,7 @@ class ShardAttrs(BaseModel):
 SHARD_LAYOUT = GroupSpec(
     name="shard",
     description="One scenes.simulate unit: a batch of scenes, their rendered images and visible grasps.",
-    attrs_model="schemas.shard.ShardAttrs",
+    attrs_model="homegrasp.schemas.shard.ShardAttrs",
     subgroups=(
         GroupSpec(
             name="scenes",

@@ -10,14 +10,14 @@ from __future__ import annotations
 import importlib
 from collections.abc import Iterator, Mapping
 
-from pipeline.stage import Stage
+from homegrasp.pipeline.stage import Stage
 
 STAGE_MODULES: dict[str, str] = {
-    "objects.prepare": "stages.object_preparation",     # SPEC §2: load, clean, CoACD, mass, stable poses
-    "objects.grasps": "stages.grasp_sampling",          # SPEC §2: antipodal sampling + eps_FC
-    "furniture.annotate": "stages.furniture",           # SPEC §3: workspaces, camera regions
-    "scenes.simulate": "stages.scene_simulation",       # SPEC §4-§6: Alg. 5.1, 5.2, 5.3
-    "dataset.balance": "stages.balancing",              # SPEC §7
+    "objects.prepare": "homegrasp.stages.object_preparation",     # SPEC §2: load, clean, CoACD, mass, stable poses
+    "objects.grasps": "homegrasp.stages.grasp_sampling",          # SPEC §2: antipodal sampling + eps_FC
+    "furniture.annotate": "homegrasp.stages.furniture",           # SPEC §3: workspaces, camera regions
+    "scenes.simulate": "homegrasp.stages.scene_simulation",       # SPEC §4-§6: Alg. 5.1, 5.2, 5.3
+    "dataset.balance": "homegrasp.stages.balancing",              # SPEC §7
 }
 
 

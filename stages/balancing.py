@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.stage import Stage, UnitContext, UnitRejected
-from schemas.balance import BALANCE_SCHEMA_VERSION, BalanceAttrs, BetaBinStats
-from schemas.config import HomegraspConfig
-from schemas.config.balance import BalanceConfig
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.schemas.balance import BALANCE_SCHEMA_VERSION, BalanceAttrs, BetaBinStats
+from homegrasp.schemas.config import HomegraspConfig
+from homegrasp.schemas.config.balance import BalanceConfig
 
 SCENES_STAGE = "scenes.simulate"
 
@@ -343,7 +343,7 @@ def list_units(config: HomegraspConfig) -> list[str]:
 
 
 def _split_shards(ctx: UnitContext, split: str) -> list[str]:
-    from pipeline.io.zarr_groups import read_group
+    from homegrasp.pipeline.io.zarr_groups import read_group
 
     keys = []
     for key in ctx.inputs.keys(SCENES_STAGE):
@@ -358,7 +358,7 @@ def _split_shards(ctx: UnitContext, split: str) -> list[str]:
 
 def read_split_records(ctx: UnitContext, shard_keys: list[str]) -> dict[str, np.ndarray]:
     """Whole columns of every shard of the split, concatenated: shard, image_row, grasp_row, beta, psi, success, phi."""
-    from pipeline.io.zarr_groups import read_arrays, read_group
+    from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group
 
     parts: dict[str, list[np.ndarray]] = {k: [] for k in
                                           ("shard", "image_row", "grasp_row", "beta", "psi", "success", "phi")}
@@ -386,7 +386,7 @@ def read_split_records(ctx: UnitContext, shard_keys: list[str]) -> dict[str, np.
 
 
 def run_unit(ctx: UnitContext) -> None:
-    from pipeline.io.balance import write_report, write_selection
+    from homegrasp.pipeline.io.balance import write_report, write_selection
 
     cfg = ctx.config.balance
     name, _, split = ctx.key.rpartition(".")
@@ -416,10 +416,10 @@ def run_unit(ctx: UnitContext) -> None:
 def check_unit(unit_dir: Path, ids: object = None) -> list[tuple[str, object, str]]:
     """Checker hook: the selection matches its layout, is sorted without duplicates, points at existing
     grasp rows of the named shards (image rows consistent with their offsets), and the report exists."""
-    from pipeline.check import CheckResult, validate_group
-    from pipeline.io.balance import REPORT_FILES, read_selection
-    from pipeline.io.zarr_groups import read_group
-    from schemas.balance import SELECTION_LAYOUT
+    from homegrasp.pipeline.check import CheckResult, validate_group
+    from homegrasp.pipeline.io.balance import REPORT_FILES, read_selection
+    from homegrasp.pipeline.io.zarr_groups import read_group
+    from homegrasp.schemas.balance import SELECTION_LAYOUT
 
     unit_dir = Path(unit_dir)
     res = CheckResult()

@@ -35,7 +35,7 @@ import shapely
 from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
-from schemas.furniture import FurnitureAnnotation, RegionPart, Workspace
+from homegrasp.schemas.furniture import FurnitureAnnotation, RegionPart, Workspace
 
 # Far side of a wall is cut with a half-plane approximated by a rectangle this large (m).
 HALF_PLANE_M = 100.0

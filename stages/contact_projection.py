@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.config.scenes import ProjectionConfig
-from schemas.conventions import invert_transform, matrix_to_quat
+from homegrasp.schemas.config.scenes import ProjectionConfig
+from homegrasp.schemas.conventions import invert_transform, matrix_to_quat
 
 from .physics import PhysicsWorld
 from .rendering import deproject, project

@@ -24,7 +24,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
-from schemas.config.objects import CoacdParams
+from homegrasp.schemas.config.objects import CoacdParams
 
 __all__ = ["mesh_hash", "is_convex", "pieces_if_convex", "decompose", "pack_hulls", "unpack_hulls"]
 

@@ -21,7 +21,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from schemas.config.grasps import RobustnessNoise
+from homegrasp.schemas.config.grasps import RobustnessNoise
 
 __all__ = ["antipodal_closure", "jaw_contacts", "perturb_grasps", "robust_force_closure"]
 

@@ -25,16 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.io import furniture as fio
-from pipeline.stage import Stage, UnitContext, UnitRejected
-from schemas.config import HomegraspConfig
-from schemas.config.furniture import FurnitureConfig
-from schemas.furniture import (AnnotationFiles, BoxSpec, FurnitureAnnotation, FurnitureManifest, MeshSource,
+from homegrasp.pipeline.io import furniture as fio
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.schemas.config import HomegraspConfig
+from homegrasp.schemas.config.furniture import FurnitureConfig
+from homegrasp.schemas.furniture import (AnnotationFiles, BoxSpec, FurnitureAnnotation, FurnitureManifest, MeshSource,
                                ProceduralSource, Workspace)
-from stages import camera_regions as cr
-from stages import procedural_furniture as pf
-from stages.scene_model import FurnitureModel
-from stages.workspaces import extract_workspaces, horizontal_regions
+from homegrasp.stages import camera_regions as cr
+from homegrasp.stages import procedural_furniture as pf
+from homegrasp.stages.scene_model import FurnitureModel
+from homegrasp.stages.workspaces import extract_workspaces, horizontal_regions
 
 STAGE_NAME = "furniture.annotate"
 PREFIX = {"table": "table", "shelf": "shelf"}
@@ -140,7 +140,7 @@ def wall_boxes(vertices: np.ndarray, sides: tuple[tuple[str, float], ...], cfg: 
 
 def box_arrays(boxes: tuple[BoxSpec, ...]) -> tuple[np.ndarray, np.ndarray]:
     """BoxSpecs -> ((B, 3) sizes, (B, 4, 4) T_world_box)."""
-    from schemas.conventions import make_transform, quat_to_matrix
+    from homegrasp.schemas.conventions import make_transform, quat_to_matrix
 
     if not boxes:
         return np.zeros((0, 3)), np.zeros((0, 4, 4))

@@ -35,11 +35,11 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
-from schemas.gripper import GripperSpec
-from schemas.outcomes import Outcome
-from stages.gripper_collision import (GripperModel, Obstacle, box_poses, obstacle_from_hulls, obstacle_from_mesh,
+from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.outcomes import Outcome
+from homegrasp.stages.gripper_collision import (GripperModel, Obstacle, box_poses, obstacle_from_hulls, obstacle_from_mesh,
                                       poses_collide)
-from stages.scene_model import SettledScene
+from homegrasp.stages.scene_model import SettledScene
 
 # Code of an orientation the prefilter could not decide (physics must run it).
 UNDECIDED = 255

@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from pipeline.io.objects import GraspTable, read_hulls, read_object, write_grasps
-from pipeline.stage import Stage, UnitContext, UnitRejected
-from schemas.config.grasps import GraspSamplingConfig
-from schemas.conventions import make_transform, orientation_angles, rotation_about_x
-from schemas.gripper import GripperSpec
-from schemas.objects import GraspSummary
+from homegrasp.pipeline.io.objects import GraspTable, read_hulls, read_object, write_grasps
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.schemas.config.grasps import GraspSamplingConfig
+from homegrasp.schemas.conventions import make_transform, orientation_angles, rotation_about_x
+from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.objects import GraspSummary
 
 from .force_closure import robust_force_closure
 from .gripper_collision import gripper_model, obstacle_from_hulls, poses_collide

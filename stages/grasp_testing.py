@@ -44,15 +44,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from schemas.config.grasp_test import GraspTestConfig
-from schemas.conventions import orientation_angles, rotation_about_x
-from schemas.gripper import GripperSpec
-from schemas.outcomes import Outcome
-from stages.grasp_prefilter import (UNDECIDED, closed_lift_collides, closing_volume_owners, prefilter_models,
+from homegrasp.schemas.config.grasp_test import GraspTestConfig
+from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
+from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.outcomes import Outcome
+from homegrasp.stages.grasp_prefilter import (UNDECIDED, closed_lift_collides, closing_volume_owners, prefilter_models,
                                     prefilter_outcomes, scene_obstacles)
-from stages.gripper_sim import Contacts, GripperBody, contact_points, has_mesh_shape
-from stages.physics import PhysicsWorld
-from stages.scene_model import SettledScene
+from homegrasp.stages.gripper_sim import Contacts, GripperBody, contact_points, has_mesh_shape
+from homegrasp.stages.physics import PhysicsWorld
+from homegrasp.stages.scene_model import SettledScene
 
 @dataclass
 class _Sim:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
-from schemas.gripper import GripperSpec
+from homegrasp.schemas.gripper import GripperSpec
 
 __all__ = ["GripperModel", "Obstacle", "gripper_model", "obstacle_from_hulls", "obstacle_from_mesh",
            "merge_obstacles", "poses_collide"]

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.gripper import GripperSpec
-from stages.physics import PhysicsWorld, matrix_to_pose
+from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.stages.physics import PhysicsWorld, matrix_to_pose
 
 PALM_MASS_KG = 0.3
 FINGER_MASS_KG = 0.05

@@ -142,7 +142,7 @@ def record_contacts(tcp_cam: np.ndarray, quat_cam: np.ndarray, width: np.ndarray
     tcp_cam: (n, 3) m; quat_cam: (n, 4) wxyz R_cam_grasp; width: (n,) m.
     Returns (n, 2, 3) float64: contact 1 = tcp − x·w/2, contact 2 = tcp + x·w/2.
     """
-    from schemas.conventions import quat_to_matrix
+    from homegrasp.schemas.conventions import quat_to_matrix
 
     tcp = np.asarray(tcp_cam, dtype=np.float64).reshape(-1, 3)
     if len(tcp) == 0:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from pipeline.stage import UnitRejected
+from homegrasp.pipeline.stage import UnitRejected
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 REPAIR_PREFIX = "repaired: "
@@ -108,7 +108,7 @@ def load_mesh_file(path: Path) -> trimesh.Trimesh:
         raise UnitRejected(f"unsupported format: {path.suffix or path.name}")
     if path.stat().st_size == 0:
         raise UnitRejected(f"empty file: {path.name}")
-    from pipeline.io.meshes import read_mesh
+    from homegrasp.pipeline.io.meshes import read_mesh
 
     try:
         loaded, _ = read_mesh(path)  # COLLADA: the file's <unit> and <up_axis> applied

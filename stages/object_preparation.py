@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from object_sets import ObjectEntry, resolve_sets
-from pipeline.io.objects import write_hulls, write_obj, write_object, write_urdf
-from pipeline.stage import Stage, UnitContext, UnitRejected
-from schemas.config.objects import COACD_PROFILES
-from schemas.objects import ObjectRecord, StablePose
+from homegrasp.object_sets import ObjectEntry, resolve_sets
+from homegrasp.pipeline.io.objects import write_hulls, write_obj, write_object, write_urdf
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.schemas.config.objects import COACD_PROFILES
+from homegrasp.schemas.objects import ObjectRecord, StablePose
 
 from .convex_decomposition import decompose, is_convex, mesh_hash, pieces_if_convex
 from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, load_obj_pieces, read_urdf_meshes, validate_extent
@@ -35,7 +35,7 @@ __all__ = ["STAGE", "entries_by_id", "prepare_object", "mass_properties"]
 
 @functools.lru_cache(maxsize=8)
 def _entries(config_json: str) -> dict[str, ObjectEntry]:
-    from schemas.config import config_from_json
+    from homegrasp.schemas.config import config_from_json
 
     return {e.id: e for e in resolve_sets(config_from_json(config_json))}
 

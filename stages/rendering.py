@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.config.scenes import RenderConfig
-from schemas.conventions import intrinsic_matrix, invert_transform, make_transform
-from schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
+from homegrasp.schemas.config.scenes import RenderConfig
+from homegrasp.schemas.conventions import intrinsic_matrix, invert_transform, make_transform
+from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
 
 from .physics import PhysicsWorld, pybullet
 

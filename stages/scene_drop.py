@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from schemas.config.scenes import DropConfig
-from schemas.conventions import make_transform
-from schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, SEG_FURNITURE
-from schemas.shard import Removal
+from homegrasp.schemas.config.scenes import DropConfig
+from homegrasp.schemas.conventions import make_transform
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, SEG_FURNITURE
+from homegrasp.schemas.shard import Removal
 
 from .physics import PhysicsError, PhysicsWorld
 from .scene_model import FurnitureModel, PlacedObject, SettledScene

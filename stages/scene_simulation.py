@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.seeding import derive_entropy
-from pipeline.stage import Stage, UnitContext, UnitRejected
-from schemas.config import HomegraspConfig
-from schemas.conventions import orientation_angles, rotation_about_x
-from schemas.outcomes import SEG_FIRST_OBJECT
-from schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
+from homegrasp.pipeline.seeding import derive_entropy
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.schemas.config import HomegraspConfig
+from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
+from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 
 from .contact_projection import GraspRecords, visible_grasps
 from .physics import PhysicsError
@@ -80,7 +80,7 @@ class SplitInputs:
     _grasps: dict[str, object] = field(default_factory=dict)
 
     def grasps(self, object_id: str):
-        from pipeline.io.objects import read_grasps
+        from homegrasp.pipeline.io.objects import read_grasps
 
         if object_id not in self._grasps:
             self._grasps[object_id] = read_grasps(self.object_dirs[object_id])
@@ -97,8 +97,8 @@ def split_inputs(inputs, split: str) -> SplitInputs:
     ``inputs``: the unit's ``StageInputs`` (``ctx.inputs``) or any object with the same
     ``keys(stage)`` / ``unit_dir(stage, key)`` (e.g. ``pipeline.testing.committed_inputs``).
     """
-    from pipeline.io.furniture import read_annotation
-    from pipeline.io.objects import read_hulls, read_object
+    from homegrasp.pipeline.io.furniture import read_annotation
+    from homegrasp.pipeline.io.objects import read_hulls, read_object
 
     grasp_keys = set(inputs.keys(GRASPS_STAGE))
     objects, dirs = [], {}
@@ -278,7 +278,7 @@ def object_box_corners(scene: SettledScene) -> np.ndarray:
 
 def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs) -> SceneOutput:
     """Draw the furniture unit of scene ``scene_index`` and build the scene on it."""
-    from pipeline.io.furniture import read_annotation
+    from homegrasp.pipeline.io.furniture import read_annotation
 
     rng = ctx.child_rng(scene_index)
     entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, scene_index)]
@@ -389,7 +389,7 @@ def shard_arrays(outputs: list[SceneOutput], K: np.ndarray, height: int, width: 
 
 
 def run_unit(ctx: UnitContext) -> None:
-    from pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
+    from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
 
     cfg = ctx.config.scenes
     split, indices = scenes_of_unit(ctx.config, ctx.key)
@@ -418,7 +418,7 @@ def run_unit(ctx: UnitContext) -> None:
 # ---------------------------------------------------------------- checker hook
 def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
     """Scene-level invariants the generic layout check cannot see (one read per column)."""
-    from pipeline.io.shards import open_shard, read_all_grasps, read_shard_attrs
+    from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_shard_attrs
 
     try:
         shard = open_shard(unit_dir)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from schemas.config.scenes import NoiseConfig
+from homegrasp.schemas.config.scenes import NoiseConfig
 
 
 def dot_pattern(shape: tuple[int, int], fraction: float, rng: np.random.Generator) -> np.ndarray:

@@ -61,8 +61,8 @@ def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] 
             overrides: dict | None = None, ocrtoc_names: list[str] | None = None, builtin: bool = True):
     """Run ``stages`` of the real engine on ``tmp/root`` for the asymmetric objects (tiny
     preset otherwise); returns (root, config). Fails when any unit failed."""
-    from pipeline.testing import run_stages_for_test
-    from schemas.config import load_config
+    from homegrasp.pipeline.testing import run_stages_for_test
+    from homegrasp.schemas.config import load_config
 
     sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names, builtin)
     data = {"objects": {"sets": sets, "max_per_set": None}}
@@ -79,8 +79,8 @@ def candidates(root: Path) -> dict:
     """object id -> ``CandidateObject`` of every committed ``objects.prepare`` unit of ``root``."""
     import numpy as np
 
-    from pipeline.io.objects import read_hulls, read_object
-    from stages.scene_drop import CandidateObject
+    from homegrasp.pipeline.io.objects import read_hulls, read_object
+    from homegrasp.stages.scene_drop import CandidateObject
 
     out = {}
     for unit in sorted((Path(root) / "objects.prepare").iterdir()):

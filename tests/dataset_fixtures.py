@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.io.zarr_groups import write_group
-from pipeline.stage import Stage, UnitContext
-from schemas.conventions import canonical_quat, intrinsic_matrix, quat_to_matrix
-from schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
+from homegrasp.pipeline.io.zarr_groups import write_group
+from homegrasp.pipeline.stage import Stage, UnitContext
+from homegrasp.schemas.conventions import canonical_quat, intrinsic_matrix, quat_to_matrix
+from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 
 GRASPS_PER_IMAGE = 60
 

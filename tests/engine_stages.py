@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.io.zarr_groups import write_group
-from pipeline.stage import Stage, UnitContext, UnitRejected
-from schemas.layout import ArraySpec, GroupSpec
+from homegrasp.pipeline.io.zarr_groups import write_group
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.schemas.layout import ArraySpec, GroupSpec
 
 TOY_LAYOUT = GroupSpec(name="toy", description="toy numbers", arrays=(
     ArraySpec(name="values", dtype="float64", shape=("n",)),

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.engine import write_root_attrs
-from pipeline.io.zarr_groups import write_group
-from pipeline.store import Store, digest_dir
-from schemas import SCHEMA_VERSION
-from schemas.config import load_config
-from schemas.conventions import make_transform
-from schemas.records import DoneRecord
-from schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
+from homegrasp.pipeline.engine import write_root_attrs
+from homegrasp.pipeline.io.zarr_groups import write_group
+from homegrasp.pipeline.store import Store, digest_dir
+from homegrasp.schemas import SCHEMA_VERSION
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.conventions import make_transform
+from homegrasp.schemas.records import DoneRecord
+from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 
 H, W = 24, 32
 

@@ -11,7 +11,7 @@ import pytest
 import zarr
 
 from conftest import hg
-from pipeline.check import check_path
+from homegrasp.pipeline.check import check_path
 from shard_fixtures import build_valid_root, shard_arrays
 
 
@@ -148,8 +148,8 @@ def test_missing_done_record_and_corrupted_record(valid_root, tmp_path):
 
 
 def test_writer_refuses_arrays_that_do_not_match_the_layout(tmp_path):
-    from pipeline.io.zarr_groups import LayoutError, write_group
-    from schemas.shard import SHARD_LAYOUT
+    from homegrasp.pipeline.io.zarr_groups import LayoutError, write_group
+    from homegrasp.schemas.shard import SHARD_LAYOUT
 
     arrays, _ = shard_arrays(np.random.Generator(np.random.PCG64(1)))
     bad = dict(arrays)

@@ -10,14 +10,14 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from pipeline.cli import app
-from pipeline.cli_dataset import (INSPECT_SIZE_PX, STATS_SIZE_PX, approach_segments, compute_stats,
+from homegrasp.pipeline.cli import app
+from homegrasp.pipeline.cli_dataset import (INSPECT_SIZE_PX, STATS_SIZE_PX, approach_segments, compute_stats,
                                   export_dataset, render_inspection)
-from pipeline.io.export_gpnetplus import count_gpnetplus_images, read_gpnetplus_image
-from pipeline.io.zarr_groups import read_group
-from pipeline.store import Store
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
+from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, read_gpnetplus_image
+from homegrasp.pipeline.io.zarr_groups import read_group
+from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
 
@@ -118,7 +118,7 @@ def test_export_round_trips_a_shard(root, tmp_path):
 
 def test_real_tiny_dataset_end_to_end(tmp_path, tiny_dataset):
     """The real pipeline (tiny preset, train split), then balance, loader, inspect, stats and export on it."""
-    from training.loader import GraspDataset
+    from homegrasp.training.loader import GraspDataset
 
     root = tiny_dataset
     store = Store(root)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
-from pipeline.seeding import unit_entropy, unit_rng
-from pipeline.store import RunLock, Store, LockHeld
+from homegrasp.pipeline.seeding import unit_entropy, unit_rng
+from homegrasp.pipeline.store import RunLock, Store, LockHeld
 
 
 def test_seed_derivation_is_stable_and_distinct():
@@ -140,8 +140,8 @@ def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
 
 def test_a_stage_must_not_use_the_global_numpy_rng(monkeypatch, tmp_path):
     """Run the toy stages in-process with numpy's module-level RNG functions booby-trapped."""
-    from pipeline.testing import run_stages_for_test
-    from schemas.config import load_config
+    from homegrasp.pipeline.testing import run_stages_for_test
+    from homegrasp.schemas.config import load_config
 
     def trap(*a, **k):
         raise AssertionError("a stage used the global numpy RNG")
@@ -188,9 +188,9 @@ def test_a_killed_pool_worker_is_replaced_and_its_units_rerun(tmp_path):
 
 def test_unit_listing_fields_do_not_invalidate_existing_units(tmp_path):
     """More scenes (or another object set) must not re-run the scenes/objects already made."""
-    from pipeline.engine import Planner
-    from schemas.config import load_config
-    from stages import registry
+    from homegrasp.pipeline.engine import Planner
+    from homegrasp.schemas.config import load_config
+    from homegrasp.stages import registry
 
     store = Store(tmp_path / "empty")
     small = load_config("tiny")

@@ -21,14 +21,14 @@ import pytest
 import trimesh
 import yaml
 
-from pipeline.io.furniture import read_annotation, read_obj
-from pipeline.io.meshes import collada_asset, read_mesh
-from pipeline.stage import UnitRejected
-from pipeline.store import Store
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
-from schemas.furniture import FurnitureManifest
-from stages import furniture as F
+from homegrasp.pipeline.io.furniture import read_annotation, read_obj
+from homegrasp.pipeline.io.meshes import collada_asset, read_mesh
+from homegrasp.pipeline.stage import UnitRejected
+from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.furniture import FurnitureManifest
+from homegrasp.stages import furniture as F
 
 CFG = load_config("tiny").furniture
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "furniture"
@@ -193,7 +193,7 @@ def test_self_made_sdf_read_as_gazebo_reads_it(tmp_path, monkeypatch):
 
 
 def test_uri_forms(tmp_path):
-    from pipeline.io.furniture import model_search_path, resolve_uri
+    from homegrasp.pipeline.io.furniture import model_search_path, resolve_uri
 
     sdf_dir = tmp_path / "pkg" / "models" / "m"
     (sdf_dir / "meshes").mkdir(parents=True)

@@ -9,11 +9,11 @@ import pytest
 import trimesh
 import yaml
 
-from pipeline.io.furniture import read_annotation, write_obj
-from pipeline.stage import UnitRejected
-from schemas.config import load_config
-from schemas.furniture import FurnitureManifest, ProceduralSource, WallDecl
-from stages import furniture as F
+from homegrasp.pipeline.io.furniture import read_annotation, write_obj
+from homegrasp.pipeline.stage import UnitRejected
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.furniture import FurnitureManifest, ProceduralSource, WallDecl
+from homegrasp.stages import furniture as F
 
 CFG = load_config("tiny").furniture
 SRC = ProceduralSource(generator="test", params={})
@@ -56,7 +56,7 @@ def test_walls_on_all_sides():
 
 
 def test_bad_units_rejected_rest_completes(tmp_path):
-    from pipeline.testing import run_stages_for_test
+    from homegrasp.pipeline.testing import run_stages_for_test
 
     good = _table()
     write_obj(tmp_path / "table_cm.obj", np.asarray(good.vertices) * 100.0, good.faces)  # a mesh in cm

@@ -10,11 +10,11 @@ import pytest
 import shapely
 from shapely.geometry import Polygon
 
-from pipeline.io.furniture import read_annotation
-from pipeline.stage import UnitContext, UnitRejected
-from schemas.config import load_config
-from stages import camera_regions as cr
-from stages import furniture as F
+from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.stage import UnitContext, UnitRejected
+from homegrasp.schemas.config import load_config
+from homegrasp.stages import camera_regions as cr
+from homegrasp.stages import furniture as F
 
 ROOT = Path(__file__).resolve().parents[1] / "furniture_annotations"
 
@@ -78,7 +78,7 @@ def test_same_rng_same_samples():
 
 
 def _ctx(tmp_path: Path, key: str, config, seed_rng: int = 0) -> UnitContext:
-    from pipeline.seeding import unit_rng
+    from homegrasp.pipeline.seeding import unit_rng
 
     rng, entropy = unit_rng(config.run.seed, F.STAGE_NAME, key)
     out = tmp_path / key
@@ -135,7 +135,7 @@ def _block_table(size=(1.2, 0.8, 0.75), yaw_deg=20.0, wall_sides=()):
     grid does not line up with its edges; annotated by the real stage function."""
     import trimesh
 
-    from schemas.furniture import ProceduralSource
+    from homegrasp.schemas.furniture import ProceduralSource
 
     cfg = load_config("domestic").furniture
     box = trimesh.creation.box(size)

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 from typer.testing import CliRunner
 
-from furniture_annotations.regenerate import procedural_annotation_texts
-from pipeline.cli_furniture import app, unit_statistics
-from pipeline.io.furniture import read_annotations
-from schemas.config import load_config
+from homegrasp.furniture_annotations.regenerate import procedural_annotation_texts
+from homegrasp.pipeline.cli_furniture import app, unit_statistics
+from homegrasp.pipeline.io.furniture import read_annotations
+from homegrasp.schemas.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1] / "furniture_annotations"
 

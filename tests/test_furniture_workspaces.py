@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from schemas.config.furniture import FurnitureConfig
-from stages import procedural_furniture as pf
-from stages.workspaces import extract_workspaces
+from homegrasp.schemas.config.furniture import FurnitureConfig
+from homegrasp.stages import procedural_furniture as pf
+from homegrasp.stages.workspaces import extract_workspaces
 
 CFG = FurnitureConfig()
 

@@ -11,13 +11,13 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ helpers
 
 from bench.grasp_scenes import box_furniture  # noqa: E402
-from schemas.config import SPLITS, load_config  # noqa: E402
-from schemas.config.grasp_test import GraspTestConfig  # noqa: E402
-from schemas.gripper import GRIPPER_PRESETS  # noqa: E402
-from schemas.outcomes import Outcome  # noqa: E402
-from stages.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
-from stages.scene_model import PlacedObject, SettledScene  # noqa: E402
-from stages.scene_simulation import instance_grasps, split_inputs  # noqa: E402
+from homegrasp.schemas.config import SPLITS, load_config  # noqa: E402
+from homegrasp.schemas.config.grasp_test import GraspTestConfig  # noqa: E402
+from homegrasp.schemas.gripper import GRIPPER_PRESETS  # noqa: E402
+from homegrasp.schemas.outcomes import Outcome  # noqa: E402
+from homegrasp.stages.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
+from homegrasp.stages.scene_model import PlacedObject, SettledScene  # noqa: E402
+from homegrasp.stages.scene_simulation import instance_grasps, split_inputs  # noqa: E402
 
 from scenes_fixtures import cube_object, table  # noqa: E402
 
@@ -40,7 +40,7 @@ STAGE_OVERRIDES = {"objects": {"sets": ["procedural-household", "blocks"], "max_
 @pytest.fixture(scope="module")
 def stage_data(tmp_path_factory):
     from bench.grasp_scenes import build_dataset, open_dataset
-    from pipeline.testing import committed_inputs
+    from homegrasp.pipeline.testing import committed_inputs
 
     root = tmp_path_factory.mktemp("grasp_stage_data") / "root"
     config = load_config("default", overrides=STAGE_OVERRIDES)
@@ -148,7 +148,7 @@ def _small_scene(tmp: Path) -> SettledScene:
 def test_fast_design_agrees_with_reference_mode(tmp_path):
     import trimesh
 
-    from stages.grasp_sampling import grasp_table
+    from homegrasp.stages.grasp_sampling import grasp_table
 
     scene = _small_scene(tmp_path)
     config = load_config("tiny")
@@ -189,7 +189,7 @@ def test_trials_restore_the_world_and_free_saved_states(tmp_path):
 
 
 def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
-    from stages.grasp_prefilter import UNDECIDED, prefilter_models, prefilter_outcomes, scene_obstacles
+    from homegrasp.stages.grasp_prefilter import UNDECIDED, prefilter_models, prefilter_outcomes, scene_obstacles
 
     # One board overhead, z in [0.50, 0.52]; the gripper points down (approach -z world),
     # so its palm top sits 0.16 m above the TCP and the pre-grasp pose is 0.05 m higher.
@@ -212,7 +212,7 @@ def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path, stage_data):
     """The fcl pose test must decide exactly what pybullet's contacts decide (mesh objects, boxes, floor)."""
     import dataclasses
 
-    from stages.grasp_prefilter import collides_with
+    from homegrasp.stages.grasp_prefilter import collides_with
 
     objs = []
     for inst, (object_id, xy) in enumerate((("procedural-household--001-can", (-0.06, 0.0)),

@@ -13,13 +13,13 @@ import yaml
 from PIL import Image
 from typer.testing import CliRunner
 
-from pipeline.cli import app
-from pipeline.cli_objects import PREVIEW_SIZE_PX, gripper_segments, pick_grasps
-from pipeline.io.furniture import write_obj
-from pipeline.io.report import furniture_report, object_report
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
-from schemas.furniture import FurnitureManifest
+from homegrasp.pipeline.cli import app
+from homegrasp.pipeline.cli_objects import PREVIEW_SIZE_PX, gripper_segments, pick_grasps
+from homegrasp.pipeline.io.furniture import write_obj
+from homegrasp.pipeline.io.report import furniture_report, object_report
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.furniture import FurnitureManifest
 
 
 def _obj_text(v, f) -> str:
@@ -110,7 +110,7 @@ def test_objects_preview(root, tmp_path):
 
 
 def test_gripper_drawing_geometry():
-    from schemas.gripper import GRIPPER_PRESETS
+    from homegrasp.schemas.gripper import GRIPPER_PRESETS
 
     g = GRIPPER_PRESETS["pal"]
     T = np.eye(4)

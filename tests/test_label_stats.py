@@ -35,7 +35,7 @@ def test_neighbour_ratios_only_qualifying_bins_below_90():
 
 
 def test_label_stats_on_a_real_dataset(tiny_dataset, tmp_path):
-    from pipeline.cli_dataset import compute_stats
+    from homegrasp.pipeline.cli_dataset import compute_stats
 
     out = tmp_path / "ls.json"
     assert ls.main([str(tiny_dataset), "--out", str(out)]) == 0

@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from pipeline.layout_doc import layout_markdown
+from homegrasp.pipeline.layout_doc import layout_markdown
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -13,7 +13,7 @@ def test_committed_layout_matches_schemas():
 
 
 def test_layout_names_every_shard_array():
-    from schemas.shard import SHARD_LAYOUT
+    from homegrasp.schemas.shard import SHARD_LAYOUT
 
     text = layout_markdown()
     for group in SHARD_LAYOUT.subgroups:

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.store import Store
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
+from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
 
 
 def _obj_text(v, f):
@@ -98,7 +98,7 @@ def test_bad_inputs_rejected_with_specific_reasons(corpus, tmp_path):
     assert "no closed shell" in reasons["sheets"].message
     assert store.committed_keys("objects.prepare") == ["corpus--good", "corpus--nonmanifold"]
     assert store.committed_keys("objects.grasps") == ["corpus--good", "corpus--nonmanifold"]
-    from pipeline.io.objects import read_object
+    from homegrasp.pipeline.io.objects import read_object
 
     rec = read_object(store.unit_dir("objects.prepare", "corpus--nonmanifold"))
     assert rec.watertight and any(n.startswith("repaired: non-manifold (1 edges") for n in rec.notes), rec.notes

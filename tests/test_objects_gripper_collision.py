@@ -3,9 +3,9 @@
 import numpy as np
 import trimesh
 
-from schemas.conventions import make_transform, rotation_about_x
-from schemas.gripper import GRIPPER_PRESETS
-from stages.gripper_collision import (gripper_model, merge_obstacles, obstacle_from_hulls, obstacle_from_mesh,
+from homegrasp.schemas.conventions import make_transform, rotation_about_x
+from homegrasp.schemas.gripper import GRIPPER_PRESETS
+from homegrasp.stages.gripper_collision import (gripper_model, merge_obstacles, obstacle_from_hulls, obstacle_from_mesh,
                                       poses_collide)
 
 CUBE = trimesh.creation.box((0.05, 0.05, 0.05))

@@ -8,11 +8,11 @@ import pybullet as pb
 import pytest
 import trimesh
 
-from object_sets import BUILTIN_SETS, resolve_set
-from pipeline.io.objects import read_grasps, read_hulls, read_object
-from pipeline.store import Store, digest_dir
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
+from homegrasp.object_sets import BUILTIN_SETS, resolve_set
+from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
+from homegrasp.pipeline.store import Store, digest_dir
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 STAGES = ["objects.prepare", "objects.grasps"]

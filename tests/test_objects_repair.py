@@ -10,12 +10,12 @@ import pytest
 import trimesh
 from typer.testing import CliRunner
 
-from pipeline.io.objects import read_object
-from pipeline.stage import UnitRejected
-from pipeline.store import Store
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
-from stages.mesh_cleaning import clean_mesh, nonmanifold_edges, repair_nonmanifold
+from homegrasp.pipeline.io.objects import read_object
+from homegrasp.pipeline.stage import UnitRejected
+from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
+from homegrasp.stages.mesh_cleaning import clean_mesh, nonmanifold_edges, repair_nonmanifold
 
 
 def _box(lo, hi) -> trimesh.Trimesh:
@@ -104,7 +104,7 @@ def test_nonmanifold_solids_are_prepared_with_their_volume(repaired_root):
 
 
 def test_status_shows_the_repairs(repaired_root):
-    from pipeline.cli import app
+    from homegrasp.pipeline.cli import app
 
     root, solids, _ = repaired_root
     res = CliRunner().invoke(app, ["status", str(root)])
@@ -135,7 +135,7 @@ def test_collada_object_in_millimetres_y_up(tmp_path):
     torus is asymmetric along the up axis once offset, so a wrong rotation shows)."""
     import re
 
-    from stages.mesh_cleaning import load_mesh_file
+    from homegrasp.stages.mesh_cleaning import load_mesh_file
 
     torus = trimesh.creation.torus(0.04, 0.012)
     torus.apply_translation((0.01, 0.02, 0.05))  # z-up, metres

@@ -18,8 +18,8 @@ from conftest import SHARED_DATA
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from schemas.conventions import make_transform
-from stages.physics import PhysicsWorld
+from homegrasp.schemas.conventions import make_transform
+from homegrasp.stages.physics import PhysicsWorld
 
 TOL_M = 1e-4  # SPEC of issue 9: vertices where the pose says within 0.1 mm
 
@@ -150,8 +150,8 @@ def test_ocrtoc_meshes_keep_their_frame(prepared_ocrtoc):
 def test_gripper_base_frame_is_its_inertial_frame():
     """gripper_sim moves the gripper with raw resetBasePositionAndOrientation and
     constraint poses: that is only right while its base inertial frame is the link (TCP) frame."""
-    from schemas.gripper import GRIPPER_PRESETS
-    from stages.gripper_sim import GripperBody
+    from homegrasp.schemas.gripper import GRIPPER_PRESETS
+    from homegrasp.stages.gripper_sim import GripperBody
 
     with PhysicsWorld() as world:
         for spec in GRIPPER_PRESETS.values():

@@ -23,7 +23,7 @@ import psutil
 import pytest
 
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
-from pipeline.store import Store
+from homegrasp.pipeline.store import Store
 
 pytestmark = pytest.mark.ray
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
-from pipeline.store import Store
+from homegrasp.pipeline.store import Store
 
 pytestmark = pytest.mark.ray
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import scenes_fixtures as F
 
-from schemas.config import load_config
-from schemas.config.scenes import DropConfig
-from stages.physics import PhysicsWorld
-from stages.scene_drop import (CandidateObject, DropWorld, drop_objects, drop_pose, number_of_objects, removal_reason,
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.config.scenes import DropConfig
+from homegrasp.stages.physics import PhysicsWorld
+from homegrasp.stages.scene_drop import (CandidateObject, DropWorld, drop_objects, drop_pose, number_of_objects, removal_reason,
                                world_points)
 
 
@@ -207,7 +207,7 @@ def test_grasp_trials_start_where_the_scene_was_stored(tmp_path, asym):
     """Asymmetric meshes in clutter: the grasp tester's worlds (the one with every object
     dynamic, and a per-target world with static neighbours) start their trials with every
     object within 1 mm of the pose the drop stored (= the rendered pose)."""
-    from stages.grasp_testing import GraspTester
+    from homegrasp.stages.grasp_testing import GraspTester
 
     config, cands = asym
     cfg = config.scenes.drop

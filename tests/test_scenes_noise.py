@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from schemas.config.scenes import NoiseConfig
-from stages.sensor_noise import dot_pattern, filter_disparity, kinect_noise
+from homegrasp.schemas.config.scenes import NoiseConfig
+from homegrasp.stages.sensor_noise import dot_pattern, filter_disparity, kinect_noise
 
 H, W = 120, 160
 

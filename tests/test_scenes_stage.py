@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 import scenes_fixtures as F
 
-from pipeline.io.objects import GraspTable
-from pipeline.io.shards import (open_shard, read_all_grasps, read_grasp_offsets, read_grasps_of_image, read_image,
+from homegrasp.pipeline.io.objects import GraspTable
+from homegrasp.pipeline.io.shards import (open_shard, read_all_grasps, read_grasp_offsets, read_grasps_of_image, read_image,
                                 read_shard_attrs, write_shard)
-from pipeline.seeding import unit_rng
-from pipeline.stage import UnitContext
-from schemas.config import load_config
-from schemas.objects import GraspSummary
-from schemas.outcomes import SEG_FIRST_OBJECT, Outcome
-from schemas.shard import ShardAttrs
-from stages.scene_simulation import NAME, SceneSite, SplitInputs, build_scene, list_units, scenes_of_unit, shard_arrays
+from homegrasp.pipeline.seeding import unit_rng
+from homegrasp.pipeline.stage import UnitContext
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.objects import GraspSummary
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
+from homegrasp.schemas.shard import ShardAttrs
+from homegrasp.stages.scene_simulation import NAME, SceneSite, SplitInputs, build_scene, list_units, scenes_of_unit, shard_arrays
 
 
 def cube_grasps(object_id: str, edge: float, n_offsets: int = 3) -> GraspTable:
@@ -77,7 +77,7 @@ def built(tmp_path_factory):
     config = load_config("tiny")
     ctx, out = _scene(tmp, config)
     cfg = config.scenes.render
-    from stages.rendering import intrinsics
+    from homegrasp.stages.rendering import intrinsics
 
     arrays = shard_arrays([out], intrinsics(cfg), cfg.height, cfg.width)
     attrs = ShardAttrs(schema_version="1", unit_key=ctx.key, scenes=[out.record], image_width=cfg.width,
@@ -151,10 +151,10 @@ def test_unit_keys():
     assert scenes_of_unit(config, "train-00000") == ("train", [0, 1])
 
 
-@pytest.mark.skipif(importlib.util.find_spec("stages.grasp_sampling") is None,
+@pytest.mark.skipif(importlib.util.find_spec("homegrasp.stages.grasp_sampling") is None,
                     reason="objects.grasps stage not available yet")
 def test_tiny_preset_through_the_engine(tmp_path):
-    from pipeline.testing import run_stages_for_test
+    from homegrasp.pipeline.testing import run_stages_for_test
 
     config = load_config("tiny")
     root = tmp_path / "root"
@@ -166,7 +166,7 @@ def test_tiny_preset_through_the_engine(tmp_path):
     attrs = read_shard_attrs(shard)
     assert attrs.unit_key == done[0] and attrs.image_height == config.scenes.render.height
     assert shard["images/depth_noisy"].shape[1:] == (config.scenes.render.height, config.scenes.render.width)
-    from pipeline.check import check_path
+    from homegrasp.pipeline.check import check_path
 
     result = check_path(root)
     assert result.violations == [] and result.units > 0
@@ -174,7 +174,7 @@ def test_tiny_preset_through_the_engine(tmp_path):
 
 def test_check_unit_finds_violations(built, tmp_path):
     _, config, ctx, out, arrays = built
-    from stages.scene_simulation import check_unit
+    from homegrasp.stages.scene_simulation import check_unit
 
     assert check_unit(ctx.out_dir, None) == []
     bad = dict(arrays)
@@ -216,7 +216,7 @@ def test_furniture_pybullet_refuses_rejects_the_unit(tmp_path):
     """Bad input: a furniture URDF pybullet cannot load is a UnitRejected with the reason."""
     from dataclasses import replace
 
-    from pipeline.stage import UnitRejected
+    from homegrasp.pipeline.stage import UnitRejected
 
     config = load_config("tiny")
     ctx = _context(tmp_path, config)

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 import zarr
 
-from pipeline.io.zarr_groups import read_group, write_group
-from pipeline.testing import run_stages_for_test
-from schemas.config import load_config
-from schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
-from training.colormap import depth_to_jet, jet, jet_chw
-from training.fastread import ImageStackReader
-from training.loader import GraspDataset
-from training.losses import gpnetplus_loss_numpy
-from training.views import quat_to_matrix, vgqcnn_crop
+from homegrasp.pipeline.io.zarr_groups import read_group, write_group
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
+from homegrasp.training.colormap import depth_to_jet, jet, jet_chw
+from homegrasp.training.fastread import ImageStackReader
+from homegrasp.training.loader import GraspDataset
+from homegrasp.training.losses import gpnetplus_loss_numpy
+from homegrasp.training.views import quat_to_matrix, vgqcnn_crop
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
 H, W = 6, 8
@@ -178,8 +178,8 @@ def test_views_on_engine_root_and_balanced_selection(tmp_path):
     full = GraspDataset(str(root), "train")
     assert len(full) == 8 and full.max_opening_m == 0.08          # tiny preset: 2 shards × 2 scenes × 2 images
     bal = GraspDataset(str(root), "train", balanced="default")
-    from pipeline.io.balance import read_selection
-    from pipeline.store import Store
+    from homegrasp.pipeline.io.balance import read_selection
+    from homegrasp.pipeline.store import Store
 
     cols, attrs = read_selection(Store(root).unit_dir("dataset.balance", "default.train"))
     assert 0 < len(bal) <= len(full)
@@ -242,7 +242,7 @@ def _torch():
 
 def test_torch_loss_matches_numpy():
     torch = _torch()
-    from training.losses import gpnetplus_loss_torch
+    from homegrasp.training.losses import gpnetplus_loss_torch
 
     rng = _rng(4)
     B = 2
@@ -261,7 +261,7 @@ def test_torch_loss_matches_numpy():
 
 def _train_tiny_fcn(torch, batch, steps: int = 40) -> list[float]:
     """Train a 3-layer FCN (GP-net+ heads: grasp confidence, quaternion, width) on one batch."""
-    from training.losses import gpnetplus_loss_torch
+    from homegrasp.training.losses import gpnetplus_loss_torch
 
     torch.manual_seed(0)
     net = torch.nn.Sequential(torch.nn.Conv2d(3, 16, 3, padding=1), torch.nn.ReLU(),
@@ -283,7 +283,7 @@ def test_torch_dataloader_workers_and_tiny_fcn_learns(tmp_path):
     torch = _torch()
     from torch.utils.data import DataLoader
 
-    from training.torch_dataset import TorchGraspDataset
+    from homegrasp.training.torch_dataset import TorchGraspDataset
 
     root = _fixture_root(tmp_path)
     ds = TorchGraspDataset(str(root), "train")
@@ -302,7 +302,7 @@ def test_tiny_fcn_learns_on_the_real_tiny_dataset(tiny_dataset):
     torch = _torch()
     from torch.utils.data import DataLoader
 
-    from training.torch_dataset import TorchGraspDataset
+    from homegrasp.training.torch_dataset import TorchGraspDataset
 
     ds = TorchGraspDataset(str(tiny_dataset), "train")
     assert len(ds) >= 8

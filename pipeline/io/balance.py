@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.balance import SELECTION_LAYOUT, BalanceAttrs
+from homegrasp.schemas.balance import SELECTION_LAYOUT, BalanceAttrs
 
 from .zarr_groups import read_group, write_group
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.outcomes import SEG_FIRST_OBJECT
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 
 from .shards import open_shard, read_all_grasps, read_grasp_offsets, read_scene_objects, read_shard_attrs
 

@@ -16,8 +16,8 @@ import numpy as np
 import trimesh
 import yaml
 
-from pipeline.io.meshes import UP_ROTATIONS, read_mesh
-from schemas.furniture import BoxSpec, FurnitureAnnotation, FurnitureManifest, FurnitureManifestFile
+from homegrasp.pipeline.io.meshes import UP_ROTATIONS, read_mesh
+from homegrasp.schemas.furniture import BoxSpec, FurnitureAnnotation, FurnitureManifest, FurnitureManifestFile
 
 ANNOTATION_FILE = "annotation.json"
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
@@ -464,7 +464,7 @@ def write_manifest_file(path: Path, units: list[FurnitureManifest]) -> None:
 
 
 def _origin(b: BoxSpec) -> str:
-    from schemas.conventions import quat_to_matrix
+    from homegrasp.schemas.conventions import quat_to_matrix
 
     R = quat_to_matrix(np.asarray(b.quat_wxyz))
     r, p, y = trimesh.transformations.euler_from_matrix(R, "sxyz")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary, ObjectRecord
+from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary, ObjectRecord
 
 __all__ = ["write_object", "read_object", "read_visual_mesh", "write_hulls", "read_hulls", "write_obj", "write_urdf",
            "GraspTable", "write_grasps", "read_grasps", "GRASPS_GROUP"]
@@ -138,7 +138,7 @@ class GraspTable:
 
 def write_grasps(unit_dir: Path, table: GraspTable) -> Path:
     """Write the Zarr group ``<unit_dir>/grasps`` (layout ``GRASP_TABLE_LAYOUT``)."""
-    from pipeline.io.zarr_groups import write_group
+    from homegrasp.pipeline.io.zarr_groups import write_group
 
     path = Path(unit_dir) / GRASPS_GROUP
     arrays = {"contacts": table.contacts, "width": table.width, "eps_fc": table.eps_fc,
@@ -149,7 +149,7 @@ def write_grasps(unit_dir: Path, table: GraspTable) -> Path:
 
 def read_grasps(unit_dir: Path) -> GraspTable:
     """The ``GraspTable`` of an ``objects.grasps`` unit directory (or of its ``grasps`` group)."""
-    from pipeline.io.zarr_groups import read_arrays, read_group
+    from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group
 
     path = Path(unit_dir)
     if path.name != GRASPS_GROUP:

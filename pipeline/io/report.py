@@ -40,14 +40,14 @@ def _first_line(text: str) -> str:
 def _config(root: Path):
     import zarr
 
-    from schemas.config import HomegraspConfig
+    from homegrasp.schemas.config import HomegraspConfig
 
     attrs = dict(zarr.open_group(str(root), mode="r", zarr_format=3).attrs)
     return HomegraspConfig.model_validate(attrs["config"])
 
 
 def _outcomes(root: Path, stage: str, keys: list[str]) -> tuple[set[str], dict]:
-    from pipeline.store import Store
+    from homegrasp.pipeline.store import Store
 
     store = Store(root)
     done = set(store.committed_keys(stage))
@@ -78,9 +78,9 @@ def _units_applied(source) -> str:
 
 def repair_notes(root: Path) -> dict[str, list[str]]:
     """{object id: its repair notes} for the committed ``objects.prepare`` units that were repaired."""
-    from pipeline.io.objects import read_object
-    from pipeline.store import Store
-    from stages.mesh_cleaning import is_repair_note
+    from homegrasp.pipeline.io.objects import read_object
+    from homegrasp.pipeline.store import Store
+    from homegrasp.stages.mesh_cleaning import is_repair_note
 
     store = Store(root)
     out = {}
@@ -97,10 +97,10 @@ def repair_notes(root: Path) -> dict[str, list[str]]:
 
 def object_report(root: Path) -> list[dict]:
     """One row per object of the root's configured sets (see module docstring)."""
-    from pipeline.io.objects import read_grasps, read_object
-    from pipeline.store import Store
-    from stages.mesh_cleaning import is_repair_note
-    from stages.object_preparation import list_units
+    from homegrasp.pipeline.io.objects import read_grasps, read_object
+    from homegrasp.pipeline.store import Store
+    from homegrasp.stages.mesh_cleaning import is_repair_note
+    from homegrasp.stages.object_preparation import list_units
 
     root = Path(root)
     store = Store(root)
@@ -135,9 +135,9 @@ def object_report(root: Path) -> list[dict]:
 
 def furniture_report(root: Path) -> list[dict]:
     """One row per furniture unit of the root's configuration (see module docstring)."""
-    from pipeline.io.furniture import read_annotation
-    from pipeline.store import Store
-    from stages.furniture import list_units
+    from homegrasp.pipeline.io.furniture import read_annotation
+    from homegrasp.pipeline.store import Store
+    from homegrasp.stages.furniture import list_units
 
     root = Path(root)
     store = Store(root)

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import zarr
 
-from schemas.config.engine import StoreConfig
-from schemas.shard import SHARD_LAYOUT, ShardAttrs
+from homegrasp.schemas.config.engine import StoreConfig
+from homegrasp.schemas.shard import SHARD_LAYOUT, ShardAttrs
 
 from .zarr_groups import read_group, write_group
 

@@ -17,7 +17,7 @@ import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
-from schemas.layout import ArraySpec, GroupSpec
+from homegrasp.schemas.layout import ArraySpec, GroupSpec
 
 
 class LayoutError(ValueError):

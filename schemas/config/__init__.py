@@ -92,12 +92,12 @@ def section_fingerprint(config: HomegraspConfig, sections: tuple[str, ...]) -> s
 
 
 def list_presets() -> list[str]:
-    root = resources.files("schemas") / "presets"
+    root = resources.files("homegrasp.schemas") / "presets"
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
 def _preset_data(name: str) -> dict:
-    path = resources.files("schemas") / "presets" / f"{name}.yaml"
+    path = resources.files("homegrasp.schemas") / "presets" / f"{name}.yaml"
     if not path.is_file():
         raise ConfigError(f"unknown preset {name!r}; allowed: {list_presets()}")
     return yaml.safe_load(path.read_text()) or {}
