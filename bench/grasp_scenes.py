@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.schemas.config import HomegraspConfig, load_config
-from homegrasp.stages.scene_model import FurnitureModel, SettledScene
-from homegrasp.stages.scene_simulation import SplitInputs
+from homegrasp.stages.sim.scene_model import FurnitureModel, SettledScene
+from homegrasp.stages.scenes.scene_simulation import SplitInputs
 
 DATA_STAGES = ["objects.prepare", "objects.grasps", "furniture.annotate"]
 
@@ -71,7 +71,7 @@ class BenchDataset:
 def open_dataset(root: Path, config: HomegraspConfig, split: str = "train") -> BenchDataset:
     from homegrasp.pipeline.io.furniture import read_annotation
     from homegrasp.pipeline.testing import committed_inputs
-    from homegrasp.stages.scene_simulation import NAME, split_inputs
+    from homegrasp.stages.scenes.scene_simulation import NAME, split_inputs
 
     inputs = split_inputs(committed_inputs(root, config, NAME), split)
     by_category: dict[str, list[tuple[str, Path]]] = {}
@@ -101,8 +101,8 @@ def build_scene(data: BenchDataset, index: int, category: str, rng: np.random.Ge
     Each instance gets min(``grasps_per_object``, N) of its object's sampled grasps.
     """
     from homegrasp.pipeline.io.furniture import read_annotation
-    from homegrasp.stages.scene_drop import DropWorld, drop_objects
-    from homegrasp.stages.scene_simulation import furniture_site, instance_grasps
+    from homegrasp.stages.scenes.scene_drop import DropWorld, drop_objects
+    from homegrasp.stages.scenes.scene_simulation import furniture_site, instance_grasps
 
     units = data.by_category.get(category)
     if not units:
@@ -131,8 +131,8 @@ def box_furniture(unit_dir: Path, name: str, sizes: np.ndarray, centers: np.ndar
     procedural ``furniture.annotate`` unit (``furniture.urdf`` + ``visual.obj``), no walls."""
     from homegrasp.pipeline.io import furniture as fio
     from homegrasp.schemas.furniture import AnnotationFiles
-    from homegrasp.stages.furniture import box_arrays, boxes_to_specs
-    from homegrasp.stages.procedural_furniture import boxes_mesh
+    from homegrasp.stages.furniture.furniture_annotation import box_arrays, boxes_to_specs
+    from homegrasp.stages.furniture.procedural_furniture import boxes_mesh
 
     unit_dir = Path(unit_dir)
     unit_dir.mkdir(parents=True, exist_ok=True)

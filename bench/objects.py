@@ -21,8 +21,8 @@ import numpy as np
 from homegrasp.object_sets import resolve_set
 from homegrasp.pipeline.io.objects import read_hulls
 from homegrasp.schemas.config import load_config
-from homegrasp.stages.grasp_sampling import grasp_table, load_prepared_mesh
-from homegrasp.stages.object_preparation import prepare_object, write_prepared
+from homegrasp.stages.objects.grasp_sampling import grasp_table, load_prepared_mesh
+from homegrasp.stages.objects.object_preparation import prepare_object, write_prepared
 
 MIX = (("procedural-household", 8), ("blocks", 4), ("pybullet-random", 4), ("pybullet-household", 4))
 

@@ -23,10 +23,10 @@ import scenes_fixtures as F  # noqa: E402
 
 from homegrasp.schemas.config import load_config  # noqa: E402
 from homegrasp.schemas.conventions import make_transform  # noqa: E402
-from homegrasp.stages.contact_projection import GraspRecords, visible_grasps  # noqa: E402
-from homegrasp.stages.physics import PhysicsWorld  # noqa: E402
-from homegrasp.stages.rendering import intrinsics, look_at, render  # noqa: E402
-from homegrasp.stages.sensor_noise import kinect_noise  # noqa: E402
+from homegrasp.stages.scenes.contact_projection import GraspRecords, visible_grasps  # noqa: E402
+from homegrasp.stages.sim.physics import PhysicsWorld  # noqa: E402
+from homegrasp.stages.scenes.rendering import intrinsics, look_at, render  # noqa: E402
+from homegrasp.stages.scenes.sensor_noise import kinect_noise  # noqa: E402
 
 
 def _cpu(fn, repeats: int) -> float:

@@ -16,7 +16,7 @@ from pathlib import Path
 from homegrasp.pipeline.io.furniture import annotation_json
 from homegrasp.pipeline.seeding import unit_rng
 from homegrasp.schemas.config import HomegraspConfig, load_config
-from homegrasp.stages.furniture import STAGE_NAME, build_procedural, list_units
+from homegrasp.stages.furniture.furniture_annotation import STAGE_NAME, build_procedural, list_units
 
 HERE = Path(__file__).resolve().parent
 

@@ -111,7 +111,7 @@ def _file_entry(manifest: ObjectSetManifest, root: Path, name: str, rel_text: st
 def resolve_set(name_or_path: str, max_objects: int | None = None) -> list[ObjectEntry]:
     """Ordered entries of one set: manifest order for file lists, sorted paths for globs,
     the generator's order for built-ins; then the first ``max_objects``."""
-    from homegrasp.stages.procedural_objects import generator_names
+    from homegrasp.stages.objects.procedural_objects import generator_names
 
     manifest, root = load_manifest(name_or_path)
     src = manifest.source

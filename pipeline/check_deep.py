@@ -170,9 +170,9 @@ class _SceneView:
 
 def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: dict, scene: _SceneView, grasps: dict,
                  objects: _Objects, cfg: DeepCheckConfig, render, max_deproj: float) -> None:
-    from homegrasp.stages.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
+    from homegrasp.stages.scenes.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
                                           record_contacts, surface_distance, transform_points)
-    from homegrasp.stages.rendering import project
+    from homegrasp.stages.scenes.rendering import project
 
     seg, depth_clean, K = img["segmentation"], img["depth_clean"], img["intrinsics"]
     H, W = seg.shape

@@ -142,7 +142,7 @@ def compute_stats(root: Path, beta_bin_deg: float = 5.0) -> dict:
     from homegrasp.pipeline.io.furniture import read_annotation
     from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_scene_objects, read_shard_attrs
     from homegrasp.pipeline.store import Store
-    from homegrasp.stages.balancing import bin_edges, camera_inclination
+    from homegrasp.stages.dataset.balancing import bin_edges, camera_inclination
 
     store = Store(root)
     splits: dict[str, dict] = {}

@@ -72,7 +72,7 @@ class PybulletDataSource(_Model):
 
 
 class BuiltinSource(_Model):
-    """Shapes made by a built-in generator (``stages/procedural_objects.py``)."""
+    """Shapes made by a built-in generator (``stages/objects/procedural_objects.py``)."""
 
     kind: Literal["builtin"] = "builtin"
     generator: Literal["procedural-household", "blocks"]
@@ -223,7 +223,7 @@ GRASP_TABLE_LAYOUT = GroupSpec(
     description=("Antipodal grasps of one object (SPEC §2), object frame (origin at the COM). "
                  "Row i is one grasp; its approach at omega = 0 is drawn uniformly about the closing axis x "
                  "(one angle per grasp from the unit generator; rule in the approach_rule attribute and "
-                 "stages/grasp_sampling.py)."),
+                 "stages/objects/grasp_sampling.py)."),
     attrs_model="homegrasp.schemas.objects.GraspSummary",
     arrays=(
         ArraySpec(name="contacts", dtype="float64", shape=("N", 2, 3), unit="m", frame="object",

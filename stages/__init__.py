@@ -13,11 +13,11 @@ from collections.abc import Iterator, Mapping
 from homegrasp.pipeline.stage import Stage
 
 STAGE_MODULES: dict[str, str] = {
-    "objects.prepare": "homegrasp.stages.object_preparation",     # SPEC §2: load, clean, CoACD, mass, stable poses
-    "objects.grasps": "homegrasp.stages.grasp_sampling",          # SPEC §2: antipodal sampling + eps_FC
-    "furniture.annotate": "homegrasp.stages.furniture",           # SPEC §3: workspaces, camera regions
-    "scenes.simulate": "homegrasp.stages.scene_simulation",       # SPEC §4-§6: Alg. 5.1, 5.2, 5.3
-    "dataset.balance": "homegrasp.stages.balancing",              # SPEC §7
+    "objects.prepare": "homegrasp.stages.objects.object_preparation",     # SPEC §2: load, clean, CoACD, mass, stable poses
+    "objects.grasps": "homegrasp.stages.objects.grasp_sampling",          # SPEC §2: antipodal sampling + eps_FC
+    "furniture.annotate": "homegrasp.stages.furniture.furniture_annotation",           # SPEC §3: workspaces, camera regions
+    "scenes.simulate": "homegrasp.stages.scenes.scene_simulation",       # SPEC §4-§6: Alg. 5.1, 5.2, 5.3
+    "dataset.balance": "homegrasp.stages.dataset.balancing",              # SPEC §7
 }
 
 

@@ -80,7 +80,7 @@ def candidates(root: Path) -> dict:
     import numpy as np
 
     from homegrasp.pipeline.io.objects import read_hulls, read_object
-    from homegrasp.stages.scene_drop import CandidateObject
+    from homegrasp.stages.scenes.scene_drop import CandidateObject
 
     out = {}
     for unit in sorted((Path(root) / "objects.prepare").iterdir()):

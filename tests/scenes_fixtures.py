@@ -11,8 +11,8 @@ import numpy as np
 from shapely import contains_xy
 from shapely.geometry import Polygon
 
-from homegrasp.stages.scene_drop import CandidateObject
-from homegrasp.stages.scene_model import FurnitureModel
+from homegrasp.stages.scenes.scene_drop import CandidateObject
+from homegrasp.stages.sim.scene_model import FurnitureModel
 
 TABLE_SIZE = (0.8, 0.6, 0.7)  # a solid block: top surface at z = 0.7
 

@@ -14,7 +14,7 @@ from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.balance import BalanceConfig
-from homegrasp.stages.balancing import (adjust_positivity, balance_records, bin_edges, bin_index, camera_inclination,
+from homegrasp.stages.dataset.balancing import (adjust_positivity, balance_records, bin_edges, bin_index, camera_inclination,
                               cell_counts, positivity_rates)
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
@@ -156,7 +156,7 @@ def test_stage_writes_selection_and_report(tmp_path):
 def test_checker_accepts_views_and_catches_bad_selections(tmp_path):
     from homegrasp.pipeline.check import check_path
     from homegrasp.pipeline.io.balance import write_report, write_selection
-    from homegrasp.stages.balancing import check_unit
+    from homegrasp.stages.dataset.balancing import check_unit
 
     cfg = load_config("tiny", overrides={"balance": {"beta_bin_deg": 30, "phi_bin_deg": 90, "min_cell_records": 3}})
     root = tmp_path / "root"

@@ -23,7 +23,7 @@ from homegrasp.pipeline.check_deep import check_deep
 from homegrasp.pipeline.store import Store
 from homegrasp.schemas.config.check import DeepCheckConfig
 from homegrasp.schemas.conventions import intrinsic_matrix
-from homegrasp.stages.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
+from homegrasp.stages.scenes.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
                                       record_contacts)
 
 STAGES = ("objects.prepare", "objects.grasps", "furniture.annotate", "scenes.simulate")
@@ -72,7 +72,7 @@ def test_deep_check_finds_inertial_frame_poses(asym_root, tmp_path):
     """Store the poses the old wrapper stored -- the principal-axes inertial frame, T_world_obj ·
     T_link_inertial -- and the deep check must report coverage, depth and contact violations."""
     from homegrasp.pipeline.io.objects import read_object
-    from homegrasp.stages.physics import PhysicsWorld
+    from homegrasp.stages.sim.physics import PhysicsWorld
 
     root = tmp_path / "root"
     shutil.copytree(asym_root, root)

@@ -28,7 +28,7 @@ from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest
-from homegrasp.stages import furniture as F
+from homegrasp.stages.furniture import furniture_annotation as F
 
 CFG = load_config("tiny").furniture
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "furniture"

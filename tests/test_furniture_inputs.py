@@ -13,7 +13,7 @@ from homegrasp.pipeline.io.furniture import read_annotation, write_obj
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest, ProceduralSource, WallDecl
-from homegrasp.stages import furniture as F
+from homegrasp.stages.furniture import furniture_annotation as F
 
 CFG = load_config("tiny").furniture
 SRC = ProceduralSource(generator="test", params={})

@@ -13,8 +13,8 @@ from shapely.geometry import Polygon
 from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.stage import UnitContext, UnitRejected
 from homegrasp.schemas.config import load_config
-from homegrasp.stages import camera_regions as cr
-from homegrasp.stages import furniture as F
+from homegrasp.stages.furniture import camera_regions as cr
+from homegrasp.stages.furniture import furniture_annotation as F
 
 ROOT = Path(__file__).resolve().parents[1] / "furniture_annotations"
 

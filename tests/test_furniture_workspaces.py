@@ -7,8 +7,8 @@ import pytest
 import trimesh
 
 from homegrasp.schemas.config.furniture import FurnitureConfig
-from homegrasp.stages import procedural_furniture as pf
-from homegrasp.stages.workspaces import extract_workspaces
+from homegrasp.stages.furniture import procedural_furniture as pf
+from homegrasp.stages.furniture.workspaces import extract_workspaces
 
 CFG = FurnitureConfig()
 

@@ -15,9 +15,9 @@ from homegrasp.schemas.config import SPLITS, load_config  # noqa: E402
 from homegrasp.schemas.config.grasp_test import GraspTestConfig  # noqa: E402
 from homegrasp.schemas.gripper import GRIPPER_PRESETS  # noqa: E402
 from homegrasp.schemas.outcomes import Outcome  # noqa: E402
-from homegrasp.stages.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
-from homegrasp.stages.scene_model import PlacedObject, SettledScene  # noqa: E402
-from homegrasp.stages.scene_simulation import instance_grasps, split_inputs  # noqa: E402
+from homegrasp.stages.scenes.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
+from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene  # noqa: E402
+from homegrasp.stages.scenes.scene_simulation import instance_grasps, split_inputs  # noqa: E402
 
 from scenes_fixtures import cube_object, table  # noqa: E402
 
@@ -148,7 +148,7 @@ def _small_scene(tmp: Path) -> SettledScene:
 def test_fast_design_agrees_with_reference_mode(tmp_path):
     import trimesh
 
-    from homegrasp.stages.grasp_sampling import grasp_table
+    from homegrasp.stages.objects.grasp_sampling import grasp_table
 
     scene = _small_scene(tmp_path)
     config = load_config("tiny")
@@ -189,7 +189,7 @@ def test_trials_restore_the_world_and_free_saved_states(tmp_path):
 
 
 def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
-    from homegrasp.stages.grasp_prefilter import UNDECIDED, prefilter_models, prefilter_outcomes, scene_obstacles
+    from homegrasp.stages.scenes.grasp_prefilter import UNDECIDED, prefilter_models, prefilter_outcomes, scene_obstacles
 
     # One board overhead, z in [0.50, 0.52]; the gripper points down (approach -z world),
     # so its palm top sits 0.16 m above the TCP and the pre-grasp pose is 0.05 m higher.
@@ -212,7 +212,7 @@ def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path, stage_data):
     """The fcl pose test must decide exactly what pybullet's contacts decide (mesh objects, boxes, floor)."""
     import dataclasses
 
-    from homegrasp.stages.grasp_prefilter import collides_with
+    from homegrasp.stages.scenes.grasp_prefilter import collides_with
 
     objs = []
     for inst, (object_id, xy) in enumerate((("procedural-household--001-can", (-0.06, 0.0)),

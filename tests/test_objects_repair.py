@@ -15,7 +15,7 @@ from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
-from homegrasp.stages.mesh_cleaning import clean_mesh, nonmanifold_edges, repair_nonmanifold
+from homegrasp.stages.objects.mesh_cleaning import clean_mesh, nonmanifold_edges, repair_nonmanifold
 
 
 def _box(lo, hi) -> trimesh.Trimesh:
@@ -135,7 +135,7 @@ def test_collada_object_in_millimetres_y_up(tmp_path):
     torus is asymmetric along the up axis once offset, so a wrong rotation shows)."""
     import re
 
-    from homegrasp.stages.mesh_cleaning import load_mesh_file
+    from homegrasp.stages.objects.mesh_cleaning import load_mesh_file
 
     torus = trimesh.creation.torus(0.04, 0.012)
     torus.apply_translation((0.01, 0.02, 0.05))  # z-up, metres

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from homegrasp.schemas.conventions import make_transform
-from homegrasp.stages.physics import PhysicsWorld
+from homegrasp.stages.sim.physics import PhysicsWorld
 
 TOL_M = 1e-4  # SPEC of issue 9: vertices where the pose says within 0.1 mm
 
@@ -151,7 +151,7 @@ def test_gripper_base_frame_is_its_inertial_frame():
     """gripper_sim moves the gripper with raw resetBasePositionAndOrientation and
     constraint poses: that is only right while its base inertial frame is the link (TCP) frame."""
     from homegrasp.schemas.gripper import GRIPPER_PRESETS
-    from homegrasp.stages.gripper_sim import GripperBody
+    from homegrasp.stages.sim.gripper_sim import GripperBody
 
     with PhysicsWorld() as world:
         for spec in GRIPPER_PRESETS.values():

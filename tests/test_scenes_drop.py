@@ -8,8 +8,8 @@ import scenes_fixtures as F
 
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.scenes import DropConfig
-from homegrasp.stages.physics import PhysicsWorld
-from homegrasp.stages.scene_drop import (CandidateObject, DropWorld, drop_objects, drop_pose, number_of_objects, removal_reason,
+from homegrasp.stages.sim.physics import PhysicsWorld
+from homegrasp.stages.scenes.scene_drop import (CandidateObject, DropWorld, drop_objects, drop_pose, number_of_objects, removal_reason,
                                world_points)
 
 
@@ -207,7 +207,7 @@ def test_grasp_trials_start_where_the_scene_was_stored(tmp_path, asym):
     """Asymmetric meshes in clutter: the grasp tester's worlds (the one with every object
     dynamic, and a per-target world with static neighbours) start their trials with every
     object within 1 mm of the pose the drop stored (= the rendered pose)."""
-    from homegrasp.stages.grasp_testing import GraspTester
+    from homegrasp.stages.scenes.grasp_testing import GraspTester
 
     config, cands = asym
     cfg = config.scenes.drop

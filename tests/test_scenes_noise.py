@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from homegrasp.schemas.config.scenes import NoiseConfig
-from homegrasp.stages.sensor_noise import dot_pattern, filter_disparity, kinect_noise
+from homegrasp.stages.scenes.sensor_noise import dot_pattern, filter_disparity, kinect_noise
 
 H, W = 120, 160
 

@@ -7,8 +7,8 @@ import pytest
 
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT, SEG_FLOOR
-from homegrasp.stages.physics import PhysicsWorld
-from homegrasp.stages.rendering import (DegenerateView, deproject, intrinsics, look_at, number_of_images, project, render,
+from homegrasp.stages.sim.physics import PhysicsWorld
+from homegrasp.stages.scenes.rendering import (DegenerateView, deproject, intrinsics, look_at, number_of_images, project, render,
                               sample_views)
 
 
@@ -82,7 +82,7 @@ def test_number_of_images_has_a_floor(cfg):
 
 def test_frustum_culling_is_conservative(cfg):
     """Boxes the culling rejects never show up in a rendered view."""
-    from homegrasp.stages.rendering import boxes_outside_frustum
+    from homegrasp.stages.scenes.rendering import boxes_outside_frustum
 
     rng = np.random.default_rng(4)
     K = intrinsics(cfg)

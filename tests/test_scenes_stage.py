@@ -18,7 +18,7 @@ from homegrasp.schemas.config import load_config
 from homegrasp.schemas.objects import GraspSummary
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
 from homegrasp.schemas.shard import ShardAttrs
-from homegrasp.stages.scene_simulation import NAME, SceneSite, SplitInputs, build_scene, list_units, scenes_of_unit, shard_arrays
+from homegrasp.stages.scenes.scene_simulation import NAME, SceneSite, SplitInputs, build_scene, list_units, scenes_of_unit, shard_arrays
 
 
 def cube_grasps(object_id: str, edge: float, n_offsets: int = 3) -> GraspTable:
@@ -77,7 +77,7 @@ def built(tmp_path_factory):
     config = load_config("tiny")
     ctx, out = _scene(tmp, config)
     cfg = config.scenes.render
-    from homegrasp.stages.rendering import intrinsics
+    from homegrasp.stages.scenes.rendering import intrinsics
 
     arrays = shard_arrays([out], intrinsics(cfg), cfg.height, cfg.width)
     attrs = ShardAttrs(schema_version="1", unit_key=ctx.key, scenes=[out.record], image_width=cfg.width,
@@ -151,7 +151,7 @@ def test_unit_keys():
     assert scenes_of_unit(config, "train-00000") == ("train", [0, 1])
 
 
-@pytest.mark.skipif(importlib.util.find_spec("homegrasp.stages.grasp_sampling") is None,
+@pytest.mark.skipif(importlib.util.find_spec("homegrasp.stages.objects.grasp_sampling") is None,
                     reason="objects.grasps stage not available yet")
 def test_tiny_preset_through_the_engine(tmp_path):
     from homegrasp.pipeline.testing import run_stages_for_test
@@ -174,7 +174,7 @@ def test_tiny_preset_through_the_engine(tmp_path):
 
 def test_check_unit_finds_violations(built, tmp_path):
     _, config, ctx, out, arrays = built
-    from homegrasp.stages.scene_simulation import check_unit
+    from homegrasp.stages.scenes.scene_simulation import check_unit
 
     assert check_unit(ctx.out_dir, None) == []
     bad = dict(arrays)

@@ -80,7 +80,7 @@ def repair_notes(root: Path) -> dict[str, list[str]]:
     """{object id: its repair notes} for the committed ``objects.prepare`` units that were repaired."""
     from homegrasp.pipeline.io.objects import read_object
     from homegrasp.pipeline.store import Store
-    from homegrasp.stages.mesh_cleaning import is_repair_note
+    from homegrasp.stages.objects.mesh_cleaning import is_repair_note
 
     store = Store(root)
     out = {}
@@ -99,8 +99,8 @@ def object_report(root: Path) -> list[dict]:
     """One row per object of the root's configured sets (see module docstring)."""
     from homegrasp.pipeline.io.objects import read_grasps, read_object
     from homegrasp.pipeline.store import Store
-    from homegrasp.stages.mesh_cleaning import is_repair_note
-    from homegrasp.stages.object_preparation import list_units
+    from homegrasp.stages.objects.mesh_cleaning import is_repair_note
+    from homegrasp.stages.objects.object_preparation import list_units
 
     root = Path(root)
     store = Store(root)
@@ -137,7 +137,7 @@ def furniture_report(root: Path) -> list[dict]:
     """One row per furniture unit of the root's configuration (see module docstring)."""
     from homegrasp.pipeline.io.furniture import read_annotation
     from homegrasp.pipeline.store import Store
-    from homegrasp.stages.furniture import list_units
+    from homegrasp.stages.furniture.furniture_annotation import list_units
 
     root = Path(root)
     store = Store(root)

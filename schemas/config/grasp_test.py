@@ -2,7 +2,7 @@
 
 Every trial phase is bounded by simulated time; step counts are derived from
 ``time_step_s`` (never a bare step count). The label rules these fields feed are
-documented in ``stages/grasp_testing.py``; the fast design and ``reference_mode``
+documented in ``stages/scenes/grasp_testing.py``; the fast design and ``reference_mode``
 share all of them, so a label means the same thing in both modes.
 """
 

@@ -31,10 +31,10 @@ from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.furniture import FurnitureConfig
 from homegrasp.schemas.furniture import (AnnotationFiles, BoxSpec, FurnitureAnnotation, FurnitureManifest, MeshSource,
                                ProceduralSource, Workspace)
-from homegrasp.stages import camera_regions as cr
-from homegrasp.stages import procedural_furniture as pf
-from homegrasp.stages.scene_model import FurnitureModel
-from homegrasp.stages.workspaces import extract_workspaces, horizontal_regions
+from homegrasp.stages.furniture import camera_regions as cr
+from homegrasp.stages.furniture import procedural_furniture as pf
+from homegrasp.stages.sim.scene_model import FurnitureModel
+from homegrasp.stages.furniture.workspaces import extract_workspaces, horizontal_regions
 
 STAGE_NAME = "furniture.annotate"
 PREFIX = {"table": "table", "shelf": "shelf"}

@@ -34,10 +34,10 @@ from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 
 from .contact_projection import GraspRecords, visible_grasps
-from .physics import PhysicsError
+from homegrasp.stages.sim.physics import PhysicsError
 from .rendering import DegenerateView, intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
-from .scene_model import FurnitureModel, PlacedObject, SettledScene
+from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 from .sensor_noise import kinect_noise
 
 NAME = "scenes.simulate"
@@ -256,8 +256,8 @@ class SceneSite:
 
 
 def furniture_site(ann, unit_dir: Path) -> SceneSite:
-    from .camera_regions import sample_camera_origin, sample_look_to, sample_workspace_position, workspace_contains
-    from .furniture import furniture_model
+    from homegrasp.stages.furniture.camera_regions import sample_camera_origin, sample_look_to, sample_workspace_position, workspace_contains
+    from homegrasp.stages.furniture.furniture_annotation import furniture_model
 
     return SceneSite(furniture_id=ann.id, model=furniture_model(ann, unit_dir), lambda_o=ann.lambda_o,
                      lambda_i=ann.lambda_i, sample_position=lambda r: sample_workspace_position(ann, r),

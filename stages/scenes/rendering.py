@@ -18,7 +18,7 @@ from homegrasp.schemas.config.scenes import RenderConfig
 from homegrasp.schemas.conventions import intrinsic_matrix, invert_transform, make_transform
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
 
-from .physics import PhysicsWorld, pybullet
+from homegrasp.stages.sim.physics import PhysicsWorld, pybullet
 
 # OpenCV camera axes expressed in OpenGL camera axes (x right, y up, z backward).
 _T_GL_CV = np.diag([1.0, -1.0, -1.0, 1.0])

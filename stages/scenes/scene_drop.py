@@ -26,8 +26,8 @@ from homegrasp.schemas.conventions import make_transform
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, SEG_FURNITURE
 from homegrasp.schemas.shard import Removal
 
-from .physics import PhysicsError, PhysicsWorld
-from .scene_model import FurnitureModel, PlacedObject, SettledScene
+from homegrasp.stages.sim.physics import PhysicsError, PhysicsWorld
+from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 
 # (rng) -> (workspace index, (3,) xyz on the workspace surface, world m)
 SamplePosition = Callable[[np.random.Generator], tuple[int, np.ndarray]]

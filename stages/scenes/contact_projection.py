@@ -24,7 +24,7 @@ import numpy as np
 from homegrasp.schemas.config.scenes import ProjectionConfig
 from homegrasp.schemas.conventions import invert_transform, matrix_to_quat
 
-from .physics import PhysicsWorld
+from homegrasp.stages.sim.physics import PhysicsWorld
 from .rendering import deproject, project
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.schemas.gripper import GripperSpec
-from homegrasp.stages.physics import PhysicsWorld, matrix_to_pose
+from homegrasp.stages.sim.physics import PhysicsWorld, matrix_to_pose
 
 PALM_MASS_KG = 0.3
 FINGER_MASS_KG = 0.05

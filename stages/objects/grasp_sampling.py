@@ -41,7 +41,7 @@ from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.objects import GraspSummary
 
 from .force_closure import robust_force_closure
-from .gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
+from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 from .object_metrics import grasp_difficulty
 
 __all__ = ["STAGE", "sample_surface", "cone_axes", "sample_antipodal_grasps", "grasp_frames",
