@@ -18,6 +18,8 @@ import yaml
 
 from homegrasp.schemas.objects import ObjectSetManifest, object_id, sanitise_name
 
+from .builtin import generator_names
+
 __all__ = ["ObjectEntry", "BUILTIN_SETS", "load_manifest", "resolve_set", "resolve_sets", "manifest_path"]
 
 _HERE = Path(__file__).resolve().parent
@@ -111,8 +113,6 @@ def _file_entry(manifest: ObjectSetManifest, root: Path, name: str, rel_text: st
 def resolve_set(name_or_path: str, max_objects: int | None = None) -> list[ObjectEntry]:
     """Ordered entries of one set: manifest order for file lists, sorted paths for globs,
     the generator's order for built-ins; then the first ``max_objects``."""
-    from homegrasp.stages.objects.procedural_objects import generator_names
-
     manifest, root = load_manifest(name_or_path)
     src = manifest.source
     entries: list[ObjectEntry] = []

@@ -1,16 +1,17 @@
-"""``homegrasp check``: validate a dataset root or one shard against ``schemas/``.
+"""``homegrasp check``: validate a dataset root, one committed unit or a standalone unit group.
 
-Checks, each reported with its path and index:
-- root: attributes (schema version, resolved config), done records parse;
+Generic checks, each violation reported once with its path and index:
+- root: attributes (schema version, resolved config), done records parse, every done
+  record names a registered stage (a misspelt or unknown stage is a violation);
 - every done record: its unit directory exists and its digest matches the data;
-- every Zarr output with a declared layout: arrays present, dtypes, shapes
-  (symbolic sizes consistent), readable chunks, finite values, value ranges,
-  unit quaternions with w >= 0, monotone offsets consistent with table lengths,
-  valid enum codes, attributes validated by their pydantic model;
-- shard invariants: pixels inside the image, scene/instance indices in range,
-  outcome of the stored orientation consistent with ``success``, segmentation
-  values known, camera x-axis parallel to the floor, ids resolvable in the
-  objects and furniture stages.
+- every Zarr group a stage declares (``Stage.layouts``): arrays present, dtypes, shapes
+  (symbolic sizes consistent), readable chunks, finite values, value ranges, unit
+  quaternions with w >= 0, monotone offsets consistent with table lengths, valid enum
+  codes, attributes validated by their pydantic model.
+
+Invariants the layout cannot express are the stages' own ``Stage.checks`` (e.g. the
+scene shard's in ``homegrasp.stages.scenes.shard_check``), each tested in one place. The
+checker knows no stage by name: it is handed the ``StageRegistry``.
 """
 
 from __future__ import annotations
@@ -26,14 +27,10 @@ from pydantic import ValidationError
 
 from homegrasp import schemas
 from homegrasp.schemas.layout import ArraySpec, GroupSpec
-from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
 from homegrasp.schemas.records import DoneRecord, RootAttrs
 
-from .layout_doc import layout_specs
+from .stage import Stage, StageRegistry
 from .store import META, Store, digest_dir
-
-# Where each stage's declared Zarr group sits inside a unit directory ("" = the unit itself).
-GROUP_SUBPATH: dict[str, str] = {"objects.grasps": "grasps", "scenes.simulate": "", "dataset.balance": ""}
 
 
 @dataclass
@@ -55,7 +52,7 @@ class CheckResult:
         self.violations.append(Violation(str(path), index, message))
 
 
-def _first_bad(mask: np.ndarray) -> Any:
+def first_bad(mask: np.ndarray) -> Any:
     idx = np.argwhere(mask)
     return tuple(int(i) for i in idx[0]) if idx.size else None
 
@@ -146,7 +143,7 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
         if values.size == 0 or values[0] != 0:
             result.add(apath, "offsets must start at 0", 0)
         elif np.any(np.diff(values) < 0):
-            result.add(apath, "offsets not monotone", _first_bad(np.diff(values) < 0))
+            result.add(apath, "offsets not monotone", first_bad(np.diff(values) < 0))
         rows = sizes.get(a.offsets_of or "")
         if values.size and rows is not None and values[-1] != rows:
             result.add(apath, f"last offset {int(values[-1])} != table length {rows} ({a.offsets_of})", values.size - 1)
@@ -159,173 +156,113 @@ def _check_values(apath: str, a: ArraySpec, v: np.ndarray, result: CheckResult) 
     if v.dtype.kind == "f" and not a.allow_nan:
         bad = ~np.isfinite(v)
         if bad.any():
-            result.add(apath, "NaN or inf", _first_bad(bad))
+            result.add(apath, "NaN or inf", first_bad(bad))
             return
     if a.min is not None and (v < a.min).any():
-        result.add(apath, f"value below {a.min}", _first_bad(v < a.min))
+        result.add(apath, f"value below {a.min}", first_bad(v < a.min))
     if a.max is not None and (v > a.max).any():
-        result.add(apath, f"value above {a.max}", _first_bad(v > a.max))
+        result.add(apath, f"value above {a.max}", first_bad(v > a.max))
     if a.kind == "unit_quaternion":
         norm = np.linalg.norm(v.astype(np.float64), axis=-1)
         if (np.abs(norm - 1.0) > 1e-3).any():
-            result.add(apath, "quaternion not unit norm", _first_bad(np.abs(norm - 1.0) > 1e-3))
+            result.add(apath, "quaternion not unit norm", first_bad(np.abs(norm - 1.0) > 1e-3))
         if (v[..., 0] < 0).any():
-            result.add(apath, "quaternion with w < 0", _first_bad(v[..., 0] < 0))
+            result.add(apath, "quaternion with w < 0", first_bad(v[..., 0] < 0))
     if a.kind == "enum":
         bad = ~np.isin(v, np.asarray(a.enum_values))
         if bad.any():
-            result.add(apath, f"invalid code {v[tuple(np.argwhere(bad)[0])]}", _first_bad(bad))
+            result.add(apath, f"invalid code {v[tuple(np.argwhere(bad)[0])]}", first_bad(bad))
 
 
-class _Ids:
-    """Lazily resolves object and furniture ids against committed units of a root."""
+class CheckContext:
+    """What a stage's unit check may consult besides its unit: the committed unit keys of
+    other stages (``committed(stage)``, None when checking a unit outside a root), a
+    ``memo`` dict shared by all units of one check run, and ``count`` for the statistics
+    of ``homegrasp check --stats``."""
 
-    def __init__(self, store: Store | None):
+    def __init__(self, store: Store | None, result: CheckResult):
         self.store = store
+        self.memo: dict[Any, Any] = {}
+        self._result = result
         self._keys: dict[str, set[str]] = {}
-        self._grasp_counts: dict[str, int] = {}
 
-    def _committed(self, stage: str) -> set[str] | None:
+    def committed(self, stage: str) -> set[str] | None:
         if self.store is None:
             return None
         if stage not in self._keys:
             self._keys[stage] = set(self.store.committed_keys(stage))
         return self._keys[stage]
 
-    def objects(self) -> set[str] | None:
-        return self._committed("objects.prepare")
-
-    def furniture(self) -> set[str] | None:
-        return self._committed("furniture.annotate")
-
-    def grasp_count(self, object_id: str) -> int | None:
-        if self.store is None:
-            return None
-        if object_id not in self._grasp_counts:
-            try:
-                g = zarr.open_group(str(self.store.unit_dir("objects.grasps", object_id) / "grasps"), mode="r")
-                self._grasp_counts[object_id] = int(g["width"].shape[0])
-            except Exception:  # noqa: BLE001 - reported elsewhere
-                self._grasp_counts[object_id] = -1
-        n = self._grasp_counts[object_id]
-        return None if n < 0 else n
+    def count(self, split: str, name: str, n: int) -> None:
+        c = self._result.split_counts.setdefault(split, {})
+        c[name] = c.get(name, 0) + int(n)
 
 
-def check_shard(path: Path, result: CheckResult, ids: _Ids) -> None:
-    """Layout + invariants of one scene shard."""
-    from homegrasp.schemas.shard import SHARD_LAYOUT, ShardAttrs
-
-    d = validate_group(path, SHARD_LAYOUT, result)
-    try:
-        attrs = ShardAttrs.model_validate(dict(zarr.open_group(str(path), mode="r").attrs))
-    except Exception:  # noqa: BLE001 - already reported by validate_group
-        return
-    need = ["scenes/object_offsets", "images/scene_index", "images/grasp_offsets", "grasps/uv", "grasps/instance",
-            "grasps/success", "grasps/outcomes", "grasps/orientation_index", "images/T_world_cam",
-            "images/segmentation"]
-    if any(k not in d for k in need):
-        return
-    n_scenes = len(attrs.scenes)
-    obj_off = d["scenes/object_offsets"]
-    if obj_off.size != n_scenes + 1:
-        result.add(f"{path}/scenes/object_offsets", f"{obj_off.size - 1} scenes, attributes list {n_scenes}")
-        return
-    counts = np.diff(obj_off)
-    for s, rec in enumerate(attrs.scenes):
-        if len(rec.object_ids) != counts[s]:
-            result.add(f"{path}/zarr.json", f"scene {rec.scene_id}: {len(rec.object_ids)} object ids, "
-                       f"{counts[s]} poses", s)
-        known = ids.objects()
-        if known is not None:
-            for i, oid in enumerate(rec.object_ids):
-                if oid not in known:
-                    result.add(f"{path}/zarr.json", f"scene {rec.scene_id}: dangling object id {oid!r}", (s, i))
-        fknown = ids.furniture()
-        if fknown is not None and rec.furniture_id not in fknown:
-            result.add(f"{path}/zarr.json", f"scene {rec.scene_id}: dangling furniture id {rec.furniture_id!r}", s)
-    scene_index = d["images/scene_index"]
-    if (scene_index >= n_scenes).any():
-        result.add(f"{path}/images/scene_index", f"scene index >= {n_scenes}", _first_bad(scene_index >= n_scenes))
-        return
-    H, W = attrs.image_height, attrs.image_width
-    uv = d["grasps/uv"]
-    outside = (uv[:, 0] >= W) | (uv[:, 1] >= H) | (uv < 0).any(axis=1)
-    if outside.any():
-        result.add(f"{path}/grasps/uv", f"pixel outside the {W}x{H} image", _first_bad(outside))
-    g_off = d["images/grasp_offsets"]
-    if g_off.size == scene_index.size + 1 and g_off[-1] == uv.shape[0] and np.all(np.diff(g_off) >= 0):
-        image_of_grasp = np.repeat(np.arange(scene_index.size), np.diff(g_off))
-        n_obj = counts[scene_index[image_of_grasp]]
-        inst = d["grasps/instance"]
-        bad = inst >= n_obj
-        if bad.any():
-            result.add(f"{path}/grasps/instance", "instance index beyond the scene's objects", _first_bad(bad))
-        oi = d["grasps/orientation_index"].astype(np.int64)
-        outc = d["grasps/outcomes"]
-        if outc.size and (oi < outc.shape[1]).all():
-            stored = outc[np.arange(outc.shape[0]), oi]
-            bad = (stored == Outcome.SUCCESS) != d["grasps/success"]
-            if bad.any():
-                result.add(f"{path}/grasps/success", "success flag disagrees with the stored orientation's outcome",
-                           _first_bad(bad))
-        gi = d.get("grasps/grasp_index")
-        if gi is not None and ids.store is not None and inst.size and not bad.any():
-            # Grasp counts per instance row of the shard, then one vectorised comparison.
-            oids = [oid for rec in attrs.scenes for oid in rec.object_ids]
-            counts_of = [ids.grasp_count(o) for o in oids]
-            limit = np.array([np.iinfo(np.int64).max if c is None else c for c in counts_of] or [0], dtype=np.int64)
-            row = obj_off[scene_index[image_of_grasp]] + inst
-            over = gi >= limit[row]
-            if over.any():
-                k = int(np.flatnonzero(over)[0])
-                result.add(f"{path}/grasps/grasp_index", f"grasp index {int(gi[k])} beyond the {int(limit[row[k]])} "
-                           f"grasps of {oids[int(row[k])]}", k)
-    seg = d["images/segmentation"]
-    if seg.size:
-        max_seg = seg.reshape(seg.shape[0], -1).max(axis=1)
-        bad = max_seg >= SEG_FIRST_OBJECT + counts[scene_index]
-        if bad.any():
-            result.add(f"{path}/images/segmentation", "segment value of no object in the scene", _first_bad(bad))
-    T = d["images/T_world_cam"]
-    if T.size:
-        R = T[:, :3, :3]
-        ortho = np.abs(np.einsum("nij,nkj->nik", R, R) - np.eye(3)).max(axis=(1, 2)) > 1e-6
-        if ortho.any():
-            result.add(f"{path}/images/T_world_cam", "rotation not orthonormal", _first_bad(ortho))
-        tilted = np.abs(R[:, 2, 0]) > 1e-6
-        if tilted.any():
-            result.add(f"{path}/images/T_world_cam", "camera x-axis not parallel to the floor", _first_bad(tilted))
-    split = attrs.scenes[0].split if attrs.scenes else "?"
-    c = result.split_counts.setdefault(split, {"scenes": 0, "images": 0, "grasps": 0, "positives": 0})
-    c["scenes"] += n_scenes
-    c["images"] += int(scene_index.size)
-    c["grasps"] += int(uv.shape[0])
-    c["positives"] += int(d["grasps/success"].sum())
-
-
-def check_path(path: str | Path, stage_checks: bool = True) -> CheckResult:
-    """Check a root, one committed unit, or a standalone shard. ``stage_checks`` runs the
-    stages' own ``check_unit`` hooks too."""
+def check_path(path: str | Path, registry: StageRegistry, stage_checks: bool = True) -> CheckResult:
+    """Check a root, one committed unit, or a standalone unit group (a shard, a selection)
+    against the stages of ``registry``. ``stage_checks=False`` skips the stages' own
+    invariant checks (layouts and digests only)."""
     path = Path(path)
     result = CheckResult(stage_checks=stage_checks)
     if (path / META).is_dir():
-        check_root(path, result)
+        check_root(path, registry, result)
     elif (path / "zarr.json").is_file() and (path.parent.parent / META).is_dir():
         store = Store(path.parent.parent)
         stage, key = path.parent.name, path.name
-        _check_unit(store, stage, key, result, _Ids(store))
+        _check_unit(store, registry, stage, key, result, CheckContext(store, result))
     elif (path / "zarr.json").is_file():
-        check_shard(path, result, _Ids(None))
-        result.units += 1
+        _check_standalone(path, registry, result)
     else:
-        result.add(path, "neither a homegrasp dataset root nor a shard")
+        result.add(path, "neither a homegrasp dataset root nor a unit group")
     return result
 
 
-def _check_unit(store: Store, stage: str, key: str, result: CheckResult, ids: _Ids) -> None:
+def _check_standalone(path: Path, registry: StageRegistry, result: CheckResult) -> None:
+    """A unit group outside a root: the stage whose top-level layout's attributes model
+    validates the group's attributes."""
+    result.units += 1
+    try:
+        attrs = dict(zarr.open_group(str(path), mode="r", zarr_format=3).attrs)
+    except Exception as exc:  # noqa: BLE001
+        result.add(path, f"not a readable Zarr v3 group: {type(exc).__name__}: {exc}")
+        return
+    matches = []
+    for st in registry.values():
+        for lay in st.layouts:
+            if lay.subpath == "" and lay.spec.attrs_model:
+                try:
+                    _model(lay.spec.attrs_model).model_validate(attrs)
+                except ValidationError:
+                    continue
+                matches.append(st)
+    if len(matches) != 1:
+        result.add(path / "zarr.json", "attributes match no registered stage's layout" if not matches else
+                   f"attributes match the layouts of {', '.join(st.name for st in matches)}")
+        return
+    _check_layouts_and_invariants(path, matches[0], result, CheckContext(None, result))
+
+
+def _check_layouts_and_invariants(udir: Path, st: Stage, result: CheckResult, ctx: CheckContext) -> None:
+    data: dict[str, np.ndarray] = {}
+    for lay in st.layouts:
+        read = validate_group(udir / lay.subpath if lay.subpath else udir, lay.spec, result)
+        data.update({f"{lay.subpath}/{k}" if lay.subpath else k: v for k, v in read.items()})
+    if not result.stage_checks:
+        return
+    for check in st.checks:
+        for p, index, message in check(udir, data, ctx):
+            result.add(p if p and Path(p).is_absolute() else (udir / p if p else udir), message, index)
+
+
+def _check_unit(store: Store, registry: StageRegistry, stage: str, key: str, result: CheckResult,
+                ctx: CheckContext) -> None:
     result.units += 1
     udir = store.unit_dir(stage, key)
     dpath = store.done_path(stage, key)
+    st = registry.get(stage)
+    if st is None:
+        result.add(dpath, f"unit of unknown stage {stage!r} (registered: {', '.join(registry)})")
+        return
     try:
         rec = DoneRecord.model_validate_json(dpath.read_text())
     except FileNotFoundError:
@@ -340,26 +277,10 @@ def _check_unit(store: Store, stage: str, key: str, result: CheckResult, ids: _I
     actual = digest_dir(udir)
     if actual != rec.digest:
         result.add(udir, f"digest mismatch: record {rec.digest[:16]}…, data {actual[:16]}…")
-    specs = dict(layout_specs())
-    if stage == "scenes.simulate":
-        check_shard(udir, result, ids)
-    elif stage in specs:
-        validate_group(udir / GROUP_SUBPATH.get(stage, ""), specs[stage], result)
-    from homegrasp.stages import registry
-
-    if not result.stage_checks:
-        return
-    try:
-        st = registry().get(stage)
-    except ImportError as exc:
-        result.add(udir, f"stage {stage} cannot be loaded: {exc}")
-        return
-    if st is not None and st.check_unit is not None:
-        for p, index, message in st.check_unit(udir, ids):
-            result.add(p, message, index)
+    _check_layouts_and_invariants(udir, st, result, ctx)
 
 
-def check_root(root: Path, result: CheckResult) -> None:
+def check_root(root: Path, registry: StageRegistry, result: CheckResult) -> None:
     store = Store(root)
     try:
         attrs = RootAttrs.model_validate(dict(zarr.open_group(str(root), mode="r", zarr_format=3).attrs))
@@ -368,8 +289,8 @@ def check_root(root: Path, result: CheckResult) -> None:
                        f"{schemas.SCHEMA_VERSION}")
     except Exception as exc:  # noqa: BLE001
         result.add(root / "zarr.json", f"root attributes invalid: {type(exc).__name__}: {str(exc).splitlines()[0]}")
-    ids = _Ids(store)
+    ctx = CheckContext(store, result)
     done_root = store.meta / "done"
     for stage_dir in sorted(done_root.iterdir()) if done_root.is_dir() else []:
         for rec_path in sorted(stage_dir.glob("*.json")):
-            _check_unit(store, stage_dir.name, rec_path.stem, result, ids)
+            _check_unit(store, registry, stage_dir.name, rec_path.stem, result, ctx)

@@ -1,4 +1,6 @@
-"""The ``homegrasp`` command: a thin typer layer over library calls."""
+"""The ``homegrasp`` command: a thin typer layer over library calls.
+
+The entry point: it hands ``homegrasp.registry.REGISTRY`` to the engine and the checker."""
 
 from __future__ import annotations
 
@@ -10,8 +12,17 @@ from typing import Annotated, Optional
 
 import typer
 import yaml
+import zarr
 
+from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import ConfigError, HomegraspConfig, list_presets, load_config
+from homegrasp.schemas.config.check import DeepCheckConfig
+
+from .check import check_path
+from .engine import IncompleteInputs, Planner, run_pipeline, topo_order
+from .io.report import repair_notes
+from .layout_doc import layout_markdown
+from .store import LockHeld, Store
 
 app = typer.Typer(help="homegrasp: resumable, deterministic generation of 6-DoF grasp datasets in domestic scenes.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
@@ -67,12 +78,9 @@ def run(
     stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (STAGES tuple).")] = [],
 ) -> None:
     """Run the pipeline (or some stages) on a dataset root; committed units are skipped."""
-    from .engine import IncompleteInputs, run_pipeline
-    from .store import LockHeld
-
     cfg = _resolve(preset, config, split, seed, set_, reference_mode)
     try:
-        report = run_pipeline(cfg, out, stages=[s.strip() for s in stages.split(",")] if stages else None,
+        report = run_pipeline(cfg, out, REGISTRY, stages=[s.strip() for s in stages.split(",")] if stages else None,
                               executor=executor, workers=workers, ray_address=ray_address,
                               plugins=tuple(str(p) for p in stage_plugin), echo=typer.echo)
     except (LockHeld, IncompleteInputs, ValueError) as exc:
@@ -88,15 +96,11 @@ def run(
 
 
 def _root_config(root: Path) -> HomegraspConfig:
-    from homegrasp.pipeline.store import Store
-    import zarr
-
     try:
         attrs = dict(zarr.open_group(str(root), mode="r", zarr_format=3).attrs)
     except Exception as exc:  # noqa: BLE001
         typer.echo(f"error: {root} is not a homegrasp dataset root ({exc})", err=True)
         raise typer.Exit(2) from None
-    _ = Store
     try:
         return HomegraspConfig.model_validate(attrs["config"])
     except (KeyError, ValueError) as exc:
@@ -112,14 +116,9 @@ def status(
     errors: Annotated[int, typer.Option(help="Show this many recent errors per stage.")] = 5,
 ) -> None:
     """Per stage: done / failed / pending units (for the root's last configuration), and recent errors."""
-    from .engine import Planner, topo_order
-    from .store import Store
-    from .worker import load_plugin_stages
-    from homegrasp.stages import registry
-
     cfg = _root_config(root)
     store = Store(root)
-    all_stages = registry(load_plugin_stages(tuple(str(p.resolve()) for p in stage_plugin)))
+    all_stages = REGISTRY.with_plugins(tuple(str(p.resolve()) for p in stage_plugin))
     wanted = [s for s in all_stages if (store.meta / "done" / s).is_dir() or (store.meta / "failures" / s).is_dir()]
     planner = Planner(cfg, store, all_stages)
     bad = False
@@ -133,8 +132,6 @@ def status(
             bad = True
             typer.echo(f"    {key}: [{f.kind}] {f.exception_type}: {f.message.splitlines()[0] if f.message else ''}")
         if name == "objects.prepare":
-            from .io.report import repair_notes
-
             repaired = {k: n for k, n in repair_notes(root).items() if k in current}
             if repaired:
                 typer.echo(f"    repaired {len(repaired)} (see `homegrasp objects report ROOT`):")
@@ -156,24 +153,20 @@ def check(
     seed: Annotated[int, typer.Option(help="--deep: seed of the image sample.", min=0)] = 0,
 ) -> None:
     """Validate layout, dtypes, shapes, ranges, invariants and digests; exit 1 on any violation."""
-    from .check import check_path
-
-    result = check_path(root, stage_checks=stage_checks)
+    result = check_path(root, REGISTRY, stage_checks=stage_checks)
     violations = list(result.violations)
-    deep_result = None
+    deep_results = []
     if deep:
-        from homegrasp.schemas.config.check import DeepCheckConfig
-
-        from .check_deep import check_deep
-
-        deep_result = check_deep(root, DeepCheckConfig(sample_images=sample, seed=seed))
-        violations += deep_result.violations
+        for st in REGISTRY.values():
+            if st.deep_check is not None:
+                deep_results.append(st.deep_check(root, DeepCheckConfig(sample_images=sample, seed=seed)))
+                violations += deep_results[-1].violations
     for v in violations[:max_print]:
         typer.echo(f"VIOLATION {v.path}" + (f"[{v.index}]" if v.index is not None else "") + f": {v.message}")
     if len(violations) > max_print:
         typer.echo(f"... and {len(violations) - max_print} more")
     typer.echo(f"checked {result.units} units, {result.arrays} arrays: {len(result.violations)} violations")
-    if deep_result is not None:
+    for deep_result in deep_results:
         _echo_deep(deep_result)
     if stats:
         for split, counts in sorted(result.split_counts.items()):
@@ -204,8 +197,6 @@ def _echo_deep(res) -> None:
 @app.command()
 def digest(root: Annotated[Path, typer.Argument(help="Dataset root.")]) -> None:
     """Content digest over all committed outputs (independent of timing, hosts and worker count)."""
-    from .store import Store
-
     value, n = Store(root).dataset_digest()
     typer.echo(f"{value}  ({n} units)")
 
@@ -213,9 +204,7 @@ def digest(root: Annotated[Path, typer.Argument(help="Dataset root.")]) -> None:
 @app.command()
 def layout() -> None:
     """Print the versioned on-disk layout description (Markdown)."""
-    from .layout_doc import layout_markdown
-
-    typer.echo(layout_markdown())
+    typer.echo(layout_markdown(REGISTRY))
 
 
 @config_app.command("show")

@@ -16,7 +16,16 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
+from homegrasp.pipeline.io.export_gpnetplus import export_split
+from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.io.shards import (open_shard, read_all_grasps, read_grasp_offsets, read_grasps_of_image,
+                                          read_image, read_scene_objects, read_shard_attrs)
+from homegrasp.pipeline.store import Store
+from homegrasp.schemas.balance import bin_edges
+from homegrasp.schemas.conventions import camera_inclination
 from homegrasp.schemas.outcomes import OUTCOME_NAMES, SEG_FIRST_OBJECT
+from homegrasp.training.colormap import depth_to_jet
+from homegrasp.training.views import project, quat_to_matrix
 
 SCENES_STAGE = "scenes.simulate"
 FURNITURE_STAGE = "furniture.annotate"
@@ -44,9 +53,6 @@ def _png(fig) -> bytes:
 
 def committed_shards(root: Path) -> dict[str, list[str]]:
     """Committed scenes.simulate unit keys by split (from the shards' scene records), sorted."""
-    from homegrasp.pipeline.io.shards import open_shard, read_shard_attrs
-    from homegrasp.pipeline.store import Store
-
     store = Store(root)
     out: dict[str, list[str]] = {}
     for key in store.committed_keys(SCENES_STAGE):
@@ -65,8 +71,6 @@ def approach_segments(K: np.ndarray, uv: np.ndarray, contact_depth: np.ndarray, 
     segment runs from the contact to contact - length_m * z_grasp (where the fingers come
     from). Returns (N, 2, 2) float pixel (u, v) start/end; NaN where the end is behind the camera.
     """
-    from homegrasp.training.views import project, quat_to_matrix
-
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     d = np.asarray(contact_depth, dtype=np.float64)
     p = np.stack([(uv[:, 0] - K[0, 2]) * d / K[0, 0], (uv[:, 1] - K[1, 2]) * d / K[1, 1], d], 1)
@@ -84,9 +88,6 @@ def render_inspection(root: Path, shard: str | None = None, image: int | None = 
     (green = successful, red = failed) with a short line towards where the gripper comes from."""
     from matplotlib.collections import LineCollection
 
-    from homegrasp.pipeline.io.shards import open_shard, read_grasp_offsets, read_grasps_of_image, read_image
-    from homegrasp.pipeline.store import Store
-    from homegrasp.training.colormap import depth_to_jet
 
     store = Store(root)
     keys = store.committed_keys(SCENES_STAGE)
@@ -139,11 +140,6 @@ def render_inspection(root: Path, shard: str | None = None, image: int | None = 
 
 def compute_stats(root: Path, beta_bin_deg: float = 5.0) -> dict:
     """Dataset statistics (plain numbers and arrays) over the committed shards of every split."""
-    from homegrasp.pipeline.io.furniture import read_annotation
-    from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_scene_objects, read_shard_attrs
-    from homegrasp.pipeline.store import Store
-    from homegrasp.stages.dataset.balancing import bin_edges, camera_inclination
-
     store = Store(root)
     splits: dict[str, dict] = {}
     beta_edges = bin_edges(0.0, 180.0, beta_bin_deg)
@@ -314,9 +310,6 @@ EXPORT_FORMATS = ("gpnetplus",)
 
 def export_dataset(root: Path, out_dir: Path, fmt: str = "gpnetplus") -> dict[str, int]:
     """Export every split's committed shards; returns images written per split."""
-    from homegrasp.pipeline.io.export_gpnetplus import export_split
-    from homegrasp.pipeline.store import Store
-
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; allowed: {list(EXPORT_FORMATS)}")
     store = Store(root)

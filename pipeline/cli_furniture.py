@@ -21,7 +21,9 @@ from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from homegrasp.pipeline.io.furniture import read_annotation, read_annotations  # noqa: E402
+from homegrasp.registry import REGISTRY  # noqa: E402
 from homegrasp.schemas.furniture import FurnitureAnnotation  # noqa: E402
+from homegrasp.pipeline.io.report import FURNITURE_COLUMNS, format_table, furniture_report, write_report
 
 app = typer.Typer(help="Furniture annotations: previews and statistics.")
 DEFAULT_DIR = Path(__file__).resolve().parents[1] / "furniture_annotations"
@@ -179,9 +181,7 @@ def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
            output: Annotated[Path | None, typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
            width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
     """Every furniture unit of the root: prepared / rejected (why), units applied, extents, workspaces and heights."""
-    from homegrasp.pipeline.io.report import FURNITURE_COLUMNS, format_table, furniture_report, write_report
-
-    rows = furniture_report(root)
+    rows = furniture_report(root, REGISTRY)
     typer.echo(format_table(rows, FURNITURE_COLUMNS, width))
     if output is not None:
         write_report(rows, output)

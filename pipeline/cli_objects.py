@@ -13,7 +13,14 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import numpy as np
+import trimesh
 import typer
+
+from homegrasp.pipeline.io.furniture import read_obj
+from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
+from homegrasp.pipeline.io.report import OBJECT_COLUMNS, _config, format_table, object_report, write_report
+from homegrasp.pipeline.store import Store
+from homegrasp.registry import REGISTRY
 
 app = typer.Typer(help="Objects: ingestion report and previews.", no_args_is_help=True)
 PREVIEW_SIZE_PX = (1400, 700)
@@ -54,8 +61,6 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Optional[Path], gripper, out:
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    from homegrasp.pipeline.io.furniture import read_obj
-    from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
 
     rec = read_object(unit_dir)
     v, f = read_obj(Path(unit_dir) / rec.files.visual)
@@ -80,8 +85,6 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Optional[Path], gripper, out:
             if len(segs):
                 ax.add_collection3d(Line3DCollection(segs, colors="crimson", linewidths=0.7))
         else:
-            import trimesh
-
             for k, h in enumerate(hulls):
                 hm = trimesh.convex.convex_hull(h)
                 ax.add_collection3d(Poly3DCollection(hm.vertices[hm.faces], facecolor=cmap(k % 20), edgecolor="k",
@@ -100,8 +103,6 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Optional[Path], gripper, out:
 
 
 def _root_gripper(root: Path):
-    from homegrasp.pipeline.io.report import _config
-
     return _config(root).gripper
 
 
@@ -110,9 +111,7 @@ def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
            output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
            width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
     """Every object of the root's sets: prepared / repaired (what) / rejected (why), scale, extents, hulls, grasps."""
-    from homegrasp.pipeline.io.report import OBJECT_COLUMNS, format_table, object_report, write_report
-
-    rows = object_report(root)
+    rows = object_report(root, REGISTRY)
     typer.echo(format_table(rows, OBJECT_COLUMNS, width))
     if output is not None:
         write_report(rows, output)
@@ -125,8 +124,6 @@ def preview(uid: Annotated[str, typer.Argument(help="Object id, e.g. ocrtoc--mug
             root: Annotated[Path, typer.Option(help="Dataset root holding objects.prepare (and objects.grasps).")],
             grasps: Annotated[int, typer.Option(help="How many grasps to draw.")] = 4) -> None:
     """Visual mesh, convex hulls and a few sampled grasps drawn as grippers (object frame)."""
-    from homegrasp.pipeline.store import Store
-
     store = Store(root)
     if uid not in store.committed_keys("objects.prepare"):
         raise typer.BadParameter(f"no prepared object {uid!r} in {root} (see `homegrasp objects report`)")

@@ -21,6 +21,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 import zarr
@@ -30,10 +31,11 @@ from homegrasp.schemas.config import HomegraspConfig, section_fingerprint
 from homegrasp.schemas.records import RootAttrs
 
 from . import __version__
+from .executors import make_executor
 from .progress import Progress
-from .stage import Stage
+from .stage import Stage, StageRegistry
 from .store import RunLock, Store, write_json_atomic
-from .worker import crashed_failure, load_plugin_stages
+from .worker import crashed_failure
 
 
 def default_cache_dir() -> Path:
@@ -163,8 +165,6 @@ class RunReport:
 
 
 def dependency_versions() -> dict[str, str]:
-    from importlib import metadata
-
     out = {"python": sys.version.split()[0]}
     for dist in ("numpy", "scipy", "pybullet", "trimesh", "coacd", "python-fcl", "zarr", "ray", "opencv-python-headless",
                  "pydantic", "shapely", "manifold3d"):
@@ -206,15 +206,15 @@ def new_run_id() -> str:
     return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"-{os.getpid()}-{uuid.uuid4().hex[:6]}"
 
 
-def run_pipeline(config: HomegraspConfig, root: str | Path, *, stages: list[str] | None = None,
+def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegistry, *,
+                 stages: list[str] | None = None,
                  executor: str = "local", workers: int | None = None, ray_address: str | None = None,
                  plugins: tuple[str, ...] = (), cache_dir: Path | None = None, show_progress: bool | None = None,
                  echo: Callable[[str], None] = print) -> RunReport:
-    """Run the selected stages (default: all) on ``root``; return what happened."""
-    from homegrasp.stages import registry
-
+    """Run the selected stages (default: all) of ``registry`` (plus the stages of the
+    ``plugins`` files) on ``root``; return what happened."""
     plugins = tuple(str(Path(p).resolve()) for p in plugins)
-    all_stages = registry(load_plugin_stages(plugins))
+    all_stages = registry.with_plugins(plugins)
     order = topo_order(all_stages, list(stages) if stages else None)
     selected = order if not stages else [s for s in order if s in set(stages)]
     store = Store(root)
@@ -262,7 +262,8 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, *, stages: list[str]
                 ex = _make_executor(executor, workers, ray_address, store)
             payloads = [json.dumps({"root": str(store.root.resolve()), "stage": name, "key": k,
                                     "fingerprint": plan.expected[k], "config": config.to_json(),
-                                    "manifest": str(manifest_path.resolve()), "plugins": list(plugins),
+                                    "manifest": str(manifest_path.resolve()), "registry": registry.module,
+                                    "plugins": list(plugins),
                                     "cache_dir": str(cache.resolve()), "run_id": run_id,
                                     "max_attempts": config.engine.max_attempts}) for k in todo]
             t0 = time.perf_counter()
@@ -303,6 +304,4 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, *, stages: list[str]
 
 
 def _make_executor(kind: str, workers: int | None, ray_address: str | None, store: Store):
-    from .executors import make_executor
-
     return make_executor(kind, workers, ray_address)

@@ -6,6 +6,9 @@ import sys
 import time
 from collections.abc import Callable
 
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import Progress as RichProgress
+
 
 class Progress:
     def __init__(self, stage: str, total: int, tty: bool | None, echo: Callable[[str], None], every_s: float = 10.0):
@@ -17,9 +20,6 @@ class Progress:
 
     def __enter__(self) -> "Progress":
         if self.tty:
-            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-            from rich.progress import Progress as RichProgress
-
             self._rich = RichProgress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                                       TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
                                       TimeRemainingColumn())

@@ -1,6 +1,9 @@
 """What a stage is: a pure-ish function of (config, inputs, unit key, seeded RNG).
 
-A stage module defines one ``Stage`` and registers it in ``stages/__init__.py``.
+A stage module defines one ``Stage``; ``homegrasp/registry.py`` lists them in a
+``StageRegistry``, which the CLI and ``pipeline.testing`` hand to the engine, the
+checker and (by module path, in the unit payload) to the workers. ``pipeline`` never
+imports a stage module by name.
 The engine decides what runs, where and when it is done; the stage only computes
 and writes into the private directory ``ctx.out_dir`` it is handed. It must not
 write anywhere else (except the content-addressed cache ``ctx.cache_dir``).
@@ -13,12 +16,20 @@ Error contract:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import hashlib
+import importlib
+import importlib.util
+import sys
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
+
+from homegrasp.schemas.layout import GroupSpec
+
+from .seeding import derive_entropy
 
 if TYPE_CHECKING:
     from homegrasp.schemas.config import HomegraspConfig
@@ -50,9 +61,24 @@ class UnitContext:
 
     def child_rng(self, *words: int | str) -> np.random.Generator:
         """An independent generator for a sub-part of the unit (e.g. one scene of a batch)."""
-        from .seeding import derive_entropy
-
         return np.random.Generator(np.random.PCG64(np.random.SeedSequence(derive_entropy(self.seed_entropy, *words))))
+
+
+@dataclass(frozen=True)
+class UnitLayout:
+    """A declared Zarr group of a stage's unit: ``subpath`` inside the unit directory
+    ("" = the unit directory itself) and its layout ``spec`` (``schemas/``)."""
+
+    subpath: str
+    spec: GroupSpec
+
+
+# A unit check: (unit_dir, data, ids) -> [(path, index, message)]. ``data`` holds the arrays
+# the generic layout validation read, by "<subpath>/<group path>/<array>" (subpath "" gives
+# "<group path>/<array>"), already checked for dtype, shape, range and finiteness; ``ids``
+# resolves committed unit keys of other stages (``ids.committed(stage)``, None without a
+# root). ``path`` is relative to the unit directory (or absolute); ``index`` may be None.
+UnitCheck = Callable[[Path, dict[str, np.ndarray], Any], list[tuple[str, Any, str]]]
 
 
 @dataclass(frozen=True)
@@ -70,8 +96,11 @@ class Stage:
                      fingerprint then depends on those units only. Default: all of them.
     unit_salts:      optional (config) -> {key: text}: per-unit fingerprint material that is
                      not config (e.g. an object-set manifest's rules for that object).
-    check_unit:      optional (unit_dir, checker) -> list of (path, index, message) violations
-                     for ``homegrasp check`` beyond the generic digest/layout checks.
+    layouts:         the declared Zarr groups of a unit (``UnitLayout``): ``homegrasp layout``
+                     prints them and ``homegrasp check`` validates them (dtype, shape, range...).
+    checks:          ``UnitCheck`` functions for the invariants the layout cannot express; each
+                     invariant is tested by exactly one check (and never by the layout as well).
+    deep_check:      optional (root, DeepCheckConfig) -> result with ``violations`` (``check --deep``).
     """
 
     name: str
@@ -82,5 +111,76 @@ class Stage:
     run_unit: Callable[[UnitContext], None]
     unit_inputs: Callable[["HomegraspConfig", str], dict[str, list[str]]] | None = None
     unit_salts: Callable[["HomegraspConfig"], dict[str, str]] | None = None
-    check_unit: Callable[[Path, Any], list[tuple[str, Any, str]]] | None = None
+    layouts: tuple[UnitLayout, ...] = ()
+    checks: tuple[UnitCheck, ...] = ()
+    deep_check: Callable[[Path, Any], Any] | None = None
     description: str = ""
+
+
+class StageRegistry(Mapping):
+    """Stage name -> ``Stage``, in pipeline order: what the engine, the workers, the checker
+    and the CLI are handed instead of importing stage modules.
+
+    ``module`` is the import path of a module whose ``REGISTRY`` is this registry (without
+    plugin stages): a worker in another process or on another node loads it from there.
+    ``plugin_files`` are Python files whose ``STAGES`` (or ``STAGE``) were added.
+    """
+
+    def __init__(self, stages: tuple[Stage, ...], module: str, plugin_files: tuple[str, ...] = ()):
+        self._stages: dict[str, Stage] = {}
+        for st in stages:
+            if st.name in self._stages:
+                raise ValueError(f"stage {st.name!r} registered twice")
+            self._stages[st.name] = st
+        self.module = module
+        self.plugin_files = plugin_files
+
+    def __getitem__(self, name: str) -> Stage:
+        return self._stages[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._stages)
+
+    def __len__(self) -> int:
+        return len(self._stages)
+
+    def stage(self, name: str) -> Stage:
+        """The stage ``name``; a ``KeyError`` naming the registered stages if there is none."""
+        if name not in self._stages:
+            raise KeyError(f"unknown stage {name!r}; registered: {', '.join(self._stages)}")
+        return self._stages[name]
+
+    def with_plugins(self, files: tuple[str, ...]) -> StageRegistry:
+        """This registry plus the stages defined in the Python ``files`` (e.g. test stages); a
+        plugin stage of a registered name takes that stage's place."""
+        if not files:
+            return self
+        stages = dict(self._stages)
+        for st in load_plugin_stages(files):
+            stages[st.name] = st  # a plugin stage replaces a registered one of its name (e.g. a test double)
+        return StageRegistry(tuple(stages.values()), self.module, self.plugin_files + tuple(files))
+
+
+def load_registry(module: str, plugin_files: tuple[str, ...] = ()) -> StageRegistry:
+    """The ``REGISTRY`` of the module at import path ``module`` (plus ``plugin_files``)."""
+    reg = importlib.import_module(module).REGISTRY
+    if not isinstance(reg, StageRegistry):
+        raise TypeError(f"{module}.REGISTRY is not a StageRegistry")
+    return reg.with_plugins(tuple(plugin_files))
+
+
+def load_plugin_stages(files: tuple[str, ...]) -> tuple[Stage, ...]:
+    """Stages defined in extra Python files (``STAGES`` tuple or ``STAGE``), e.g. test stages."""
+    out: list[Stage] = []
+    for f in files:
+        name = "homegrasp_plugin_" + hashlib.sha256(f.encode()).hexdigest()[:12]
+        module = sys.modules.get(name)
+        if module is None:
+            spec = importlib.util.spec_from_file_location(name, f)
+            if spec is None or spec.loader is None:
+                raise ImportError(f"cannot load stage plugin {f}")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            spec.loader.exec_module(module)
+        out.extend(getattr(module, "STAGES", ()) or (module.STAGE,))
+    return tuple(out)

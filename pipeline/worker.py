@@ -9,7 +9,6 @@ loss of the driver the moment it finishes.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import os
 import shutil
@@ -25,7 +24,7 @@ from homegrasp.schemas.records import DoneRecord, FailureRecord
 
 from .inputs import StageInputs
 from .seeding import unit_rng
-from .stage import Stage, UnitContext, UnitRejected
+from .stage import StageRegistry, UnitContext, UnitRejected, load_registry
 from .store import Store, digest_dir
 
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")
@@ -42,28 +41,9 @@ def _config(text: str) -> HomegraspConfig:
     return config_from_json(text)
 
 
-def load_plugin_stages(files: tuple[str, ...]) -> tuple[Stage, ...]:
-    """Stages defined in extra Python files (``STAGES`` tuple or ``STAGE``), e.g. test stages."""
-    out: list[Stage] = []
-    for f in files:
-        name = "homegrasp_plugin_" + hashlib.sha256(f.encode()).hexdigest()[:12]
-        module = sys.modules.get(name)
-        if module is None:
-            spec = importlib.util.spec_from_file_location(name, f)
-            if spec is None or spec.loader is None:
-                raise ImportError(f"cannot load stage plugin {f}")
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[name] = module
-            spec.loader.exec_module(module)
-        out.extend(getattr(module, "STAGES", ()) or (module.STAGE,))
-    return tuple(out)
-
-
 @lru_cache(maxsize=4)
-def _registry(plugins: tuple[str, ...]) -> dict[str, Stage]:
-    from homegrasp.stages import registry
-
-    return registry(load_plugin_stages(plugins))
+def _registry(module: str, plugins: tuple[str, ...]) -> StageRegistry:
+    return load_registry(module, plugins)
 
 
 def _manifest(path: str) -> dict[str, dict[str, str]]:
@@ -80,7 +60,7 @@ def execute_unit(payload_json: str) -> str:
         return json.dumps({"stage": stage_name, "key": key, "status": "skipped"})
     try:
         config = _config(p["config"])
-        stage = _registry(tuple(p.get("plugins", ())))[stage_name]
+        stage = _registry(p["registry"], tuple(p.get("plugins", ())))[stage_name]
         manifest = _manifest(p.get("manifest", ""))
     except Exception as exc:  # noqa: BLE001 - e.g. a worker with other code than the driver
         rec = _failure(stage_name, key, fingerprint, "error", exc, 1, p)

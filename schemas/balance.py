@@ -14,6 +14,7 @@ and, next to its ``zarr.json``,
 
 from __future__ import annotations
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from .layout import ArraySpec, GroupSpec
@@ -70,3 +71,9 @@ SELECTION_LAYOUT = GroupSpec(
                   description="Row within the shard's `grasps` group."),
     ),
 )
+
+
+def bin_edges(lo_deg: float, hi_deg: float, width_deg: float) -> np.ndarray:
+    """Edges (deg) of bins of ``width_deg`` covering [lo, hi]; the last bin may be narrower."""
+    n = int(np.ceil((hi_deg - lo_deg) / width_deg - 1e-9))
+    return np.minimum(lo_deg + width_deg * np.arange(n + 1), hi_deg)

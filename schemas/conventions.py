@@ -98,3 +98,14 @@ def rotation_about_x(omega: np.ndarray) -> np.ndarray:
 def orientation_angles(n: int = 12) -> np.ndarray:
     """The n distinct orientations omega_k = k * 2pi / n (not linspace(0, 2pi, n): SPEC slips)."""
     return np.arange(n) * (2.0 * np.pi / n)
+
+
+def camera_inclination(T_world_cam: np.ndarray) -> np.ndarray:
+    """Camera inclination phi relative to the workspace normal (world +z).
+
+    T_world_cam: (n, 4, 4) float64 camera poses (OpenCV camera frame, world z up).
+    Returns (n,) float64 radians in [0, pi]: the angle between the direction from the
+    scene to the camera (-z_cam) and world +z; 0 = looking straight down, pi/2 = level.
+    """
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    return np.arccos(np.clip(-T[:, 2, 2], -1.0, 1.0))

@@ -18,6 +18,17 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .layout import ArraySpec, GroupSpec
 
+# The object record's repair notes (``ObjectRecord.notes``): a note starting with
+# REPAIR_PREFIX says the mesh was changed to make it a valid solid; older datasets wrote
+# "filled holes" / "dropped ... faces" notes.
+REPAIR_PREFIX = "repaired: "
+_OLD_REPAIR_NOTES = ("filled holes", "dropped ")
+
+
+def is_repair_note(note: str) -> bool:
+    """True for a note that says the mesh was changed to make it a valid solid."""
+    return note.startswith(REPAIR_PREFIX) or note.startswith(_OLD_REPAIR_NOTES)
+
 OBJECT_ID_PATTERN = re.compile(r"^[A-Za-z0-9._-]+$")
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from homegrasp.pipeline.engine import write_root_attrs
+from homegrasp.pipeline.io.furniture import ANNOTATION_FILE
 from homegrasp.pipeline.io.zarr_groups import write_group
 from homegrasp.pipeline.store import Store, digest_dir
 from homegrasp.schemas import SCHEMA_VERSION
@@ -78,13 +80,22 @@ def _commit(store: Store, stage: str, key: str, write) -> None:
                                  seed_entropy=[0]))
 
 
+def _furniture_unit(d: Path) -> None:
+    """A valid ``furniture.annotate`` unit: the committed table-000 annotation, placeholder mesh files."""
+    text = (Path(__file__).resolve().parents[1] / "furniture_annotations" / "table-000.json").read_text()
+    (d / ANNOTATION_FILE).write_text(text)
+    ann = json.loads(text)
+    for name in (ann["files"]["urdf"], ann["files"]["visual"]):
+        (d / name).write_text("fixture")
+
+
 def build_valid_root(root: Path, arrays: dict | None = None, attrs: ShardAttrs | None = None) -> Path:
     """A root with two fake objects, one furniture unit and one shard; returns the shard path."""
     store = Store(root)
     write_root_attrs(store, load_config("tiny"), ["objects.prepare", "furniture.annotate", "scenes.simulate"])
     for oid in ("blocks--a", "blocks--b"):
         _commit(store, "objects.prepare", oid, lambda d: (d / "marker.txt").write_text("fixture"))
-    _commit(store, "furniture.annotate", "table-000", lambda d: (d / "marker.txt").write_text("fixture"))
+    _commit(store, "furniture.annotate", "table-000", _furniture_unit)
     a, t = shard_arrays(np.random.Generator(np.random.PCG64(0)))
     arrays = a if arrays is None else arrays
     attrs = t if attrs is None else attrs

@@ -12,6 +12,7 @@ from homegrasp.pipeline.io.balance import read_report, read_selection
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.balance import BalanceConfig
 from homegrasp.stages.dataset.balancing import (adjust_positivity, balance_records, bin_edges, bin_index, camera_inclination,
@@ -156,24 +157,24 @@ def test_stage_writes_selection_and_report(tmp_path):
 def test_checker_accepts_views_and_catches_bad_selections(tmp_path):
     from homegrasp.pipeline.check import check_path
     from homegrasp.pipeline.io.balance import write_report, write_selection
-    from homegrasp.stages.dataset.balancing import check_unit
+    from homegrasp.stages.dataset.balancing import check_selection
 
     cfg = load_config("tiny", overrides={"balance": {"beta_bin_deg": 30, "phi_bin_deg": 90, "min_cell_records": 3}})
     root = tmp_path / "root"
     run_stages_for_test(root, cfg, stages=["scenes.simulate", "dataset.balance"], plugins=(FIXTURE,))
-    result = check_path(root)
+    result = check_path(root, REGISTRY)
     assert result.units >= 3
     assert [v for v in result.violations if "dataset.balance" in v.path] == []
     unit = Store(root).unit_dir("dataset.balance", "default.train")
     cols, attrs = read_selection(unit)
-    assert check_unit(unit) == []
+    assert check_path(unit, REGISTRY).violations == []
     csv_text, md, png = read_report(unit)
 
     def bad_view(name, shard, image_row, grasp_row, n):
         d = root / "dataset.balance" / name
         write_selection(d, shard, image_row, grasp_row, attrs.model_copy(update={"n_records_after": n}))
         write_report(d, csv_text, md, png)
-        return [m for _, _, m in check_unit(d)]
+        return [m for _, _, m in check_selection(d, read_selection(d)[0])]
 
     dup = np.r_[0, np.arange(len(cols["shard"]))]
     msgs = bad_view("dup.train", cols["shard"][dup], cols["image_row"][dup], cols["grasp_row"][dup], len(dup))

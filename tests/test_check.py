@@ -12,6 +12,7 @@ import zarr
 
 from conftest import hg
 from homegrasp.pipeline.check import check_path
+from homegrasp.registry import REGISTRY
 from shard_fixtures import build_valid_root, shard_arrays
 
 
@@ -29,7 +30,7 @@ def _copy(valid_root: Path, tmp_path: Path) -> tuple[Path, Path]:
 
 
 def _messages(root: Path) -> list[str]:
-    return [f"{v.path} {v.index} {v.message}" for v in check_path(root, stage_checks=False).violations]
+    return [f"{v.path} {v.index} {v.message}" for v in check_path(root, REGISTRY).violations]
 
 
 def _rewrite(shard: Path, name: str, values: np.ndarray, dtype=None) -> None:
@@ -44,13 +45,13 @@ def _rewrite(shard: Path, name: str, values: np.ndarray, dtype=None) -> None:
 
 
 def test_valid_root_is_clean(valid_root):
-    res = check_path(valid_root, stage_checks=False)
+    res = check_path(valid_root, REGISTRY)
     assert res.violations == [], res.violations
     assert res.units == 4 and res.arrays == 25
 
 
 def test_cli_exit_codes(valid_root, tmp_path):
-    ok = hg(tmp_path, "check", str(valid_root), "--stats", "--no-stage-checks")
+    ok = hg(tmp_path, "check", str(valid_root), "--stats")
     assert "0 violations" in ok.stdout and "train: grasps 5, images 3, positives 2, scenes 1" in ok.stdout
     root, shard = _copy(valid_root, tmp_path)
     _rewrite(shard, "grasps/width", np.zeros(5), dtype="float64")
@@ -161,3 +162,49 @@ def test_writer_refuses_arrays_that_do_not_match_the_layout(tmp_path):
     with pytest.raises(LayoutError, match="missing array 'images/segmentation'"):
         write_group(tmp_path / "s", SHARD_LAYOUT, bad)
     assert not (tmp_path / "s").exists()
+
+
+def test_each_fault_is_reported_once_with_path_and_index(valid_root, tmp_path):
+    # One fault per invariant family: a layout fault (range), a shard invariant (segmentation
+    # beyond the scene's objects) and a cross-unit invariant (success flag vs outcome).
+    root, shard = _copy(valid_root, tmp_path)
+    g = zarr.open_group(str(shard))
+    seg = np.asarray(g["images/segmentation"][...])
+    seg[1, 0, 0] = 200
+    _rewrite(shard, "images/segmentation", seg)
+    s = np.asarray(g["grasps/success"][...])
+    s[1] = not s[1]
+    _rewrite(shard, "grasps/success", s)
+    violations = [v for v in check_path(root, REGISTRY).violations if "digest mismatch" not in v.message]
+    where = [(Path(v.path).relative_to(shard).as_posix(), v.index) for v in violations]
+    assert sorted(where) == [("grasps/success", (1,)), ("images/segmentation", (1,))], violations
+
+
+def test_unknown_stage_is_a_violation(valid_root, tmp_path):
+    root, _ = _copy(valid_root, tmp_path)
+    done = root / "_homegrasp" / "done"
+    (done / "scenes.simulat").mkdir()
+    shutil.copy(done / "scenes.simulate" / "train-00000.json", done / "scenes.simulat" / "train-00000.json")
+    msgs = _messages(root)
+    assert any("unknown stage 'scenes.simulat'" in m for m in msgs), msgs
+
+
+def test_misspelt_stage_or_layout_name_is_an_error(valid_root, tmp_path):
+    from dataclasses import replace
+
+    from homegrasp.pipeline.stage import StageRegistry, UnitLayout
+
+    with pytest.raises(KeyError, match="unknown stage 'objects.prepar'"):
+        REGISTRY.stage("objects.prepar")
+    bad = hg(tmp_path, "run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--stages", "objects.prepar",
+             check=False)
+    assert bad.returncode == 2 and "objects.prepar" in bad.stderr
+    # A layout declared at a misspelt group path is reported, never skipped.
+    grasps = REGISTRY["scenes.simulate"]
+    wrong = replace(grasps, layouts=(UnitLayout("shard", grasps.layouts[0].spec),))
+    reg = StageRegistry(tuple(wrong if st.name == wrong.name else st for st in REGISTRY.values()), REGISTRY.module)
+    root, shard = _copy(valid_root, tmp_path)
+    msgs = [f"{v.path} {v.message}" for v in check_path(root, reg).violations]
+    assert any(f"{shard}/shard" in m and "not a readable Zarr v3 group" in m for m in msgs), msgs
+    with pytest.raises(ValueError, match="registered twice"):
+        StageRegistry((grasps, grasps), REGISTRY.module)

@@ -11,6 +11,7 @@ principal-axes inertial frame instead of the object frame).
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +20,8 @@ from asym_objects import prepare
 from conftest import SHARED_DATA, hg
 
 from homegrasp.pipeline.check import check_path
-from homegrasp.pipeline.check_deep import check_deep
+from homegrasp.registry import REGISTRY
+from homegrasp.stages.scenes.deep_check import check_deep
 from homegrasp.pipeline.store import Store
 from homegrasp.schemas.config.check import DeepCheckConfig
 from homegrasp.schemas.conventions import intrinsic_matrix
@@ -44,7 +46,7 @@ def asym_root(tmp_path_factory):
 
 
 def _assert_passes(root, min_objects: int, sample: int = 50):
-    assert check_path(root).violations == []
+    assert check_path(root, REGISTRY).violations == []
     res = check_deep(root, DeepCheckConfig(sample_images=sample))
     assert res.violations == [], res.violations[:10]
     med = res.medians()

@@ -190,18 +190,18 @@ def test_unit_listing_fields_do_not_invalidate_existing_units(tmp_path):
     """More scenes (or another object set) must not re-run the scenes/objects already made."""
     from homegrasp.pipeline.engine import Planner
     from homegrasp.schemas.config import load_config
-    from homegrasp.stages import registry
+    from homegrasp.registry import REGISTRY
 
     store = Store(tmp_path / "empty")
     small = load_config("tiny")
     more = load_config("tiny", overrides={"scenes": {"scenes_per_split": {"train": 5}},
                                           "objects": {"max_per_set": 6}})
-    a = Planner(small, store, registry()).plan("scenes.simulate").expected
-    b = Planner(more, store, registry()).plan("scenes.simulate").expected
+    a = Planner(small, store, REGISTRY).plan("scenes.simulate").expected
+    b = Planner(more, store, REGISTRY).plan("scenes.simulate").expected
     assert set(a) < set(b) and all(a[k] == b[k] for k in a)
-    pa = Planner(small, store, registry()).plan("objects.prepare").expected
-    pb = Planner(more, store, registry()).plan("objects.prepare").expected
+    pa = Planner(small, store, REGISTRY).plan("objects.prepare").expected
+    pb = Planner(more, store, REGISTRY).plan("objects.prepare").expected
     assert set(pa) < set(pb) and all(pa[k] == pb[k] for k in pa)
     changed = load_config("tiny", overrides={"scenes": {"drop": {"scale_max": 1.1}}})
-    c = Planner(changed, store, registry()).plan("scenes.simulate").expected
+    c = Planner(changed, store, REGISTRY).plan("scenes.simulate").expected
     assert all(a[k] != c[k] for k in a)

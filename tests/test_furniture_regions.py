@@ -94,7 +94,7 @@ def test_run_unit_writes_files_and_model_loads_in_pybullet(tmp_path):
     ann = read_annotation(ctx.out_dir)
     # Same as the committed annotation: the stage and the regenerate script agree.
     assert (ctx.out_dir / "annotation.json").read_text() == (ROOT / "shelf-001.json").read_text()
-    assert F.check_unit(ctx.out_dir, ctx) == []
+    assert F.check_unit(ctx.out_dir, {}, None) == []
     model = F.furniture_model(ann, ctx.out_dir)
     assert model.box_sizes.shape == (len(ann.collision_boxes) + len(ann.walls), 3)
     assert model.wall_box_mask.sum() == len(ann.walls) == 1

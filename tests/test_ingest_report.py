@@ -17,6 +17,7 @@ from homegrasp.pipeline.cli import app
 from homegrasp.pipeline.cli_objects import PREVIEW_SIZE_PX, gripper_segments, pick_grasps
 from homegrasp.pipeline.io.furniture import write_obj
 from homegrasp.pipeline.io.report import furniture_report, object_report
+from homegrasp.registry import REGISTRY
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest
@@ -57,7 +58,7 @@ def root(tmp_path_factory):
 
 
 def test_object_report_rows(root):
-    rows = {r["id"]: r for r in object_report(root)}
+    rows = {r["id"]: r for r in object_report(root, REGISTRY)}
     assert set(rows) == {"mine--good", "mine--pair", "mine--mm"}
     assert rows["mine--good"]["outcome"] == "prepared" and rows["mine--good"]["detail"] == ""
     assert rows["mine--good"]["extents_mm"] == "50.0 x 30.0 x 70.0" and rows["mine--good"]["n_hulls"] == 1
@@ -70,7 +71,7 @@ def test_object_report_rows(root):
 
 
 def test_furniture_report_rows(root):
-    rows = {r["id"]: r for r in furniture_report(root)}
+    rows = {r["id"]: r for r in furniture_report(root, REGISTRY)}
     assert set(rows) == {"table-000", "ext-cm-table", "ext-missing"}
     t = rows["ext-cm-table"]
     assert t["outcome"] == "prepared" and t["units"] == "unit 0.01 m, up z" and "(manifest)" in t["detail"]

@@ -4,6 +4,7 @@ projection, shard write and read-back; and the stage through the engine on the t
 from __future__ import annotations
 
 import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from homegrasp.pipeline.io.shards import (open_shard, read_all_grasps, read_gras
                                 read_shard_attrs, write_shard)
 from homegrasp.pipeline.seeding import unit_rng
 from homegrasp.pipeline.stage import UnitContext
+from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.objects import GraspSummary
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
@@ -168,15 +170,15 @@ def test_tiny_preset_through_the_engine(tmp_path):
     assert shard["images/depth_noisy"].shape[1:] == (config.scenes.render.height, config.scenes.render.width)
     from homegrasp.pipeline.check import check_path
 
-    result = check_path(root)
+    result = check_path(root, REGISTRY)
     assert result.violations == [] and result.units > 0
 
 
 def test_check_unit_finds_violations(built, tmp_path):
     _, config, ctx, out, arrays = built
-    from homegrasp.stages.scenes.scene_simulation import check_unit
+    from homegrasp.pipeline.check import check_path
 
-    assert check_unit(ctx.out_dir, None) == []
+    assert check_path(ctx.out_dir, REGISTRY).violations == []
     bad = dict(arrays)
     seg = arrays["images/segmentation"].copy()
     seg[0, 0, 0] = SEG_FIRST_OBJECT + len(out.record.object_ids)
@@ -188,8 +190,10 @@ def test_check_unit_finds_violations(built, tmp_path):
     attrs = ShardAttrs(schema_version="1", unit_key=ctx.key, scenes=[out.record], image_width=cfg.width,
                        image_height=cfg.height)
     write_shard(tmp_path / "bad", bad, attrs, config.store)
-    found = {(p, i) for p, i, _ in check_unit(tmp_path / "bad", None)}
-    assert ("images/segmentation", 0) in found and ("grasps/success", 0) in found
+    violations = check_path(tmp_path / "bad", REGISTRY).violations
+    found = [(Path(v.path).relative_to(tmp_path / "bad").as_posix(), v.index) for v in violations]
+    # Each fault once (layout and shard invariants are checked in one place each).
+    assert sorted(found) == [("grasps/success", (0,)), ("images/segmentation", (0,))], violations
 
 
 def test_edge_cases_are_recorded(tmp_path):

@@ -12,7 +12,10 @@ same bytes.
 
 from __future__ import annotations
 
+import numcodecs
 import numpy as np
+from zarr.codecs import BytesCodec, Crc32cCodec, ShardingCodec, ZstdCodec
+from zarr.codecs.sharding import ShardingCodecIndexLocation
 
 _EMPTY = np.uint64(2**64 - 1)
 
@@ -28,11 +31,6 @@ class ImageStackReader:
         self._plan = self._fast_plan()
 
     def _fast_plan(self):
-        try:
-            from zarr.codecs import BytesCodec, Crc32cCodec, ShardingCodec, ZstdCodec
-            from zarr.codecs.sharding import ShardingCodecIndexLocation
-        except ImportError:
-            return None
         meta = self.array.metadata
         if self._fs is None or self._base is None or len(meta.codecs) != 1:
             return None
@@ -50,8 +48,6 @@ class ImageStackReader:
         if len(shape) != 3 or chunk != (1, shape[1], shape[2]) or shard[1:] != shape[1:]:
             return None
         dtype = np.dtype(self.array.dtype).newbyteorder("<" if inner[0].endian.value == "little" else ">")
-        import numcodecs
-
         return {"per_shard": shard[0], "hw": shape[1:], "dtype": dtype, "zstd": numcodecs.Zstd(),
                 "fill": self.array.fill_value}
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +18,7 @@ import trimesh
 import yaml
 
 from homegrasp.pipeline.io.meshes import UP_ROTATIONS, read_mesh
+from homegrasp.schemas.conventions import quat_to_matrix
 from homegrasp.schemas.furniture import BoxSpec, FurnitureAnnotation, FurnitureManifest, FurnitureManifestFile
 
 ANNOTATION_FILE = "annotation.json"
@@ -102,8 +104,6 @@ def model_search_path(model_path: tuple[str, ...] = (), manifest_dir: Path | Non
     order: ``model_path`` (config ``furniture.model_path``), the ``GAZEBO_MODEL_PATH`` /
     ``GZ_SIM_RESOURCE_PATH`` environment variables, then ``manifest_dir`` and its parents.
     ``resolve_uri`` tries the folders around the SDF itself before these (``_model_bases``)."""
-    import os
-
     env = os.environ if environ is None else environ
     out: list[Path] = [Path(p) for p in model_path]
     for var in GAZEBO_MODEL_PATH_VARS + GAZEBO_RESOURCE_PATH_VARS:
@@ -464,8 +464,6 @@ def write_manifest_file(path: Path, units: list[FurnitureManifest]) -> None:
 
 
 def _origin(b: BoxSpec) -> str:
-    from homegrasp.schemas.conventions import quat_to_matrix
-
     R = quat_to_matrix(np.asarray(b.quat_wxyz))
     r, p, y = trimesh.transformations.euler_from_matrix(R, "sxyz")
     px, py, pz = b.position

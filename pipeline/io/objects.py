@@ -14,7 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
+from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group, write_group
 from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary, ObjectRecord
 
 __all__ = ["write_object", "read_object", "read_visual_mesh", "write_hulls", "read_hulls", "write_obj", "write_urdf",
@@ -38,8 +40,6 @@ def read_object(unit_dir: Path) -> ObjectRecord:
 def read_visual_mesh(unit_dir: Path):
     """The prepared visual mesh of an ``objects.prepare`` unit as a ``trimesh.Trimesh``
     (object frame, m, unscaled), vertices and faces exactly as written (no processing)."""
-    import trimesh
-
     rec = read_object(unit_dir)
     mesh = trimesh.load(str(Path(unit_dir) / rec.files.visual), force="mesh", process=False)
     return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
@@ -138,8 +138,6 @@ class GraspTable:
 
 def write_grasps(unit_dir: Path, table: GraspTable) -> Path:
     """Write the Zarr group ``<unit_dir>/grasps`` (layout ``GRASP_TABLE_LAYOUT``)."""
-    from homegrasp.pipeline.io.zarr_groups import write_group
-
     path = Path(unit_dir) / GRASPS_GROUP
     arrays = {"contacts": table.contacts, "width": table.width, "eps_fc": table.eps_fc,
               "T_obj_tcp": table.T_obj_tcp, "collision_free": table.collision_free}
@@ -149,8 +147,6 @@ def write_grasps(unit_dir: Path, table: GraspTable) -> Path:
 
 def read_grasps(unit_dir: Path) -> GraspTable:
     """The ``GraspTable`` of an ``objects.grasps`` unit directory (or of its ``grasps`` group)."""
-    from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group
-
     path = Path(unit_dir)
     if path.name != GRASPS_GROUP:
         path = path / GRASPS_GROUP

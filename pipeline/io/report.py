@@ -19,9 +19,18 @@ from __future__ import annotations
 
 import csv
 import json
+import re
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
+import zarr
+
+from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.io.objects import read_grasps, read_object
+from homegrasp.pipeline.store import Store
+from homegrasp.schemas.config import HomegraspConfig
+from homegrasp.schemas.objects import is_repair_note
 
 __all__ = ["OBJECT_COLUMNS", "FURNITURE_COLUMNS", "object_report", "furniture_report", "repair_notes",
            "write_report", "format_table"]
@@ -38,17 +47,12 @@ def _first_line(text: str) -> str:
 
 
 def _config(root: Path):
-    import zarr
-
-    from homegrasp.schemas.config import HomegraspConfig
 
     attrs = dict(zarr.open_group(str(root), mode="r", zarr_format=3).attrs)
     return HomegraspConfig.model_validate(attrs["config"])
 
 
 def _outcomes(root: Path, stage: str, keys: list[str]) -> tuple[set[str], dict]:
-    from homegrasp.pipeline.store import Store
-
     store = Store(root)
     done = set(store.committed_keys(stage))
     fails = {k: f for k, f in store.failures(stage).items() if k not in done}
@@ -62,8 +66,6 @@ def _failure_outcome(rec) -> tuple[str, str]:
 
 def _units_applied(source) -> str:
     """Units/up axis/scale applied to a mesh source: per distinct mesh setting for an SDF."""
-    import re
-
     if not source.path.lower().endswith(".sdf"):
         return f"unit {source.unit_factor:g} m, up {source.up_axis}"
     found = []
@@ -78,10 +80,6 @@ def _units_applied(source) -> str:
 
 def repair_notes(root: Path) -> dict[str, list[str]]:
     """{object id: its repair notes} for the committed ``objects.prepare`` units that were repaired."""
-    from homegrasp.pipeline.io.objects import read_object
-    from homegrasp.pipeline.store import Store
-    from homegrasp.stages.objects.mesh_cleaning import is_repair_note
-
     store = Store(root)
     out = {}
     for key in store.committed_keys(PREPARE):
@@ -95,16 +93,12 @@ def repair_notes(root: Path) -> dict[str, list[str]]:
     return out
 
 
-def object_report(root: Path) -> list[dict]:
-    """One row per object of the root's configured sets (see module docstring)."""
-    from homegrasp.pipeline.io.objects import read_grasps, read_object
-    from homegrasp.pipeline.store import Store
-    from homegrasp.stages.objects.mesh_cleaning import is_repair_note
-    from homegrasp.stages.objects.object_preparation import list_units
-
+def object_report(root: Path, registry: Mapping) -> list[dict]:
+    """One row per object of the root's configured sets (``registry``'s ``objects.prepare``
+    lists them; see module docstring)."""
     root = Path(root)
     store = Store(root)
-    keys = list_units(_config(root))
+    keys = registry.stage(PREPARE).list_units(_config(root))
     done, fails = _outcomes(root, PREPARE, keys)
     g_done, g_fails = _outcomes(root, GRASPS, keys)
     rows = []
@@ -133,15 +127,12 @@ def object_report(root: Path) -> list[dict]:
     return rows
 
 
-def furniture_report(root: Path) -> list[dict]:
-    """One row per furniture unit of the root's configuration (see module docstring)."""
-    from homegrasp.pipeline.io.furniture import read_annotation
-    from homegrasp.pipeline.store import Store
-    from homegrasp.stages.furniture.furniture_annotation import list_units
-
+def furniture_report(root: Path, registry: Mapping) -> list[dict]:
+    """One row per furniture unit of the root's configuration (``registry``'s
+    ``furniture.annotate`` lists them; see module docstring)."""
     root = Path(root)
     store = Store(root)
-    keys = list_units(_config(root))
+    keys = registry.stage(FURNITURE).list_units(_config(root))
     done, fails = _outcomes(root, FURNITURE, keys)
     rows = []
     for key in sorted(set(keys) | done | set(fails)):

@@ -25,32 +25,21 @@ from pathlib import Path
 
 import numpy as np
 
-from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
-from homegrasp.schemas.balance import BALANCE_SCHEMA_VERSION, BalanceAttrs, BetaBinStats
+from homegrasp.pipeline.io.balance import REPORT_FILES, read_selection
+from homegrasp.pipeline.io.zarr_groups import read_group
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
+from homegrasp.schemas.balance import BALANCE_SCHEMA_VERSION, SELECTION_LAYOUT, BalanceAttrs, BetaBinStats
+from homegrasp.schemas.balance import bin_edges  # noqa: F401  (the bins of the balance report)
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.balance import BalanceConfig
+from homegrasp.schemas.conventions import camera_inclination  # noqa: F401  (the definition of phi)
+from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group
+from homegrasp.pipeline.io.balance import write_report, write_selection
 
 SCENES_STAGE = "scenes.simulate"
 
 
 # ---------------------------------------------------------------- pure functions
-
-def camera_inclination(T_world_cam: np.ndarray) -> np.ndarray:
-    """Camera inclination phi relative to the workspace normal (world +z).
-
-    T_world_cam: (n, 4, 4) float64 camera poses (OpenCV camera frame, world z up).
-    Returns (n,) float64 radians in [0, pi]: the angle between the direction from the
-    scene to the camera (-z_cam) and world +z; 0 = looking straight down, pi/2 = level.
-    """
-    T = np.asarray(T_world_cam, dtype=np.float64)
-    return np.arccos(np.clip(-T[:, 2, 2], -1.0, 1.0))
-
-
-def bin_edges(lo_deg: float, hi_deg: float, width_deg: float) -> np.ndarray:
-    """Edges (deg) of bins of ``width_deg`` covering [lo, hi]; the last bin may be narrower."""
-    n = int(np.ceil((hi_deg - lo_deg) / width_deg - 1e-9))
-    return np.minimum(lo_deg + width_deg * np.arange(n + 1), hi_deg)
-
 
 def bin_index(angle_rad: np.ndarray, edges_deg: np.ndarray) -> np.ndarray:
     """(n,) angles (rad) -> (n,) int64 bin of ``edges_deg``; -1 outside [edges[0], edges[-1]].
@@ -343,8 +332,6 @@ def list_units(config: HomegraspConfig) -> list[str]:
 
 
 def _split_shards(ctx: UnitContext, split: str) -> list[str]:
-    from homegrasp.pipeline.io.zarr_groups import read_group
-
     keys = []
     for key in ctx.inputs.keys(SCENES_STAGE):
         scenes = read_group(ctx.inputs.unit_dir(SCENES_STAGE, key)).attrs.get("scenes", [])
@@ -358,8 +345,6 @@ def _split_shards(ctx: UnitContext, split: str) -> list[str]:
 
 def read_split_records(ctx: UnitContext, shard_keys: list[str]) -> dict[str, np.ndarray]:
     """Whole columns of every shard of the split, concatenated: shard, image_row, grasp_row, beta, psi, success, phi."""
-    from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group
-
     parts: dict[str, list[np.ndarray]] = {k: [] for k in
                                           ("shard", "image_row", "grasp_row", "beta", "psi", "success", "phi")}
     for s, key in enumerate(shard_keys):
@@ -386,8 +371,6 @@ def read_split_records(ctx: UnitContext, shard_keys: list[str]) -> dict[str, np.
 
 
 def run_unit(ctx: UnitContext) -> None:
-    from homegrasp.pipeline.io.balance import write_report, write_selection
-
     cfg = ctx.config.balance
     name, _, split = ctx.key.rpartition(".")
     if name != cfg.name or split not in ctx.config.run.splits():
@@ -413,22 +396,18 @@ def run_unit(ctx: UnitContext) -> None:
     ctx.count("records_after", len(sel))
 
 
-def check_unit(unit_dir: Path, ids: object = None) -> list[tuple[str, object, str]]:
-    """Checker hook: the selection matches its layout, is sorted without duplicates, points at existing
-    grasp rows of the named shards (image rows consistent with their offsets), and the report exists."""
-    from homegrasp.pipeline.check import CheckResult, validate_group
-    from homegrasp.pipeline.io.balance import REPORT_FILES, read_selection
-    from homegrasp.pipeline.io.zarr_groups import read_group
-    from homegrasp.schemas.balance import SELECTION_LAYOUT
-
+def check_selection(unit_dir: Path, data: dict[str, np.ndarray], ctx: object = None) -> list[tuple[str, object, str]]:
+    """Unit check (``Stage.checks``; the layout itself is validated by the generic checker): the
+    report files exist, the selection is sorted without duplicates and points at existing grasp
+    rows of the named shards (image rows consistent with their offsets)."""
     unit_dir = Path(unit_dir)
-    res = CheckResult()
-    validate_group(unit_dir, SELECTION_LAYOUT, res)
-    out = [(v.path, v.index, v.message) for v in res.violations]
-    out += [(str(unit_dir / f), None, "missing report file") for f in REPORT_FILES if not (unit_dir / f).is_file()]
-    if res.violations:
+    out = [(str(unit_dir / f), None, "missing report file") for f in REPORT_FILES if not (unit_dir / f).is_file()]
+    if any(k not in data for k in ("shard", "grasp_row", "image_row")):
+        return out  # the layout violation is reported by the generic checker
+    try:
+        cols, attrs = read_selection(unit_dir)
+    except Exception:  # noqa: BLE001 - invalid attributes: reported by the generic checker
         return out
-    cols, attrs = read_selection(unit_dir)
     sel_path = str(unit_dir)
     shard, grow, irow = cols["shard"].astype(np.int64), cols["grasp_row"], cols["image_row"]
     if len(grow) != attrs.n_records_after:
@@ -466,6 +445,7 @@ STAGE = Stage(
     version="2",
     list_units=list_units,
     run_unit=run_unit,
-    check_unit=check_unit,
+    layouts=(UnitLayout("", SELECTION_LAYOUT),),
+    checks=(check_selection,),
     description="Selection index balancing pr over beta and counts over (phi, beta) (thesis §3.3.2).",
 )

@@ -29,12 +29,13 @@ from homegrasp.pipeline.io import furniture as fio
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.furniture import FurnitureConfig
+from homegrasp.schemas.conventions import make_transform, quat_to_matrix
 from homegrasp.schemas.furniture import (AnnotationFiles, BoxSpec, FurnitureAnnotation, FurnitureManifest, MeshSource,
-                               ProceduralSource, Workspace)
+                                         ProceduralSource, Workspace)
 from homegrasp.stages.furniture import camera_regions as cr
 from homegrasp.stages.furniture import procedural_furniture as pf
-from homegrasp.stages.sim.scene_model import FurnitureModel
 from homegrasp.stages.furniture.workspaces import extract_workspaces, horizontal_regions
+from homegrasp.stages.sim.scene_model import FurnitureModel
 
 STAGE_NAME = "furniture.annotate"
 PREFIX = {"table": "table", "shelf": "shelf"}
@@ -140,8 +141,6 @@ def wall_boxes(vertices: np.ndarray, sides: tuple[tuple[str, float], ...], cfg: 
 
 def box_arrays(boxes: tuple[BoxSpec, ...]) -> tuple[np.ndarray, np.ndarray]:
     """BoxSpecs -> ((B, 3) sizes, (B, 4, 4) T_world_box)."""
-    from homegrasp.schemas.conventions import make_transform, quat_to_matrix
-
     if not boxes:
         return np.zeros((0, 3)), np.zeros((0, 4, 4))
     sizes = np.array([b.size for b in boxes], dtype=np.float64)
@@ -316,7 +315,7 @@ def run_unit(ctx: UnitContext) -> None:
     fio.write_annotation(out / fio.ANNOTATION_FILE, ann)
 
 
-def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
+def check_unit(unit_dir: Path, data: dict | None = None, ctx=None) -> list[tuple[str, object, str]]:
     """Violations of a committed unit: files present, regions non-empty, ranges consistent."""
     problems: list[tuple[str, object, str]] = []
     try:
@@ -369,7 +368,7 @@ STAGE = Stage(
     list_units=list_units,
     run_unit=run_unit,
     unit_salts=unit_salts,
-    check_unit=check_unit,
+    checks=(check_unit,),
     description="Procedural and user furniture: workspaces, camera regions, URDF + mesh (SPEC §3).",
 )
 

@@ -34,15 +34,16 @@ import numpy as np
 import trimesh
 
 from homegrasp.pipeline.io.objects import GraspTable, read_hulls, read_object, write_grasps
-from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
 from homegrasp.schemas.config.grasps import GraspSamplingConfig
 from homegrasp.schemas.conventions import make_transform, orientation_angles, rotation_about_x
 from homegrasp.schemas.gripper import GripperSpec
-from homegrasp.schemas.objects import GraspSummary
+from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary
+from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 
 from .force_closure import robust_force_closure
-from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 from .object_metrics import grasp_difficulty
+from .object_preparation import list_units as prepared_units
 
 __all__ = ["STAGE", "sample_surface", "cone_axes", "sample_antipodal_grasps", "grasp_frames",
            "reference_frames", "draw_approach_angles", "approach_angles", "collision_free_mask", "APPROACH_RULE"]
@@ -214,8 +215,6 @@ def load_prepared_mesh(unit_dir: Path) -> trimesh.Trimesh:
 
 
 def list_units(config) -> list[str]:
-    from .object_preparation import list_units as prepared_units
-
     return prepared_units(config)
 
 
@@ -241,5 +240,6 @@ STAGE = Stage(
     # Each object's grasps read only that object's preparation, so preparing another
     # object (e.g. a new set) does not invalidate them.
     unit_inputs=lambda config, key: {"objects.prepare": [key]},
+    layouts=(UnitLayout("grasps", GRASP_TABLE_LAYOUT),),
     description="Antipodal grasps with robust force closure and the 12-orientation collision-free mask; one unit per object.",
 )

@@ -33,16 +33,14 @@ import numpy as np
 import trimesh
 
 from homegrasp.pipeline.stage import UnitRejected
+from homegrasp.schemas.objects import REPAIR_PREFIX, is_repair_note  # noqa: F401  (the notes' vocabulary)
+from homegrasp.pipeline.io.meshes import read_mesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy import ndimage
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
-REPAIR_PREFIX = "repaired: "
-_OLD_REPAIR_NOTES = ("filled holes", "dropped ")
 VOXEL_CELLS = (64, 128)  # voxels along the longest extent, tried in order (last resort only)
-
-
-def is_repair_note(note: str) -> bool:
-    """True for a note that says the mesh was changed to make it a valid solid."""
-    return note.startswith(REPAIR_PREFIX) or note.startswith(_OLD_REPAIR_NOTES)
 
 
 @dataclass(frozen=True)
@@ -108,7 +106,6 @@ def load_mesh_file(path: Path) -> trimesh.Trimesh:
         raise UnitRejected(f"unsupported format: {path.suffix or path.name}")
     if path.stat().st_size == 0:
         raise UnitRejected(f"empty file: {path.name}")
-    from homegrasp.pipeline.io.meshes import read_mesh
 
     try:
         loaded, _ = read_mesh(path)  # COLLADA: the file's <unit> and <up_axis> applied
@@ -168,9 +165,6 @@ def nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
 
 def _shells_at_manifold_edges(m: trimesh.Trimesh) -> list[np.ndarray]:
     """Face index arrays of the patches of ``m`` connected through edges used by exactly two faces."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     edges = m.edges_sorted
     _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
@@ -188,7 +182,6 @@ def _voxel_remesh(m: trimesh.Trimesh, cells: int) -> trimesh.Trimesh | None:
     encloses, from its filled voxel grid (``cells`` voxels along the longest extent),
     meshed by manifold3d's level set. None if nothing is enclosed."""
     import manifold3d
-    from scipy import ndimage
 
     pitch = float(m.extents.max()) / cells
     surface = m.voxelized(pitch)

@@ -22,6 +22,7 @@ import trimesh
 from homegrasp.object_sets import ObjectEntry, resolve_sets
 from homegrasp.pipeline.io.objects import write_hulls, write_obj, write_object, write_urdf
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.objects import COACD_PROFILES
 from homegrasp.schemas.objects import ObjectRecord, StablePose
 
@@ -35,8 +36,6 @@ __all__ = ["STAGE", "entries_by_id", "prepare_object", "mass_properties"]
 
 @functools.lru_cache(maxsize=8)
 def _entries(config_json: str) -> dict[str, ObjectEntry]:
-    from homegrasp.schemas.config import config_from_json
-
     return {e.id: e for e in resolve_sets(config_from_json(config_json))}
 
 

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from homegrasp.schemas.conventions import quat_to_matrix
+
 # Candidate pixels per processing chunk of the rasteriser (memory bound, ~100 MB).
 _CHUNK_CANDIDATES = 2_000_000
 # Triangles whose bounding box is wider than 2**this pixels are rasterised one by one.
@@ -142,8 +144,6 @@ def record_contacts(tcp_cam: np.ndarray, quat_cam: np.ndarray, width: np.ndarray
     tcp_cam: (n, 3) m; quat_cam: (n, 4) wxyz R_cam_grasp; width: (n,) m.
     Returns (n, 2, 3) float64: contact 1 = tcp − x·w/2, contact 2 = tcp + x·w/2.
     """
-    from homegrasp.schemas.conventions import quat_to_matrix
-
     tcp = np.asarray(tcp_cam, dtype=np.float64).reshape(-1, 3)
     if len(tcp) == 0:
         return np.zeros((0, 2, 3))

@@ -26,19 +26,28 @@ from pathlib import Path
 
 import numpy as np
 
+from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
+from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
 from homegrasp.pipeline.seeding import derive_entropy
-from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
+from homegrasp.stages.furniture.camera_regions import (sample_camera_origin, sample_look_to,
+                                                       sample_workspace_position, workspace_contains)
+from homegrasp.stages.furniture.furniture_annotation import furniture_model
+from homegrasp.stages.sim.physics import PhysicsError
+from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 
 from .contact_projection import GraspRecords, visible_grasps
-from homegrasp.stages.sim.physics import PhysicsError
+from .deep_check import check_deep
+from .grasp_testing import GraspTester, circular_success_runs
 from .rendering import DegenerateView, intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
-from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 from .sensor_noise import kinect_noise
+from .shard_check import check_shard
 
 NAME = "scenes.simulate"
 OBJECTS_STAGE = "objects.prepare"
@@ -80,8 +89,6 @@ class SplitInputs:
     _grasps: dict[str, object] = field(default_factory=dict)
 
     def grasps(self, object_id: str):
-        from homegrasp.pipeline.io.objects import read_grasps
-
         if object_id not in self._grasps:
             self._grasps[object_id] = read_grasps(self.object_dirs[object_id])
         return self._grasps[object_id]
@@ -97,9 +104,6 @@ def split_inputs(inputs, split: str) -> SplitInputs:
     ``inputs``: the unit's ``StageInputs`` (``ctx.inputs``) or any object with the same
     ``keys(stage)`` / ``unit_dir(stage, key)`` (e.g. ``pipeline.testing.committed_inputs``).
     """
-    from homegrasp.pipeline.io.furniture import read_annotation
-    from homegrasp.pipeline.io.objects import read_hulls, read_object
-
     grasp_keys = set(inputs.keys(GRASPS_STAGE))
     objects, dirs = [], {}
     for key in inputs.keys(OBJECTS_STAGE):
@@ -182,8 +186,6 @@ def tested_grasp_records(ctx: UnitContext, scene: SettledScene, inputs: SplitInp
     Instances outside ``visible_instances`` (no pixel in any view) cannot have a visible
     contact, so their grasps are drawn (keeping the generator's sequence) but not tested.
     """
-    from .grasp_testing import GraspTester, circular_success_runs
-
     cfg = ctx.config.scenes.grasp_test
     omegas = orientation_angles(cfg.orientations)
     cols: dict[str, list] = {k: [] for k in ("contacts", "T_world_tcp", "width", "success", "eps_fc", "instance",
@@ -256,9 +258,6 @@ class SceneSite:
 
 
 def furniture_site(ann, unit_dir: Path) -> SceneSite:
-    from homegrasp.stages.furniture.camera_regions import sample_camera_origin, sample_look_to, sample_workspace_position, workspace_contains
-    from homegrasp.stages.furniture.furniture_annotation import furniture_model
-
     return SceneSite(furniture_id=ann.id, model=furniture_model(ann, unit_dir), lambda_o=ann.lambda_o,
                      lambda_i=ann.lambda_i, sample_position=lambda r: sample_workspace_position(ann, r),
                      contains=lambda i, xy: workspace_contains(ann, i, xy),
@@ -278,8 +277,6 @@ def object_box_corners(scene: SettledScene) -> np.ndarray:
 
 def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs) -> SceneOutput:
     """Draw the furniture unit of scene ``scene_index`` and build the scene on it."""
-    from homegrasp.pipeline.io.furniture import read_annotation
-
     rng = ctx.child_rng(scene_index)
     entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, scene_index)]
     scene_id = f"{split}-{scene_index:06d}"
@@ -389,8 +386,6 @@ def shard_arrays(outputs: list[SceneOutput], K: np.ndarray, height: int, width: 
 
 
 def run_unit(ctx: UnitContext) -> None:
-    from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
-
     cfg = ctx.config.scenes
     split, indices = scenes_of_unit(ctx.config, ctx.key)
     if not indices:
@@ -415,52 +410,6 @@ def run_unit(ctx: UnitContext) -> None:
 
 
 
-# ---------------------------------------------------------------- checker hook
-def check_unit(unit_dir: Path, ctx) -> list[tuple[str, object, str]]:
-    """Scene-level invariants the generic layout check cannot see (one read per column)."""
-    from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_shard_attrs
-
-    try:
-        shard = open_shard(unit_dir)
-        attrs = read_shard_attrs(shard)
-        g = read_all_grasps(shard)
-        seg_max = np.asarray([int(np.max(shard["images/segmentation"][i], initial=0))
-                              for i in range(shard["images/segmentation"].shape[0])])
-        scene_index = np.asarray(shard["images/scene_index"][...])
-        offsets = np.asarray(shard["images/grasp_offsets"][...])
-        obj_off = np.asarray(shard["scenes/object_offsets"][...])
-    except Exception as exc:  # unreadable shard: report, do not crash the checker
-        return [("", None, f"unreadable shard: {type(exc).__name__}: {exc}")]
-    problems: list[tuple[str, object, str]] = []
-    n_scenes = len(attrs.scenes)
-    if len(obj_off) != n_scenes + 1:
-        return [("scenes/object_offsets", None, f"{len(obj_off) - 1} scene rows for {n_scenes} scene records")]
-    n_inst = np.diff(obj_off)
-    for s, rec in enumerate(attrs.scenes):
-        if len(rec.object_ids) != n_inst[s]:
-            problems.append(("scenes/object_offsets", s, f"{n_inst[s]} instances but {len(rec.object_ids)} object ids"))
-    if np.any((scene_index < 0) | (scene_index >= n_scenes)):
-        return problems + [("images/scene_index", None, "scene index out of range")]
-    bad = np.nonzero(seg_max >= SEG_FIRST_OBJECT + n_inst[scene_index])[0]
-    problems += [("images/segmentation", int(i), "segment value beyond the scene's instances") for i in bad]
-    img = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) if len(offsets) else np.zeros(0, int)
-    if len(img) != len(g["uv"]):
-        return problems + [("images/grasp_offsets", None, "offsets do not cover the grasp rows")]
-    w, h = attrs.image_width, attrs.image_height
-    out = np.nonzero((g["uv"][:, 0] >= w) | (g["uv"][:, 1] >= h))[0]
-    problems += [("grasps/uv", int(i), "pixel outside the image") for i in out[:20]]
-    over = np.nonzero(g["instance"] >= n_inst[scene_index[img]])[0]
-    problems += [("grasps/instance", int(i), "instance not in the image's scene") for i in over[:20]]
-    if len(g["uv"]):
-        stored = g["outcomes"][np.arange(len(g["uv"])), np.clip(g["orientation_index"], 0, g["outcomes"].shape[1] - 1)]
-        wrong = np.nonzero((stored == 0) != g["success"])[0]
-        problems += [("grasps/success", int(i), "success flag disagrees with the stored orientation's outcome")
-                     for i in wrong[:20]]
-        pix = (img.astype(np.int64) * h + g["uv"][:, 1]) * w + g["uv"][:, 0]
-        if len(np.unique(pix)) != len(pix):
-            problems.append(("grasps/uv", None, "two records on one pixel of one image"))
-    return problems
-
 STAGE = Stage(
     name=NAME,
     inputs=(OBJECTS_STAGE, GRASPS_STAGE, FURNITURE_STAGE),
@@ -468,6 +417,8 @@ STAGE = Stage(
     version="1",
     list_units=list_units,
     run_unit=run_unit,
-    check_unit=check_unit,
+    layouts=(UnitLayout("", SHARD_LAYOUT),),
+    checks=(check_shard,),
+    deep_check=check_deep,
     description="Algorithms 5.1-5.3: drop, render + noise, 12-orientation grasp test, contact projection, one shard per unit.",
 )

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import fcl
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from homegrasp.schemas.gripper import GripperSpec
 
@@ -90,8 +91,6 @@ def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | No
                 convex piece in the part frame (their convex hull is used).
     T_obs_part: optional (4, 4) pose of the part frame in the obstacle frame.
     """
-    from scipy.spatial import ConvexHull
-
     objects = []
     all_pts = []
     for verts in hulls:

@@ -27,6 +27,7 @@ the inertial frame. Velocities are those of the centre of mass.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 import sys
 from collections.abc import Iterator
@@ -34,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from homegrasp.schemas.conventions import (GRAVITY, invert_transform, make_transform, matrix_to_quat, quat_to_matrix, wxyz_to_xyzw,
-                                 xyzw_to_wxyz)
+from homegrasp.schemas.conventions import (GRAVITY, invert_transform, make_transform, matrix_to_quat, quat_to_matrix,
+                                           wxyz_to_xyzw, xyzw_to_wxyz)
 
 
 class PhysicsError(RuntimeError):
@@ -107,8 +108,6 @@ class PhysicsWorld:
     # -- lifecycle -----------------------------------------------------------------
     def _load_egl(self) -> int | None:
         """Load the EGL renderer plugin; None when it is unavailable (no EGL, no GPU/Mesa)."""
-        import importlib.util
-
         spec = importlib.util.find_spec("eglRenderer")
         if spec is None or spec.origin is None:
             return None

@@ -6,7 +6,7 @@ For each sampled image (drawn without replacement over every committed
 (a) every instance with at least ``min_visible_pixels`` segmentation pixels: its
     prepared visual mesh, placed at the stored ``T_world_object`` and scale and
     projected with the stored ``K`` and ``T_world_cam`` by our own z-buffer
-    rasteriser (``stages.label_consistency``, not the renderer that made the image),
+    rasteriser (``label_consistency``, not the renderer that made the image),
     must cover ``min_coverage`` of those pixels, and where it is the nearest of the
     scene's rasterised objects its depth must agree with ``depth_clean`` within
     ``depth_tolerance_m`` on ``min_depth_share`` of them;
@@ -30,12 +30,21 @@ from pathlib import Path
 
 import numpy as np
 
+from homegrasp.pipeline.check import Violation
+from homegrasp.pipeline.io.objects import read_grasps, read_visual_mesh
+from homegrasp.pipeline.io.shards import (open_shard, read_grasp_offsets, read_grasps_of_image, read_image,
+                                          read_scene_objects, read_shard_attrs)
+from homegrasp.pipeline.io.zarr_groups import read_group
+from homegrasp.pipeline.store import Store
+from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.check import DeepCheckConfig
 from homegrasp.schemas.conventions import invert_transform
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
+from homegrasp.schemas.records import RootAttrs
 
-from .check import Violation
-from .store import Store
+from .label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
+                                record_contacts, surface_distance, transform_points)
+from .rendering import project
 
 SCENES_STAGE = "scenes.simulate"
 _PIXEL_SLACK = 1e-3          # px
@@ -88,15 +97,11 @@ class _Objects:
 
     def mesh(self, oid: str):
         if oid not in self._mesh:
-            from homegrasp.pipeline.io.objects import read_visual_mesh
-
             self._mesh[oid] = read_visual_mesh(self.store.unit_dir("objects.prepare", oid))
         return self._mesh[oid]
 
     def table(self, oid: str):
         if oid not in self._table:
-            from homegrasp.pipeline.io.objects import read_grasps
-
             self._table[oid] = read_grasps(self.store.unit_dir("objects.grasps", oid))
         return self._table[oid]
 
@@ -104,8 +109,6 @@ class _Objects:
 def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
     """(unit key, image index) of ``n`` images drawn without replacement over every
     committed shard (all images when there are fewer), sorted."""
-    from homegrasp.pipeline.io.shards import open_shard
-
     pool = []
     for key in sorted(store.committed_keys(SCENES_STAGE)):
         n_img = int(open_shard(store.unit_dir(SCENES_STAGE, key))["images/scene_index"].shape[0])
@@ -118,12 +121,6 @@ def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
 
 def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> DeepResult:
     """Run checks (a)-(c) on a sample of ``cfg.sample_images`` images of the dataset ``root``."""
-    from homegrasp.pipeline.io.shards import (open_shard, read_grasp_offsets, read_grasps_of_image, read_image, read_scene_objects,
-                                    read_shard_attrs)
-    from homegrasp.pipeline.io.zarr_groups import read_group
-    from homegrasp.schemas.config import config_from_json
-    from homegrasp.schemas.records import RootAttrs
-
     root = Path(root)
     store = Store(root)
     result = DeepResult()
@@ -170,10 +167,6 @@ class _SceneView:
 
 def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: dict, scene: _SceneView, grasps: dict,
                  objects: _Objects, cfg: DeepCheckConfig, render, max_deproj: float) -> None:
-    from homegrasp.stages.scenes.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
-                                          record_contacts, surface_distance, transform_points)
-    from homegrasp.stages.scenes.rendering import project
-
     seg, depth_clean, K = img["segmentation"], img["depth_clean"], img["intrinsics"]
     H, W = seg.shape
     T_cam_world = invert_transform(img["T_world_cam"])

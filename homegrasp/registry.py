@@ -1,0 +1,24 @@
+"""The stage registry: every stage of homegrasp, one declaration each, in pipeline order.
+
+This is the one place that names the stage modules. The ``homegrasp`` CLI and
+``homegrasp.pipeline.testing`` hand ``REGISTRY`` to the engine and the checker; the
+engine puts this module's import path into every unit payload, so a pool process or
+a Ray worker loads the same registry. A new stage is one ``STAGE = Stage(...)`` in
+its family's module (with its layout and checks) plus one line here.
+"""
+
+from __future__ import annotations
+
+from homegrasp.pipeline.stage import StageRegistry
+from homegrasp.stages.dataset import balancing
+from homegrasp.stages.furniture import furniture_annotation
+from homegrasp.stages.objects import grasp_sampling, object_preparation
+from homegrasp.stages.scenes import scene_simulation
+
+REGISTRY = StageRegistry((
+    object_preparation.STAGE,     # objects.prepare    SPEC §2: load, clean, CoACD, mass, stable poses
+    grasp_sampling.STAGE,         # objects.grasps     SPEC §2: antipodal sampling + eps_FC
+    furniture_annotation.STAGE,   # furniture.annotate SPEC §3: workspaces, camera regions
+    scene_simulation.STAGE,       # scenes.simulate    SPEC §4-§6: Alg. 5.1, 5.2, 5.3
+    balancing.STAGE,              # dataset.balance    SPEC §7
+), module=__name__)
