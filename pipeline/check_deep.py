@@ -17,6 +17,10 @@ For each sampled image (drawn without replacement over every committed
 (c) the nearer contact projects to the record's pixel and de-projects from
     ``depth_clean`` within the dataset's ``max_deprojection_error_m``.
 
+Reported, not judged: ``hull_mm``, the signed distance (negative inside) of each contact
+from the collision hulls at the stored pose -- how far the convex decomposition the
+physics uses departs from the visual surface the grasps were sampled on.
+
 Every violation names its shard array and index; per-object medians are collected for
 the report.
 """
@@ -40,7 +44,7 @@ from .store import Store
 SCENES_STAGE = "scenes.simulate"
 _PIXEL_SLACK = 1e-3          # px
 _DEPROJECTION_SLACK_M = 1e-5  # m
-METRICS = ("coverage", "depth_share", "depth_median_mm", "contact_mm", "table_mm", "deprojection_mm")
+METRICS = ("coverage", "depth_share", "depth_median_mm", "contact_mm", "table_mm", "deprojection_mm", "hull_mm")
 
 
 @dataclass
@@ -85,6 +89,7 @@ class _Objects:
         self.store = store
         self._mesh: dict[str, object] = {}
         self._table: dict[str, object] = {}
+        self._hulls: dict[str, list] = {}
 
     def mesh(self, oid: str):
         if oid not in self._mesh:
@@ -92,6 +97,13 @@ class _Objects:
 
             self._mesh[oid] = read_visual_mesh(self.store.unit_dir("objects.prepare", oid))
         return self._mesh[oid]
+
+    def hulls(self, oid: str):
+        if oid not in self._hulls:
+            from pipeline.io.objects import read_hulls
+
+            self._hulls[oid] = read_hulls(self.store.unit_dir("objects.prepare", oid))
+        return self._hulls[oid]
 
     def table(self, oid: str):
         if oid not in self._table:
@@ -170,8 +182,8 @@ class _SceneView:
 
 def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: dict, scene: _SceneView, grasps: dict,
                  objects: _Objects, cfg: DeepCheckConfig, render, max_deproj: float) -> None:
-    from stages.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
-                                          record_contacts, surface_distance, transform_points)
+    from stages.label_consistency import (deprojection_error, hull_signed_distance, instance_agreement, nearer_of_two,
+                                          rasterize_depth, record_contacts, surface_distance, transform_points)
     from stages.rendering import project
 
     seg, depth_clean, K = img["segmentation"], img["depth_clean"], img["intrinsics"]
@@ -228,6 +240,7 @@ def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: di
             table_err[valid] = np.linalg.norm(t_world - c_world[rows][valid], axis=2).max(axis=1)
         m = result.per_object[oid]
         m["contact_mm"] += (1e3 * dist.max(axis=1)).tolist()
+        m["hull_mm"] += (1e3 * s * hull_signed_distance(objects.hulls(oid), p_obj.reshape(-1, 3))).tolist()
         m["table_mm"] += (1e3 * table_err[valid]).tolist()
         for k in np.flatnonzero(dist.max(axis=1) > cfg.max_contact_distance_m):
             result.add(f"{shard}/grasps/tcp_cam", f"instance {j} ({oid}): contact {int(np.argmax(dist[k])) + 1} lies "

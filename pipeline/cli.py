@@ -184,8 +184,9 @@ def check(
 def _echo_deep(res) -> None:
     """Per-object medians of a deep check, then its summary line."""
     cols = ("instances", "coverage", "depth_share", "depth_median_mm", "grasps", "contact_mm", "table_mm",
-            "deprojection_mm")
-    typer.echo("deep check, per-object medians (coverage and depth_share are shares; distances in mm):")
+            "deprojection_mm", "hull_mm")
+    typer.echo("deep check, per-object medians (coverage and depth_share are shares; distances in mm; hull_mm: "
+               "signed contact distance from the collision hulls, reported only):")
     typer.echo(f"  {'object':40s} " + " ".join(f"{c:>15s}" for c in cols))
 
     def fmt(row: dict, c: str) -> str:

@@ -176,3 +176,24 @@ def surface_distance(mesh: trimesh.Trimesh, points_obj: np.ndarray) -> np.ndarra
         return np.zeros(0)
     _, dist, _ = trimesh.proximity.closest_point(mesh, p)
     return np.asarray(dist, dtype=np.float64)
+
+
+def hull_signed_distance(hulls: list[np.ndarray], points: np.ndarray) -> np.ndarray:
+    """(n,) signed distance (m, negative inside) from (n, 3) points to the union of convex
+    hulls (each (k_i, 3) vertices, same frame as the points): the collision geometry the
+    physics sees. Exact outside the union; inside, minus the largest depth inside any one
+    hull (a lower bound of the depth below the union's surface)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.full(len(p), np.inf)
+    for verts in hulls:
+        hull = trimesh.convex.convex_hull(np.asarray(verts, dtype=np.float64))
+        n = hull.face_normals
+        d = np.einsum("ij,ij->i", n, hull.triangles[:, 0])
+        excess = (p @ n.T - d).max(axis=1)          # <= 0 inside: minus the depth
+        sd = excess.copy()
+        outside = excess > 0
+        if outside.any():
+            _, dist, _ = trimesh.proximity.closest_point(hull, p[outside])
+            sd[outside] = dist
+        out = np.minimum(out, sd)
+    return out

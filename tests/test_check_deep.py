@@ -155,3 +155,14 @@ def test_agreement_contacts_and_deprojection():
     assert deprojection_error(np.array([[2, 2]]), p, depth, K)[0] == pytest.approx(0.045, abs=1e-6)
     depth[2, 2] = 0.0
     assert deprojection_error(np.array([[2, 2]]), p, depth, K)[0] == np.inf
+
+
+def test_hull_signed_distance_of_a_union():
+    from stages.label_consistency import hull_signed_distance
+
+    cube = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
+    other = cube + [0.5, 0.0, 0.0]                        # overlapping: union spans x in [0, 1.5]
+    p = np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5], [2.0, 2.0, 0.5], [0.75, 0.5, 0.9]])
+    sd = hull_signed_distance([cube, other], p)
+    assert sd[0] == pytest.approx(-0.5) and sd[1] == pytest.approx(0.5)
+    assert sd[2] == pytest.approx(np.hypot(0.5, 1.0)) and sd[3] == pytest.approx(-0.1)
