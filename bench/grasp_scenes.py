@@ -11,6 +11,10 @@
    settled instance's sampled grasps drawn without replacement and moved by its drop
    scale and settled pose (``scene_simulation.instance_grasps``).
 
+``mesh_manifests`` writes the object-set manifests of the mesh benchmark (asymmetric
+meshes: pybullet duck, teddy, bunny, torus, mug, procedural mugs, OCRTOC scans when
+``../shared/data`` is present) into a temporary directory.
+
 ``box_furniture`` writes a static box unit with the furniture stage's own writers,
 for tests that need a cheap hand-made obstacle. All randomness comes from the
 caller's ``np.random.Generator``; everything is written under caller-given
@@ -38,6 +42,63 @@ BENCH_OVERRIDES: dict = {
     "grasps": {"target_count": 60},
     "furniture": {"n_tables": 4, "n_shelves": 4},
 }
+
+
+# Asymmetric mesh objects (issue 9): pybullet_data's duck, teddy, bunny, torus and mug, the
+# procedural mugs, and the OCRTOC scans of ../shared/data/objects/ocrtoc when present.
+# Every object is in the train split (the benchmark tests grasps, it trains nothing).
+REPO = Path(__file__).resolve().parents[1]
+OCRTOC_DIR = REPO.parent / "shared" / "data" / "objects" / "ocrtoc"
+_ALL_TRAIN = {"rule": "hash", "fractions": [1.0, 0.0, 0.0]}
+_HOUSEHOLD_KINDS_BUT_MUG = ["*-box", "*-can", "*-bottle", "*-cup", "*-bowl", "*-plate", "*-tube", "*-tool"]
+
+
+def mesh_manifests(directory: Path, ocrtoc_dir: Path | None = OCRTOC_DIR) -> list[str]:
+    """Write the object-set manifests of the mesh benchmark into ``directory`` (as
+    ``object_sets/README.md`` describes user manifests) and return their paths.
+    The OCRTOC set is left out when ``ocrtoc_dir`` is None or missing."""
+    import yaml
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    sets = {
+        "bench-pybullet": {
+            "name": "bench-pybullet",
+            "source": {"kind": "pybullet_data", "files": {"duck": "duck_vhacd.urdf", "teddy": "teddy_vhacd.urdf",
+                                                         "bunny": "bunny.obj", "torus": "torus/torus_textured.obj",
+                                                         "mug": "objects/mug.urdf"}},
+            "scale": {"rule": "factor", "factor": 1.0, "factors": {"bunny": 0.06, "torus": 0.06}},
+            "mass": {"rule": "density", "density": 400.0},
+            "split": _ALL_TRAIN,
+        },
+        "bench-mugs": {
+            "name": "bench-mugs",
+            "source": {"kind": "builtin", "generator": "procedural-household", "count": 90},
+            "exclude": _HOUSEHOLD_KINDS_BUT_MUG,
+            "mass": {"rule": "density", "density": 500.0},
+            "split": _ALL_TRAIN,
+        },
+    }
+    if ocrtoc_dir is not None and Path(ocrtoc_dir).is_dir():
+        sets["bench-ocrtoc"] = {
+            "name": "bench-ocrtoc",
+            "root": str(Path(ocrtoc_dir).resolve()),  # resolved at run time, never written into the repo
+            "source": {"kind": "dir", "glob": "*/model.urdf", "name_from": "parent"},
+            "scale": {"rule": "keep"},
+            "mass": {"rule": "density", "density": 400.0},
+            "split": _ALL_TRAIN,
+        }
+    paths = []
+    for name, body in sets.items():
+        path = directory / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(body, sort_keys=False))
+        paths.append(str(path))
+    return paths
+
+
+def mesh_overrides(manifests: list[str]) -> dict:
+    """``BENCH_OVERRIDES`` with the mesh object sets of ``mesh_manifests``."""
+    return BENCH_OVERRIDES | {"objects": {"sets": list(manifests), "max_per_set": 40}}
 
 
 def bench_config(overrides: dict | None = None) -> HomegraspConfig:

@@ -5,10 +5,15 @@
    tables and shelves; ``bench.grasp_scenes.BENCH_OVERRIDES``), then seeded scenes built
    with the scene stage's own code (``furniture_site``, ``scene_drop.drop_objects``,
    ``instance_grasps``: sampled grasps drawn without replacement, moved by the drop scale
-   and settled pose), alternating tables and shelves. Both designs test the same grasps;
-   reported: tested orientations per CPU-second in each mode and their
-   ratio (target >= 10x), per-orientation and per-grasp (any success) label agreement
-   (target >= 98 %), outcome histograms, and every disagreement.
+   and settled pose), alternating tables and shelves. Objects (``--object-set``): ``mesh``
+   (default; asymmetric meshes: pybullet duck, teddy, bunny, torus, mug, the procedural
+   mugs and the OCRTOC scans of ../shared/data when present, manifests written into the
+   temporary directory) or ``builtin`` (procedural household shapes and blocks). Both
+   designs test the same grasps; reported: tested orientations per CPU-second in each
+   mode and their ratio, successes per mode, per-orientation agreement over the tested
+   (not too_wide) orientations (target >= 98 %), positive agreement = orientations both
+   modes call a success / orientations either calls one (target >= 90 %), per-grasp
+   (any success) agreement (target >= 97 %), outcome histograms, and every disagreement.
 2. Steps: the real ``scenes.simulate`` stage (tiny preset objects/furniture, a few scenes)
    run through the engine; CPU-seconds per scene by step from its ``cpu_s.*`` counters.
 3. Memory: peak RSS after 10 vs 100 scenes of a cheap setup (table + 3 blocks, a tester
@@ -17,6 +22,7 @@
 Prints one summary line and writes JSON (``--out``, default bench/results/grasp_test.json).
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py [--scenes 6] [--objects 5] [--grasps 4] [--workers 2]
+        [--object-set mesh|builtin] [--data DIR] [--step-scenes 0] [--memory-scenes 0]
 """
 
 from __future__ import annotations
@@ -67,18 +73,26 @@ def run_mode(scene, grasps: dict, reference: bool, seed: int) -> dict:
     return {"outcomes": out, "cpu_s": cpu, "setup_cpu_s": setup, "counters": counters}
 
 
-def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed: int, workers: int = 2) -> dict:
-    from bench.grasp_scenes import bench_config, build_dataset, build_scene, open_dataset
+def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed: int, workers: int = 2,
+                objects: str = "mesh", data_root: Path | None = None) -> dict:
+    from bench.grasp_scenes import bench_config, build_dataset, build_scene, mesh_manifests, mesh_overrides, open_dataset
 
-    config = bench_config()
-    dataset = build_dataset(tmp / "data" / "root", config, workers=workers)
-    data = open_dataset(tmp / "data" / "root", config)
-    dataset |= {"split": "train", "objects": len(data.inputs.objects),
+    root = data_root if data_root is not None else tmp / "data" / "root"
+    if objects == "mesh":
+        config = bench_config(mesh_overrides(mesh_manifests(root.parent / "object_sets")))
+    else:
+        config = bench_config()
+    dataset = build_dataset(root, config, workers=workers)
+    data = open_dataset(root, config)
+    dataset |= {"split": "train", "object_sets": [Path(x).stem for x in config.objects.sets],
+                "objects": sorted(c.object_id for c in data.inputs.objects),
                 "furniture": {c: [k for k, _ in v] for c, v in sorted(data.by_category.items())}}
     print(f"  dataset: {dataset['units']} units in {dataset['seconds']} s", file=sys.stderr, flush=True)
     per_scene, disagreements = [], []
     totals = {m: {"orientations": 0, "cpu_s": 0.0} for m in ("fast", "reference")}
     agree_orient, n_orient, agree_grasp, n_grasp = 0, 0, 0, 0
+    both_success, either_success = 0, 0
+    success = {"fast": 0, "reference": 0}
     hist = {m: np.zeros(len(Outcome), np.int64) for m in ("fast", "reference")}
     for i in range(n_scenes):
         category = "table" if i % 2 == 0 else "shelf"
@@ -99,20 +113,31 @@ def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed:
             row[m] = {"orientations": n_tested, "cpu_s": {k: round(v, 3) for k, v in res[m]["cpu_s"].items()},
                       "setup_cpu_s": round(res[m]["setup_cpu_s"], 3), "counters": res[m]["counters"],
                       "orientations_per_cpu_s": round(n_tested / cpu, 2) if cpu > 0 else None}
-        row["agreement_orientation"] = float((a == b).mean()) if a.size else 1.0
+        sa, sb = a == Outcome.SUCCESS, b == Outcome.SUCCESS
+        row["successes"] = {"fast": int(sa.sum()), "reference": int(sb.sum()), "both": int((sa & sb).sum())}
+        both_success += int((sa & sb).sum())
+        either_success += int((sa | sb).sum())
+        success["fast"] += int(sa.sum())
+        success["reference"] += int(sb.sum())
+        # Per orientation over the tested ones (too_wide is the same width rule in both modes).
+        row["agreement_orientation"] = float((a == b)[tested].mean()) if tested.any() else 1.0
         row["agreement_grasp"] = float(((a == 0).any(1) == (b == 0).any(1)).mean()) if a.size else 1.0
-        agree_orient += int((a == b).sum())
-        n_orient += a.size
+        agree_orient += int((a == b)[tested].sum())
+        n_orient += int(tested.sum())
         agree_grasp += int(((a == 0).any(1) == (b == 0).any(1)).sum())
         n_grasp += len(a)
+        owners = [(inst, k) for inst, (T, _) in sorted(bs.grasps.items()) for k in range(len(T))]
+        object_of = {o.instance: o.object_id for o in bs.scene.objects}
         for g, o in np.argwhere(a != b):
-            disagreements.append({"scene": i, "grasp": int(g), "orientation": int(o),
+            inst, k = owners[g]
+            disagreements.append({"scene": i, "grasp": int(g), "orientation": int(o), "instance": int(inst),
+                                  "object": object_of[inst], "grasp_row": int(bs.picks[inst][k]),
                                   "fast": OUTCOME_NAMES[int(a[g, o])], "reference": OUTCOME_NAMES[int(b[g, o])]})
         per_scene.append(row)
         print(f"  scene {i} ({category} {bs.furniture_key}, {row['objects']} objects): {row['grasps']} grasps, "
               f"fast {row['fast']['orientations_per_cpu_s']}/s, "
-              f"reference {row['reference']['orientations_per_cpu_s']}/s, agree {row['agreement_orientation']:.3f}",
-              file=sys.stderr, flush=True)
+              f"reference {row['reference']['orientations_per_cpu_s']}/s, agree {row['agreement_orientation']:.3f}, "
+              f"successes {row['successes']}", file=sys.stderr, flush=True)
     rate = {m: totals[m]["orientations"] / totals[m]["cpu_s"] if totals[m]["cpu_s"] else 0.0 for m in totals}
     return {
         "dataset": dataset,
@@ -121,6 +146,11 @@ def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed:
         "speedup": round(rate["fast"] / rate["reference"], 2) if rate["reference"] else None,
         "agreement_orientation": agree_orient / n_orient if n_orient else 1.0,
         "agreement_grasp": agree_grasp / n_grasp if n_grasp else 1.0,
+        "agreement_positive": both_success / either_success if either_success else None,
+        "orientations": n_orient,
+        "tested_orientations": totals["fast"]["orientations"],
+        "grasps": n_grasp,
+        "successes": success | {"both": both_success, "either": either_success},
         "outcome_histogram": {m: {OUTCOME_NAMES[k]: int(v) for k, v in enumerate(h)} for m, h in hist.items()},
         "disagreements": disagreements,
     }
@@ -199,20 +229,32 @@ def main() -> None:
     ap.add_argument("--memory-scenes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2, help="engine workers for the benchmark dataset")
+    ap.add_argument("--object-set", choices=("mesh", "builtin"), default="mesh",
+                    help="mesh: asymmetric meshes (pybullet duck/teddy/bunny/torus/mug, procedural mugs, OCRTOC "
+                         "scans of ../shared/data when present); builtin: procedural household + blocks")
+    ap.add_argument("--data", type=Path, default=None,
+                    help="keep the benchmark dataset in this directory (re-runs skip its committed units)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "grasp_test.json")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
         tmp = Path(tmp)
-        modes = bench_modes(tmp, args.scenes, args.objects, args.grasps, args.seed, args.workers)
-        steps = bench_steps(tmp, args.step_scenes)
-        memory = bench_memory(tmp, args.memory_scenes)
-    result = {"config": vars(args) | {"out": args.out.name}, "modes": modes, "steps": steps, "memory": memory}
+        data_root = args.data.resolve() / "root" if args.data is not None else None
+        modes = bench_modes(tmp, args.scenes, args.objects, args.grasps, args.seed, args.workers, args.object_set,
+                            data_root)
+        steps = bench_steps(tmp, args.step_scenes) if args.step_scenes > 0 else {}
+        memory = bench_memory(tmp, args.memory_scenes) if args.memory_scenes >= 10 else {"peak_rss_mb": None}
+    result = {"config": vars(args) | {"out": args.out.name, "data": None}, "modes": modes, "steps": steps,
+              "memory": memory}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
-    print(f"grasp_test: {len(modes['scenes'])} scenes, fast {modes['orientations_per_cpu_s']['fast']} vs reference "
-          f"{modes['orientations_per_cpu_s']['reference']} orientations/CPU-s (x{modes['speedup']}), agreement "
-          f"{100 * modes['agreement_orientation']:.2f} % per orientation / {100 * modes['agreement_grasp']:.2f} % per "
-          f"grasp, peak RSS {memory['peak_rss_mb']} MB")
+    pos = modes["agreement_positive"]
+    print(f"grasp_test: {len(modes['scenes'])} {args.object_set} scenes, {modes['tested_orientations']} tested "
+          f"orientations, successes fast {modes['successes']['fast']} / reference {modes['successes']['reference']} "
+          f"/ both {modes['successes']['both']}; fast {modes['orientations_per_cpu_s']['fast']} vs reference "
+          f"{modes['orientations_per_cpu_s']['reference']} orientations/CPU-s (x{modes['speedup']}); agreement "
+          f"{100 * modes['agreement_orientation']:.2f} % per orientation, "
+          f"{'n/a' if pos is None else f'{100 * pos:.2f} %'} positive (both/either), "
+          f"{100 * modes['agreement_grasp']:.2f} % per grasp; peak RSS {memory['peak_rss_mb']} MB")
 
 
 if __name__ == "__main__":

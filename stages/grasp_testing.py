@@ -33,6 +33,8 @@ Designs:
   Why not switch the neighbours' mass to 0 and back in one world: measured with
   pybullet 3.2.7, a body whose mass went 0 and back behaves differently in later
   grasps (same reported dynamics), which changed labels.
+Both designs solve contact pairs in a deterministic (sorted) order, so a trial restored
+from the saved state does not depend on the trials that ran before it.
 
 Frames: world z up (m); grasp poses are T_world_tcp (x closing axis, z approach).
 """
@@ -159,6 +161,11 @@ class GraspTester:
             # Joint/constraint error reduction (not contacts): pybullet's 0.2 lets the carrying
             # constraint lag ~4 steps behind a moving target (~6 mm at 0.35 m/s); 0.9 keeps it < 0.2 mm.
             w.client.setPhysicsEngineParameter(erp=cfg.constraint_erp)
+            # Contact pairs solved in a sorted order, not in the order the broadphase's pair
+            # cache happened to create them: measured, without this a restored trial of a
+            # compound (multi-hull) object depends on the trials run before it (another final
+            # pose, and for marginal grips another label).
+            w.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
             floor = w.load_floor()
             furniture = w.load_urdf(self.scene.furniture.urdf_path, fixed=True)
             bodies: dict[int, int] = {}

@@ -15,6 +15,7 @@ from schemas.config import SPLITS, load_config  # noqa: E402
 from schemas.config.grasp_test import GraspTestConfig  # noqa: E402
 from schemas.gripper import GRIPPER_PRESETS  # noqa: E402
 from schemas.outcomes import Outcome  # noqa: E402
+from stages.grasp_prefilter import collides_with  # noqa: E402
 from stages.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
 from stages.scene_model import PlacedObject, SettledScene  # noqa: E402
 from stages.scene_simulation import instance_grasps, split_inputs  # noqa: E402
@@ -30,11 +31,14 @@ def _rng(seed: int = 0) -> np.random.Generator:
 
 
 # A small real dataset (objects.prepare, objects.grasps with eps_FC, furniture.annotate),
-# built once for this module by the engine: the first 5 household objects and blocks,
-# one procedural table and one shelf (both train).
+# built once for this module by the engine: the first 5 household objects and blocks, the
+# pybullet duck (an asymmetric mesh of V-HACD pieces), one procedural table and one shelf.
 STAGE_OVERRIDES = {"objects": {"sets": ["procedural-household", "blocks"], "max_per_set": 5},
                    "grasps": {"target_count": 20, "max_attempts": 400},
                    "furniture": {"n_tables": 1, "n_shelves": 1}}
+DUCK_SET = ("name: test-duck\nsource: {kind: pybullet_data, files: {duck: duck_vhacd.urdf}}\n"
+            "mass: {rule: density, density: 400.0}\nsplit: {rule: hash, fractions: [1.0, 0.0, 0.0]}\n")
+DUCK = "test-duck--duck"
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +46,12 @@ def stage_data(tmp_path_factory):
     from bench.grasp_scenes import build_dataset, open_dataset
     from pipeline.testing import committed_inputs
 
-    root = tmp_path_factory.mktemp("grasp_stage_data") / "root"
-    config = load_config("default", overrides=STAGE_OVERRIDES)
+    base = tmp_path_factory.mktemp("grasp_stage_data")
+    root = base / "root"
+    (base / "duck.yaml").write_text(DUCK_SET)
+    overrides = STAGE_OVERRIDES | {"objects": STAGE_OVERRIDES["objects"]
+                                   | {"sets": [*STAGE_OVERRIDES["objects"]["sets"], str(base / "duck.yaml")]}}
+    config = load_config("default", overrides=overrides)
     build_dataset(root, config, workers=2)
     inputs = committed_inputs(root, config, "scenes.simulate")
     objects = {}  # object id -> (CandidateObject, GraspTable), every split
@@ -321,3 +329,62 @@ def test_lifting_into_the_board_above_is_a_retreat_collision(tmp_path, reference
         low = box_furniture(tmp_path / "low_only", "low_only", np.array([sizes[0]]), np.array([centers[0]]))
         with GraspTester(SettledScene(scene_id="low", furniture=low, objects=(obj,)), PAL, cfg) as tester:
             assert tester.test(0, T, np.array([0.05]), _rng()).outcomes[0, 0] == Outcome.SUCCESS
+
+
+def _resting_pose(cand, furniture, xy, yaw: float, scale: float = 1.0) -> np.ndarray:
+    """Where ``cand`` (hulls already times ``scale``) comes to rest when released just above
+    the table top at ``xy`` (real pybullet, 1 s): (4, 4) T_world_obj."""
+    from stages.physics import PhysicsWorld
+
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    T[:2, 3] = xy
+    T[2, 3] = 0.702 - min((h @ T[:3, :3].T)[:, 2].min() for h in cand.hulls)
+    with PhysicsWorld() as w:
+        w.load_floor()
+        w.load_urdf(furniture.urdf_path, fixed=True)
+        body = w.load_object(cand.urdf_path, T, scale)
+        w.step(w.steps_for(1.0))
+        return w.pose(body)
+
+
+def test_a_trial_does_not_depend_on_the_trials_before_it(tmp_path, stage_data):
+    """A restored trial of a compound mesh (the duck's V-HACD pieces, next to a multi-part mug)
+    ends where it ends whatever ran before it (within 1 µm): without sorted contact pairs it did
+    not (the broadphase's pair order depends on history), and marginal grips changed labels."""
+    import dataclasses
+
+    furniture = table(tmp_path)
+    objs = []
+    for inst, (object_id, xy, yaw, s) in enumerate(((DUCK, (0.0, 0.0), 0.3, 0.7),  # 5.8 cm long: fits the jaws
+                                                    ("procedural-household--004-mug", (0.08, 0.03), 1.0, 1.0))):
+        cand, _ = stage_data["objects"][object_id]
+        cand = dataclasses.replace(cand, hulls=tuple(h * s for h in cand.hulls))
+        objs.append(PlacedObject(instance=inst, object_id=object_id, urdf_path=cand.urdf_path, scale=s,
+                                 T_world_obj=_resting_pose(cand, furniture, xy, yaw, s), hulls=cand.hulls,
+                                 mass_kg=cand.mass_kg * s**3))
+    scene = SettledScene(scene_id="history", furniture=furniture, objects=tuple(objs))
+    with GraspTester(scene, PAL, GraspTestConfig(reference_mode=True)) as tester:
+        # Top-down grasps through the duck's centre of mass, closing axis at 24 yaws.
+        com = tester.T_world_obj[0][:3, 3]
+        poses = []
+        for yaw in np.linspace(0.0, np.pi, 24, endpoint=False):
+            R = TOP_DOWN.copy()
+            R[:2, 0] = np.cos(yaw), np.sin(yaw)
+            R[:2, 1] = np.sin(yaw), -np.cos(yaw)
+            poses.append(_grasp(R, com)[0])
+        poses = np.array(poses)
+        trials = poses[~collides_with(tester.models, "approach", poses, tester.obstacles)]
+        assert len(trials) >= 6, "the duck needs top-down grasps whose approach is free"
+
+        def final_pose(T):
+            code, _ = tester._trial(0, T)
+            return code, tester.world.pose(tester.bodies[0])
+
+        first = [final_pose(T) for T in trials]
+        again = [final_pose(T) for T in trials[::-1]][::-1]  # the same trials after other histories
+    assert any(code == Outcome.SUCCESS for code, _ in first)
+    for (code_a, pose_a), (code_b, pose_b) in zip(first, again):
+        assert code_a == code_b
+        # Measured: 9 mm apart with the broadphase's own pair order, 1e-10 m with sorted pairs.
+        np.testing.assert_allclose(pose_a, pose_b, rtol=0.0, atol=1e-6)
