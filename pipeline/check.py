@@ -9,8 +9,10 @@ Checks, each reported with its path and index:
   valid enum codes, attributes validated by their pydantic model;
 - shard invariants: pixels inside the image, scene/instance indices in range,
   outcome of the stored orientation consistent with ``success``, segmentation
-  values known, camera x-axis parallel to the floor, ids resolvable in the
-  objects and furniture stages.
+  values known, object poses rigid, camera x-axis parallel to the floor, ids
+  resolvable in the objects and furniture stages.
+
+``--deep`` adds image–label consistency on a sample of images (``pipeline.check_deep``).
 """
 
 from __future__ import annotations
@@ -286,6 +288,12 @@ def check_shard(path: Path, result: CheckResult, ids: _Ids) -> None:
         bad = max_seg >= SEG_FIRST_OBJECT + counts[scene_index]
         if bad.any():
             result.add(f"{path}/images/segmentation", "segment value of no object in the scene", _first_bad(bad))
+    P = d.get("scenes/object_pose")
+    if P is not None and P.size:
+        not_rigid = (np.abs(np.einsum("nij,nkj->nik", P[:, :3, :3], P[:, :3, :3]) - np.eye(3)).max(axis=(1, 2)) > 1e-6) \
+            | (np.linalg.det(P[:, :3, :3]) < 0) | (np.abs(P[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) > 0)
+        if not_rigid.any():
+            result.add(f"{path}/scenes/object_pose", "object pose is not a rigid transform", _first_bad(not_rigid))
     T = d["images/T_world_cam"]
     if T.size:
         R = T[:, :3, :3]

@@ -141,6 +141,14 @@ def test_success_flag_must_match_stored_orientation(valid_root, tmp_path):
     assert any("grasps/success (1,)" in m and "disagrees" in m for m in _messages(root))
 
 
+def test_object_pose_must_be_rigid(valid_root, tmp_path):
+    root, shard = _copy(valid_root, tmp_path)
+    P = np.asarray(zarr.open_group(str(shard))["scenes/object_pose"][...])
+    P[1, :3, :3] *= 1.1  # scaled: the drop scale belongs in object_scale, not in the pose
+    _rewrite(shard, "scenes/object_pose", P)
+    assert any("scenes/object_pose (1,)" in m and "not a rigid transform" in m for m in _messages(root))
+
+
 def test_missing_done_record_and_corrupted_record(valid_root, tmp_path):
     root, _ = _copy(valid_root, tmp_path)
     (root / "_homegrasp" / "done" / "furniture.annotate" / "table-000.json").write_text("{not json")
