@@ -73,15 +73,47 @@ def run_mode(scene, grasps: dict, reference: bool, seed: int) -> dict:
     return {"outcomes": out, "cpu_s": cpu, "setup_cpu_s": setup, "counters": counters}
 
 
+def _mode_config(root: Path, objects: str):
+    from bench.grasp_scenes import bench_config, mesh_manifests, mesh_overrides
+
+    if objects == "mesh":
+        return bench_config(mesh_overrides(mesh_manifests(root.parent / "object_sets")))
+    return bench_config()
+
+
+_OPEN: dict = {}  # per process: (root, objects) -> the opened dataset
+
+
+def scene_job(root: str, objects: str, index: int, n_objects: float, n_grasps: int, seed: int) -> dict:
+    """Build scene ``index`` and test its grasps in both modes (one process; picklable result)."""
+    from bench.grasp_scenes import build_scene, open_dataset
+
+    key = (root, objects)
+    if key not in _OPEN:
+        _OPEN.clear()
+        _OPEN[key] = open_dataset(Path(root), _mode_config(Path(root), objects))
+    data = _OPEN[key]
+    category = "table" if index % 2 == 0 else "shelf"
+    bs = build_scene(data, index, category, _rng(seed, index), n_objects, n_grasps)
+    res = {m: run_mode(bs.scene, bs.grasps, m == "reference", seed) for m in ("fast", "reference")}
+    object_of = {o.instance: o.object_id for o in bs.scene.objects}
+    return {"category": category, "furniture_key": bs.furniture_key, "lambda_o": bs.lambda_o,
+            "furniture_boxes": int(len(bs.scene.furniture.box_sizes)), "drop_cpu_s": bs.drop_cpu_s,
+            "object_ids": [o.object_id for o in bs.scene.objects],
+            "owners": [(int(inst), object_of[inst], int(bs.picks[inst][k]))
+                       for inst, (T, _) in sorted(bs.grasps.items()) for k in range(len(T))],
+            "res": res}
+
+
 def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed: int, workers: int = 2,
-                objects: str = "mesh", data_root: Path | None = None) -> dict:
-    from bench.grasp_scenes import bench_config, build_dataset, build_scene, mesh_manifests, mesh_overrides, open_dataset
+                objects: str = "mesh", data_root: Path | None = None, jobs: int = 1) -> dict:
+    import concurrent.futures
+    import multiprocessing
+
+    from bench.grasp_scenes import build_dataset, open_dataset
 
     root = data_root if data_root is not None else tmp / "data" / "root"
-    if objects == "mesh":
-        config = bench_config(mesh_overrides(mesh_manifests(root.parent / "object_sets")))
-    else:
-        config = bench_config()
+    config = _mode_config(root, objects)
     dataset = build_dataset(root, config, workers=workers)
     data = open_dataset(root, config)
     dataset |= {"split": "train", "object_sets": [Path(x).stem for x in config.objects.sets],
@@ -94,16 +126,20 @@ def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed:
     both_success, either_success = 0, 0
     success = {"fast": 0, "reference": 0}
     hist = {m: np.zeros(len(Outcome), np.int64) for m in ("fast", "reference")}
-    for i in range(n_scenes):
-        category = "table" if i % 2 == 0 else "shelf"
-        bs = build_scene(data, i, category, _rng(seed, i), n_objects, n_grasps)
-        res = {m: run_mode(bs.scene, bs.grasps, m == "reference", seed) for m in ("fast", "reference")}
+    args = [(str(root), objects, i, n_objects, n_grasps, seed) for i in range(n_scenes)]
+    if jobs > 1:  # scenes in worker processes; each measures its own CPU seconds
+        pool = concurrent.futures.ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
+        results = pool.map(scene_job, *zip(*args))
+    else:
+        pool, results = None, (scene_job(*a) for a in args)
+    for i, job in enumerate(results):
+        category, res = job["category"], job["res"]
+        row = {"scene": i, "category": category, "furniture": job["furniture_key"],
+               "furniture_boxes": job["furniture_boxes"], "lambda_o": job["lambda_o"],
+               "objects": len(job["object_ids"]), "object_ids": job["object_ids"],
+               "grasps": int(len(res["fast"]["outcomes"])), "drop_cpu_s": round(job["drop_cpu_s"], 3)}
         a, b = res["fast"]["outcomes"], res["reference"]["outcomes"]
         tested = a != Outcome.TOO_WIDE
-        row = {"scene": i, "category": category, "furniture": bs.furniture_key,
-               "furniture_boxes": int(len(bs.scene.furniture.box_sizes)), "lambda_o": bs.lambda_o,
-               "objects": len(bs.scene.objects), "object_ids": [o.object_id for o in bs.scene.objects],
-               "grasps": int(len(a)), "drop_cpu_s": round(bs.drop_cpu_s, 3)}
         for m in ("fast", "reference"):
             n_tested = int(tested.sum())
             cpu = res[m]["cpu_s"]["prefilter"] + res[m]["cpu_s"]["physics"]
@@ -126,18 +162,18 @@ def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed:
         n_orient += int(tested.sum())
         agree_grasp += int(((a == 0).any(1) == (b == 0).any(1)).sum())
         n_grasp += len(a)
-        owners = [(inst, k) for inst, (T, _) in sorted(bs.grasps.items()) for k in range(len(T))]
-        object_of = {o.instance: o.object_id for o in bs.scene.objects}
         for g, o in np.argwhere(a != b):
-            inst, k = owners[g]
-            disagreements.append({"scene": i, "grasp": int(g), "orientation": int(o), "instance": int(inst),
-                                  "object": object_of[inst], "grasp_row": int(bs.picks[inst][k]),
+            inst, object_id, grasp_row = job["owners"][g]
+            disagreements.append({"scene": i, "grasp": int(g), "orientation": int(o), "instance": inst,
+                                  "object": object_id, "grasp_row": grasp_row,
                                   "fast": OUTCOME_NAMES[int(a[g, o])], "reference": OUTCOME_NAMES[int(b[g, o])]})
         per_scene.append(row)
-        print(f"  scene {i} ({category} {bs.furniture_key}, {row['objects']} objects): {row['grasps']} grasps, "
+        print(f"  scene {i} ({category} {job['furniture_key']}, {row['objects']} objects): {row['grasps']} grasps, "
               f"fast {row['fast']['orientations_per_cpu_s']}/s, "
               f"reference {row['reference']['orientations_per_cpu_s']}/s, agree {row['agreement_orientation']:.3f}, "
               f"successes {row['successes']}", file=sys.stderr, flush=True)
+    if pool is not None:
+        pool.shutdown()
     rate = {m: totals[m]["orientations"] / totals[m]["cpu_s"] if totals[m]["cpu_s"] else 0.0 for m in totals}
     return {
         "dataset": dataset,
@@ -232,6 +268,7 @@ def main() -> None:
     ap.add_argument("--object-set", choices=("mesh", "builtin"), default="mesh",
                     help="mesh: asymmetric meshes (pybullet duck/teddy/bunny/torus/mug, procedural mugs, OCRTOC "
                          "scans of ../shared/data when present); builtin: procedural household + blocks")
+    ap.add_argument("--jobs", type=int, default=1, help="processes testing scenes in parallel (CPU is per process)")
     ap.add_argument("--data", type=Path, default=None,
                     help="keep the benchmark dataset in this directory (re-runs skip its committed units)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "grasp_test.json")
@@ -240,7 +277,7 @@ def main() -> None:
         tmp = Path(tmp)
         data_root = args.data.resolve() / "root" if args.data is not None else None
         modes = bench_modes(tmp, args.scenes, args.objects, args.grasps, args.seed, args.workers, args.object_set,
-                            data_root)
+                            data_root, args.jobs)
         steps = bench_steps(tmp, args.step_scenes) if args.step_scenes > 0 else {}
         memory = bench_memory(tmp, args.memory_scenes) if args.memory_scenes >= 10 else {"peak_rss_mb": None}
     result = {"config": vars(args) | {"out": args.out.name, "data": None}, "modes": modes, "steps": steps,
