@@ -388,3 +388,21 @@ def test_a_trial_does_not_depend_on_the_trials_before_it(tmp_path, stage_data):
         assert code_a == code_b
         # Measured: 9 mm apart with the broadphase's own pair order, 1e-10 m with sorted pairs.
         np.testing.assert_allclose(pose_a, pose_b, rtol=0.0, atol=1e-6)
+
+
+def test_bench_mesh_manifests_list_the_asymmetric_meshes(tmp_path):
+    """bench.grasp_scenes.mesh_manifests: duck, teddy, bunny, torus, pybullet mug, the ten
+    procedural mugs, and the OCRTOC scans only when ../shared/data holds them."""
+    from bench.grasp_scenes import OCRTOC_DIR, mesh_manifests
+    from object_sets import resolve_set
+
+    names = lambda paths: sorted(e.id for p in paths for e in resolve_set(p))  # noqa: E731
+    without = names(mesh_manifests(tmp_path / "a", ocrtoc_dir=None))
+    assert [n for n in without if n.startswith("bench-pybullet--")] == [
+        f"bench-pybullet--{n}" for n in ("bunny", "duck", "mug", "teddy", "torus")]
+    mugs = [n for n in without if n.startswith("bench-mugs--")]
+    assert len(mugs) == 10 and all(n.endswith("-mug") for n in mugs)
+    if OCRTOC_DIR.is_dir():
+        ocrtoc = [n for n in names(mesh_manifests(tmp_path / "b")) if n.startswith("bench-ocrtoc--")]
+        assert len(ocrtoc) == len(list(OCRTOC_DIR.glob("*/model.urdf"))) > 0
+        assert "bench-ocrtoc--power_drill" in ocrtoc
