@@ -122,6 +122,12 @@ def check_shard(path: Path, d: dict[str, np.ndarray], ctx: CheckContext) -> list
         bad = max_seg >= SEG_FIRST_OBJECT + counts[scene_index]
         if bad.any():
             out.append(("images/segmentation", first_bad(bad), "segment value of no object in the scene"))
+    P = d.get("scenes/object_pose")
+    if P is not None and P.size:
+        not_rigid = (np.abs(np.einsum("nij,nkj->nik", P[:, :3, :3], P[:, :3, :3]) - np.eye(3)).max(axis=(1, 2)) > 1e-6) \
+            | (np.linalg.det(P[:, :3, :3]) < 0) | (np.abs(P[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) > 0)
+        if not_rigid.any():
+            out.append(("scenes/object_pose", first_bad(not_rigid), "object pose is not a rigid transform"))
     T = d["images/T_world_cam"]
     if T.size:
         R = T[:, :3, :3]
