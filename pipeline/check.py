@@ -57,13 +57,6 @@ def first_bad(mask: np.ndarray) -> Any:
     return tuple(int(i) for i in idx[0]) if idx.size else None
 
 
-def _resolve_dim(sym: str, sizes: dict[str, int]) -> int | None:
-    if sym.endswith("+1"):
-        base = sizes.get(sym[:-2])
-        return None if base is None else base + 1
-    return sizes.get(sym)
-
-
 def _model(dotted: str):
     mod, _, attr = dotted.rpartition(".")
     return getattr(importlib.import_module(mod), attr)

@@ -259,7 +259,8 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
             if not manifest_path.exists():
                 write_json_atomic(manifest_path, plan.manifest)
             if ex is None:
-                ex = _make_executor(executor, workers, ray_address, store)
+                ex = make_executor(executor, workers, ray_address,
+                                   in_flight_per_worker=config.engine.max_in_flight_per_worker)
             payloads = [json.dumps({"root": str(store.root.resolve()), "stage": name, "key": k,
                                     "fingerprint": plan.expected[k], "config": config.to_json(),
                                     "manifest": str(manifest_path.resolve()), "registry": registry.module,
@@ -301,7 +302,3 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
             ex.close()
         log.close()
         lock.release()
-
-
-def _make_executor(kind: str, workers: int | None, ray_address: str | None, store: Store):
-    return make_executor(kind, workers, ray_address)

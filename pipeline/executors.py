@@ -43,9 +43,10 @@ class InProcessExecutor:
 class PoolExecutor:
     name = "local"
 
-    def __init__(self, workers: int, max_crashes: int = 3):
+    def __init__(self, workers: int, max_crashes: int = 3, in_flight_per_worker: int = 2):
         self.workers = workers
         self.max_crashes = max_crashes
+        self.in_flight_per_worker = in_flight_per_worker
         self._pool: ProcessPoolExecutor | None = None
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -57,7 +58,7 @@ class PoolExecutor:
         crashes: dict[str, int] = {}
         in_flight: dict[Future, str] = {}
         self._pool = self._new_pool()
-        limit = 2 * self.workers
+        limit = self.in_flight_per_worker * self.workers
         while pending or in_flight:
             while pending and len(in_flight) < limit:
                 payload = pending.pop()
@@ -95,11 +96,13 @@ class PoolExecutor:
 class RayExecutor:
     name = "ray"
 
-    def __init__(self, address: str | None, workers: int | None, max_retries: int = 3, tmp_dir: str | None = None):
+    def __init__(self, address: str | None, workers: int | None, max_retries: int = 3, tmp_dir: str | None = None,
+                 in_flight_per_worker: int = 2):
         import ray
 
         self._ray = ray
         self._owns = False
+        self.in_flight_per_worker = in_flight_per_worker
         env = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")}
         # The driver's HOMEGRASP_* variables (e.g. the cache location) reach the workers.
         env.update({k: v for k, v in os.environ.items() if k.startswith("HOMEGRASP_")})
@@ -123,7 +126,7 @@ class RayExecutor:
         ray = self._ray
         pending = list(reversed(payloads))
         in_flight: dict = {}
-        limit = 2 * self.workers
+        limit = self.in_flight_per_worker * self.workers
         while pending or in_flight:
             while pending and len(in_flight) < limit:
                 payload = pending.pop()
@@ -142,10 +145,13 @@ class RayExecutor:
             self._ray.shutdown()
 
 
-def make_executor(kind: str, workers: int | None, ray_address: str | None = None, tmp_dir: str | None = None):
+def make_executor(kind: str, workers: int | None, ray_address: str | None = None, tmp_dir: str | None = None,
+                  in_flight_per_worker: int = 2):
+    """The executor ``kind`` ('local' or 'ray'); at most ``in_flight_per_worker`` units per
+    worker process (local) or per cluster CPU (Ray) are submitted at a time."""
     if kind == "ray":
-        return RayExecutor(ray_address, workers, tmp_dir=tmp_dir)
+        return RayExecutor(ray_address, workers, tmp_dir=tmp_dir, in_flight_per_worker=in_flight_per_worker)
     if kind != "local":
         raise ValueError(f"unknown executor {kind!r}; allowed: local, ray")
     n = workers or os.cpu_count() or 1
-    return InProcessExecutor() if n == 1 else PoolExecutor(n)
+    return InProcessExecutor() if n == 1 else PoolExecutor(n, in_flight_per_worker=in_flight_per_worker)

@@ -13,7 +13,6 @@ import json
 import os
 import shutil
 import socket
-import sys
 import time
 import traceback
 from functools import lru_cache

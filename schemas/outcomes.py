@@ -17,15 +17,6 @@ class Outcome(IntEnum):
 OUTCOME_NAMES: dict[int, str] = {int(o): o.name.lower() for o in Outcome}
 
 
-class SegmentKind(IntEnum):
-    """What a segmentation value shows (see shard ``segments`` table)."""
-
-    EMPTY = 0
-    FLOOR = 1
-    FURNITURE = 2
-    OBJECT = 3
-
-
 # Fixed segmentation values: 0 nothing, 1 floor, 2 furniture (incl. walls), 3 + i object instance i.
 SEG_EMPTY = 0
 SEG_FLOOR = 1

@@ -9,7 +9,7 @@ class EngineConfig(Section):
     max_attempts: int = Field(3, ge=1, le=20, description="Attempts per unit before it is recorded as failed.")
     lock_stale_after_s: float = Field(60.0, gt=1.0, description="A lock whose heartbeat is older is stale.")
     heartbeat_s: float = Field(5.0, gt=0.1)
-    max_in_flight_per_worker: int = Field(2, ge=1, description="Ray: tasks in flight per CPU.")
+    max_in_flight_per_worker: int = Field(2, ge=1, description="Units submitted at a time per worker process (local) or per CPU (Ray).")
 
 
 class StoreConfig(Section):

@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.pipeline.io.balance import REPORT_FILES, read_selection
-from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
 from homegrasp.schemas.balance import BALANCE_SCHEMA_VERSION, SELECTION_LAYOUT, BalanceAttrs, BetaBinStats
 from homegrasp.schemas.balance import bin_edges  # noqa: F401  (the bins of the balance report)

@@ -30,45 +30,26 @@ PARK_POSITION = (0.0, 0.0, -50.0)  # far below the floor: the idle gripper touch
 
 @dataclass(frozen=True)
 class Contacts:
-    """Decoded ``getContactPoints`` rows (one per contact point).
+    """Decoded ``getContactPoints`` rows of one body A (one per contact point).
 
-    body_a, link_a, body_b, link_b: (m,) int32 ids; distance: (m,) float64 metres
-    (negative = penetration); normal_force: (m,) float64 newtons.
+    link_a: (m,) int32 link of body A (-1 = base); body_b: (m,) int32 the other body;
+    distance: (m,) float64 metres (negative = penetration).
     """
 
-    body_a: np.ndarray
     link_a: np.ndarray
     body_b: np.ndarray
-    link_b: np.ndarray
     distance: np.ndarray
-    normal_force: np.ndarray
-
-    def touching(self, tolerance_m: float) -> "Contacts":
-        """Only the points penetrating deeper than ``tolerance_m``."""
-        keep = self.distance < -tolerance_m
-        return Contacts(*(getattr(self, f)[keep] for f in
-                          ("body_a", "link_a", "body_b", "link_b", "distance", "normal_force")))
-
-    def bodies_b(self) -> set[int]:
-        return {int(b) for b in self.body_b}
 
 
-def contact_points(client, body_a: int, body_b: int = -1) -> Contacts:
-    """Contact points of ``body_a`` (with ``body_b``, or with everything if -1), decoded."""
-    pts = client.getContactPoints(bodyA=body_a) if body_b < 0 else client.getContactPoints(bodyA=body_a, bodyB=body_b)
+def contact_points(client, body_a: int) -> Contacts:
+    """Contact points of ``body_a`` with everything, decoded."""
+    pts = client.getContactPoints(bodyA=body_a)
     if not pts:
-        z_i, z_f = np.zeros(0, np.int32), np.zeros(0)
-        return Contacts(z_i, z_i, z_i, z_i, z_f, z_f)
+        z_i = np.zeros(0, np.int32)
+        return Contacts(z_i, z_i, np.zeros(0))
     # Row layout (pybullet 3.2): flag, bodyA, bodyB, linkA, linkB, posA, posB, normalB, distance, normalForce, ...
-    arr = np.array([(p[1], p[3], p[2], p[4], p[8], p[9]) for p in pts], dtype=np.float64)
-    return Contacts(arr[:, 0].astype(np.int32), arr[:, 1].astype(np.int32), arr[:, 2].astype(np.int32),
-                    arr[:, 3].astype(np.int32), arr[:, 4], arr[:, 5])
-
-
-def dynamics_mass_inertia(client, body: int, link: int = -1) -> tuple[float, list[float]]:
-    """(mass kg, local inertia diagonal kg·m² as a 3-list) of a link, as pybullet holds them."""
-    info = client.getDynamicsInfo(body, link)
-    return float(info[0]), [float(v) for v in info[2]]
+    arr = np.array([(p[3], p[2], p[8]) for p in pts], dtype=np.float64)
+    return Contacts(arr[:, 0].astype(np.int32), arr[:, 1].astype(np.int32), arr[:, 2])
 
 
 def has_mesh_shape(client, body: int, link: int = -1) -> bool:
@@ -153,10 +134,6 @@ class GripperBody:
         pos, quat = matrix_to_pose(T_world_tcp)
         self.client.changeConstraint(self.constraint, pos, quat, maxForce=self._constraint_force)
 
-    def park(self) -> None:
-        self.teleport(np.array([[1, 0, 0, PARK_POSITION[0]], [0, 1, 0, PARK_POSITION[1]],
-                                [0, 0, 1, PARK_POSITION[2]], [0, 0, 0, 1]], dtype=np.float64))
-
     # -- fingers ------------------------------------------------------------------------------
     def hold_open(self) -> None:
         """Motors push the pads towards their open limit (≤ grip force)."""
@@ -175,10 +152,6 @@ class GripperBody:
         states = self.client.getJointStates(self.body, [0, 1])
         return (np.array([s[0] for s in states], dtype=np.float64),
                 np.array([s[1] for s in states], dtype=np.float64))
-
-    def opening(self) -> float:
-        q, _ = self.joint_states()
-        return float(self.spec.max_opening_m - q.sum())
 
     def tcp_pose(self) -> np.ndarray:
         return self.world.pose(self.body)

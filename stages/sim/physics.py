@@ -103,7 +103,6 @@ class PhysicsWorld:
         if solver_iterations is not None:
             self.client.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations))
         self._states: set[int] = set()
-        self.floor_id: int | None = None
 
     # -- lifecycle -----------------------------------------------------------------
     def _load_egl(self) -> int | None:
@@ -139,7 +138,6 @@ class PhysicsWorld:
         with silenced_c_output():
             body = self.client.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), useFixedBase=True)
         self.set_friction(body, lateral_friction)
-        self.floor_id = body
         return body
 
     def load_urdf(self, urdf_path: str | Path, T_world_link: np.ndarray | None = None, scale: float = 1.0,
@@ -198,10 +196,6 @@ class PhysicsWorld:
     def mass(self, body: int, link: int = -1) -> float:
         return float(self.client.getDynamicsInfo(body, link)[0])
 
-    def set_mass(self, body: int, mass: float, link: int = -1) -> None:
-        """Mass 0 makes a body static (used to freeze neighbours during a trial)."""
-        self.client.changeDynamics(body, link, mass=float(mass))
-
     def step(self, n: int = 1) -> None:
         for _ in range(int(n)):
             self.client.stepSimulation()
@@ -244,13 +238,6 @@ class PhysicsWorld:
         """Linear (m/s) and angular (rad/s) base velocity in the world frame, each (3,)."""
         lin, ang = self.client.getBaseVelocity(body)
         return np.asarray(lin, dtype=np.float64), np.asarray(ang, dtype=np.float64)
-
-    def set_velocity(self, body: int, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0)) -> None:
-        self.client.resetBaseVelocity(body, list(linear), list(angular))
-
-    def aabb(self, body: int, link: int = -1) -> tuple[np.ndarray, np.ndarray]:
-        lo, hi = self.client.getAABB(body, link)
-        return np.asarray(lo), np.asarray(hi)
 
     def min_distance(self, body_a: int, body_b: int, max_distance: float = 0.0) -> float | None:
         """Smallest signed distance (m, negative = penetration) between two bodies within
