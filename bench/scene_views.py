@@ -25,7 +25,8 @@ from homegrasp.schemas.config import load_config  # noqa: E402
 from homegrasp.schemas.conventions import make_transform  # noqa: E402
 from homegrasp.stages.scenes.contact_projection import GraspRecords, visible_grasps  # noqa: E402
 from homegrasp.stages.sim.physics import PhysicsWorld  # noqa: E402
-from homegrasp.stages.scenes.rendering import intrinsics, look_at, render  # noqa: E402
+from homegrasp.schemas.conventions import look_at  # noqa: E402
+from homegrasp.stages.scenes.rendering import intrinsics, render  # noqa: E402
 from homegrasp.stages.scenes.sensor_noise import kinect_noise  # noqa: E402
 
 

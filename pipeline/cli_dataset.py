@@ -25,7 +25,7 @@ from homegrasp.schemas.balance import bin_edges
 from homegrasp.schemas.conventions import camera_inclination
 from homegrasp.schemas.outcomes import OUTCOME_NAMES, SEG_FIRST_OBJECT
 from homegrasp.training.colormap import depth_to_jet
-from homegrasp.training.views import project, quat_to_matrix
+from homegrasp.schemas.conventions import deproject, project, quat_to_matrix
 
 SCENES_STAGE = "scenes.simulate"
 FURNITURE_STAGE = "furniture.annotate"
@@ -73,10 +73,10 @@ def approach_segments(K: np.ndarray, uv: np.ndarray, contact_depth: np.ndarray, 
     """
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     d = np.asarray(contact_depth, dtype=np.float64)
-    p = np.stack([(uv[:, 0] - K[0, 2]) * d / K[0, 0], (uv[:, 1] - K[1, 2]) * d / K[1, 1], d], 1)
+    p = deproject(uv, d, K)
     z_axis = quat_to_matrix(np.asarray(quat_cam, dtype=np.float64).reshape(-1, 4))[:, :, 2]
     end = p - length_m * z_axis
-    end_uv = np.where(end[:, 2:3] > 1e-6, project(K, np.where(end[:, 2:3] > 1e-6, end, 1.0)), np.nan)
+    end_uv = np.where(end[:, 2:3] > 1e-6, project(np.where(end[:, 2:3] > 1e-6, end, 1.0), K), np.nan)
     return np.stack([uv, end_uv], 1)
 
 

@@ -2,7 +2,9 @@
 
 - Units: metres, radians, kilograms, seconds. World z up, gravity -9.81 m/s².
 - Grasp (TCP) frame: x = closing axis (contact 1 -> contact 2), z = approach, y = z × x.
-- Camera frame: OpenCV (x right, y down, z forward). Pixel (u, v) = (column, row).
+- Camera frame: OpenCV (x right, y down, z forward). Pixel (u, v) = (column, row),
+  integer values at pixel centres; ``project`` / ``deproject`` are the pinhole model,
+  ``look_at`` the camera pose with its x-axis parallel to the floor.
 - Quaternions: scalar-first (w, x, y, z), unit norm, w >= 0.
 - Transforms are 4×4 float64 matrices named ``T_to_from``: p_to = T_to_from @ p_from.
 - Object frame: the frame a prepared object's meshes (visual.obj, collision.obj), hulls
@@ -47,6 +49,16 @@ def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     return Rotation.from_quat(xyzw).as_matrix().reshape(q.shape[:-1] + (3, 3))
 
 
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of (..., 4) wxyz quaternions (rotation b first, then a)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
 def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     """pybullet order (x, y, z, w) -> ours (w, x, y, z). Use only at the engine boundary."""
     q = np.asarray(q, dtype=np.float64)
@@ -80,6 +92,47 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
 def intrinsic_matrix(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     """3×3 pinhole matrix K (pixels)."""
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(..., 3) camera-frame points (m, z > 0) and (3, 3) pinhole K -> (..., 2) float64 pixel (u, v)."""
+    p = np.asarray(points_cam, dtype=np.float64)
+    z = p[..., 2]
+    return np.stack([K[0, 0] * p[..., 0] / z + K[0, 2], K[1, 1] * p[..., 1] / z + K[1, 2]], axis=-1)
+
+
+def deproject(uv: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(..., 2) pixel (u, v), (...) depths (m along the optical axis z) and K -> (..., 3) camera-frame points (m)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    d = np.asarray(depth, dtype=np.float64)
+    x = (uv[..., 0] - K[0, 2]) / K[0, 0] * d
+    y = (uv[..., 1] - K[1, 2]) / K[1, 1] * d
+    return np.stack([x, y, d], axis=-1)
+
+
+class DegenerateView(ValueError):
+    """The look-to direction is vertical: the camera x-axis cannot be parallel to the floor."""
+
+
+def look_at(origin: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+    """T_world_cam (4, 4) of an OpenCV camera at ``origin`` (3,) looking at ``target`` (3,), world m.
+
+    z = unit(target - origin); x = unit(z × up) (parallel to the floor); y = z × x (down).
+    Raises DegenerateView when the view direction is within ~0.06° of vertical.
+    """
+    origin = np.asarray(origin, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - origin
+    norm = np.linalg.norm(z)
+    if norm < 1e-9:
+        raise DegenerateView("camera origin and look-to point coincide")
+    z /= norm
+    x = np.cross(z, up)
+    nx = np.linalg.norm(x)
+    if nx < 1e-3:
+        raise DegenerateView("view direction is vertical")
+    x /= nx
+    y = np.cross(z, x)
+    return make_transform(np.stack([x, y, z], axis=1), origin)
 
 
 def rotation_about_x(omega: np.ndarray) -> np.ndarray:

@@ -12,22 +12,10 @@ import numpy as np
 
 from homegrasp.pipeline.io.zarr_groups import write_group
 from homegrasp.pipeline.stage import Stage, UnitContext
-from homegrasp.schemas.conventions import canonical_quat, intrinsic_matrix, quat_to_matrix
+from homegrasp.schemas.conventions import canonical_quat, deproject, intrinsic_matrix, look_at, quat_to_matrix
 from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 
 GRASPS_PER_IMAGE = 60
-
-
-def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """T_world_cam (4, 4) of an OpenCV camera at ``eye`` looking at ``target`` with its x-axis level."""
-    z = target - eye
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
-    return T
 
 
 def make_shard(rng: np.random.Generator, unit_key: str, split: str, n_scenes: int = 2, images_per_scene: int = 2,
@@ -72,7 +60,7 @@ def make_shard(rng: np.random.Generator, unit_key: str, split: str, n_scenes: in
             q = canonical_quat(rng.normal(size=(g, 4)))
             R = quat_to_matrix(q)                                  # R_cam_grasp
             cdep = depth_clean[m, vv, uu].astype(np.float64)
-            contact = np.stack([(uu - K[0, 2]) * cdep / K[0, 0], (vv - K[1, 2]) * cdep / K[1, 1], cdep], 1)
+            contact = deproject(np.stack([uu, vv], 1), cdep, K)
             width = rng.uniform(0.02, 0.1, g)
             tcp = contact + R[:, :, 0] * (width / 2)[:, None]
             R_world = T_world_cam[m, :3, :3] @ R

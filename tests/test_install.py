@@ -1,6 +1,6 @@
 """A regular (non-editable) install: one import package ``homegrasp``, nothing else on
 sys.path, package data included, and the training package importable in an environment
-with only numpy + zarr (no Ray, pybullet or matplotlib) — README "Layout"."""
+with only numpy + scipy + zarr (no Ray, pybullet or matplotlib) — README "Layout"."""
 
 from __future__ import annotations
 
@@ -37,11 +37,11 @@ def wheel(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def light_venv(tmp_path_factory, wheel) -> Path:
-    """A clean venv with numpy + zarr (the versions of this environment) and homegrasp --no-deps."""
+    """A clean venv with numpy + scipy + zarr (the versions of this environment) and homegrasp --no-deps."""
     venv = tmp_path_factory.mktemp("venv") / "v"
     assert _run(sys.executable, "-m", "venv", "--without-pip", str(venv), cwd=venv.parent).returncode == 0
     py = str(venv / "bin" / "python")
-    pins = [f"{d}=={metadata.version(d)}" for d in ("numpy", "zarr", "numcodecs")]
+    pins = [f"{d}=={metadata.version(d)}" for d in ("numpy", "scipy", "zarr", "numcodecs")]
     res = _run(sys.executable, "-m", "pip", "--python", py, "install", "--quiet", *pins, cwd=venv.parent)
     assert res.returncode == 0, res.stderr
     res = _run(sys.executable, "-m", "pip", "--python", py, "install", "--quiet", "--no-deps", str(wheel),

@@ -8,8 +8,8 @@ import pytest
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT, SEG_FLOOR
 from homegrasp.stages.sim.physics import PhysicsWorld
-from homegrasp.stages.scenes.rendering import (DegenerateView, deproject, intrinsics, look_at, number_of_images, project, render,
-                              sample_views)
+from homegrasp.schemas.conventions import DegenerateView, deproject, look_at, project
+from homegrasp.stages.scenes.rendering import intrinsics, number_of_images, render, sample_views
 
 
 @pytest.fixture(scope="module")

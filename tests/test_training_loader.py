@@ -18,7 +18,8 @@ from homegrasp.training.colormap import depth_to_jet, jet, jet_chw
 from homegrasp.training.fastread import ImageStackReader
 from homegrasp.training.loader import GraspDataset
 from homegrasp.training.losses import gpnetplus_loss_numpy
-from homegrasp.training.views import quat_to_matrix, vgqcnn_crop
+from homegrasp.schemas.conventions import quat_to_matrix
+from homegrasp.training.views import vgqcnn_crop
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
 H, W = 6, 8

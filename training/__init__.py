@@ -1,4 +1,4 @@
-"""Thin training package: read a homegrasp root as GP-net+ / VGQ-CNN samples (numpy + zarr only).
+"""Thin training package: read a homegrasp root as GP-net+ / VGQ-CNN samples (numpy + scipy + zarr only).
 
 Torch integration (``training.torch_dataset``) and the torch loss are optional.
 """

@@ -1,4 +1,4 @@
-"""A thin, map-style reader of a homegrasp dataset root for training (numpy + zarr + fsspec only).
+"""A thin, map-style reader of a homegrasp dataset root for training (numpy + scipy + zarr + fsspec only).
 
 ``GraspDataset(root, split, view=...)`` finds the committed ``scenes.simulate`` shards
 of ``split`` (units with a done record under ``_homegrasp/done/``), optionally

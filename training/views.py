@@ -1,49 +1,17 @@
-"""Pure array functions behind the two training views (numpy only, no I/O).
+"""Pure array functions behind the two training views (no I/O).
 
 Frames: camera = OpenCV (x right, y down, z forward); pixel (u, v) = (column, row),
-integer pixel coordinates at pixel centres; quaternions wxyz with w >= 0.
+integer pixel coordinates at pixel centres; quaternions wxyz with w >= 0 — the
+conventions and their helpers (``project``, ``quat_to_matrix``, ...) are those of
+``homegrasp.schemas.conventions``, shared with the pipeline.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-SEG_FIRST_OBJECT = 3  # segmentation: 0 nothing, 1 floor, 2 furniture, 3 + i object instance i
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit wxyz quaternions -> (..., 3, 3) rotation matrices."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a ⊗ b of (..., 4) wxyz quaternions (rotation b first, then a)."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
-
-
-def canonical(q: np.ndarray) -> np.ndarray:
-    """(..., 4) wxyz -> unit norm with w >= 0."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def project(K: np.ndarray, p_cam: np.ndarray) -> np.ndarray:
-    """(3, 3) pinhole K and (..., 3) camera-frame points (m, z > 0) -> (..., 2) float pixel (u, v)."""
-    p = np.asarray(p_cam, dtype=np.float64)
-    return np.stack([K[0, 0] * p[..., 0] / p[..., 2] + K[0, 2], K[1, 1] * p[..., 1] / p[..., 2] + K[1, 2]], -1)
+from homegrasp.schemas.conventions import canonical_quat, project, quat_multiply, quat_to_matrix
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT  # 0 nothing, 1 floor, 2 furniture, 3 + i instance i
 
 
 def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: np.ndarray, width: np.ndarray,
@@ -103,11 +71,11 @@ def vgqcnn_crop(depth: np.ndarray, K: np.ndarray, tcp_cam: np.ndarray, quat: np.
     Returns (crop (out_px, out_px) float32, quat (4,) float32 wxyz, theta rad).
     """
     tcp = np.asarray(tcp_cam, dtype=np.float64)
-    uv_t = project(K, tcp)
+    uv_t = project(tcp, K)
     theta = 0.0
     if align:
         x_axis = quat_to_matrix(quat)[:, 0]
-        d = project(K, tcp + 0.01 * x_axis) - uv_t
+        d = project(tcp + 0.01 * x_axis, K) - uv_t
         theta = float(np.arctan2(d[1], d[0]))
     c, s = np.cos(theta), np.sin(theta)
     step = crop_px / out_px
@@ -120,5 +88,5 @@ def vgqcnn_crop(depth: np.ndarray, K: np.ndarray, tcp_cam: np.ndarray, quat: np.
     crop = np.zeros((out_px, out_px), dtype=np.float32)
     crop[inside] = depth[v[inside], u[inside]]
     q_rot = np.array([np.cos(theta / 2), 0.0, 0.0, -np.sin(theta / 2)])  # R_aligned_cam = Rz(-theta)
-    q = canonical(quat_multiply(q_rot, quat)).astype(np.float32)
+    q = canonical_quat(quat_multiply(q_rot, quat)).astype(np.float32)
     return crop, q, theta

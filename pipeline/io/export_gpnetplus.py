@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from homegrasp.schemas.conventions import project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 
 from .shards import open_shard, read_all_grasps, read_grasp_offsets, read_scene_objects, read_shard_attrs
@@ -61,9 +62,8 @@ def gpnetplus_grasp_rows(K: np.ndarray, T_world_cam: np.ndarray, uv: np.ndarray,
     tcp = np.asarray(tcp_cam, dtype=np.float64).reshape(-1, 3)
     z = tcp[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        tcp_u = K[0, 0] * tcp[:, 0] / z + K[0, 2]
-        tcp_v = K[1, 1] * tcp[:, 1] / z + K[1, 2]
-    rows = np.column_stack([tcp_u, tcp_v, z, np.asarray(uv, np.float64).reshape(-1, 2),
+        tcp_uv = project(tcp, K)
+    rows = np.column_stack([tcp_uv, z, np.asarray(uv, np.float64).reshape(-1, 2),
                             np.asarray(width, np.float64), np.asarray(quat_cam, np.float64).reshape(-1, 4),
                             np.asarray(eps_fc, np.float64), np.asarray(success, np.float64)])
     world_z = (tcp @ T_world_cam[:3, :3].T + T_world_cam[:3, 3])[:, 2]

@@ -22,10 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from homegrasp.schemas.config.scenes import ProjectionConfig
-from homegrasp.schemas.conventions import invert_transform, matrix_to_quat
+from homegrasp.schemas.conventions import deproject, invert_transform, matrix_to_quat, project
 
 from homegrasp.stages.sim.physics import PhysicsWorld
-from .rendering import deproject, project
 
 
 @dataclass(frozen=True)

@@ -42,13 +42,12 @@ from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import Store
 from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.check import DeepCheckConfig
-from homegrasp.schemas.conventions import invert_transform
+from homegrasp.schemas.conventions import invert_transform, project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.records import RootAttrs
 
 from .label_consistency import (deprojection_error, hull_signed_distance, instance_agreement, nearer_of_two, rasterize_depth,
                                 record_contacts, surface_distance, transform_points)
-from .rendering import project
 
 SCENES_STAGE = "scenes.simulate"
 _PIXEL_SLACK = 1e-3          # px

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from homegrasp.schemas.conventions import quat_to_matrix
+from homegrasp.schemas.conventions import deproject, project, quat_to_matrix
 
 # Candidate pixels per processing chunk of the rasteriser (memory bound, ~100 MB).
 _CHUNK_CANDIDATES = 2_000_000
@@ -54,7 +54,7 @@ def rasterize_depth(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, 
     if len(f) == 0:
         return depth.reshape(height, width)
     zs = np.where(z > near, z, 1.0)
-    uv = np.stack([K[0, 0] * v[:, 0] / zs + K[0, 2], K[1, 1] * v[:, 1] / zs + K[1, 2]], axis=1)
+    uv = project(np.column_stack([v[:, :2], zs]), K)
     P = uv[f]                                   # (F, 3, 2)
     iz = 1.0 / z[f]                             # (F, 3) inverse depth, linear in screen space
     lo = np.ceil(P.min(axis=1) - 1e-9).astype(np.int64)
@@ -163,7 +163,7 @@ def deprojection_error(uv: np.ndarray, contact_cam: np.ndarray, depth_clean: np.
     de-projected with the clean depth at that pixel (inf where the depth is 0)."""
     uv = np.asarray(uv, dtype=np.int64).reshape(-1, 2)
     d = depth_clean[uv[:, 1], uv[:, 0]].astype(np.float64)
-    back = np.stack([(uv[:, 0] - K[0, 2]) / K[0, 0] * d, (uv[:, 1] - K[1, 2]) / K[1, 1] * d, d], axis=1)
+    back = deproject(uv, d, K)
     err = np.linalg.norm(back - np.asarray(contact_cam, dtype=np.float64).reshape(-1, 3), axis=1)
     return np.where(d > 0, err, np.inf)
 

@@ -15,38 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from homegrasp.schemas.config.scenes import RenderConfig
-from homegrasp.schemas.conventions import intrinsic_matrix, invert_transform, make_transform
+from homegrasp.schemas.conventions import DegenerateView, intrinsic_matrix, invert_transform, look_at
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
 
 from homegrasp.stages.sim.physics import PhysicsWorld, pybullet
 
 # OpenCV camera axes expressed in OpenGL camera axes (x right, y up, z backward).
 _T_GL_CV = np.diag([1.0, -1.0, -1.0, 1.0])
-
-
-class DegenerateView(ValueError):
-    """The look-to direction is vertical: the camera x-axis cannot be parallel to the floor."""
-
-
-def look_at(origin: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
-    """T_world_cam (4, 4) of a camera at ``origin`` (3,) looking at ``target`` (3,), world m.
-
-    z = unit(target - origin); x = unit(z × up) (parallel to the floor); y = z × x (down).
-    Raises DegenerateView when the view direction is within ~0.06° of vertical.
-    """
-    origin = np.asarray(origin, dtype=np.float64)
-    z = np.asarray(target, dtype=np.float64) - origin
-    norm = np.linalg.norm(z)
-    if norm < 1e-9:
-        raise DegenerateView("camera origin and look-to point coincide")
-    z /= norm
-    x = np.cross(z, up)
-    nx = np.linalg.norm(x)
-    if nx < 1e-3:
-        raise DegenerateView("view direction is vertical")
-    x /= nx
-    y = np.cross(z, x)
-    return make_transform(np.stack([x, y, z], axis=1), origin)
 
 
 def intrinsics(cfg: RenderConfig) -> np.ndarray:
@@ -76,22 +51,6 @@ def projection_matrix_gl(K: np.ndarray, width: int, height: int, near: float, fa
     P[2, 3] = -2.0 * far * near / (far - near)
     P[3, 2] = -1.0
     return P
-
-
-def project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(n, 3) camera-frame points (m, z > 0) -> (n, 2) float64 pixel coordinates (u, v)."""
-    p = np.asarray(points_cam, dtype=np.float64)
-    z = p[:, 2]
-    return np.stack([K[0, 0] * p[:, 0] / z + K[0, 2], K[1, 1] * p[:, 1] / z + K[1, 2]], axis=1)
-
-
-def deproject(uv: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(n, 2) pixel coordinates and (n,) depths (m along z) -> (n, 3) camera-frame points (m)."""
-    uv = np.asarray(uv, dtype=np.float64)
-    d = np.asarray(depth, dtype=np.float64)
-    x = (uv[:, 0] - K[0, 2]) / K[0, 0] * d
-    y = (uv[:, 1] - K[1, 2]) / K[1, 1] * d
-    return np.stack([x, y, d], axis=1)
 
 
 def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
