@@ -36,6 +36,7 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
 from homegrasp.schemas.furniture import FurnitureAnnotation, RegionPart, Workspace
+from homegrasp.stages.sampling import sample_triangles
 
 # Far side of a wall is cut with a half-plane approximated by a rectangle this large (m).
 HALF_PLANE_M = 100.0
@@ -170,12 +171,8 @@ def sample_in_polygon(polygon: Polygon, rng: np.random.Generator) -> np.ndarray:
     """A uniform point (2,) inside ``polygon`` (constrained Delaunay triangles, area-weighted)."""
     tris = shapely.get_parts(shapely.constrained_delaunay_triangles(polygon))
     coords = np.array([np.asarray(t.exterior.coords)[:3] for t in tris])  # (T, 3, 2)
-    areas = shapely.area(tris)
-    k = int(rng.choice(len(tris), p=areas / areas.sum()))
-    r1, r2 = rng.random(2)
-    s = np.sqrt(r1)
-    a, b, c = coords[k]
-    return (1 - s) * a + s * (1 - r2) * b + s * r2 * c
+    points, _ = sample_triangles(coords, shapely.area(tris), 1, rng)
+    return points[0]
 
 
 def sample_workspace_position(ann: FurnitureAnnotation, rng: np.random.Generator) -> tuple[int, np.ndarray]:

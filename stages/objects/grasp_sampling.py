@@ -39,6 +39,7 @@ from homegrasp.schemas.config.grasps import GraspSamplingConfig
 from homegrasp.schemas.conventions import make_transform, orientation_angles, rotation_about_x
 from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary
+from homegrasp.stages.sampling import sample_triangles
 from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 
 from .force_closure import robust_force_closure
@@ -54,13 +55,8 @@ APPROACH_RULE = ("z(omega=0) = z_ref rotated about x by alpha ~ U[0, 2pi), one d
 
 def sample_surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """n points uniform by area: (points (n, 3) m, outward face normals (n, 3)), object frame."""
-    area = np.asarray(mesh.area_faces, dtype=np.float64)
-    face = rng.choice(len(area), size=n, p=area / area.sum())
-    tri = mesh.triangles[face]
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    w = np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1)
-    return np.einsum("nk,nkj->nj", w, tri), np.asarray(mesh.face_normals[face], dtype=np.float64)
+    points, face = sample_triangles(mesh.triangles, mesh.area_faces, n, rng)
+    return points, np.asarray(mesh.face_normals[face], dtype=np.float64)
 
 
 def cone_axes(inward: np.ndarray, k: int, mu: float, rng: np.random.Generator) -> np.ndarray:
