@@ -57,10 +57,8 @@ def mesh_manifests(directory: Path, ocrtoc_dir: Path | None = OCRTOC_DIR) -> lis
     """Write the object-set manifests of the mesh benchmark into ``directory`` (as
     ``object_sets/README.md`` describes user manifests) and return their paths.
     The OCRTOC set is left out when ``ocrtoc_dir`` is None or missing."""
-    import yaml
+    from homegrasp.object_sets import write_set_manifests
 
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     sets = {
         "bench-pybullet": {
             "name": "bench-pybullet",
@@ -88,12 +86,7 @@ def mesh_manifests(directory: Path, ocrtoc_dir: Path | None = OCRTOC_DIR) -> lis
             "mass": {"rule": "density", "density": 400.0},
             "split": _ALL_TRAIN,
         }
-    paths = []
-    for name, body in sets.items():
-        path = directory / f"{name}.yaml"
-        path.write_text(yaml.safe_dump(body, sort_keys=False))
-        paths.append(str(path))
-    return paths
+    return write_set_manifests(directory, sets)
 
 
 def mesh_overrides(manifests: list[str]) -> dict:
@@ -191,6 +184,7 @@ def box_furniture(unit_dir: Path, name: str, sizes: np.ndarray, centers: np.ndar
     """A static unit of axis-aligned boxes ((B, 3) sizes and centres, m), written like a
     procedural ``furniture.annotate`` unit (``furniture.urdf`` + ``visual.obj``), no walls."""
     from homegrasp.pipeline.io import furniture as fio
+    from homegrasp.pipeline.io.meshes import write_obj
     from homegrasp.schemas.furniture import AnnotationFiles
     from homegrasp.stages.furniture.furniture_annotation import box_arrays, boxes_to_specs
     from homegrasp.stages.furniture.procedural_furniture import boxes_mesh
@@ -200,8 +194,8 @@ def box_furniture(unit_dir: Path, name: str, sizes: np.ndarray, centers: np.ndar
     files = AnnotationFiles()
     boxes = boxes_to_specs(np.asarray(sizes, dtype=np.float64), np.asarray(centers, dtype=np.float64))
     mesh = boxes_mesh(np.asarray(sizes, dtype=np.float64), np.asarray(centers, dtype=np.float64))
-    fio.write_obj(unit_dir / files.visual, mesh.vertices, mesh.faces)
-    fio.write_urdf(unit_dir / files.urdf, name, files.visual, boxes, ())
+    write_obj(unit_dir / files.visual, [(mesh.vertices, mesh.faces)], float_format=fio.FURNITURE_OBJ_FORMAT)
+    fio.write_furniture_urdf(unit_dir / files.urdf, name, files.visual, boxes, ())
     box_sizes, T = box_arrays(boxes)
     return FurnitureModel(furniture_id=name, urdf_path=unit_dir / files.urdf, box_sizes=box_sizes, T_world_box=T,
                           wall_box_mask=np.zeros(len(boxes), dtype=bool))

@@ -16,9 +16,9 @@ import numpy as np
 import trimesh
 import typer
 
-from homegrasp.pipeline.io.furniture import read_obj
+from homegrasp.pipeline.io.meshes import read_obj
 from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
-from homegrasp.pipeline.io.report import OBJECT_COLUMNS, _config, format_table, object_report, write_report
+from homegrasp.pipeline.io.report import OBJECT_COLUMNS, _config, object_report, show_report
 from homegrasp.pipeline.store import Store
 from homegrasp.registry import REGISTRY
 
@@ -111,11 +111,7 @@ def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
            output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
            width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
     """Every object of the root's sets: prepared / repaired (what) / rejected (why), scale, extents, hulls, grasps."""
-    rows = object_report(root, REGISTRY)
-    typer.echo(format_table(rows, OBJECT_COLUMNS, width))
-    if output is not None:
-        write_report(rows, output)
-        typer.echo(f"wrote {output}")
+    typer.echo(show_report(object_report(root, REGISTRY), OBJECT_COLUMNS, width, output))
 
 
 @app.command()

@@ -21,7 +21,8 @@ import pytest
 import trimesh
 import yaml
 
-from homegrasp.pipeline.io.furniture import read_annotation, read_obj
+from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.io.meshes import read_obj
 from homegrasp.pipeline.io.meshes import collada_asset, read_mesh
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.pipeline.store import Store

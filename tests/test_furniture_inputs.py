@@ -9,7 +9,8 @@ import pytest
 import trimesh
 import yaml
 
-from homegrasp.pipeline.io.furniture import read_annotation, write_obj
+from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.io.meshes import write_obj
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest, ProceduralSource, WallDecl
@@ -59,7 +60,7 @@ def test_bad_units_rejected_rest_completes(tmp_path):
     from homegrasp.pipeline.testing import run_stages_for_test
 
     good = _table()
-    write_obj(tmp_path / "table_cm.obj", np.asarray(good.vertices) * 100.0, good.faces)  # a mesh in cm
+    write_obj(tmp_path / "table_cm.obj", [(np.asarray(good.vertices) * 100.0, good.faces)])  # a mesh in cm
     units = [FurnitureManifest(id="cm-table", path="table_cm.obj", unit_factor=0.01, walls=(WallDecl(side="back"),)),
              FurnitureManifest(id="cm-as-m", path="table_cm.obj", unit_factor=1.0),
              FurnitureManifest(id="missing", path="nope.stl")]

@@ -6,7 +6,6 @@ fixed separators, OBJ with fixed-precision numbers, URDF from a fixed template.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import xml.etree.ElementTree as ET
@@ -55,28 +54,7 @@ def read_annotations(directory: Path) -> list[FurnitureAnnotation]:
 
 # ---------------------------------------------------------------- meshes
 
-
-def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    """(V, 3) vertices (m) and (F, 3) int faces -> a plain OBJ (6 decimals, 1-based faces)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64) + 1
-    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in v] + [f"f {a} {b} {c}" for a, b, c in f]
-    Path(path).write_text("\n".join(lines) + "\n")
-
-
-def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """An OBJ written by write_obj -> ((V, 3) float64, (F, 3) int64)."""
-    verts, faces = [], []
-    for line in Path(path).read_text().splitlines():
-        if line.startswith("v "):
-            verts.append([float(x) for x in line.split()[1:4]])
-        elif line.startswith("f "):
-            faces.append([int(x.split("/")[0]) - 1 for x in line.split()[1:4]])
-    return np.array(verts, dtype=np.float64).reshape(-1, 3), np.array(faces, dtype=np.int64).reshape(-1, 3)
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+FURNITURE_OBJ_FORMAT = ".6f"  # coordinates of a furniture unit's visual.obj / collision.obj (write_obj)
 
 
 def _rpy_matrix(pose: list[float]) -> np.ndarray:
@@ -381,12 +359,6 @@ def load_sdf_model(path: Path, search: tuple[Path, ...] = (), unit_factor: float
     return out
 
 
-def load_mesh_file(path: Path) -> trimesh.Trimesh:
-    """Any mesh file trimesh reads (OBJ/STL/PLY/GLB/DAE...), scenes flattened into one mesh,
-    in metres and z up as the file declares (COLLADA ``<unit>``/``<up_axis>``)."""
-    return read_mesh(path)[0]
-
-
 _UP = UP_ROTATIONS
 
 
@@ -437,13 +409,6 @@ def load_furniture_geometry(path: Path, unit_factor: float | None = None, up_axi
                              notes, float(f), u)
 
 
-def load_furniture_source(path: Path, unit_factor: float | None = None, up_axis: str | None = None,
-                          search: tuple[Path, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
-    """The collision geometry of a user mesh or SDF in metres, z up: ((V, 3) float64,
-    (F, 3) int64), not yet centred (see ``load_furniture_geometry``)."""
-    g = load_furniture_geometry(path, unit_factor, up_axis, search)
-    return g.collision_vertices, g.collision_faces
-
 # ---------------------------------------------------------------- manifests
 
 
@@ -453,11 +418,6 @@ def read_manifest_file(path: Path) -> list[tuple[FurnitureManifest, Path]]:
     data = yaml.safe_load(path.read_text()) or {}
     units = FurnitureManifestFile.model_validate(data).units if "units" in data else (FurnitureManifest.model_validate(data),)
     return [(m, (path.parent / m.path)) for m in units]
-
-
-def write_manifest_file(path: Path, units: list[FurnitureManifest]) -> None:
-    payload = {"units": [m.model_dump(mode="json", exclude_defaults=True) | {"id": m.id, "path": m.path} for m in units]}
-    Path(path).write_text(yaml.safe_dump(payload, sort_keys=True))
 
 
 # ---------------------------------------------------------------- URDF
@@ -475,7 +435,7 @@ def _box(b: BoxSpec, tag: str) -> str:
     return f'    <{tag}>{_origin(b)}<geometry><box size="{sx:.6f} {sy:.6f} {sz:.6f}"/></geometry></{tag}>'
 
 
-def write_urdf(path: Path, name: str, visual_file: str, boxes: tuple[BoxSpec, ...], walls: tuple[BoxSpec, ...],
+def write_furniture_urdf(path: Path, name: str, visual_file: str, boxes: tuple[BoxSpec, ...], walls: tuple[BoxSpec, ...],
                collision_mesh: str | None = None) -> None:
     """A static (mass 0) single-link URDF.
 

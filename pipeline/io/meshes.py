@@ -1,6 +1,9 @@
 """Reading third-party mesh files as the tools that made them meant them.
 
-One reader for objects and furniture. What trimesh leaves out is applied here:
+One reader for objects and furniture (``read_mesh``), and the one Wavefront OBJ writer
+and parser of the project (``write_obj`` / ``read_obj`` / ``read_obj_pieces``: trimesh's
+exporter writes other bytes, and the prepared files must stay byte-stable). What
+trimesh leaves out is applied here:
 
 - COLLADA (``.dae``): read through ``pycollada`` (a declared dependency); the file's
   ``<asset><unit meter=…>`` scales coordinates to metres and ``<asset><up_axis>``
@@ -14,6 +17,7 @@ override what the file declares. ``MeshUnits`` reports what was applied, for not
 
 from __future__ import annotations
 
+import hashlib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +25,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-__all__ = ["MeshUnits", "UP_ROTATIONS", "collada_asset", "read_mesh", "up_rotation"]
+from homegrasp.pipeline.stage import UnitRejected
+
+__all__ = ["MeshUnits", "UP_ROTATIONS", "collada_asset", "read_mesh", "up_rotation", "write_obj", "read_obj",
+           "read_obj_pieces", "files_sha256", "UrdfMeshRef", "read_urdf_meshes"]
 
 # R maps source coordinates to z-up coordinates (v_zup = R @ v_src) for the named source up axis.
 UP_ROTATIONS: dict[str, np.ndarray] = {
@@ -112,3 +119,134 @@ def read_mesh(path: Path, unit_factor: float | None = None, up_axis: str | None 
         v = (v * factor) @ up_rotation(up).T
         loaded = trimesh.Trimesh(v, np.asarray(loaded.faces), process=False)
     return loaded, MeshUnits(factor, up, unit_from, up_from)
+
+
+# ---------------------------------------------------------------- Wavefront OBJ
+
+
+def write_obj(path: Path, parts: list[tuple[np.ndarray, np.ndarray]], names: list[str] | None = None,
+              header: str | None = None, float_format: str = ".9g") -> None:
+    """Write (vertices (V, 3), faces (F, 3)) ``parts`` as one OBJ, 1-based faces.
+
+    ``names``: one ``o <name>`` block per part (pybullet splits a collision OBJ's blocks
+    into convex shapes); without them the parts follow each other unnamed. ``header``:
+    a ``#`` comment line first. ``float_format``: of each coordinate (``.9g``; furniture
+    files use ``.6f``).
+    """
+    lines = [f"# {header}"] if header else []
+    base = 1
+    for i, (v, f) in enumerate(parts):
+        if names:
+            lines.append(f"o {names[i]}")
+        lines.extend("v " + " ".join(format(float(c), float_format) for c in p) for p in np.asarray(v, dtype=np.float64))
+        lines.extend("f " + " ".join(str(int(k) + base) for k in tri) for tri in np.asarray(f, dtype=np.int64))
+        base += len(v)
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def _parse_obj(path: Path) -> tuple[np.ndarray, list[list[int]], list[int]]:
+    """(vertices (V, 3) float64, faces as 0-based index lists, block of each face) of an OBJ.
+
+    A block starts at each ``o``/``g`` line (faces before the first one form a block of
+    their own); negative (relative) indices are resolved; texture/normal indices dropped."""
+    verts: list[list[float]] = []
+    faces: list[list[int]] = []
+    block_of: list[int] = []
+    n_blocks, current = 0, None
+    for line in Path(path).read_text(errors="replace").splitlines():
+        if line.startswith("v "):
+            verts.append([float(x) for x in line.split()[1:4]])
+        elif line.startswith(("o ", "g ")):
+            current, n_blocks = n_blocks, n_blocks + 1
+        elif line.startswith("f "):
+            if current is None:
+                current, n_blocks = n_blocks, n_blocks + 1
+            idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+            faces.append([i - 1 if i > 0 else len(verts) + i for i in idx])
+            block_of.append(current)
+    return np.array(verts, dtype=np.float64).reshape(-1, 3), faces, block_of
+
+
+def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A triangle OBJ (as ``write_obj`` writes them) -> ((V, 3) float64, (F, 3) int64), all blocks."""
+    v, faces, _ = _parse_obj(path)
+    return v, np.array([f[:3] for f in faces], dtype=np.int64).reshape(-1, 3)
+
+
+def read_obj_pieces(path: Path) -> list[np.ndarray] | None:
+    """The vertex sets of the ``o``/``g`` blocks of an OBJ, or None if it has fewer than two
+    blocks (of at least four vertices) or is not an OBJ. Used to detect collision meshes that
+    already are convex pieces."""
+    if Path(path).suffix.lower() != ".obj":
+        return None
+    v, faces, block_of = _parse_obj(path)
+    blocks: dict[int, set[int]] = {}
+    for f, b in zip(faces, block_of):
+        blocks.setdefault(b, set()).update(f)
+    pieces = [v[sorted(idx)] for _, idx in sorted(blocks.items()) if len(idx) >= 4]
+    return pieces if len(pieces) >= 2 else None
+
+
+def files_sha256(paths: list[Path]) -> str:
+    """sha256 (hex) of the concatenated bytes of ``paths``: the content address of a source."""
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(Path(p).read_bytes())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------- URDF mesh references
+
+
+@dataclass(frozen=True)
+class UrdfMeshRef:
+    """A mesh referenced by a URDF link: absolute path at run time, per-axis scale (3,),
+    and the (4, 4) origin of the geometry in the link frame."""
+
+    path: Path
+    scale: np.ndarray
+    T_link_geom: np.ndarray
+
+
+def _origin(elem) -> np.ndarray:
+    T = np.eye(4)
+    org = elem.find("origin") if elem is not None else None
+    if org is not None:
+        xyz = np.array([float(v) for v in org.get("xyz", "0 0 0").split()])
+        rpy = [float(v) for v in org.get("rpy", "0 0 0").split()]
+        T = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
+        T[:3, 3] = xyz
+    return T
+
+
+def read_urdf_meshes(path: Path) -> tuple[UrdfMeshRef | None, UrdfMeshRef | None]:
+    """(visual, collision) mesh references of the first link of a URDF.
+
+    Raises UnitRejected for unparsable URDFs, no mesh at all, or a missing mesh file.
+    """
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise UnitRejected(f"urdf: cannot parse {path.name}: {exc}") from None
+    link = root.find("link")
+    if link is None:
+        raise UnitRejected(f"urdf: {path.name} has no link")
+
+    def ref(tag: str) -> UrdfMeshRef | None:
+        elem = link.find(tag)
+        mesh = elem.find("geometry/mesh") if elem is not None else None
+        if mesh is None or not mesh.get("filename"):
+            return None
+        fname = mesh.get("filename").removeprefix("package://")
+        p = (path.parent / fname).resolve()
+        if not p.is_file():
+            raise UnitRejected(f"urdf: {tag} mesh file missing: {fname}")
+        scale = np.array([float(v) for v in mesh.get("scale", "1 1 1").split()], dtype=np.float64)
+        if scale.shape != (3,):
+            scale = np.full(3, float(scale.ravel()[0]))
+        return UrdfMeshRef(path=p, scale=scale, T_link_geom=_origin(elem))
+
+    visual, collision = ref("visual"), ref("collision")
+    if visual is None and collision is None:
+        raise UnitRejected(f"urdf: {path.name} references no mesh")
+    return visual, collision

@@ -10,16 +10,18 @@ origin at the centre of mass, metres.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from homegrasp.pipeline.io.meshes import read_obj
 from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group, write_group
 from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary, ObjectRecord
 
-__all__ = ["write_object", "read_object", "read_visual_mesh", "write_hulls", "read_hulls", "write_obj", "write_urdf",
+__all__ = ["write_object", "read_object", "read_visual_mesh", "write_hulls", "read_hulls", "write_object_urdf",
            "GraspTable", "write_grasps", "read_grasps", "GRASPS_GROUP"]
 
 GRASPS_GROUP = "grasps"
@@ -41,16 +43,22 @@ def read_visual_mesh(unit_dir: Path):
     """The prepared visual mesh of an ``objects.prepare`` unit as a ``trimesh.Trimesh``
     (object frame, m, unscaled), vertices and faces exactly as written (no processing)."""
     rec = read_object(unit_dir)
-    mesh = trimesh.load(str(Path(unit_dir) / rec.files.visual), force="mesh", process=False)
-    return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
+    v, f = read_obj(Path(unit_dir) / rec.files.visual)
+    return trimesh.Trimesh(v, f, process=False)
 
 
 def write_hulls(path: Path, hulls: list[np.ndarray]) -> None:
     """hulls: list of (k_i, 3) float64 vertex arrays (object frame, m) -> ``hulls.npz``
-    with ``vertices`` (sum k_i, 3) float64 and ``offsets`` (n + 1,) int64."""
+    with ``vertices`` (sum k_i, 3) float64 and ``offsets`` (n + 1,) int64. Also the format
+    of the CoACD cache entries: written to a temporary name and renamed, so a concurrent
+    reader never sees a partial file; the parent directory is created."""
+    path = Path(path)
     offsets = np.concatenate([[0], np.cumsum([len(h) for h in hulls])]).astype(np.int64)
-    vertices = np.concatenate([np.asarray(h, dtype=np.float64) for h in hulls])
-    np.savez(Path(path), vertices=vertices, offsets=offsets)
+    vertices = np.concatenate([np.asarray(h, dtype=np.float64) for h in hulls]) if hulls else np.zeros((0, 3))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, vertices=vertices, offsets=offsets)
+    os.replace(tmp, path)
 
 
 def read_hulls(path: Path, scale: float = 1.0) -> list[np.ndarray]:
@@ -64,23 +72,7 @@ def read_hulls(path: Path, scale: float = 1.0) -> list[np.ndarray]:
     return [v[a:b].copy() for a, b in zip(off[:-1], off[1:])]
 
 
-def _fmt(x: np.ndarray) -> str:
-    return " ".join(f"{float(c):.9g}" for c in x)
-
-
-def write_obj(path: Path, parts: list[tuple[np.ndarray, np.ndarray]], names: list[str] | None = None) -> None:
-    """Write a Wavefront OBJ with one ``o`` block per (vertices (V, 3), faces (F, 3)) part."""
-    lines = ["# homegrasp prepared mesh (object frame, metres)"]
-    base = 1
-    for i, (v, f) in enumerate(parts):
-        lines.append(f"o {names[i] if names else f'part_{i:03d}'}")
-        lines.extend("v " + _fmt(p) for p in np.asarray(v))
-        lines.extend("f " + " ".join(str(int(k) + base) for k in tri) for tri in np.asarray(f))
-        base += len(v)
-    Path(path).write_text("\n".join(lines) + "\n")
-
-
-def write_urdf(path: Path, name: str, mass_kg: float, inertia: np.ndarray, visual_file: str, collision_file: str,
+def write_object_urdf(path: Path, name: str, mass_kg: float, inertia: np.ndarray, visual_file: str, collision_file: str,
                lateral_friction: float, rolling_friction: float, spinning_friction: float,
                rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)) -> None:
     """A one-link URDF whose link frame is the object frame (COM at the origin), visual =

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.pipeline.io import furniture as fio
+from homegrasp.pipeline.io.furniture import FURNITURE_OBJ_FORMAT
+from homegrasp.pipeline.io.meshes import files_sha256, read_obj, write_obj
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.furniture import FurnitureConfig
@@ -239,13 +241,6 @@ def build_procedural(key: str, cfg: FurnitureConfig, rng: np.random.Generator):
     return ann, mesh, unit
 
 
-def centre_on_floor(vertices: np.ndarray) -> np.ndarray:
-    """Translate (V, 3) so the unit stands on z = 0 with its x-y bounding box centred on the origin."""
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
-    return vertices + shift
-
-
 def build_external_geometry(manifest: FurnitureManifest, mesh_path: Path, cfg: FurnitureConfig,
                             manifest_dir: Path | None = None):
     """(annotation, collision (V, 3), (F, 3), visual (V', 3), (F', 3)) of a user unit, centred on the floor.
@@ -278,7 +273,7 @@ def build_external_geometry(manifest: FurnitureManifest, mesh_path: Path, cfg: F
     vis_v = np.round(geo.visual_vertices + shift, 9) if separate else vertices
     vis_f = geo.visual_faces if separate else faces
     walls = wall_boxes(vertices, tuple((w.side, w.gap_m) for w in manifest.walls), cfg)
-    source = MeshSource(path=manifest.path, sha256=fio.file_sha256(mesh_path), unit_factor=geo.unit_factor,
+    source = MeshSource(path=manifest.path, sha256=files_sha256([mesh_path]), unit_factor=geo.unit_factor,
                         up_axis=geo.up_axis, notes=tuple(geo.notes))
     split = manifest.split or split_of_id(manifest.id, cfg.split_fractions)
     files = AnnotationFiles(collision_mesh="collision.obj" if separate else "visual.obj")
@@ -301,15 +296,15 @@ def run_unit(ctx: UnitContext) -> None:
             raise UnitRejected(f"no manifest entry with id {wanted!r}")
         manifest, mesh_path, manifest_dir = match[0]
         ann, vertices, faces, vis_v, vis_f = build_external_geometry(manifest, mesh_path, cfg, manifest_dir)
-        fio.write_obj(out / ann.files.visual, vis_v, vis_f)
+        write_obj(out / ann.files.visual, [(vis_v, vis_f)], float_format=FURNITURE_OBJ_FORMAT)
         if ann.files.collision_mesh != ann.files.visual:
-            fio.write_obj(out / ann.files.collision_mesh, vertices, faces)
-        fio.write_urdf(out / ann.files.urdf, ann.id, ann.files.visual, (), ann.walls, ann.files.collision_mesh)
+            write_obj(out / ann.files.collision_mesh, [(vertices, faces)], float_format=FURNITURE_OBJ_FORMAT)
+        fio.write_furniture_urdf(out / ann.files.urdf, ann.id, ann.files.visual, (), ann.walls, ann.files.collision_mesh)
         ctx.count("external_units")
     else:
         ann, mesh, _ = build_procedural(ctx.key, cfg, ctx.rng)
-        fio.write_obj(out / ann.files.visual, mesh.vertices, mesh.faces)
-        fio.write_urdf(out / ann.files.urdf, ann.id, ann.files.visual, ann.collision_boxes, ann.walls)
+        write_obj(out / ann.files.visual, [(mesh.vertices, mesh.faces)], float_format=FURNITURE_OBJ_FORMAT)
+        fio.write_furniture_urdf(out / ann.files.urdf, ann.id, ann.files.visual, ann.collision_boxes, ann.walls)
         ctx.count("procedural_units")
     ctx.count("workspaces", len(ann.workspaces))
     fio.write_annotation(out / fio.ANNOTATION_FILE, ann)
@@ -353,7 +348,7 @@ def furniture_model(ann: FurnitureAnnotation, unit_dir: Path) -> FurnitureModel:
     mask = np.array([False] * len(ann.collision_boxes) + [True] * len(ann.walls), dtype=bool)
     verts = faces = None
     if ann.files.collision_mesh:
-        verts, faces = fio.read_obj(unit_dir / ann.files.collision_mesh)
+        verts, faces = read_obj(unit_dir / ann.files.collision_mesh)
     return FurnitureModel(furniture_id=ann.id, urdf_path=unit_dir / ann.files.urdf, box_sizes=sizes, T_world_box=T,
                           mesh_vertices=verts, mesh_faces=faces, wall_box_mask=mask)
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -24,9 +23,10 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
+from homegrasp.pipeline.io.objects import read_hulls, write_hulls
 from homegrasp.schemas.config.objects import CoacdParams
 
-__all__ = ["mesh_hash", "is_convex", "pieces_if_convex", "decompose", "pack_hulls", "unpack_hulls"]
+__all__ = ["mesh_hash", "is_convex", "pieces_if_convex", "decompose"]
 
 CONVEX_VOLUME_RATIO = 0.98  # volume / hull volume above this: treat the mesh as one convex piece
 
@@ -76,18 +76,6 @@ def pieces_if_convex(pieces: Sequence[np.ndarray] | None, ratio: float = 0.9) ->
     return out
 
 
-def pack_hulls(hulls: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """List of (k_i, 3) -> (sum k, 3) float64 vertices and (n+1,) int64 offsets."""
-    offsets = np.concatenate([[0], np.cumsum([len(h) for h in hulls])]).astype(np.int64)
-    verts = np.concatenate([np.asarray(h, dtype=np.float64) for h in hulls]) if hulls else np.zeros((0, 3))
-    return verts, offsets
-
-
-def unpack_hulls(vertices: np.ndarray, offsets: np.ndarray) -> list[np.ndarray]:
-    """Inverse of ``pack_hulls``."""
-    return [vertices[a:b] for a, b in zip(offsets[:-1], offsets[1:])]
-
-
 def decompose(mesh: trimesh.Trimesh, params: CoacdParams, cache_dir: Path,
               count: Callable[[str, float], None] | None = None) -> list[np.ndarray]:
     """CoACD hulls of ``mesh`` (m, its frame) as a list of (k_i, 3) float64 vertex arrays.
@@ -101,8 +89,7 @@ def decompose(mesh: trimesh.Trimesh, params: CoacdParams, cache_dir: Path,
     key = mesh_hash(mesh.vertices, mesh.faces, {"coacd": params.model_dump(mode="json"), "v": 1})
     path = Path(cache_dir) / "coacd" / f"{key}.npz"
     if path.is_file():
-        with np.load(path, allow_pickle=False) as data:
-            hulls = unpack_hulls(data["vertices"], data["offsets"])
+        hulls = read_hulls(path)
         if count:
             count("coacd_cache_hits", 1)
         return hulls
@@ -115,9 +102,5 @@ def decompose(mesh: trimesh.Trimesh, params: CoacdParams, cache_dir: Path,
     hulls = [np.asarray(v, dtype=np.float64) for v, _f in parts if len(v) >= 4]
     if count:
         count("coacd_decompositions", 1)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    verts, offsets = pack_hulls(hulls)
-    tmp = path.with_name(f".{key}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, vertices=verts, offsets=offsets)
-    os.replace(tmp, path)
+    write_hulls(path, hulls)
     return hulls

@@ -25,8 +25,6 @@ Frames: meshes stay in their source frame (scaled); recentring is done by prepar
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,60 +39,6 @@ from scipy import ndimage
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 VOXEL_CELLS = (64, 128)  # voxels along the longest extent, tried in order (last resort only)
-
-
-@dataclass(frozen=True)
-class UrdfMeshRef:
-    """A mesh referenced by a URDF link: absolute path at run time, per-axis scale (3,),
-    and the (4, 4) origin of the geometry in the link frame."""
-
-    path: Path
-    scale: np.ndarray
-    T_link_geom: np.ndarray
-
-
-def _origin(elem) -> np.ndarray:
-    T = np.eye(4)
-    org = elem.find("origin") if elem is not None else None
-    if org is not None:
-        xyz = np.array([float(v) for v in org.get("xyz", "0 0 0").split()])
-        rpy = [float(v) for v in org.get("rpy", "0 0 0").split()]
-        T = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
-        T[:3, 3] = xyz
-    return T
-
-
-def read_urdf_meshes(path: Path) -> tuple[UrdfMeshRef | None, UrdfMeshRef | None]:
-    """(visual, collision) mesh references of the first link of a URDF.
-
-    Raises UnitRejected for unparsable URDFs, no mesh at all, or a missing mesh file.
-    """
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise UnitRejected(f"urdf: cannot parse {path.name}: {exc}") from None
-    link = root.find("link")
-    if link is None:
-        raise UnitRejected(f"urdf: {path.name} has no link")
-
-    def ref(tag: str) -> UrdfMeshRef | None:
-        elem = link.find(tag)
-        mesh = elem.find("geometry/mesh") if elem is not None else None
-        if mesh is None or not mesh.get("filename"):
-            return None
-        fname = mesh.get("filename").removeprefix("package://")
-        p = (path.parent / fname).resolve()
-        if not p.is_file():
-            raise UnitRejected(f"urdf: {tag} mesh file missing: {fname}")
-        scale = np.array([float(v) for v in mesh.get("scale", "1 1 1").split()], dtype=np.float64)
-        if scale.shape != (3,):
-            scale = np.full(3, float(scale.ravel()[0]))
-        return UrdfMeshRef(path=p, scale=scale, T_link_geom=_origin(elem))
-
-    visual, collision = ref("visual"), ref("collision")
-    if visual is None and collision is None:
-        raise UnitRejected(f"urdf: {path.name} references no mesh")
-    return visual, collision
 
 
 def load_mesh_file(path: Path) -> trimesh.Trimesh:
@@ -116,32 +60,6 @@ def load_mesh_file(path: Path) -> trimesh.Trimesh:
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0 or len(loaded.vertices) == 0:
         raise UnitRejected(f"no geometry: {path.name} holds no triangles")
     return loaded
-
-
-def load_obj_pieces(path: Path) -> list[np.ndarray] | None:
-    """The vertex sets of the ``o``/``g`` blocks of an OBJ, or None if it has fewer than two
-    blocks or is not an OBJ. Used to detect collision meshes that already are convex pieces."""
-    if path.suffix.lower() != ".obj":
-        return None
-    verts: list[list[float]] = []
-    blocks: list[list[int]] = []
-    current: set[int] | None = None
-    for line in path.read_text(errors="replace").splitlines():
-        if line.startswith("v "):
-            verts.append([float(x) for x in line.split()[1:4]])
-        elif line.startswith(("o ", "g ")):
-            current = set()
-            blocks.append(current)  # type: ignore[arg-type]
-        elif line.startswith("f "):
-            if current is None:
-                current = set()
-                blocks.append(current)  # type: ignore[arg-type]
-            for tok in line.split()[1:]:
-                i = int(tok.split("/")[0])
-                current.add(i - 1 if i > 0 else len(verts) + i)
-    v = np.asarray(verts, dtype=np.float64)
-    pieces = [v[sorted(b)] for b in blocks if len(b) >= 4]
-    return pieces if len(pieces) >= 2 else None
 
 
 def apply_scale(mesh: trimesh.Trimesh, scale: np.ndarray | float, T: np.ndarray | None = None) -> trimesh.Trimesh:

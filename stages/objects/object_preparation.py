@@ -13,21 +13,21 @@ EGAD shape complexity. Writes record.json, object.urdf, visual.obj, collision.ob
 from __future__ import annotations
 
 import functools
-import hashlib
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from homegrasp.object_sets import ObjectEntry, resolve_sets
-from homegrasp.pipeline.io.objects import write_hulls, write_obj, write_object, write_urdf
+from homegrasp.pipeline.io.meshes import files_sha256, read_obj_pieces, read_urdf_meshes, write_obj
+from homegrasp.pipeline.io.objects import write_hulls, write_object, write_object_urdf
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.objects import COACD_PROFILES
 from homegrasp.schemas.objects import ObjectRecord, StablePose
 
 from .convex_decomposition import decompose, is_convex, mesh_hash, pieces_if_convex
-from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, load_obj_pieces, read_urdf_meshes, validate_extent
+from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, validate_extent
 from .object_metrics import angular_deficit_entropy, complexity_value, stable_poses
 from .procedural_objects import id_rng, make_builtin
 
@@ -46,13 +46,6 @@ def entries_by_id(config) -> dict[str, ObjectEntry]:
 
 def list_units(config) -> list[str]:
     return [e.id for e in resolve_sets(config)]
-
-
-def _sha256_files(paths: list[Path]) -> str:
-    h = hashlib.sha256()
-    for p in paths:
-        h.update(p.read_bytes())
-    return h.hexdigest()
 
 
 def _scale_factor(entry: ObjectEntry, mesh: trimesh.Trimesh, max_opening_m: float) -> float:
@@ -96,7 +89,7 @@ def _collision_hulls(path: Path, scale: np.ndarray, T: np.ndarray, visual_path: 
     blocks if all are convex (V-HACD output), else its connected components -- convex ones
     kept, concave ones decomposed with CoACD (cached).
     None if the file is the visual mesh itself and has no convex blocks (one body)."""
-    raw = load_obj_pieces(path)
+    raw = read_obj_pieces(path)
     if raw is not None:
         pieces = pieces_if_convex([(p * scale) @ T[:3, :3].T + T[:3, 3] for p in raw])
         if pieces is not None:
@@ -133,11 +126,11 @@ def _load(entry: ObjectEntry, cfg, cache_dir: Path, count, notes: list[str]
         cref = collision or visual
         files = [entry.path, vref.path] + ([cref.path] if cref.path != vref.path else [])
         hulls = _collision_hulls(cref.path, cref.scale, cref.T_link_geom, vref.path, cfg, cache_dir, count, notes)
-        return mesh, hulls, "source_pieces", _sha256_files(files), False
+        return mesh, hulls, "source_pieces", files_sha256(files), False
     mesh = load_mesh_file(entry.path)
-    raw = load_obj_pieces(entry.path)
+    raw = read_obj_pieces(entry.path)
     pieces = pieces_if_convex(raw) if raw is not None else None
-    return mesh, pieces, "source_pieces", _sha256_files([entry.path]), False
+    return mesh, pieces, "source_pieces", files_sha256([entry.path]), False
 
 
 def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> tuple[ObjectRecord, dict]:
@@ -208,10 +201,12 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
 def write_prepared(out_dir: Path, record: ObjectRecord, files: dict) -> None:
     """Write the unit's files (names from ``record.files``)."""
     out_dir = Path(out_dir)
-    write_obj(out_dir / record.files.visual, [files["visual"]], names=["visual"])
-    write_obj(out_dir / record.files.collision, files["collision"], names=[f"hull_{i:03d}" for i in range(len(files["collision"]))])
+    header = "homegrasp prepared mesh (object frame, metres)"
+    write_obj(out_dir / record.files.visual, [files["visual"]], names=["visual"], header=header)
+    write_obj(out_dir / record.files.collision, files["collision"], names=[f"hull_{i:03d}" for i in range(len(files["collision"]))],
+              header=header)
     write_hulls(out_dir / record.files.hulls, files["hulls"])
-    write_urdf(out_dir / record.files.urdf, record.id, record.mass_kg, np.asarray(record.inertia),
+    write_object_urdf(out_dir / record.files.urdf, record.id, record.mass_kg, np.asarray(record.inertia),
                record.files.visual, record.files.collision, record.lateral_friction, record.rolling_friction,
                record.spinning_friction)
     write_object(out_dir, record)
