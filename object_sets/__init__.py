@@ -20,7 +20,8 @@ from homegrasp.schemas.objects import ObjectSetManifest, object_id, sanitise_nam
 
 from .builtin import generator_names
 
-__all__ = ["ObjectEntry", "BUILTIN_SETS", "load_manifest", "resolve_set", "resolve_sets", "manifest_path"]
+__all__ = ["ObjectEntry", "BUILTIN_SETS", "load_manifest", "resolve_set", "resolve_sets", "manifest_path",
+           "write_set_manifests"]
 
 _HERE = Path(__file__).resolve().parent
 BUILTIN_SETS: tuple[str, ...] = ("pybullet-random", "pybullet-household", "blocks", "procedural-household")
@@ -83,6 +84,20 @@ def load_manifest(name_or_path: str) -> tuple[ObjectSetManifest, Path]:
 
         return manifest, Path(pybullet_data.getDataPath()).resolve()
     return manifest, (path.resolve().parent / manifest.root).resolve()
+
+
+def write_set_manifests(directory: Path, sets: dict[str, dict]) -> list[str]:
+    """Write each manifest mapping of ``sets`` (name -> mapping, as in a manifest file) to
+    ``<directory>/<name>.yaml`` (the directory is created); returns their paths, in order,
+    as strings for ``objects.sets``. The counterpart of ``load_manifest``."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, body in sets.items():
+        path = directory / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(body, sort_keys=False))
+        paths.append(str(path))
+    return paths
 
 
 def _name(rel: Path, name_from: str) -> str:

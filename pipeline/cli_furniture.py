@@ -7,7 +7,6 @@ root's ``furniture.annotate/`` units with ``--root``.
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Annotated
 
@@ -23,7 +22,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from homegrasp.pipeline.io.furniture import read_annotation, read_annotations  # noqa: E402
 from homegrasp.registry import REGISTRY  # noqa: E402
 from homegrasp.schemas.furniture import FurnitureAnnotation  # noqa: E402
-from homegrasp.pipeline.io.report import FURNITURE_COLUMNS, format_table, furniture_report, write_report
+from homegrasp.pipeline.io.report import FURNITURE_COLUMNS, furniture_report, show_report, write_report
 
 app = typer.Typer(help="Furniture annotations: previews and statistics.")
 DEFAULT_DIR = Path(__file__).resolve().parents[1] / "furniture_annotations"
@@ -130,10 +129,7 @@ def stats(output: Annotated[Path, typer.Option("-o", "--output", help="Directory
     output.mkdir(parents=True, exist_ok=True)
     rows = unit_statistics(anns)
     cols = [k for k in rows[0] if not k.startswith("_")]
-    with open(output / "furniture_stats.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    write_report([{c: r[c] for c in cols} for r in rows], output / "furniture_stats.csv")
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
     summary = ["", "| category | units | workspace heights min / mean / max (m) | workspaces median (min-max) | lv min / max (m³) |",
@@ -181,11 +177,7 @@ def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
            output: Annotated[Path | None, typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
            width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
     """Every furniture unit of the root: prepared / rejected (why), units applied, extents, workspaces and heights."""
-    rows = furniture_report(root, REGISTRY)
-    typer.echo(format_table(rows, FURNITURE_COLUMNS, width))
-    if output is not None:
-        write_report(rows, output)
-        typer.echo(f"wrote {output}")
+    typer.echo(show_report(furniture_report(root, REGISTRY), FURNITURE_COLUMNS, width, output))
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
+from homegrasp.object_sets import write_set_manifests
 
 PYBULLET_FILES = {"duck": "duck_vhacd.urdf", "bunny": "bunny.obj", "torus": "torus/torus_textured.obj"}
 PYBULLET_FACTORS = {"bunny": 0.06, "torus": 0.06}
@@ -27,8 +27,6 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
     Every object is in the train split. ``ocrtoc_names`` restricts the OCRTOC set (None: all);
     ``builtin=False`` leaves out the pybullet_data and procedural objects.
     """
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     sets = {
         "asym": {"name": "asym", "source": {"kind": "pybullet_data", "files": PYBULLET_FILES},
                  "scale": {"rule": "factor", "factor": 1.0, "factors": PYBULLET_FACTORS},
@@ -49,12 +47,7 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
                           "scale": {"rule": "keep"}, "mass": {"rule": "density", "density": 500.0},
                           "exclude": [n for n in names if n not in keep],
                           "split": {"rule": "explicit", "train": keep}}
-    paths = []
-    for name, data in sets.items():
-        path = folder / f"{name}.yaml"
-        path.write_text(yaml.safe_dump(data, sort_keys=True))
-        paths.append(str(path))
-    return paths
+    return write_set_manifests(folder, sets)
 
 
 def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] = ("objects.prepare",),

@@ -15,7 +15,8 @@ from typer.testing import CliRunner
 
 from homegrasp.pipeline.cli import app
 from homegrasp.pipeline.cli_objects import PREVIEW_SIZE_PX, gripper_segments, pick_grasps
-from homegrasp.pipeline.io.furniture import write_obj
+from homegrasp.pipeline.io.meshes import write_obj
+from mesh_inputs import write_meshes
 from homegrasp.pipeline.io.report import furniture_report, object_report
 from homegrasp.registry import REGISTRY
 from homegrasp.pipeline.testing import run_stages_for_test
@@ -23,28 +24,19 @@ from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest
 
 
-def _obj_text(v, f) -> str:
-    return "\n".join([*(f"v {a:.9g} {b:.9g} {c:.9g}" for a, b, c in v), *(f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f)]) + "\n"
-
-
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     base = tmp_path_factory.mktemp("ingest")
-    objs = base / "objs"
-    objs.mkdir()
     box = trimesh.creation.box((0.05, 0.03, 0.07))
-    (objs / "good.obj").write_text(_obj_text(box.vertices, box.faces))
     b2 = trimesh.creation.box((0.04, 0.03, 0.07), trimesh.transformations.translation_matrix((0.045, 0.03, 0.0)))
     pair = trimesh.util.concatenate([box, b2])  # share the edge x = 0.025, y = 0.015
     pair.merge_vertices()
-    (objs / "pair.obj").write_text(_obj_text(pair.vertices, pair.faces))
-    mm = trimesh.creation.box((70.0, 40.0, 30.0))
-    (objs / "mm.obj").write_text(_obj_text(mm.vertices, mm.faces))
+    objs = write_meshes(base / "objs", {"good": box, "pair": pair, "mm": trimesh.creation.box((70.0, 40.0, 30.0))})
     (objs / "set.yaml").write_text("name: mine\nsource: {kind: dir, glob: '*.obj', name_from: stem}\n")
     table = trimesh.util.concatenate([
         trimesh.creation.box((1.0, 0.6, 0.03), trimesh.transformations.translation_matrix((0, 0, 0.735))),
         trimesh.creation.box((0.1, 0.1, 0.72), trimesh.transformations.translation_matrix((0.3, 0.1, 0.36)))])
-    write_obj(base / "table_cm.obj", np.asarray(table.vertices) * 100, table.faces)
+    write_obj(base / "table_cm.obj", [(np.asarray(table.vertices) * 100, table.faces)])
     units = [FurnitureManifest(id="cm-table", path="table_cm.obj", unit_factor=0.01),
              FurnitureManifest(id="missing", path="nope.sdf")]
     (base / "furniture.yaml").write_text(yaml.safe_dump({"units": [u.model_dump(mode="json") for u in units]}))

@@ -7,46 +7,37 @@ import numpy as np
 import pytest
 import trimesh
 
+from mesh_inputs import write_meshes
 from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 
 
-def _obj_text(v, f):
-    return "\n".join([*(f"v {a} {b} {c}" for a, b, c in v), *(f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f)]) + "\n"
-
-
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
     base = tmp_path_factory.mktemp("corpus")
-    root = base / "set"
-    root.mkdir()
     cube = trimesh.creation.box((0.05, 0.05, 0.05))
-    (root / "good.obj").write_text(_obj_text(cube.vertices, cube.faces))
-    (root / "empty.obj").write_bytes(b"")
-    (root / "junk.stl").write_bytes(np.random.Generator(np.random.PCG64(7)).bytes(4096))
-    v = cube.vertices.copy()
-    v[0] = [np.nan, 0.0, np.inf]
-    (root / "nan.obj").write_text(_obj_text(v, cube.faces).replace("inf", "inf"))
+    nan = cube.vertices.copy()
+    nan[0] = [np.nan, 0.0, np.inf]
     flat = cube.vertices.copy()
     flat[:, 2] = 0.0
-    (root / "flat.obj").write_text(_obj_text(flat, cube.faces))
     # two cubes glued along one edge: that edge bounds four faces (non-manifold shells)
     c2 = trimesh.creation.box((0.05, 0.05, 0.05))
     c2.apply_translation((0.05, 0.05, 0.0))
     both = trimesh.util.concatenate([cube, c2])
     both.merge_vertices()
-    (root / "nonmanifold.obj").write_text(_obj_text(both.vertices, both.faces))
     # three open sheets hinged on one edge: non-manifold and enclosing nothing (no repair)
     hinge = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.05]]
     pages = [[0.05 * np.cos(a), 0.05 * np.sin(a), z] for a in (0.0, 2.1, 4.2) for z in (0.0, 0.05)]
     sheets = [[0, 2 + 2 * k, 3 + 2 * k] for k in range(3)] + [[0, 3 + 2 * k, 1] for k in range(3)]
-    (root / "sheets.obj").write_text(_obj_text(np.array(hinge + pages), sheets))
-    mm = trimesh.creation.box((70.0, 40.0, 30.0))  # a 70 mm box written in mm, declared as metres
-    (root / "mm_as_m.obj").write_text(_obj_text(mm.vertices, mm.faces))
-    big = trimesh.creation.icosphere(2, radius=50.0)
-    (root / "huge.obj").write_text(_obj_text(big.vertices, big.faces))
-    (base / "outside.obj").write_text(_obj_text(cube.vertices, cube.faces))
+    root = write_meshes(base / "set", {
+        "good": cube, "nan": (nan, cube.faces), "flat": (flat, cube.faces), "nonmanifold": both,
+        "sheets": (np.array(hinge + pages), sheets),
+        "mm_as_m": trimesh.creation.box((70.0, 40.0, 30.0)),  # a 70 mm box written in mm, declared as metres
+        "huge": trimesh.creation.icosphere(2, radius=50.0)})
+    (root / "empty.obj").write_bytes(b"")
+    (root / "junk.stl").write_bytes(np.random.Generator(np.random.PCG64(7)).bytes(4096))
+    write_meshes(base, {"outside": cube})
     manifest = root / "corpus.yaml"
     manifest.write_text("""name: corpus
 source:

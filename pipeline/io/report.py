@@ -20,7 +20,7 @@ from __future__ import annotations
 import csv
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +33,7 @@ from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.objects import is_repair_note
 
 __all__ = ["OBJECT_COLUMNS", "FURNITURE_COLUMNS", "object_report", "furniture_report", "repair_notes",
-           "write_report", "format_table"]
+           "write_report", "format_table", "show_report"]
 
 OBJECT_COLUMNS = ("id", "outcome", "detail", "scale", "extents_mm", "volume_cm3", "mass_kg", "n_hulls",
                   "decomposition", "grasps")
@@ -52,11 +52,34 @@ def _config(root: Path):
     return HomegraspConfig.model_validate(attrs["config"])
 
 
-def _outcomes(root: Path, stage: str, keys: list[str]) -> tuple[set[str], dict]:
+def _outcomes(root: Path, stage: str) -> tuple[set[str], dict]:
     store = Store(root)
     done = set(store.committed_keys(stage))
     fails = {k: f for k, f in store.failures(stage).items() if k not in done}
     return done, fails
+
+
+def _rows(root: Path, registry: Mapping, stage: str, columns: tuple[str, ...],
+          fill: Callable[[dict, Store, str], None]) -> list[dict]:
+    """One row per unit ``stage`` lists for the root's configuration (and per committed or
+    failed unit beyond them): ``fill(row, store, key)`` for committed units, else the
+    failure outcome or ``pending``."""
+    root = Path(root)
+    store = Store(root)
+    keys = registry.stage(stage).list_units(_config(root))
+    done, fails = _outcomes(root, stage)
+    rows = []
+    for key in sorted(set(keys) | done | set(fails)):
+        row = dict.fromkeys(columns, "")
+        row["id"] = key
+        if key in done:
+            fill(row, store, key)
+        elif key in fails:
+            row["outcome"], row["detail"] = _failure_outcome(fails[key])
+        else:
+            row["outcome"] = "pending"
+        rows.append(row)
+    return rows
 
 
 def _failure_outcome(rec) -> tuple[str, str]:
@@ -96,68 +119,57 @@ def repair_notes(root: Path) -> dict[str, list[str]]:
 def object_report(root: Path, registry: Mapping) -> list[dict]:
     """One row per object of the root's configured sets (``registry``'s ``objects.prepare``
     lists them; see module docstring)."""
-    root = Path(root)
-    store = Store(root)
-    keys = registry.stage(PREPARE).list_units(_config(root))
-    done, fails = _outcomes(root, PREPARE, keys)
-    g_done, g_fails = _outcomes(root, GRASPS, keys)
-    rows = []
-    for key in sorted(set(keys) | done | set(fails)):
-        row = dict.fromkeys(OBJECT_COLUMNS, "")
-        row["id"] = key
-        if key in done:
-            rec = read_object(store.unit_dir(PREPARE, key))
-            repairs = [n for n in rec.notes if is_repair_note(n)]
-            row["outcome"] = "repaired" if repairs else "prepared"
-            row["detail"] = "; ".join(repairs + [n for n in rec.notes if not is_repair_note(n)])
-            row.update(scale=round(rec.scale, 6), extents_mm=" x ".join(f"{1000 * e:.1f}" for e in rec.extents_m),
-                       volume_cm3=round(rec.volume_m3 * 1e6, 3), mass_kg=round(rec.mass_kg, 4), n_hulls=rec.n_hulls,
-                       decomposition=rec.decomposition)
-            if key in g_done:
-                row["grasps"] = len(read_grasps(store.unit_dir(GRASPS, key)))
-            elif key in g_fails:
-                row["grasps"] = "rejected: " + _failure_outcome(g_fails[key])[1]
-            else:
-                row["grasps"] = "pending"
-        elif key in fails:
-            row["outcome"], row["detail"] = _failure_outcome(fails[key])
+    g_done, g_fails = _outcomes(Path(root), GRASPS)
+
+    def fill(row: dict, store: Store, key: str) -> None:
+        rec = read_object(store.unit_dir(PREPARE, key))
+        repairs = [n for n in rec.notes if is_repair_note(n)]
+        row["outcome"] = "repaired" if repairs else "prepared"
+        row["detail"] = "; ".join(repairs + [n for n in rec.notes if not is_repair_note(n)])
+        row.update(scale=round(rec.scale, 6), extents_mm=" x ".join(f"{1000 * e:.1f}" for e in rec.extents_m),
+                   volume_cm3=round(rec.volume_m3 * 1e6, 3), mass_kg=round(rec.mass_kg, 4), n_hulls=rec.n_hulls,
+                   decomposition=rec.decomposition)
+        if key in g_done:
+            row["grasps"] = len(read_grasps(store.unit_dir(GRASPS, key)))
+        elif key in g_fails:
+            row["grasps"] = "rejected: " + _failure_outcome(g_fails[key])[1]
         else:
-            row["outcome"] = "pending"
-        rows.append(row)
-    return rows
+            row["grasps"] = "pending"
+
+    return _rows(root, registry, PREPARE, OBJECT_COLUMNS, fill)
 
 
 def furniture_report(root: Path, registry: Mapping) -> list[dict]:
     """One row per furniture unit of the root's configuration (``registry``'s
     ``furniture.annotate`` lists them; see module docstring)."""
-    root = Path(root)
-    store = Store(root)
-    keys = registry.stage(FURNITURE).list_units(_config(root))
-    done, fails = _outcomes(root, FURNITURE, keys)
-    rows = []
-    for key in sorted(set(keys) | done | set(fails)):
-        row = dict.fromkeys(FURNITURE_COLUMNS, "")
-        row["id"] = key
-        if key in done:
-            ann = read_annotation(store.unit_dir(FURNITURE, key))
-            fp = np.asarray(ann.footprint, dtype=np.float64)
-            ext = np.ptp(fp, axis=0) if len(fp) else np.zeros(2)
-            row.update(outcome="prepared", category=ann.category, n_workspaces=len(ann.workspaces),
-                       extents_m=f"{ext[0]:.2f} x {ext[1]:.2f} x {ann.height:.2f}",
-                       workspace_heights_m=" ".join(f"{h:.2f}" for h in sorted(w.height for w in ann.workspaces)),
-                       lambda_o=round(ann.lambda_o, 3))
-            if ann.source.kind == "mesh":
-                row["units"] = _units_applied(ann.source)
-                row["detail"] = "; ".join(ann.source.notes)
-            else:
-                row["units"] = "procedural"
-                row["detail"] = ann.source.generator
-        elif key in fails:
-            row["outcome"], row["detail"] = _failure_outcome(fails[key])
+
+    def fill(row: dict, store: Store, key: str) -> None:
+        ann = read_annotation(store.unit_dir(FURNITURE, key))
+        fp = np.asarray(ann.footprint, dtype=np.float64)
+        ext = np.ptp(fp, axis=0) if len(fp) else np.zeros(2)
+        row.update(outcome="prepared", category=ann.category, n_workspaces=len(ann.workspaces),
+                   extents_m=f"{ext[0]:.2f} x {ext[1]:.2f} x {ann.height:.2f}",
+                   workspace_heights_m=" ".join(f"{h:.2f}" for h in sorted(w.height for w in ann.workspaces)),
+                   lambda_o=round(ann.lambda_o, 3))
+        if ann.source.kind == "mesh":
+            row["units"] = _units_applied(ann.source)
+            row["detail"] = "; ".join(ann.source.notes)
         else:
-            row["outcome"] = "pending"
-        rows.append(row)
-    return rows
+            row["units"] = "procedural"
+            row["detail"] = ann.source.generator
+
+    return _rows(root, registry, FURNITURE, FURNITURE_COLUMNS, fill)
+
+
+def show_report(rows: list[dict], columns: tuple[str, ...], max_width: int = 60, output: Path | None = None) -> str:
+    """The terminal table of ``rows`` (``format_table``); with ``output``, the rows are also
+    written there (``write_report``) and a last line says so. What ``homegrasp objects
+    report`` / ``homegrasp furniture report`` print."""
+    text = format_table(rows, columns, max_width)
+    if output is not None:
+        write_report(rows, output)
+        text += f"\nwrote {output}"
+    return text
 
 
 def write_report(rows: list[dict], path: Path) -> Path:
