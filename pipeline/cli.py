@@ -19,7 +19,7 @@ from homegrasp.schemas.config import ConfigError, HomegraspConfig, list_presets,
 from homegrasp.schemas.config.check import DeepCheckConfig
 
 from .check import check_path
-from .engine import IncompleteInputs, Planner, run_pipeline, topo_order
+from .engine import IncompleteInputs, Planner, StageDryRun, plan_run, run_pipeline, topo_order
 from .io.report import repair_notes
 from .layout_doc import layout_markdown
 from .store import LockHeld, Store
@@ -76,11 +76,22 @@ def run(
     reference_mode: Annotated[bool, typer.Option("--reference-mode", help="Grasp test: full dynamic physics for every orientation, no prefilter.")] = False,
     set_: Annotated[list[str], typer.Option("--set", help="Override a config field: key.path=value (YAML value).")] = [],
     stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (STAGES tuple).")] = [],
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Print the plan (units to run, redo, retry, skip, and "
+                                          "why) and exit; writes nothing.")] = False,
 ) -> None:
     """Run the pipeline (or some stages) on a dataset root; committed units are skipped."""
     cfg = _resolve(preset, config, split, seed, set_, reference_mode)
+    stage_list = [s.strip() for s in stages.split(",")] if stages else None
+    if dry_run:
+        try:
+            plan = plan_run(cfg, out, REGISTRY, stages=stage_list, plugins=tuple(str(p) for p in stage_plugin))
+        except (IncompleteInputs, ValueError) as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+        _echo_plan(out, plan)
+        return
     try:
-        report = run_pipeline(cfg, out, REGISTRY, stages=[s.strip() for s in stages.split(",")] if stages else None,
+        report = run_pipeline(cfg, out, REGISTRY, stages=stage_list,
                               executor=executor, workers=workers, ray_address=ray_address,
                               plugins=tuple(str(p) for p in stage_plugin), echo=typer.echo)
     except (LockHeld, IncompleteInputs, ValueError) as exc:
@@ -93,6 +104,23 @@ def run(
     if report.failed:
         typer.echo("some units failed permanently: see `homegrasp status ROOT`", err=True)
         raise typer.Exit(1)
+
+
+def _echo_plan(root: Path, plan: list[StageDryRun]) -> None:
+    """The dry-run plan: one line per stage, then one per unit that would run."""
+    typer.echo(f"dry run on {root}: nothing is written")
+    for st in plan:
+        typer.echo(f"  {st.name:20s} {len(st.units):6d} units: {st.count('run')} run, {st.count('redo')} redo, "
+                   f"{st.count('retry')} retry, {st.count('skip')} skip")
+        if st.pending_inputs and st.count("skip"):
+            typer.echo("    note: inputs with units to run first: "
+                       + ", ".join(f"{d} ({n})" for d, n in st.pending_inputs.items())
+                       + "; the skipped units that read them are redone if their outputs change")
+        for u in st.units:
+            if u.action != "skip":
+                typer.echo(f"    {u.action:5s} {st.name}/{u.key}: {u.reason}")
+    todo = sum(len(st.units) - st.count("skip") for st in plan)
+    typer.echo(f"plan: {todo} units to run" if todo else "plan: nothing to do: every unit is already committed")
 
 
 def _root_config(root: Path) -> HomegraspConfig:

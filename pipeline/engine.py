@@ -206,6 +206,83 @@ def new_run_id() -> str:
     return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"-{os.getpid()}-{uuid.uuid4().hex[:6]}"
 
 
+def _check_inputs_complete(planner: Planner, name: str, selected: list[str]) -> None:
+    """Raise ``IncompleteInputs`` when an input stage of ``name`` is not ``selected`` and has
+    units that were never run for this configuration (units that failed count as settled)."""
+    store = planner.store
+    for dep in planner.stages[name].inputs:
+        if dep in selected:
+            continue
+        dep_plan = planner.plan(dep)
+        missing = len(dep_plan.keys) - len(dep_plan.current(store))
+        missing -= len(set(store.failures(dep)) & set(dep_plan.keys))
+        if missing > 0:
+            raise IncompleteInputs(f"stage {name} needs {dep}, which has {missing} units not yet run for "
+                                   f"this configuration; include it in --stages or run without --stages")
+
+
+@dataclass(frozen=True)
+class UnitPlan:
+    """What a run would do with one unit: ``action`` is "run" (never committed), "redo"
+    (committed for another fingerprint: config, stage version or inputs changed), "retry"
+    (failed before) or "skip" (committed for this configuration); ``reason`` says why."""
+
+    key: str
+    action: str
+    reason: str
+
+
+@dataclass
+class StageDryRun:
+    name: str
+    units: list[UnitPlan]
+    pending_inputs: dict[str, int] = field(default_factory=dict)  # input stage -> units it has still to run
+
+    def count(self, action: str) -> int:
+        return sum(u.action == action for u in self.units)
+
+
+def plan_run(config: HomegraspConfig, root: str | Path, registry: StageRegistry, *,
+             stages: list[str] | None = None, plugins: tuple[str, ...] = ()) -> list[StageDryRun]:
+    """What ``run_pipeline`` with the same arguments would do, from the same ``Planner``
+    fingerprints, without writing anything (no lock, root attributes, log or cache).
+
+    Every stage is planned against the units committed now: a stage whose inputs still have
+    units to run lists them in ``pending_inputs`` (its units that read them are redone once
+    they commit with new outputs)."""
+    plugins = tuple(str(Path(p).resolve()) for p in plugins)
+    all_stages = registry.with_plugins(plugins)
+    order = topo_order(all_stages, list(stages) if stages else None)
+    selected = order if not stages else [s for s in order if s in set(stages)]
+    store = Store(root)
+    planner = Planner(config, store, all_stages)
+    to_run: dict[str, int] = {}
+    out: list[StageDryRun] = []
+    for name in selected:
+        _check_inputs_complete(planner, name, selected)
+        plan = planner.plan(name)
+        current = plan.current(store)
+        done = store.done_records(name)
+        failures = store.failures(name)
+        units = []
+        for k in plan.keys:
+            if k in current:
+                units.append(UnitPlan(k, "skip", "committed"))
+            elif k in failures:
+                f = failures[k]
+                first = f.message.splitlines()[0] if f.message else ""
+                units.append(UnitPlan(k, "retry", f"failed before [{f.kind}] {f.exception_type}: {first}"[:200]))
+            elif k in done:
+                units.append(UnitPlan(k, "redo", "fingerprint changed (config, stage version or inputs)"))
+            else:
+                units.append(UnitPlan(k, "run", "not committed"))
+        rep = StageDryRun(name=name, units=units,
+                          pending_inputs={d: to_run[d] for d in all_stages[name].inputs if to_run.get(d)})
+        to_run[name] = len(units) - rep.count("skip")
+        out.append(rep)
+    return out
+
+
 def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegistry, *,
                  stages: list[str] | None = None,
                  executor: str = "local", workers: int | None = None, ray_address: str | None = None,
@@ -236,15 +313,7 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
                   config=config.model_dump(mode="json"))
         planner = Planner(config, store, all_stages)
         for name in selected:
-            for dep in all_stages[name].inputs:
-                if dep in selected:
-                    continue
-                dep_plan = planner.plan(dep)
-                missing = len(dep_plan.keys) - len(dep_plan.current(store))
-                missing -= len(set(store.failures(dep)) & set(dep_plan.keys))
-                if missing > 0:
-                    raise IncompleteInputs(f"stage {name} needs {dep}, which has {missing} units not yet run for "
-                                           f"this configuration; include it in --stages or run without --stages")
+            _check_inputs_complete(planner, name, selected)
             plan = planner.plan(name)
             current = plan.current(store)
             todo = [k for k in plan.keys if k not in current]
