@@ -1,4 +1,4 @@
-# homegrasp — the two commands of the README, plus check / bench / clean.
+# homegrasp — the two commands of the README, plus test-fast / lint / check / bench / clean.
 PYTHON_BOOT ?= python3
 VENV        ?= .venv
 PY          := $(VENV)/bin/python
@@ -24,7 +24,7 @@ ifneq ($(strip $(SEED)),)
 RUN_FLAGS += --seed $(SEED)
 endif
 
-.PHONY: dataset test check bench clean venv
+.PHONY: dataset test test-fast lint check bench clean venv
 
 venv: $(STAMP)
 
@@ -41,6 +41,22 @@ dataset: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q -ra tests
+
+# The fast tier: everything but the tests marked slow (README "Running"); it also checks that
+# every module of the package was imported by the tests it ran.
+test-fast: $(STAMP)
+	HOMEGRASP_FAST_TIER=1 $(PY) -m pytest -q -ra -m "not slow" tests
+
+# ruff (rules in pyproject.toml) on the code, tests and benchmarks; mypy on the installed package
+# names: a tree of links homegrasp/<folder> -> <folder> (the package-dir mapping) in the venv.
+TYPECHECK := $(VENV)/typecheck
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	rm -rf $(TYPECHECK)/homegrasp && mkdir -p $(TYPECHECK)/homegrasp
+	for f in homegrasp/*.py; do ln -s $(CURDIR)/$$f $(TYPECHECK)/homegrasp/; done
+	for d in pipeline stages schemas training object_sets furniture_annotations; do \
+	  ln -s $(CURDIR)/$$d $(TYPECHECK)/homegrasp/$$d; done
+	cd $(TYPECHECK) && $(abspath $(PY)) -m mypy --config-file $(CURDIR)/pyproject.toml -p homegrasp
 
 check: $(STAMP)
 	$(HG) check $(OUT) --stats

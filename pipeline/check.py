@@ -48,7 +48,7 @@ class CheckResult:
     split_counts: dict[str, dict[str, int]] = field(default_factory=dict)
     stage_checks: bool = True
 
-    def add(self, path: str, message: str, index: Any = None) -> None:
+    def add(self, path: str | Path, message: str, index: Any = None) -> None:
         self.violations.append(Violation(str(path), index, message))
 
 
@@ -70,10 +70,11 @@ def _model(dotted: str):
 
 
 def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict[str, int] | None = None,
-                   group: zarr.Group | None = None, _offsets: list | None = None) -> dict[str, np.ndarray]:
+                   group: zarr.Group | None = None,
+                   _offsets: list[tuple[str, ArraySpec, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
     """Validate a Zarr group against ``spec``; returns the arrays read (by "sub/name")."""
     top = _offsets is None
-    offsets: list[tuple[str, ArraySpec, np.ndarray]] = [] if top else _offsets
+    offsets: list[tuple[str, ArraySpec, np.ndarray]] = [] if _offsets is None else _offsets
     sizes = {} if sizes is None else sizes
     data: dict[str, np.ndarray] = {}
     if group is None:

@@ -8,7 +8,7 @@ import importlib
 import importlib.util
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import yaml
@@ -45,7 +45,7 @@ def _parse_set(items: list[str]) -> dict:
     return out
 
 
-def _resolve(preset: Optional[str], config: Optional[Path], split: Optional[str], seed: Optional[int],
+def _resolve(preset: str | None, config: Path | None, split: str | None, seed: int | None,
              sets: list[str], reference_mode: bool = False) -> HomegraspConfig:
     overrides = _parse_set(sets)
     run = overrides.setdefault("run", {})
@@ -65,14 +65,14 @@ def _resolve(preset: Optional[str], config: Optional[Path], split: Optional[str]
 @app.command()
 def run(
     out: Annotated[Path, typer.Option("--out", "-o", help="Dataset root (created if missing).")],
-    preset: Annotated[Optional[str], typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
-    config: Annotated[Optional[Path], typer.Option("--config", help="YAML config file (over the preset).")] = None,
-    split: Annotated[Optional[str], typer.Option(help="train | val | test | all")] = None,
-    stages: Annotated[Optional[str], typer.Option(help="Comma-separated stages to run (default: all).")] = None,
+    preset: Annotated[str | None, typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config file (over the preset).")] = None,
+    split: Annotated[str | None, typer.Option(help="train | val | test | all")] = None,
+    stages: Annotated[str | None, typer.Option(help="Comma-separated stages to run (default: all).")] = None,
     executor: Annotated[str, typer.Option(help="local | ray")] = "local",
-    workers: Annotated[Optional[int], typer.Option(help="Local processes (default: all cores; 1 = in-process).")] = None,
-    ray_address: Annotated[Optional[str], typer.Option(help="host:port of a running Ray cluster, or 'auto'.")] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Master seed.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Local processes (default: all cores; 1 = in-process).")] = None,
+    ray_address: Annotated[str | None, typer.Option(help="host:port of a running Ray cluster, or 'auto'.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Master seed.")] = None,
     reference_mode: Annotated[bool, typer.Option("--reference-mode", help="Grasp test: full dynamic physics for every orientation, no prefilter.")] = False,
     set_: Annotated[list[str], typer.Option("--set", help="Override a config field: key.path=value (YAML value).")] = [],
     stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (STAGES tuple).")] = [],
@@ -238,8 +238,8 @@ def layout() -> None:
 
 @config_app.command("show")
 def config_show(
-    preset: Annotated[Optional[str], typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
-    config: Annotated[Optional[Path], typer.Option("--config", help="YAML config file.")] = None,
+    preset: Annotated[str | None, typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config file.")] = None,
     set_: Annotated[list[str], typer.Option("--set", help="Override: key.path=value.")] = [],
 ) -> None:
     """Print the fully resolved configuration as YAML."""
@@ -279,4 +279,4 @@ def main() -> None:  # pragma: no cover
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    main()

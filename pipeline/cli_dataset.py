@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -323,14 +323,14 @@ def export_dataset(root: Path, out_dir: Path, fmt: str = "gpnetplus") -> dict[st
 
 def inspect(root: Annotated[Path, typer.Argument(help="Dataset root.")],
             out: Annotated[Path, typer.Option("--out", "-o", help="Output PNG.")] = Path("inspect.png"),
-            shard: Annotated[Optional[str], typer.Option(help="Shard (scenes.simulate unit key); default: first.")] = None,
-            image: Annotated[Optional[int], typer.Option(help="Image row within the shard; default 0.")] = None) -> None:
+            shard: Annotated[str | None, typer.Option(help="Shard (scenes.simulate unit key); default: first.")] = None,
+            image: Annotated[int | None, typer.Option(help="Image row within the shard; default 0.")] = None) -> None:
     """Noisy depth (jet), segmentation and visible grasp contacts of one image."""
     try:
         png = render_inspection(root, shard, image)
     except (FileNotFoundError, KeyError, IndexError) as exc:
         typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2)
+        raise typer.Exit(2) from None
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(png)
     typer.echo(f"wrote {out}")
@@ -351,7 +351,7 @@ def export(root: Annotated[Path, typer.Argument(help="Dataset root.")],
         counts = export_dataset(root, out_dir, format)
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2)
+        raise typer.Exit(2) from None
     for split, n in counts.items():
         typer.echo(f"{split}: {n} images -> {out_dir / split}")
 

@@ -10,7 +10,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import trimesh
@@ -52,7 +52,7 @@ def pick_grasps(eps_fc: np.ndarray, n: int) -> np.ndarray:
     return order[np.unique(np.linspace(0, len(order) - 1, n).round().astype(int))]
 
 
-def draw_object_preview(unit_dir: Path, grasp_dir: Optional[Path], gripper, out: Path, n_grasps: int = 6) -> dict:
+def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper, out: Path, n_grasps: int = 6) -> dict:
     """Render the prepared object in ``unit_dir`` (visual mesh + grippers | hulls) to ``out`` (PNG,
     ``PREVIEW_SIZE_PX``). Returns what was drawn: {faces, hulls, grasps}."""
     import matplotlib
@@ -108,7 +108,7 @@ def _root_gripper(root: Path):
 
 @app.command()
 def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
-           output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
+           output: Annotated[Path | None, typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
            width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
     """Every object of the root's sets: prepared / repaired (what) / rejected (why), scale, extents, hulls, grasps."""
     rows = object_report(root, REGISTRY)

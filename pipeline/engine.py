@@ -19,7 +19,7 @@ import os
 import sys
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -47,7 +47,7 @@ def default_cache_dir() -> Path:
     return Path(base) / "homegrasp"
 
 
-def topo_order(stages: dict[str, Stage], wanted: list[str] | None = None) -> list[str]:
+def topo_order(stages: Mapping[str, Stage], wanted: list[str] | None = None) -> list[str]:
     """Stages in dependency order: ``wanted`` (default all) and everything they need."""
     order: list[str] = []
     state: dict[str, int] = {}
@@ -102,7 +102,7 @@ class StagePlan:
 class Planner:
     """Computes expected fingerprints stage by stage from the store's done records."""
 
-    def __init__(self, config: HomegraspConfig, store: Store, stages: dict[str, Stage]):
+    def __init__(self, config: HomegraspConfig, store: Store, stages: Mapping[str, Stage]):
         self.config = config
         self.store = store
         self.stages = stages
@@ -123,6 +123,7 @@ class Planner:
         salts = stage.unit_salts(self.config) if stage.unit_salts else {}
         expected = {}
         for k in keys:
+            basis: list[object]
             if unit_inputs is None:
                 basis = [sfp, k, inputs_digest]
             else:

@@ -78,7 +78,7 @@ class PoolExecutor:
             if broken:
                 # Every unit in flight died with the pool; resubmit them on a new pool.
                 # Units that had committed are skipped by the worker (idempotent).
-                for fut, payload in list(in_flight.items()):
+                for _fut, payload in list(in_flight.items()):
                     crashes[payload] = crashes.get(payload, 0) + 1
                     pending.append(payload)
                 in_flight.clear()

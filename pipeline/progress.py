@@ -16,9 +16,9 @@ class Progress:
         self.tty = sys.stdout.isatty() if tty is None else tty
         self.done = self.failed = 0
         self._t0 = self._last = time.perf_counter()
-        self._rich = None
+        self._rich: RichProgress | None = None
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         if self.tty:
             self._rich = RichProgress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                                       TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),

@@ -45,13 +45,13 @@ class UnitRejected(Exception):
 class UnitContext:
     """Everything a unit run may use. ``rng`` is its only source of randomness."""
 
-    config: "HomegraspConfig"
+    config: HomegraspConfig
     stage: str
     key: str
     rng: np.random.Generator
     seed_entropy: tuple[int, ...]
     out_dir: Path
-    inputs: "StageInputs"
+    inputs: StageInputs
     cache_dir: Path
     counters: dict[str, float] = field(default_factory=dict)
 
@@ -107,10 +107,10 @@ class Stage:
     inputs: tuple[str, ...]
     config_sections: tuple[str, ...]
     version: str
-    list_units: Callable[["HomegraspConfig"], list[str]]
+    list_units: Callable[[HomegraspConfig], list[str]]
     run_unit: Callable[[UnitContext], None]
-    unit_inputs: Callable[["HomegraspConfig", str], dict[str, list[str]]] | None = None
-    unit_salts: Callable[["HomegraspConfig"], dict[str, str]] | None = None
+    unit_inputs: Callable[[HomegraspConfig, str], dict[str, list[str]]] | None = None
+    unit_salts: Callable[[HomegraspConfig], dict[str, str]] | None = None
     layouts: tuple[UnitLayout, ...] = ()
     checks: tuple[UnitCheck, ...] = ()
     deep_check: Callable[[Path, Any], Any] | None = None

@@ -272,7 +272,7 @@ class RunLock:
         if rec is not None and rec.run_id == self.run_id:
             self.path.unlink(missing_ok=True)
 
-    def __enter__(self) -> "RunLock":
+    def __enter__(self) -> RunLock:
         self.acquire()
         return self
 

@@ -13,7 +13,6 @@ import json
 import os
 import shutil
 import socket
-import sys
 import time
 import traceback
 from functools import lru_cache
@@ -104,7 +103,7 @@ def _failure(stage: str, key: str, fingerprint: str, kind: str, exc: BaseExcepti
              p: dict) -> FailureRecord:
     tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
     frames = "".join(traceback.format_tb(exc.__traceback__))
-    return FailureRecord(stage=stage, key=key, fingerprint=fingerprint, kind=kind,  # type: ignore[arg-type]
+    return FailureRecord(stage=stage, key=key, fingerprint=fingerprint, kind=kind,
                          exception_type=type(exc).__name__, message=str(exc)[:2000],
                          traceback_digest=hashlib.sha256(frames.encode()).hexdigest()[:16], traceback=tb[-8000:],
                          attempts=attempt, run_id=p.get("run_id", ""))

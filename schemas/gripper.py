@@ -37,7 +37,7 @@ class GripperSpec(BaseModel):
     max_force_n: float = Field(5.0, gt=0.0, description="Grip force limit.")
 
     @model_validator(mode="after")
-    def _consistent(self) -> "GripperSpec":
+    def _consistent(self) -> GripperSpec:
         if self.tip_beyond_tcp_m >= self.finger_length_m:
             raise ValueError("tip_beyond_tcp_m must be smaller than finger_length_m")
         return self

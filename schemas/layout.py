@@ -37,7 +37,7 @@ class GroupSpec:
     name: str
     description: str
     arrays: tuple[ArraySpec, ...] = ()
-    subgroups: tuple["GroupSpec", ...] = ()
+    subgroups: tuple[GroupSpec, ...] = ()
     attrs_model: str | None = None  # dotted path of the pydantic model validating the group attributes
     optional: bool = False
 
@@ -47,7 +47,7 @@ class GroupSpec:
                 return a
         raise KeyError(name)
 
-    def subgroup(self, name: str) -> "GroupSpec":
+    def subgroup(self, name: str) -> GroupSpec:
         for g in self.subgroups:
             if g.name == name:
                 return g

@@ -76,7 +76,7 @@ class PybulletDataSource(_Model):
     name_from: Literal["stem", "parent", "relative"] = "stem"
 
     @model_validator(mode="after")
-    def _one_of(self) -> "PybulletDataSource":
+    def _one_of(self) -> PybulletDataSource:
         if (self.files is None) == (self.glob is None):
             raise ValueError("give exactly one of 'files' or 'glob'")
         return self
@@ -140,7 +140,7 @@ class SplitRule(_Model):
     test: tuple[str, ...] = ()
 
     @model_validator(mode="after")
-    def _sum(self) -> "SplitRule":
+    def _sum(self) -> SplitRule:
         if abs(sum(self.fractions) - 1.0) > 1e-9 or min(self.fractions) < 0:
             raise ValueError("split fractions must be >= 0 and sum to 1")
         return self

@@ -11,7 +11,6 @@ principal-axes inertial frame instead of the object frame).
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -110,7 +110,10 @@ def test_export_round_trips_a_shard(root, tmp_path):
     # byte-identical on a second export
     out2 = tmp_path / "export2"
     export_dataset(root, out2)
-    h = lambda d: hashlib.sha256(b"".join(p.read_bytes() for p in sorted(d.rglob("*.npz")))).hexdigest()
+
+    def h(d):
+        return hashlib.sha256(b"".join(p.read_bytes() for p in sorted(d.rglob("*.npz")))).hexdigest()
+
     assert h(out) == h(out2)
     bad = CliRunner().invoke(app, ["export", str(root), "--format", "vgn", "-o", str(tmp_path / "x")])
     assert bad.exit_code == 2 and "unknown export format" in bad.output

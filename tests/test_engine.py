@@ -166,7 +166,7 @@ def test_no_global_rng_calls_in_the_code():
             for m in re.finditer(r"np\.random\.([A-Za-z_0-9]+)", text):
                 if m.group(1) not in allowed:
                     bad.append(f"{path.relative_to(REPO)}: np.random.{m.group(1)}")
-            for m in re.finditer(r"np\.random\.default_rng\(\s*\)", text):
+            for _m in re.finditer(r"np\.random\.default_rng\(\s*\)", text):
                 bad.append(f"{path.relative_to(REPO)}: unseeded default_rng()")
             if re.search(r"^\s*import random\b|^\s*from random import", text, re.M):
                 bad.append(f"{path.relative_to(REPO)}: imports the random module")

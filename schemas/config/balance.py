@@ -28,7 +28,7 @@ class BalanceConfig(Section):
                                     "count every kept cell can supply at its positivity rate.")
 
     @model_validator(mode="after")
-    def _ranges(self) -> "BalanceConfig":
+    def _ranges(self) -> BalanceConfig:
         for label, (lo, hi) in (("beta_range_deg", self.beta_range_deg), ("phi_range_deg", self.phi_range_deg)):
             if not 0.0 <= lo < hi <= 180.0:
                 raise ValueError(f"{label} must satisfy 0 <= lo < hi <= 180, got {(lo, hi)}")

@@ -33,7 +33,7 @@ from homegrasp.schemas.balance import bin_edges  # noqa: F401  (the bins of the 
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.balance import BalanceConfig
 from homegrasp.schemas.conventions import camera_inclination  # noqa: F401  (the definition of phi)
-from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group
+from homegrasp.pipeline.io.zarr_groups import read_arrays
 from homegrasp.pipeline.io.balance import write_report, write_selection
 
 SCENES_STAGE = "scenes.simulate"

@@ -66,7 +66,7 @@ class DeepResult:
     grasps: int = 0
     per_object: dict[str, dict[str, list[float]]] = field(default_factory=lambda: defaultdict(lambda: defaultdict(list)))
 
-    def add(self, path: str, message: str, index=None) -> None:
+    def add(self, path: str | Path, message: str, index=None) -> None:
         self.violations.append(Violation(str(path), index, message))
 
     def medians(self) -> dict[str, dict[str, float | int]]:

@@ -152,7 +152,7 @@ class GraspTester:
             raise
 
     # -- setup ---------------------------------------------------------------------------------
-    def _build_sim(self, static: frozenset[int], T_world_obj: dict[int, np.ndarray] | None) -> "_Sim":
+    def _build_sim(self, static: frozenset[int], T_world_obj: dict[int, np.ndarray] | None) -> _Sim:
         """A loaded world: floor, furniture, objects (those in ``static`` with a fixed base),
         the gripper; settled briefly and saved as the trials' start state."""
         cfg = self.cfg
@@ -188,7 +188,7 @@ class GraspTester:
             w.close()
             raise
 
-    def _activate(self, sim: "_Sim") -> None:
+    def _activate(self, sim: _Sim) -> None:
         self._sim = sim
         self.world, self.floor, self.furniture = sim.world, sim.floor, sim.furniture
         self.bodies, self.gripper, self._base_state = sim.bodies, sim.gripper, sim.state
@@ -222,7 +222,7 @@ class GraspTester:
             self._sim.close()
         self._main.close()
 
-    def __enter__(self) -> "GraspTester":
+    def __enter__(self) -> GraspTester:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -106,7 +106,7 @@ class DropWorld:
     def close(self) -> None:
         self.world.close()
 
-    def __enter__(self) -> "DropWorld":
+    def __enter__(self) -> DropWorld:
         return self
 
     def __exit__(self, *exc) -> None:

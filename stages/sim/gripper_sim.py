@@ -43,7 +43,7 @@ class Contacts:
     distance: np.ndarray
     normal_force: np.ndarray
 
-    def touching(self, tolerance_m: float) -> "Contacts":
+    def touching(self, tolerance_m: float) -> Contacts:
         """Only the points penetrating deeper than ``tolerance_m``."""
         keep = self.distance < -tolerance_m
         return Contacts(*(getattr(self, f)[keep] for f in

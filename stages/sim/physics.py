@@ -127,7 +127,7 @@ class PhysicsWorld:
             self.client.disconnect()
         self.client = None
 
-    def __enter__(self) -> "PhysicsWorld":
+    def __enter__(self) -> PhysicsWorld:
         return self
 
     def __exit__(self, *exc) -> None:
