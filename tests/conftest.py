@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -61,3 +62,31 @@ def tiny_dataset(tmp_path_factory) -> Path:
     out = hg(base, "run", "--preset", "tiny", "--out", str(root), "--workers", "2", timeout=900).stdout
     assert "0 failed" in out.splitlines()[-1], out
     return root
+
+
+def package_modules() -> list[str]:
+    """Every module of the installed package (``homegrasp.*``), from pyproject's package-dir mapping."""
+    mapping = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+    out = []
+    for package, folder in mapping.items():
+        for path in sorted((REPO / folder).rglob("*.py")):
+            rel = path.relative_to(REPO / folder).with_suffix("")
+            parts = [p for p in rel.parts if p != "__init__"]
+            name = ".".join([package, *parts])
+            if not any(name.startswith(p + ".") for p in mapping if p != package and p.startswith(package + ".")):
+                out.append(name)
+    return sorted(set(out))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """``make test-fast`` (HOMEGRASP_FAST_TIER=1): fail unless the tests it ran imported every module of
+    the package in this process, so the fast tier never silently stops covering one."""
+    if os.environ.get("HOMEGRASP_FAST_TIER") != "1" or exitstatus != 0:
+        return
+    missing = [m for m in package_modules() if m not in sys.modules]
+    if missing:
+        sys.stderr.write("\nthe fast tier imported none of these modules (add a non-slow test):\n  "
+                         + "\n  ".join(missing) + "\n")
+        session.exitstatus = 1
+    else:
+        sys.stdout.write(f"\nfast tier: all {len(package_modules())} modules of the package imported\n")

@@ -50,6 +50,7 @@ def test_valid_root_is_clean(valid_root):
     assert res.units == 4 and res.arrays == 25
 
 
+@pytest.mark.slow
 def test_cli_exit_codes(valid_root, tmp_path):
     ok = hg(tmp_path, "check", str(valid_root), "--stats")
     assert "0 violations" in ok.stdout and "train: grasps 5, images 3, positives 2, scenes 1" in ok.stdout
@@ -197,6 +198,7 @@ def test_unknown_stage_is_a_violation(valid_root, tmp_path):
     assert any("unknown stage 'scenes.simulat'" in m for m in msgs), msgs
 
 
+@pytest.mark.slow
 def test_misspelt_stage_or_layout_name_is_an_error(valid_root, tmp_path):
     from dataclasses import replace
 

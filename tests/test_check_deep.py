@@ -57,11 +57,13 @@ def _assert_passes(root, min_objects: int, sample: int = 50):
     return res
 
 
+@pytest.mark.slow
 def test_simulated_asymmetric_scenes_pass_the_deep_check(asym_root):
     res = _assert_passes(asym_root, min_objects=3)
     assert len(set(res.medians()) & {"asym--duck", "asym--bunny", "asym--torus", "pmug--004-mug"}) >= 3
 
 
+@pytest.mark.slow
 def test_cli_deep_prints_per_object_medians(asym_root, tmp_path):
     out = hg(tmp_path, "check", str(asym_root), "--deep", "--sample", "8", "--seed", "3").stdout
     assert "0 violations" in out.splitlines()[-1]
@@ -69,6 +71,7 @@ def test_cli_deep_prints_per_object_medians(asym_root, tmp_path):
     assert any(line.strip().startswith("asym--") for line in out.splitlines())
 
 
+@pytest.mark.slow
 def test_deep_check_finds_inertial_frame_poses(asym_root, tmp_path):
     """Store the poses the old wrapper stored -- the principal-axes inertial frame, T_world_obj ·
     T_link_inertial -- and the deep check must report coverage, depth and contact violations."""
@@ -100,6 +103,7 @@ def test_deep_check_finds_inertial_frame_poses(asym_root, tmp_path):
     assert proc.returncode == 1 and "VIOLATION" in proc.stdout and "images/segmentation[(" in proc.stdout
 
 
+@pytest.mark.slow
 def test_ocrtoc_scenes_pass_the_deep_check(tmp_path):
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not present")

@@ -119,6 +119,7 @@ def test_export_round_trips_a_shard(root, tmp_path):
     assert bad.exit_code == 2 and "unknown export format" in bad.output
 
 
+@pytest.mark.slow
 def test_real_tiny_dataset_end_to_end(tmp_path, tiny_dataset):
     """The real pipeline (tiny preset, train split), then balance, loader, inspect, stats and export on it."""
     from homegrasp.training.loader import GraspDataset

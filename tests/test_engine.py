@@ -29,6 +29,7 @@ def test_seed_derivation_is_stable_and_distinct():
     assert unit_entropy(7, "s", "k")[:2] == (7, 0)
 
 
+@pytest.mark.slow
 def test_rerun_is_a_noop_and_says_so(tmp_path):
     root = tmp_path / "root"
     first = hg(tmp_path, *toy_run_args(root, "--workers", "1"))
@@ -40,6 +41,7 @@ def test_rerun_is_a_noop_and_says_so(tmp_path):
     assert time.perf_counter() - t0 < 20
 
 
+@pytest.mark.slow
 def test_determinism_across_worker_counts(tmp_path):
     r1, r2 = tmp_path / "w1", tmp_path / "w2"
     hg(tmp_path, *toy_run_args(r1, "--workers", "1"))
@@ -50,6 +52,7 @@ def test_determinism_across_worker_counts(tmp_path):
     assert digest_of(tmp_path, r3) != digest_of(tmp_path, r1)
 
 
+@pytest.mark.slow
 def test_config_change_invalidates_exactly_dependent_stages(tmp_path):
     root = tmp_path / "root"
     hg(tmp_path, *toy_run_args(root, "--workers", "1"))
@@ -63,6 +66,7 @@ def test_config_change_invalidates_exactly_dependent_stages(tmp_path):
     assert "0 already done, 6 ran" in out.split("toy.numbers")[-1].splitlines()[0]
 
 
+@pytest.mark.slow
 def test_failures_are_recorded_and_the_run_goes_on(tmp_path):
     root = tmp_path / "root"
     proc = hg(tmp_path, *toy_run_args(root, "--workers", "1"), check=False, HOMEGRASP_TOY_FAIL="u001", HOMEGRASP_TOY_REJECT="u002")
@@ -83,6 +87,7 @@ def test_failures_are_recorded_and_the_run_goes_on(tmp_path):
     assert len(store.committed_keys("toy.numbers")) == 6
 
 
+@pytest.mark.slow
 def test_invalid_config_names_the_field(tmp_path):
     proc = hg(tmp_path, "run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--set", "scenes.render.renderer=vulkan",
               check=False)
@@ -123,6 +128,7 @@ def _kill_run_after(tmp_path: Path, root: Path, seconds: float) -> None:
     proc.wait()
 
 
+@pytest.mark.slow
 def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
     reference = tmp_path / "reference"
     hg(tmp_path, *toy_run_args(reference, "--workers", "2"), HOMEGRASP_TOY_UNITS="10")
@@ -173,6 +179,7 @@ def test_no_global_rng_calls_in_the_code():
     assert not bad, bad
 
 
+@pytest.mark.slow
 def test_a_killed_pool_worker_is_replaced_and_its_units_rerun(tmp_path):
     reference = tmp_path / "reference"
     hg(tmp_path, *toy_run_args(reference, "--workers", "2"))

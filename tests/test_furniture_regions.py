@@ -163,6 +163,7 @@ def test_lambda_i_is_the_analytic_value_for_a_rectangular_footprint():
     assert all(cr.region_geometry(p).is_valid for p in (ann.camera_region, ann.look_to_region))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wall_sides", [(), ("back",)])
 def test_camera_origins_span_the_whole_band_and_avoid_walls(wall_sides):
     ann, cfg = _block_table(wall_sides=wall_sides)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from homegrasp.furniture_annotations.regenerate import procedural_annotation_texts
@@ -39,6 +40,7 @@ def test_statistics_in_thesis_ranges():
     assert 85.0 <= np.median(np.concatenate([r["_img"] for r in rows])) <= 115.0
 
 
+@pytest.mark.slow
 def test_committed_annotations_regenerate_identically():
     texts = procedural_annotation_texts(load_config("domestic"))
     committed = {p.stem: p.read_text() for p in ROOT.glob("*.json")}
@@ -46,6 +48,7 @@ def test_committed_annotations_regenerate_identically():
     assert [k for k in texts if texts[k] != committed[k]] == []
 
 
+@pytest.mark.slow
 def test_preview_and_stats_commands(tmp_path):
     runner = CliRunner()
     res = runner.invoke(app, ["preview", "table-001", "-o", str(tmp_path / "p.png")])

@@ -153,6 +153,7 @@ def _small_scene(tmp: Path) -> SettledScene:
     return SettledScene(scene_id="small", furniture=table(tmp), objects=tuple(objs))
 
 
+@pytest.mark.slow
 def test_fast_design_agrees_with_reference_mode(tmp_path):
     import trimesh
 
@@ -216,6 +217,7 @@ def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
     assert lift.tolist() == [Outcome.RETREAT_COLLIDES]
 
 
+@pytest.mark.slow
 def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path, stage_data):
     """The fcl pose test must decide exactly what pybullet's contacts decide (mesh objects, boxes, floor)."""
     import dataclasses
@@ -252,6 +254,7 @@ def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path, stage_data):
     assert np.array_equal(fcl_hit, physics_hit), np.flatnonzero(fcl_hit != physics_hit)
 
 
+@pytest.mark.slow
 def test_bench_scenes_come_from_the_stages(stage_data):
     """bench.grasp_scenes: scenes on committed furniture units with the objects' sampled grasps."""
     from bench.grasp_scenes import build_scene
@@ -348,6 +351,7 @@ def _resting_pose(cand, furniture, xy, yaw: float, scale: float = 1.0) -> np.nda
         return w.pose(body)
 
 
+@pytest.mark.slow
 def test_a_trial_does_not_depend_on_the_trials_before_it(tmp_path, stage_data):
     """A restored trial of a compound mesh (the duck's V-HACD pieces, next to a multi-part mug)
     ends where it ends whatever ran before it (within 1 µm): without sorted contact pairs it did

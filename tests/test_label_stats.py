@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("label_stats", REPO / "bench" / "label_stats.py")
@@ -34,6 +35,7 @@ def test_neighbour_ratios_only_qualifying_bins_below_90():
     assert ls.neighbour_ratios(bins, 90.0, 200, 0.1) == []            # 0.08 < min rate
 
 
+@pytest.mark.slow
 def test_label_stats_on_a_real_dataset(tiny_dataset, tmp_path):
     from homegrasp.pipeline.cli_dataset import compute_stats
 

@@ -80,6 +80,7 @@ EXPECTED = {
 }
 
 
+@pytest.mark.slow
 def test_bad_inputs_rejected_with_specific_reasons(corpus, tmp_path):
     cfg = load_config("tiny", overrides={"objects": {"sets": [str(corpus)], "max_per_set": None},
                                          "grasps": {"target_count": 10, "max_attempts": 200}})

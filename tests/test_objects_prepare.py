@@ -100,6 +100,7 @@ def test_outputs_byte_identical_for_same_seed(tmp_path):
             assert digest_dir(Store(tmp_path / "a").unit_dir(stage, key)) == digest_dir(Store(tmp_path / "b").unit_dir(stage, key))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (DATA / "objects" / "ocrtoc").is_dir(), reason="shared dev meshes not present")
 def test_ocrtoc_meshes_prepare(tmp_path):
     manifest = tmp_path / "ocrtoc.yaml"

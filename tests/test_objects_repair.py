@@ -113,6 +113,7 @@ def test_status_shows_the_repairs(repaired_root):
     assert "repair--edge_pair: repaired: non-manifold (1 edges" in res.output
 
 
+@pytest.mark.slow
 def test_voxel_last_resort_keeps_the_volume():
     """One shell touching itself along an edge (separating at it leaves no closed shell):
     only the voxel re-mesh repairs it, within the 2 % bound."""

@@ -89,6 +89,7 @@ def _exercise(urdf, hulls, scale: float, fixed: bool, rng) -> dict[str, float]:
 MIN_FRAME_ANGLE = {"asym--duck": 30.0, "asym--torus": 10.0, "asym--bunny": 5.0, "pmug--004-mug": 2.0}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale", [1.0, 1.37])
 def test_wrapper_poses_are_object_frame_poses(prepared, scale):
     assert set(MIN_FRAME_ANGLE) <= set(prepared)
@@ -103,6 +104,7 @@ def test_wrapper_poses_are_object_frame_poses(prepared, scale):
         assert abs(r["floor_gap"]) < 1e-3, (oid, r)
 
 
+@pytest.mark.slow
 def test_fixed_base_bodies_use_the_same_frame(prepared):
     rng = np.random.default_rng(10)
     for oid in sorted(MIN_FRAME_ANGLE):
@@ -112,6 +114,7 @@ def test_fixed_base_bodies_use_the_same_frame(prepared):
             assert r[step] <= TOL_M, (oid, step, r)
 
 
+@pytest.mark.slow
 def test_inertial_origin_offset_is_converted_and_scaled(prepared, tmp_path):
     """A URDF whose <inertial><origin> is shifted and rotated: pybullet's base frame is that
     (scaled) origin; the wrapper still places and reports the link frame."""
@@ -133,6 +136,7 @@ def test_inertial_origin_offset_is_converted_and_scaled(prepared, tmp_path):
             assert r[step] <= TOL_M, (scale, fixed, step, r)
 
 
+@pytest.mark.slow
 def test_ocrtoc_meshes_keep_their_frame(prepared_ocrtoc):
     assert len(prepared_ocrtoc) >= 10
     rng = np.random.default_rng(12)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
+
 from conftest import digest_of, hg
 
 
+@pytest.mark.slow
 def test_tiny_pipeline_same_digest_with_one_and_two_workers(tmp_path, tiny_dataset):
     root = tmp_path / "w1"
     out = hg(tmp_path, "run", "--preset", "tiny", "--out", str(root), "--workers", "1", timeout=900).stdout

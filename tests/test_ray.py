@@ -25,7 +25,7 @@ import pytest
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 from homegrasp.pipeline.store import Store
 
-pytestmark = pytest.mark.ray
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 
 def _free_port() -> int:

@@ -203,6 +203,7 @@ def asym(tmp_path_factory):
     return config, candidates(root)
 
 
+@pytest.mark.slow
 def test_grasp_trials_start_where_the_scene_was_stored(tmp_path, asym):
     """Asymmetric meshes in clutter: the grasp tester's worlds (the one with every object
     dynamic, and a per-target world with static neighbours) start their trials with every

@@ -155,6 +155,7 @@ def test_unit_keys():
 
 @pytest.mark.skipif(importlib.util.find_spec("homegrasp.stages.objects.grasp_sampling") is None,
                     reason="objects.grasps stage not available yet")
+@pytest.mark.slow
 def test_tiny_preset_through_the_engine(tmp_path):
     from homegrasp.pipeline.testing import run_stages_for_test
 

@@ -279,6 +279,22 @@ def _train_tiny_fcn(torch, batch, steps: int = 40) -> list[float]:
     return losses
 
 
+def test_torch_dataset_items_in_process(tmp_path):
+    """The fast-tier test of training.torch_dataset: items as tensors, or a clear ImportError without PyTorch."""
+    from homegrasp.training import torch_dataset
+
+    root = _fixture_root(tmp_path)
+    if torch_dataset.torch is None:
+        with pytest.raises(ImportError, match="PyTorch"):
+            torch_dataset.TorchGraspDataset(str(root), "train")
+        return
+    ds = torch_dataset.TorchGraspDataset(str(root), "train")
+    assert len(ds) == 8
+    item = ds[0]
+    assert item["input"].shape == (3, 24, 32) and item["input"].dtype == torch_dataset.torch.float32
+
+
+@pytest.mark.slow
 def test_torch_dataloader_workers_and_tiny_fcn_learns(tmp_path):
     torch = _torch()
     from torch.utils.data import DataLoader
@@ -297,6 +313,7 @@ def test_torch_dataloader_workers_and_tiny_fcn_learns(tmp_path):
     assert losses[-1] < 0.5 * losses[0]
 
 
+@pytest.mark.slow
 def test_tiny_fcn_learns_on_the_real_tiny_dataset(tiny_dataset):
     """A few dozen steps of a tiny FCN on real pipeline output: the GP-net+ loss decreases."""
     torch = _torch()
