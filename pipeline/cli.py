@@ -8,7 +8,7 @@ import importlib
 import importlib.util
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import yaml
@@ -19,7 +19,7 @@ from homegrasp.schemas.config import ConfigError, HomegraspConfig, list_presets,
 from homegrasp.schemas.config.check import DeepCheckConfig
 
 from .check import check_path
-from .engine import IncompleteInputs, Planner, run_pipeline, topo_order
+from .engine import IncompleteInputs, Planner, StageDryRun, plan_run, run_pipeline, topo_order
 from .io.report import repair_notes
 from .layout_doc import layout_markdown
 from .store import LockHeld, Store
@@ -45,7 +45,7 @@ def _parse_set(items: list[str]) -> dict:
     return out
 
 
-def _resolve(preset: Optional[str], config: Optional[Path], split: Optional[str], seed: Optional[int],
+def _resolve(preset: str | None, config: Path | None, split: str | None, seed: int | None,
              sets: list[str], reference_mode: bool = False) -> HomegraspConfig:
     overrides = _parse_set(sets)
     run = overrides.setdefault("run", {})
@@ -65,22 +65,33 @@ def _resolve(preset: Optional[str], config: Optional[Path], split: Optional[str]
 @app.command()
 def run(
     out: Annotated[Path, typer.Option("--out", "-o", help="Dataset root (created if missing).")],
-    preset: Annotated[Optional[str], typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
-    config: Annotated[Optional[Path], typer.Option("--config", help="YAML config file (over the preset).")] = None,
-    split: Annotated[Optional[str], typer.Option(help="train | val | test | all")] = None,
-    stages: Annotated[Optional[str], typer.Option(help="Comma-separated stages to run (default: all).")] = None,
+    preset: Annotated[str | None, typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config file (over the preset).")] = None,
+    split: Annotated[str | None, typer.Option(help="train | val | test | all")] = None,
+    stages: Annotated[str | None, typer.Option(help="Comma-separated stages to run (default: all).")] = None,
     executor: Annotated[str, typer.Option(help="local | ray")] = "local",
-    workers: Annotated[Optional[int], typer.Option(help="Local processes (default: all cores; 1 = in-process).")] = None,
-    ray_address: Annotated[Optional[str], typer.Option(help="host:port of a running Ray cluster, or 'auto'.")] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Master seed.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Local processes (default: all cores; 1 = in-process).")] = None,
+    ray_address: Annotated[str | None, typer.Option(help="host:port of a running Ray cluster, or 'auto'.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Master seed.")] = None,
     reference_mode: Annotated[bool, typer.Option("--reference-mode", help="Grasp test: full dynamic physics for every orientation, no prefilter.")] = False,
     set_: Annotated[list[str], typer.Option("--set", help="Override a config field: key.path=value (YAML value).")] = [],
     stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (STAGES tuple).")] = [],
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Print the plan (units to run, redo, retry, skip, and "
+                                          "why) and exit; writes nothing.")] = False,
 ) -> None:
     """Run the pipeline (or some stages) on a dataset root; committed units are skipped."""
     cfg = _resolve(preset, config, split, seed, set_, reference_mode)
+    stage_list = [s.strip() for s in stages.split(",")] if stages else None
+    if dry_run:
+        try:
+            plan = plan_run(cfg, out, REGISTRY, stages=stage_list, plugins=tuple(str(p) for p in stage_plugin))
+        except (IncompleteInputs, ValueError) as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+        _echo_plan(out, plan)
+        return
     try:
-        report = run_pipeline(cfg, out, REGISTRY, stages=[s.strip() for s in stages.split(",")] if stages else None,
+        report = run_pipeline(cfg, out, REGISTRY, stages=stage_list,
                               executor=executor, workers=workers, ray_address=ray_address,
                               plugins=tuple(str(p) for p in stage_plugin), echo=typer.echo)
     except (LockHeld, IncompleteInputs, ValueError) as exc:
@@ -93,6 +104,23 @@ def run(
     if report.failed:
         typer.echo("some units failed permanently: see `homegrasp status ROOT`", err=True)
         raise typer.Exit(1)
+
+
+def _echo_plan(root: Path, plan: list[StageDryRun]) -> None:
+    """The dry-run plan: one line per stage, then one per unit that would run."""
+    typer.echo(f"dry run on {root}: nothing is written")
+    for st in plan:
+        typer.echo(f"  {st.name:20s} {len(st.units):6d} units: {st.count('run')} run, {st.count('redo')} redo, "
+                   f"{st.count('retry')} retry, {st.count('skip')} skip")
+        if st.pending_inputs and st.count("skip"):
+            typer.echo("    note: inputs with units to run first: "
+                       + ", ".join(f"{d} ({n})" for d, n in st.pending_inputs.items())
+                       + "; the skipped units that read them are redone if their outputs change")
+        for u in st.units:
+            if u.action != "skip":
+                typer.echo(f"    {u.action:5s} {st.name}/{u.key}: {u.reason}")
+    todo = sum(len(st.units) - st.count("skip") for st in plan)
+    typer.echo(f"plan: {todo} units to run" if todo else "plan: nothing to do: every unit is already committed")
 
 
 def _root_config(root: Path) -> HomegraspConfig:
@@ -210,8 +238,8 @@ def layout() -> None:
 
 @config_app.command("show")
 def config_show(
-    preset: Annotated[Optional[str], typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
-    config: Annotated[Optional[Path], typer.Option("--config", help="YAML config file.")] = None,
+    preset: Annotated[str | None, typer.Option(help=f"Embedded preset: {', '.join(list_presets())}.")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config file.")] = None,
     set_: Annotated[list[str], typer.Option("--set", help="Override: key.path=value.")] = [],
 ) -> None:
     """Print the fully resolved configuration as YAML."""
@@ -251,4 +279,4 @@ def main() -> None:  # pragma: no cover
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    main()
