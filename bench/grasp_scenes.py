@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.schemas.config import HomegraspConfig, load_config
-from homegrasp.stages.sim.scene_model import FurnitureModel, SettledScene
 from homegrasp.stages.scenes.scene_simulation import SplitInputs
+from homegrasp.stages.sim.scene_model import FurnitureModel, SettledScene
 
 DATA_STAGES = ["objects.prepare", "objects.grasps", "furniture.annotate"]
 

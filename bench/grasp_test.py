@@ -226,9 +226,10 @@ def _peak_rss_mb() -> float:
 
 def bench_memory(tmp: Path, n_scenes: int) -> dict:
     """Peak RSS after 10 and after ``n_scenes`` cheap scenes, each with its own tester."""
-    from scenes_fixtures import cube_object, table
     from homegrasp.stages.scenes.grasp_testing import GraspTester
     from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene
+
+    from scenes_fixtures import cube_object, table
 
     furniture = table(tmp / "mem")
     cands = [cube_object(tmp / "mem", f"c{k}", e) for k, e in enumerate((0.05, 0.04, 0.06))]

@@ -28,9 +28,10 @@ sys.path.insert(0, str(REPO / "tests"))
 def build_root(root: Path, n_shards: int, images: int, grasps: int) -> None:
     import zarr
 
-    from dataset_fixtures import make_shard
     from homegrasp.pipeline.io.zarr_groups import write_group
     from homegrasp.schemas.shard import SHARD_LAYOUT
+
+    from dataset_fixtures import make_shard
 
     rng = np.random.Generator(np.random.PCG64(0))
     zarr.open_group(str(root), mode="w", zarr_format=3).attrs["config"] = {"gripper": {"max_opening_m": 0.08}}

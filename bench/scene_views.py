@@ -19,15 +19,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
-import scenes_fixtures as F  # noqa: E402
-
 from homegrasp.schemas.config import load_config  # noqa: E402
-from homegrasp.schemas.conventions import make_transform  # noqa: E402
+from homegrasp.schemas.conventions import look_at, make_transform  # noqa: E402
 from homegrasp.stages.scenes.contact_projection import GraspRecords, visible_grasps  # noqa: E402
-from homegrasp.stages.sim.physics import PhysicsWorld  # noqa: E402
-from homegrasp.schemas.conventions import look_at  # noqa: E402
 from homegrasp.stages.scenes.rendering import intrinsics, render  # noqa: E402
 from homegrasp.stages.scenes.sensor_noise import kinect_noise  # noqa: E402
+from homegrasp.stages.sim.physics import PhysicsWorld  # noqa: E402
+
+import scenes_fixtures as F  # noqa: E402
 
 
 def _cpu(fn, repeats: int) -> float:

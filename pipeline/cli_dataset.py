@@ -18,14 +18,20 @@ import typer
 
 from homegrasp.pipeline.io.export_gpnetplus import export_split
 from homegrasp.pipeline.io.furniture import read_annotation
-from homegrasp.pipeline.io.shards import (open_shard, read_all_grasps, read_grasp_offsets, read_grasps_of_image,
-                                          read_image, read_scene_objects, read_shard_attrs)
+from homegrasp.pipeline.io.shards import (
+    open_shard,
+    read_all_grasps,
+    read_grasp_offsets,
+    read_grasps_of_image,
+    read_image,
+    read_scene_objects,
+    read_shard_attrs,
+)
 from homegrasp.pipeline.store import Store
 from homegrasp.schemas.balance import bin_edges
-from homegrasp.schemas.conventions import camera_inclination
+from homegrasp.schemas.conventions import camera_inclination, deproject, project, quat_to_matrix
 from homegrasp.schemas.outcomes import OUTCOME_NAMES, SEG_FIRST_OBJECT
 from homegrasp.training.colormap import depth_to_jet
-from homegrasp.schemas.conventions import deproject, project, quat_to_matrix
 
 SCENES_STAGE = "scenes.simulate"
 FURNITURE_STAGE = "furniture.annotate"

@@ -20,9 +20,9 @@ from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from homegrasp.pipeline.io.furniture import read_annotation, read_annotations  # noqa: E402
+from homegrasp.pipeline.io.report import FURNITURE_COLUMNS, furniture_report, show_report, write_report
 from homegrasp.registry import REGISTRY  # noqa: E402
 from homegrasp.schemas.furniture import FurnitureAnnotation  # noqa: E402
-from homegrasp.pipeline.io.report import FURNITURE_COLUMNS, furniture_report, show_report, write_report
 
 app = typer.Typer(help="Furniture annotations: previews and statistics.")
 DEFAULT_DIR = Path(__file__).resolve().parents[1] / "furniture_annotations"

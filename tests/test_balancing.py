@@ -15,8 +15,15 @@ from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.balance import BalanceConfig
-from homegrasp.stages.dataset.balancing import (adjust_positivity, balance_records, bin_edges, bin_index, camera_inclination,
-                              cell_counts, positivity_rates)
+from homegrasp.stages.dataset.balancing import (
+    adjust_positivity,
+    balance_records,
+    bin_edges,
+    bin_index,
+    camera_inclination,
+    cell_counts,
+    positivity_rates,
+)
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
 

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import zarr
 
-from conftest import hg
 from homegrasp.pipeline.check import check_path
 from homegrasp.registry import REGISTRY
+
+from conftest import hg
 from shard_fixtures import build_valid_root, shard_arrays
 
 

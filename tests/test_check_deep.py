@@ -15,17 +15,23 @@ import shutil
 import numpy as np
 import pytest
 import zarr
-from asym_objects import prepare
-from conftest import SHARED_DATA, hg
 
 from homegrasp.pipeline.check import check_path
-from homegrasp.registry import REGISTRY
-from homegrasp.stages.scenes.deep_check import check_deep
 from homegrasp.pipeline.store import Store
+from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config.check import DeepCheckConfig
 from homegrasp.schemas.conventions import intrinsic_matrix
-from homegrasp.stages.scenes.label_consistency import (deprojection_error, instance_agreement, nearer_of_two, rasterize_depth,
-                                      record_contacts)
+from homegrasp.stages.scenes.deep_check import check_deep
+from homegrasp.stages.scenes.label_consistency import (
+    deprojection_error,
+    instance_agreement,
+    nearer_of_two,
+    rasterize_depth,
+    record_contacts,
+)
+
+from asym_objects import prepare
+from conftest import SHARED_DATA, hg
 
 STAGES = ("objects.prepare", "objects.grasps", "furniture.annotate", "scenes.simulate")
 RENDER = {"width": 320, "height": 240, "fx": 310.15, "fy": 310.35, "cx": 165.65, "cy": 117.6}

@@ -11,8 +11,9 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from conftest import TOY_PLUGIN, TOY_STAGES, hg
 from homegrasp.pipeline.cli import app
+
+from conftest import TOY_PLUGIN, TOY_STAGES, hg
 from shard_fixtures import build_valid_root
 
 

@@ -11,8 +11,14 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from homegrasp.pipeline.cli import app
-from homegrasp.pipeline.cli_dataset import (INSPECT_SIZE_PX, STATS_SIZE_PX, approach_segments, compute_stats,
-                                  export_dataset, render_inspection)
+from homegrasp.pipeline.cli_dataset import (
+    INSPECT_SIZE_PX,
+    STATS_SIZE_PX,
+    approach_segments,
+    compute_stats,
+    export_dataset,
+    render_inspection,
+)
 from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, read_gpnetplus_image
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import Store

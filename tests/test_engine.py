@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 from homegrasp.pipeline.seeding import unit_entropy, unit_rng
-from homegrasp.pipeline.store import RunLock, Store, LockHeld
+from homegrasp.pipeline.store import LockHeld, RunLock, Store
+
+from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 
 
 def test_seed_derivation_is_stable_and_distinct():
@@ -196,8 +197,8 @@ def test_a_killed_pool_worker_is_replaced_and_its_units_rerun(tmp_path):
 def test_unit_listing_fields_do_not_invalidate_existing_units(tmp_path):
     """More scenes (or another object set) must not re-run the scenes/objects already made."""
     from homegrasp.pipeline.engine import Planner
-    from homegrasp.schemas.config import load_config
     from homegrasp.registry import REGISTRY
+    from homegrasp.schemas.config import load_config
 
     store = Store(tmp_path / "empty")
     small = load_config("tiny")

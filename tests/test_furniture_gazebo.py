@@ -22,8 +22,7 @@ import trimesh
 import yaml
 
 from homegrasp.pipeline.io.furniture import read_annotation
-from homegrasp.pipeline.io.meshes import read_obj
-from homegrasp.pipeline.io.meshes import collada_asset, read_mesh
+from homegrasp.pipeline.io.meshes import collada_asset, read_mesh, read_obj
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test

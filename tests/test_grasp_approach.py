@@ -9,9 +9,9 @@ from scipy import stats
 
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import make_transform, orientation_angles, rotation_about_x
-from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 from homegrasp.stages.objects.grasp_sampling import APPROACH_RULE, approach_angles, grasp_table, reference_frames
 from homegrasp.stages.objects.procedural_objects import make_builtin
+from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 
 CFG = load_config("tiny", overrides={"grasps": {"target_count": 400, "max_attempts": 4000}})
 

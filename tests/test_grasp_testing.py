@@ -17,8 +17,8 @@ from homegrasp.schemas.gripper import GRIPPER_PRESETS  # noqa: E402
 from homegrasp.schemas.outcomes import Outcome  # noqa: E402
 from homegrasp.stages.scenes.grasp_prefilter import collides_with  # noqa: E402
 from homegrasp.stages.scenes.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
-from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene  # noqa: E402
 from homegrasp.stages.scenes.scene_simulation import instance_grasps, split_inputs  # noqa: E402
+from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene  # noqa: E402
 
 from scenes_fixtures import cube_object, table  # noqa: E402
 

@@ -7,8 +7,12 @@ from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.grasps import RobustnessNoise
 from homegrasp.stages.objects.force_closure import antipodal_closure, robust_force_closure
 from homegrasp.stages.objects.grasp_sampling import approach_angles, grasp_frames, grasp_table, reference_frames
-from homegrasp.stages.objects.object_metrics import (angular_deficit_entropy, grasp_difficulty, select_by_complexity,
-                                   stable_poses)
+from homegrasp.stages.objects.object_metrics import (
+    angular_deficit_entropy,
+    grasp_difficulty,
+    select_by_complexity,
+    stable_poses,
+)
 
 CFG = load_config("tiny", overrides={"grasps": {"target_count": 150, "max_attempts": 1500}})
 

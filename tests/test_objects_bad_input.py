@@ -6,8 +6,8 @@ non-manifold solid among them, with its repair in the record's notes)."""
 import numpy as np
 import pytest
 import trimesh
-
 from mesh_inputs import write_meshes
+
 from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config

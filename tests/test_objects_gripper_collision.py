@@ -5,8 +5,13 @@ import trimesh
 
 from homegrasp.schemas.conventions import make_transform, rotation_about_x
 from homegrasp.schemas.gripper import GRIPPER_PRESETS
-from homegrasp.stages.sim.gripper_collision import (gripper_model, merge_obstacles, obstacle_from_hulls, obstacle_from_mesh,
-                                      poses_collide)
+from homegrasp.stages.sim.gripper_collision import (
+    gripper_model,
+    merge_obstacles,
+    obstacle_from_hulls,
+    obstacle_from_mesh,
+    poses_collide,
+)
 
 CUBE = trimesh.creation.box((0.05, 0.05, 0.05))
 

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from asym_objects import candidates, prepare
-from conftest import SHARED_DATA
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from homegrasp.schemas.conventions import make_transform
 from homegrasp.stages.sim.physics import PhysicsWorld
+
+from asym_objects import candidates, prepare
+from conftest import SHARED_DATA
 
 TOL_M = 1e-4  # SPEC of issue 9: vertices where the pose says within 0.1 mm
 

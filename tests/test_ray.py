@@ -22,8 +22,9 @@ from pathlib import Path
 import psutil
 import pytest
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 from homegrasp.pipeline.store import Store
+
+from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow]
 

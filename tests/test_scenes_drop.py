@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scenes_fixtures as F
 
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.scenes import DropConfig
+from homegrasp.stages.scenes.scene_drop import (
+    CandidateObject,
+    DropWorld,
+    drop_objects,
+    drop_pose,
+    number_of_objects,
+    removal_reason,
+    world_points,
+)
 from homegrasp.stages.sim.physics import PhysicsWorld
-from homegrasp.stages.scenes.scene_drop import (CandidateObject, DropWorld, drop_objects, drop_pose, number_of_objects, removal_reason,
-                               world_points)
+
+import scenes_fixtures as F
 
 
 @pytest.fixture

@@ -6,14 +6,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import scenes_fixtures as F
 
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import look_at, make_transform, project, quat_to_matrix, rotation_about_x
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, SEG_FURNITURE
 from homegrasp.stages.scenes.contact_projection import GraspRecords, per_pixel_winners, visible_grasps
-from homegrasp.stages.sim.physics import PhysicsWorld
 from homegrasp.stages.scenes.rendering import intrinsics, render
+from homegrasp.stages.sim.physics import PhysicsWorld
+
+import scenes_fixtures as F
 
 EDGE = 0.05
 A = np.array([0.0, -0.1, 0.7 + EDGE / 2])   # front cube

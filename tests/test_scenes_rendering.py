@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from homegrasp.schemas.config import load_config
-from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT, SEG_FLOOR
-from homegrasp.stages.sim.physics import PhysicsWorld
 from homegrasp.schemas.conventions import DegenerateView, deproject, look_at, project
+from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT, SEG_FLOOR
 from homegrasp.stages.scenes.rendering import intrinsics, number_of_images, render, sample_views
+from homegrasp.stages.sim.physics import PhysicsWorld
 
 
 @pytest.fixture(scope="module")

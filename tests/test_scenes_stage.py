@@ -8,11 +8,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scenes_fixtures as F
 
 from homegrasp.pipeline.io.objects import GraspTable
-from homegrasp.pipeline.io.shards import (open_shard, read_all_grasps, read_grasp_offsets, read_grasps_of_image, read_image,
-                                read_shard_attrs, write_shard)
+from homegrasp.pipeline.io.shards import (
+    open_shard,
+    read_all_grasps,
+    read_grasp_offsets,
+    read_grasps_of_image,
+    read_image,
+    read_shard_attrs,
+    write_shard,
+)
 from homegrasp.pipeline.seeding import unit_rng
 from homegrasp.pipeline.stage import UnitContext
 from homegrasp.registry import REGISTRY
@@ -20,7 +26,17 @@ from homegrasp.schemas.config import load_config
 from homegrasp.schemas.objects import GraspSummary
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
 from homegrasp.schemas.shard import ShardAttrs
-from homegrasp.stages.scenes.scene_simulation import NAME, SceneSite, SplitInputs, build_scene, list_units, scenes_of_unit, shard_arrays
+from homegrasp.stages.scenes.scene_simulation import (
+    NAME,
+    SceneSite,
+    SplitInputs,
+    build_scene,
+    list_units,
+    scenes_of_unit,
+    shard_arrays,
+)
+
+import scenes_fixtures as F
 
 
 def cube_grasps(object_id: str, edge: float, n_offsets: int = 3) -> GraspTable:

@@ -7,8 +7,15 @@ import numpy as np
 import trimesh
 
 from homegrasp.pipeline.io.meshes import read_obj, read_obj_pieces, write_obj
-from homegrasp.schemas.conventions import (canonical_quat, deproject, intrinsic_matrix, look_at, project,
-                                           quat_multiply, quat_to_matrix)
+from homegrasp.schemas.conventions import (
+    canonical_quat,
+    deproject,
+    intrinsic_matrix,
+    look_at,
+    project,
+    quat_multiply,
+    quat_to_matrix,
+)
 from homegrasp.stages.sampling import sample_triangles
 
 K = intrinsic_matrix(600.0, 580.0, 319.5, 241.25)

@@ -13,12 +13,12 @@ import zarr
 from homegrasp.pipeline.io.zarr_groups import read_group, write_group
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
+from homegrasp.schemas.conventions import quat_to_matrix
 from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 from homegrasp.training.colormap import depth_to_jet, jet, jet_chw
 from homegrasp.training.fastread import ImageStackReader
 from homegrasp.training.loader import GraspDataset
 from homegrasp.training.losses import gpnetplus_loss_numpy
-from homegrasp.schemas.conventions import quat_to_matrix
 from homegrasp.training.views import vgqcnn_crop
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")

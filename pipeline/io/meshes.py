@@ -235,9 +235,10 @@ def read_urdf_meshes(path: Path) -> tuple[UrdfMeshRef | None, UrdfMeshRef | None
     def ref(tag: str) -> UrdfMeshRef | None:
         elem = link.find(tag)
         mesh = elem.find("geometry/mesh") if elem is not None else None
-        if mesh is None or not mesh.get("filename"):
+        filename = mesh.get("filename") if mesh is not None else None
+        if mesh is None or not filename:
             return None
-        fname = mesh.get("filename").removeprefix("package://")
+        fname = filename.removeprefix("package://")
         p = (path.parent / fname).resolve()
         if not p.is_file():
             raise UnitRejected(f"urdf: {tag} mesh file missing: {fname}")

@@ -25,15 +25,19 @@ from pathlib import Path
 
 import numpy as np
 
-from homegrasp.pipeline.io.balance import REPORT_FILES, read_selection
+from homegrasp.pipeline.io.balance import REPORT_FILES, read_selection, write_report, write_selection
+from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
-from homegrasp.schemas.balance import BALANCE_SCHEMA_VERSION, SELECTION_LAYOUT, BalanceAttrs, BetaBinStats
-from homegrasp.schemas.balance import bin_edges  # noqa: F401  (the bins of the balance report)
+from homegrasp.schemas.balance import (
+    BALANCE_SCHEMA_VERSION,
+    SELECTION_LAYOUT,
+    BalanceAttrs,
+    BetaBinStats,
+    bin_edges,  # noqa: F401  (the bins of the balance report)
+)
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.balance import BalanceConfig
 from homegrasp.schemas.conventions import camera_inclination  # noqa: F401  (the definition of phi)
-from homegrasp.pipeline.io.zarr_groups import read_arrays
-from homegrasp.pipeline.io.balance import write_report, write_selection
 
 SCENES_STAGE = "scenes.simulate"
 

@@ -32,8 +32,15 @@ from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.furniture import FurnitureConfig
 from homegrasp.schemas.conventions import make_transform, quat_to_matrix
-from homegrasp.schemas.furniture import (AnnotationFiles, BoxSpec, FurnitureAnnotation, FurnitureManifest, MeshSource,
-                                         ProceduralSource, Workspace)
+from homegrasp.schemas.furniture import (
+    AnnotationFiles,
+    BoxSpec,
+    FurnitureAnnotation,
+    FurnitureManifest,
+    MeshSource,
+    ProceduralSource,
+    Workspace,
+)
 from homegrasp.stages.furniture import camera_regions as cr
 from homegrasp.stages.furniture import procedural_furniture as pf
 from homegrasp.stages.furniture.workspaces import extract_workspaces, horizontal_regions

@@ -29,13 +29,13 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-
-from homegrasp.pipeline.stage import UnitRejected
-from homegrasp.schemas.objects import REPAIR_PREFIX, is_repair_note  # noqa: F401  (the notes' vocabulary)
-from homegrasp.pipeline.io.meshes import read_mesh
+from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy import ndimage
+
+from homegrasp.pipeline.io.meshes import read_mesh
+from homegrasp.pipeline.stage import UnitRejected
+from homegrasp.schemas.objects import REPAIR_PREFIX, is_repair_note  # noqa: F401  (the notes' vocabulary)
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 VOXEL_CELLS = (64, 128)  # voxels along the longest extent, tried in order (last resort only)

@@ -23,7 +23,6 @@ import numpy as np
 
 from homegrasp.schemas.config.scenes import ProjectionConfig
 from homegrasp.schemas.conventions import deproject, invert_transform, matrix_to_quat, project
-
 from homegrasp.stages.sim.physics import PhysicsWorld
 
 

@@ -36,8 +36,14 @@ import numpy as np
 
 from homegrasp.pipeline.check import Violation
 from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_visual_mesh
-from homegrasp.pipeline.io.shards import (open_shard, read_grasp_offsets, read_grasps_of_image, read_image,
-                                          read_scene_objects, read_shard_attrs)
+from homegrasp.pipeline.io.shards import (
+    open_shard,
+    read_grasp_offsets,
+    read_grasps_of_image,
+    read_image,
+    read_scene_objects,
+    read_shard_attrs,
+)
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import Store
 from homegrasp.schemas.config import config_from_json
@@ -46,8 +52,16 @@ from homegrasp.schemas.conventions import invert_transform, project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.records import RootAttrs
 
-from .label_consistency import (deprojection_error, hull_signed_distance, instance_agreement, nearer_of_two, rasterize_depth,
-                                record_contacts, surface_distance, transform_points)
+from .label_consistency import (
+    deprojection_error,
+    hull_signed_distance,
+    instance_agreement,
+    nearer_of_two,
+    rasterize_depth,
+    record_contacts,
+    surface_distance,
+    transform_points,
+)
 
 SCENES_STAGE = "scenes.simulate"
 _PIXEL_SLACK = 1e-3          # px

@@ -37,8 +37,14 @@ import numpy as np
 
 from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.outcomes import Outcome
-from homegrasp.stages.sim.gripper_collision import (GripperModel, Obstacle, box_poses, obstacle_from_hulls, obstacle_from_mesh,
-                                      poses_collide)
+from homegrasp.stages.sim.gripper_collision import (
+    GripperModel,
+    Obstacle,
+    box_poses,
+    obstacle_from_hulls,
+    obstacle_from_mesh,
+    poses_collide,
+)
 from homegrasp.stages.sim.scene_model import SettledScene
 
 # Code of an orientation the prefilter could not decide (physics must run it).

@@ -50,11 +50,18 @@ from homegrasp.schemas.config.grasp_test import GraspTestConfig
 from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
 from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.outcomes import Outcome
-from homegrasp.stages.scenes.grasp_prefilter import (UNDECIDED, closed_lift_collides, closing_volume_owners, prefilter_models,
-                                    prefilter_outcomes, scene_obstacles)
+from homegrasp.stages.scenes.grasp_prefilter import (
+    UNDECIDED,
+    closed_lift_collides,
+    closing_volume_owners,
+    prefilter_models,
+    prefilter_outcomes,
+    scene_obstacles,
+)
 from homegrasp.stages.sim.gripper_sim import Contacts, GripperBody, contact_points, has_mesh_shape
 from homegrasp.stages.sim.physics import PhysicsWorld
 from homegrasp.stages.sim.scene_model import SettledScene
+
 
 @dataclass
 class _Sim:

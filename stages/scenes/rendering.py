@@ -17,7 +17,6 @@ import numpy as np
 from homegrasp.schemas.config.scenes import RenderConfig
 from homegrasp.schemas.conventions import DegenerateView, intrinsic_matrix, invert_transform, look_at
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
-
 from homegrasp.stages.sim.physics import PhysicsWorld, pybullet
 
 # OpenCV camera axes expressed in OpenGL camera axes (x right, y up, z backward).

@@ -25,7 +25,6 @@ from homegrasp.schemas.config.scenes import DropConfig
 from homegrasp.schemas.conventions import make_transform
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, SEG_FURNITURE
 from homegrasp.schemas.shard import Removal
-
 from homegrasp.stages.sim.physics import PhysicsError, PhysicsWorld
 from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 

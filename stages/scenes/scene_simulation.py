@@ -35,8 +35,12 @@ from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
-from homegrasp.stages.furniture.camera_regions import (sample_camera_origin, sample_look_to,
-                                                       sample_workspace_position, workspace_contains)
+from homegrasp.stages.furniture.camera_regions import (
+    sample_camera_origin,
+    sample_look_to,
+    sample_workspace_position,
+    workspace_contains,
+)
 from homegrasp.stages.furniture.furniture_annotation import furniture_model
 from homegrasp.stages.sim.physics import PhysicsError
 from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene

@@ -25,7 +25,7 @@ import numpy as np
 from homegrasp.pipeline.check import CheckContext, first_bad
 from homegrasp.pipeline.io.shards import open_shard, read_shard_attrs
 from homegrasp.pipeline.io.zarr_groups import read_group
-from homegrasp.schemas.outcomes import Outcome, SEG_FIRST_OBJECT
+from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
 
 OBJECTS_STAGE = "objects.prepare"
 GRASPS_STAGE = "objects.grasps"

@@ -35,8 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from homegrasp.schemas.conventions import (GRAVITY, invert_transform, make_transform, matrix_to_quat, quat_to_matrix,
-                                           wxyz_to_xyzw, xyzw_to_wxyz)
+from homegrasp.schemas.conventions import (
+    GRAVITY,
+    invert_transform,
+    make_transform,
+    matrix_to_quat,
+    quat_to_matrix,
+    wxyz_to_xyzw,
+    xyzw_to_wxyz,
+)
 
 
 class PhysicsError(RuntimeError):
