@@ -62,6 +62,20 @@ def _model(dotted: str):
     return getattr(importlib.import_module(mod), attr)
 
 
+def _member(group: zarr.Group, name: str, path: str, result: CheckResult, optional: bool = False,
+            kind: str = "array"):
+    """``group[name]``, or None after reporting it missing or unreadable (a corrupt ``zarr.json``
+    of a member is a violation at its path, not a crash of the checker)."""
+    try:
+        return group[name]
+    except KeyError:
+        if not optional:
+            result.add(path, f"missing {kind}")
+    except Exception as exc:  # noqa: BLE001 - zarr raises JSON/metadata errors of many types
+        result.add(f"{path}/zarr.json", f"unreadable {kind} metadata: {type(exc).__name__}: {exc}")
+    return None
+
+
 def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict[str, int] | None = None,
                    group: zarr.Group | None = None,
                    _offsets: list[tuple[str, ArraySpec, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
@@ -84,10 +98,9 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
             result.add(f"{path}/zarr.json", f"attributes invalid at {'.'.join(map(str, first['loc']))}: {first['msg']}")
     for a in spec.arrays:
         apath = f"{path}/{a.name}"
-        if a.name not in group:
-            result.add(apath, "missing array")
+        node = _member(group, a.name, apath, result)
+        if node is None:
             continue
-        node = group[a.name]
         result.arrays += 1
         if str(node.dtype) != a.dtype:
             result.add(apath, f"dtype {node.dtype}, expected {a.dtype}")
@@ -124,11 +137,10 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
             offsets.append((apath, a, values))
     for sub in spec.subgroups:
         spath = Path(f"{path}/{sub.name}")
-        if sub.name not in group:
-            if not sub.optional:
-                result.add(spath, "missing group")
+        node = _member(group, sub.name, str(spath), result, optional=sub.optional, kind="group")
+        if node is None:
             continue
-        sub_data = validate_group(spath, sub, result, sizes, group[sub.name], offsets)
+        sub_data = validate_group(spath, sub, result, sizes, node, offsets)
         data.update({f"{sub.name}/{k}": v for k, v in sub_data.items()})
     if not top:
         return data

@@ -219,3 +219,15 @@ def test_misspelt_stage_or_layout_name_is_an_error(valid_root, tmp_path):
     assert any(f"{shard}/shard" in m and "not a readable Zarr v3 group" in m for m in msgs), msgs
     with pytest.raises(ValueError, match="registered twice"):
         StageRegistry((grasps, grasps), REGISTRY.module)
+
+
+def test_corrupt_array_metadata_is_a_violation_not_a_crash(valid_root, tmp_path):
+    root, shard = _copy(valid_root, tmp_path)
+    meta = shard / "images" / "depth_clean" / "zarr.json"
+    meta.write_text("{garbage")
+    msgs = _messages(root)
+    hits = [m for m in msgs if m.startswith(f"{meta} ") and "unreadable array metadata" in m]
+    assert len(hits) == 1, msgs
+    # the other arrays of the shard are still checked: a wrong dtype elsewhere is found too
+    _rewrite(shard, "grasps/width", np.zeros(5), dtype="float64")
+    assert any("grasps/width" in m and "dtype float64, expected float32" in m for m in _messages(root))
