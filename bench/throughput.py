@@ -108,10 +108,14 @@ def run_scenes(inputs_root: Path, work: Path, name: str, over: dict, flags: list
     # cwd outside the repository: ``python -m`` puts the cwd first on sys.path.
     proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     store = Store(root)
-    records = store.done_records(STAGE)
+    records = store.done_records(STAGE) if store.meta.is_dir() else {}
+    # Exit 1 with committed units: some scenes could not be built (e.g. every dropped object
+    # removed), a property of the drawn scene, not an error of the run; they are counted.
+    if proc.returncode not in (0, 1) or not records:
+        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    failed = [line.split(" failed: ", 1)[0].split("/", 1)[-1] for line in proc.stdout.splitlines()
+              if line.startswith(f"{STAGE}/") and " failed: " in line]
     stage_s = None
     for log in sorted((store.meta / "logs").glob("*.jsonl")):
         for line in log.read_text().splitlines():
@@ -119,7 +123,7 @@ def run_scenes(inputs_root: Path, work: Path, name: str, over: dict, flags: list
             if ev.get("event") == "stage_end" and ev.get("stage") == STAGE:
                 stage_s = float(ev["seconds"])
     digest, n_units = store.dataset_digest([STAGE])
-    return {"root": root, "records": records, "wall_s": wall, "stage_s": stage_s, "load_before": load0,
+    return {"root": root, "records": records, "units_failed": sorted(failed), "wall_s": wall, "stage_s": stage_s, "load_before": load0,
             "load_after": _load(), "digest": digest, "units": n_units}
 
 
@@ -143,7 +147,7 @@ def cost_summary(run: dict) -> dict:
     for r in recs.values():
         rss[r.pid] = max(rss.get(r.pid, 0.0), r.counters.get("worker.peak_rss_mb", 0.0))
     return {
-        "scenes": int(scenes), "images": int(images), "units": len(recs),
+        "scenes": int(scenes), "images": int(images), "units": len(recs), "units_failed": run["units_failed"],
         "grasp_records": int(_sum(recs, "grasp_records")), "visible_grasps": int(_sum(recs, "visible_grasps")),
         "cpu_s_total": round(cpu_total, 2),
         "cpu_s_per_image": round(per_image, 4) if per_image else None,

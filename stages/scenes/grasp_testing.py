@@ -73,6 +73,7 @@ class _Sim:
     bodies: dict[int, int]
     gripper: GripperBody
     state: int
+    raw: _RawCalls
 
     def close(self) -> None:
         if self.world.client is not None:
@@ -192,7 +193,7 @@ class GraspTester:
                                   cfg.constraint_max_force_n)
             w.step(w.steps_for(SETTLE_BEFORE_TRIALS_S))
             return _Sim(world=w, floor=floor, furniture=furniture, bodies=bodies, gripper=gripper,
-                        state=w.save_state())
+                        state=w.save_state(), raw=_RawCalls.of(w))
         except Exception:
             w.close()
             raise
@@ -340,19 +341,24 @@ class GraspTester:
         return {int(b) for b in c.body_b[c.distance < self.cfg.touch_distance_m]}
 
     def _trial(self, instance: int, T_world_tcp: np.ndarray) -> tuple[int, int]:
-        """Run one orientation; returns (outcome code, physics steps taken)."""
-        cfg, w, grip = self.cfg, self.world, self.gripper
-        c = w.client
-        step = c.stepSimulation  # looked up once: BulletClient wraps every attribute access
+        """Run one orientation; returns (outcome code, physics steps taken).
+
+        The per-step queries read pybullet's contact rows directly (``_RawCalls``), one
+        query per body and step; the decisions are the rules of the module docstring.
+        """
+        cfg, w, grip, raw = self.cfg, self.world, self.gripper, self._sim.raw
+        step, contacts_of = raw.step, raw.contacts
         reference = cfg.reference_mode
         target = self.bodies[instance]
         gbody = grip.body
+        touch, deep_m = cfg.touch_distance_m, -cfg.contact_tolerance_m
         w.restore_state(self._base_state)
         steps = 0
         label: int | None = None
 
         if reference:
             grip.teleport(T_world_tcp)
+            c = w.client
             c.performCollisionDetection()
             if self._penetrating(gbody):
                 label = Outcome.POSE_COLLIDES
@@ -371,7 +377,7 @@ class GraspTester:
                 grip.drive_to(T_s)
                 step()
                 steps += 1
-                if label is None and self._penetrating(gbody):
+                if label is None and _bodies_within(contacts_of(bodyA=gbody), deep_m):
                     label = Outcome.APPROACH_COLLIDES
         else:
             grip.teleport(T_world_tcp)
@@ -380,17 +386,20 @@ class GraspTester:
         z_target0 = w.pose(target)[:3, 3].copy()
         grip.close(cfg.close_speed_m_s)
         stalled, shut = 0, False
+        open_m, closed_m, stall_v, stall_n = grip.spec.max_opening_m, cfg.closed_opening_m, cfg.stall_speed_m_s, \
+            self.steps["stall"]
+        joint_states, gripper_joints = raw.joint_states, [0, 1]
         for s in range(self.steps["close"]):
             step()
             steps += 1
             if reference:
                 continue
-            q, v = grip.joint_states()
-            if grip.spec.max_opening_m - q.sum() < cfg.closed_opening_m:
+            (q0, v0, *_), (q1, v1, *_) = joint_states(gbody, gripper_joints)
+            if open_m - (q0 + q1) < closed_m:
                 shut = True
                 break
-            stalled = stalled + 1 if (s >= 2 and np.all(np.abs(v) < cfg.stall_speed_m_s)) else 0
-            if stalled >= self.steps["stall"]:
+            stalled = stalled + 1 if (s >= 2 and abs(v0) < stall_v and abs(v1) < stall_v) else 0
+            if stalled >= stall_n:
                 break
         if shut:
             moved = np.linalg.norm(w.pose(target)[:3, 3] - z_target0)
@@ -399,35 +408,34 @@ class GraspTester:
                 return Outcome.FAILED_TO_GRASP, steps
 
         # Lift.
-        c.performCollisionDetection()
+        raw.detect_collisions()
         # What each pad touches when the lift begins is a grasp, not a retreat collision,
         # for as long as that pad keeps touching it (once it has separated, e.g. lifted off
         # the support board, meeting that body again is a collision). The palm holds
         # nothing and is never excused, not even against a body a pad touches: the
         # furniture is one body, and a pad on the lower board must not excuse the palm
         # hitting the board above.
-        excused_pads = self._pad_contacts(contact_points(c, gbody)) - {(0, target), (1, target)}
-        excused_target = self._touching(target) - {gbody}
+        excused_pads = _pad_bodies(contacts_of(bodyA=gbody), touch) - {(0, target), (1, target)}
+        excused_target = _bodies_within(contacts_of(bodyA=target), touch) - {gbody}
         z_start = w.pose(target)[2, 3]
         freed = False
         n = self.steps["lift"]
+        x, y, z0 = (float(v) for v in T_world_tcp[:3, 3])
+        quat = grip.drive_quaternion(T_world_tcp)
         for s in range(1, n + 1):
-            T_s = T_world_tcp.copy()
-            T_s[2, 3] += (s / n) * cfg.lift_distance_m
-            grip.drive_to(T_s)
+            # The same numbers as T_s = T_world_tcp with T_s[2, 3] += (s / n) * lift.
+            grip.drive_position([x, y, z0 + (s / n) * cfg.lift_distance_m], quat)
             step()
             steps += 1
             if label is not None:
                 continue
-            g_contacts = contact_points(c, gbody)
-            excused_pads &= self._pad_contacts(g_contacts)
-            deep = g_contacts.distance < -cfg.contact_tolerance_m
-            hit = {(int(a), int(b)) for a, b in zip(g_contacts.link_a[deep], g_contacts.body_b[deep])
-                   if b != target} - excused_pads
-            t_touch = self._touching(target) - {gbody}
-            if not t_touch:
+            g_rows = contacts_of(bodyA=gbody)
+            excused_pads &= _pad_bodies(g_rows, touch)
+            hit = {(r[3], r[2]) for r in g_rows if r[8] < deep_m and r[2] != target} - excused_pads
+            t_rows = contacts_of(bodyA=target)
+            if not (_bodies_within(t_rows, touch) - {gbody}):
                 freed = True
-            t_hit = self._penetrating(target) - {gbody}
+            t_hit = _bodies_within(t_rows, deep_m) - {gbody}
             if hit or (t_hit - excused_target) or (freed and t_hit):
                 label = Outcome.RETREAT_COLLIDES
                 if not reference:
@@ -439,13 +447,42 @@ class GraspTester:
             return label, steps
 
         # Judge.
-        held = self._touching(gbody)
+        held = _bodies_within(contacts_of(bodyA=gbody), touch)
         if self.floor in held or self.furniture in held:
             return Outcome.GRASPED_FURNITURE, steps
-        target_touch = self._touching(target)
+        target_touch = _bodies_within(contacts_of(bodyA=target), touch)
         rise = w.pose(target)[2, 3] - z_start
         if gbody in target_touch and not (target_touch - {gbody}) and rise >= cfg.success_min_rise_m:
             return Outcome.SUCCESS, steps
         if held - {target}:
             return Outcome.GRASPED_OTHER_OBJECT, steps
         return Outcome.FAILED_TO_GRASP, steps
+
+
+# pybullet contact rows (``getContactPoints``): flag, bodyA, bodyB, linkA, linkB, posA, posB,
+# normalB, distance (m, negative = penetration), ...
+def _bodies_within(rows, distance: float) -> set[int]:
+    """The other bodies (row[2]) of contact rows closer than ``distance``."""
+    return {r[2] for r in rows if r[8] < distance}
+
+
+def _pad_bodies(rows, distance: float) -> set[tuple[int, int]]:
+    """(pad link 0/1, other body) of the gripper's contact rows closer than ``distance``
+    (the palm, link -1, is left out)."""
+    return {(r[3], r[2]) for r in rows if r[8] < distance and r[3] >= 0}
+
+
+@dataclass(frozen=True)
+class _RawCalls:
+    """The pybullet calls a trial makes every step, bound once to a world's client."""
+
+    step: object
+    contacts: object
+    joint_states: object
+    detect_collisions: object
+
+    @classmethod
+    def of(cls, world: PhysicsWorld) -> _RawCalls:
+        return cls(step=world.bound("stepSimulation"), contacts=world.bound("getContactPoints"),
+                   joint_states=world.bound("getJointStates"),
+                   detect_collisions=world.bound("performCollisionDetection"))

@@ -144,6 +144,15 @@ class GripperBody:
         self._change_constraint(self.constraint, T[:3, 3].tolist(), self._drive_quat,
                                 maxForce=self._constraint_force)
 
+    def drive_quaternion(self, T_world_tcp: np.ndarray) -> list[float]:
+        """The xyzw quaternion ``drive_to`` sends for the rotation of ``T_world_tcp``."""
+        return matrix_to_pose(np.asarray(T_world_tcp, dtype=np.float64))[1]
+
+    def drive_position(self, position: list[float], quat_xyzw: list[float]) -> None:
+        """``drive_to`` with the target given as a position list and a quaternion from
+        ``drive_quaternion`` (for a motion of many steps with one rotation)."""
+        self._change_constraint(self.constraint, position, quat_xyzw, maxForce=self._constraint_force)
+
     # -- fingers ------------------------------------------------------------------------------
     def hold_open(self) -> None:
         """Motors push the pads towards their open limit (≤ grip force)."""

@@ -27,10 +27,11 @@ the inertial frame. Velocities are those of the centre of mass.
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.util
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -202,6 +203,11 @@ class PhysicsWorld:
 
     def mass(self, body: int, link: int = -1) -> float:
         return float(self.client.getDynamicsInfo(body, link)[0])
+
+    def bound(self, name: str) -> Callable:
+        """``pybullet.<name>`` bound to this world's client, for loops that call it every step
+        (``BulletClient`` builds a new ``functools.partial`` on every attribute access)."""
+        return functools.partial(getattr(pybullet, name), physicsClientId=self.client._client)
 
     def step(self, n: int = 1) -> None:
         for _ in range(int(n)):
