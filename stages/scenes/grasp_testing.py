@@ -42,7 +42,9 @@ Frames: world z up (m); grasp poses are T_world_tcp (x closing axis, z approach)
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -476,10 +478,10 @@ def _pad_bodies(rows, distance: float) -> set[tuple[int, int]]:
 class _RawCalls:
     """The pybullet calls a trial makes every step, bound once to a world's client."""
 
-    step: object
-    contacts: object
-    joint_states: object
-    detect_collisions: object
+    step: Callable[..., Any]
+    contacts: Callable[..., Any]
+    joint_states: Callable[..., Any]
+    detect_collisions: Callable[..., Any]
 
     @classmethod
     def of(cls, world: PhysicsWorld) -> _RawCalls:
