@@ -16,6 +16,9 @@ Parts (``--part``):
   time, so another load on the machine does not inflate them much), tested orientations
   per CPU-second, physics trials and their mean CPU cost, worlds built, the worker's peak
   RSS, and the projected core-hours for 542,055 images (the thesis's dataset).
+- ``floor``: the cost part's scenes run in this process with pybullet's ``stepSimulation``
+  (grasp trials) and ``getCameraImage`` (renders) timed: what the engine itself costs per
+  image, below which no change of our code can go with the labels and images unchanged.
 - ``scaling``: the same scenes with 1 and 2 local workers and a private Ray instance of 2
   CPUs: wall-clock throughput of the stage (images/s, from the run log), efficiency =
   throughput_k / (k × throughput_1), the per-unit overhead of each executor
@@ -28,7 +31,7 @@ Parts (``--part``):
 Prints JSON and one summary line; writes JSON to ``--out``
 (default ``bench/results/throughput.json``).
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/throughput.py [--part all|cost|scaling|memory] [--scenes 8]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/throughput.py [--part all|cost|floor|scaling|memory] [--scenes 8]
         [--scaling-scenes 8] [--scaling-cheap] [--memory-scenes 200] [--max-per-set 6] [--data DIR] [--no-ocrtoc] [--no-ray]
 """
 
@@ -211,9 +214,83 @@ def bench_memory(inputs_root: Path, work: Path, over: dict, env: dict) -> dict:
             "cpu_s_per_scene": round(sum(r.counters.get("cpu_s.total", 0.0) for r in recs) / max(len(recs), 1), 3)}
 
 
+def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
+    """The same scenes as ``cost``, run in this process with the engine calls timed: the CPU
+    spent inside pybullet's ``stepSimulation`` during the grasp trials and inside the
+    renderer's ``getCameraImage``. With the labels and images unchanged, no change to our
+    own code can bring those steps below these figures."""
+    import time as _time
+
+    from homegrasp.pipeline.cli import app
+    from homegrasp.stages.scenes import grasp_testing, rendering
+
+    engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0}
+    raw_of = grasp_testing._RawCalls.of
+    render = rendering.render
+
+    def timed_raw(world):
+        calls = raw_of(world)
+        step = calls.step
+
+        def timed_step():
+            t0 = _time.process_time()
+            step()
+            engine["step_s"] += _time.process_time() - t0
+            engine["steps"] += 1
+        return grasp_testing._RawCalls(step=timed_step, contacts=calls.contacts, joint_states=calls.joint_states,
+                                       detect_collisions=calls.detect_collisions)
+
+    def timed_render(world, T_world_cam, cfg, segment_of_body, roi=None):
+        c = world.client
+        get_image = c.getCameraImage
+
+        def timed_get(*a, **k):
+            t0 = _time.process_time()
+            try:
+                return get_image(*a, **k)
+            finally:
+                engine["render_s"] += _time.process_time() - t0
+                engine["renders"] += 1
+        c.getCameraImage = timed_get
+        try:
+            return render(world, T_world_cam, cfg, segment_of_body, roi)
+        finally:
+            del c.getCameraImage
+
+    root = work / "floor"
+    if root.exists():
+        shutil.rmtree(root)
+    shutil.copytree(inputs_root, root, symlinks=True)
+    cfg_path = work / "floor.yaml"
+    cfg_path.write_text(yaml.safe_dump(over))
+    grasp_testing._RawCalls.of = timed_raw  # type: ignore[method-assign]
+    rendering.render = timed_render
+    try:
+        try:
+            app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
+                 "--stages", STAGE, "--workers", "1"], standalone_mode=False)
+        except SystemExit as exc:  # exit 1: some scenes could not be built (counted by ``cost``)
+            if exc.code not in (0, 1, None):
+                raise
+    finally:
+        grasp_testing._RawCalls.of = raw_of  # type: ignore[method-assign]
+        rendering.render = render
+    recs = Store(root).done_records(STAGE)
+    images = _sum(recs, "images")
+    shutil.rmtree(root, ignore_errors=True)
+    per = lambda x: round(x / images, 4) if images else None  # noqa: E731
+    return {"images": int(images), "cpu_s_per_image": per(_sum(recs, "cpu_s.total")),
+            "physics_cpu_s_per_image": per(_sum(recs, "cpu_s.physics")),
+            "engine_step_cpu_s_per_image": per(engine["step_s"]), "engine_steps": engine["steps"],
+            "engine_step_ms": round(1000 * engine["step_s"] / engine["steps"], 4) if engine["steps"] else None,
+            "render_cpu_s_per_image": per(_sum(recs, "cpu_s.render")),
+            "engine_render_cpu_s_per_image": per(engine["render_s"]), "engine_renders": engine["renders"],
+            "floor_cpu_s_per_image": per(engine["step_s"] + engine["render_s"])}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("all", "cost", "scaling", "memory"), default="all")
+    ap.add_argument("--part", choices=("all", "cost", "floor", "scaling", "memory"), default="all")
     ap.add_argument("--scenes", type=int, default=8, help="train scenes of the cost part")
     ap.add_argument("--scaling-scenes", type=int, default=8, help="train scenes of each scaling run")
     ap.add_argument("--scaling-cheap", action="store_true",
@@ -253,6 +330,9 @@ def main() -> None:
         if args.part in ("all", "cost"):
             result["cost"] = bench_cost(inputs_root, work, mk(args.scenes), env)
             print(f"  cost: {json.dumps(result['cost'])}", file=sys.stderr, flush=True)
+        if args.part in ("all", "floor"):
+            result["floor"] = bench_floor(inputs_root, work, mk(args.scenes))
+            print(f"  floor: {json.dumps(result['floor'])}", file=sys.stderr, flush=True)
         if args.part in ("all", "scaling"):
             extra = MEMORY_OVERRIDES if args.scaling_cheap else None
             result["scaling"] = bench_scaling(inputs_root, work, mk(args.scaling_scenes, extra), env, not args.no_ray)
@@ -275,6 +355,10 @@ def main() -> None:
                      f"({c['projected_core_hours_542055_images']} core-h for 542,055 images), "
                      f"{c['orientations_per_cpu_s']} orientations/CPU-s, {c['physics_trials']} trials at "
                      f"{c['physics_trial_mean_ms']} ms, {c['worlds_built']} worlds")
+    if "floor" in result:
+        f = result["floor"]
+        parts.append(f"engine floor {f['floor_cpu_s_per_image']} CPU-s/image (stepSimulation "
+                     f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})")
     if "scaling" in result:
         s = result["scaling"]
         parts.append("scaling " + ", ".join(f"{k} eff {v['efficiency']} ({v['overhead_s_per_unit']} s/unit overhead)"
