@@ -150,7 +150,7 @@ def cost_summary(run: dict) -> dict:
     for r in recs.values():
         rss[r.pid] = max(rss.get(r.pid, 0.0), r.counters.get("worker.peak_rss_mb", 0.0))
     return {
-        "scenes": int(scenes), "images": int(images), "units": len(recs), "units_failed": run["units_failed"],
+        "scenes": int(scenes), "images": int(images), "units": len(recs), "units_failed": run.get("units_failed", []),
         "grasp_records": int(_sum(recs, "grasp_records")), "visible_grasps": int(_sum(recs, "visible_grasps")),
         "cpu_s_total": round(cpu_total, 2),
         "cpu_s_per_image": round(per_image, 4) if per_image else None,

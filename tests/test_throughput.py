@@ -7,6 +7,8 @@
   same views, in the same order, with the same rejection count, as without them.
 - Testing only the grasps visible in some view (``contacts_visible_in_views``) leaves every
   image's projected grasp records unchanged, while it runs fewer physics trials.
+- The bodies a target's trials keep dynamic, found with one batched fcl query over all
+  its orientations, are the union of what each pose alone finds (duck and mug).
 - ``bench/throughput.py`` summarises done-record counters into the figures it reports.
 """
 
@@ -23,11 +25,15 @@ from bench.throughput import cost_summary
 from homegrasp.pipeline.seeding import unit_rng
 from homegrasp.pipeline.stage import UnitContext
 from homegrasp.schemas.config import load_config
+from homegrasp.schemas.config.grasp_test import GraspTestConfig
 from homegrasp.schemas.conventions import look_at
+from homegrasp.schemas.gripper import GRIPPER_PRESETS
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, SEG_FURNITURE
 from homegrasp.schemas.records import DoneRecord
 from homegrasp.stages.scenes import scene_simulation
 from homegrasp.stages.scenes.contact_projection import visible_grasps
+from homegrasp.stages.scenes.grasp_prefilter import closing_volume_owners
+from homegrasp.stages.scenes.grasp_testing import GraspTester
 from homegrasp.stages.scenes.rendering import boxes_pixel_window, intrinsics, render, sample_views
 from homegrasp.stages.scenes.scene_drop import DropWorld, drop_objects
 from homegrasp.stages.scenes.scene_simulation import (
@@ -166,6 +172,28 @@ def test_testing_only_visible_grasps_keeps_every_image_label(tmp_path):
         assert a.keys() == b.keys()
         for k in a:
             assert np.array_equal(a[k], b[k]), k
+
+
+def test_dynamic_bodies_of_a_batch_are_the_union_over_its_poses(asym):
+    _, _, scene = asym
+    rng = np.random.default_rng(5)
+    n = 80
+    centres = np.array([o.T_world_obj[:3, 3] for o in scene.objects])
+    T = np.repeat(np.eye(4)[None], n, axis=0)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T  # random rotations from unit quaternions
+    T[:, :3, :3] = np.stack([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]).transpose(2, 0, 1)
+    T[:, :3, 3] = centres[rng.integers(len(centres), size=n)] + rng.normal(0.0, 0.03, size=(n, 3))
+    with GraspTester(scene, GRIPPER_PRESETS["pal"], GraspTestConfig()) as tester:
+        per_pose = [closing_volume_owners(tester.models, T[i:i + 1], tester.obstacles)[0] for i in range(n)]
+        assert closing_volume_owners(tester.models, T, tester.obstacles) == per_pose
+        assert {0} in per_pose and {1} in per_pose and set() in per_pose  # the poses reach either object or none
+        for instance in (0, 1):
+            union = set().union(*(tester._dynamic_set(instance, T[i:i + 1]) for i in range(n)))
+            assert tester._dynamic_set(instance, T) == union == {0, 1}
 
 
 def test_cost_summary_reports_the_counters():

@@ -93,8 +93,9 @@ class GraspTestResult:
     """Outcomes of ``n`` grasps × ``n_orient`` orientations.
 
     outcomes: (n, n_orient) uint8 ``schemas.outcomes.Outcome`` codes.
-    cpu_s: process CPU seconds by step ("prefilter", "physics": the trials, "world_build":
-    loading the target's world with static neighbours).
+    cpu_s: process CPU seconds by step ("prefilter": the geometric decisions and the choice
+    of the dynamic bodies, "physics": the trials, "world_build": loading the target's world
+    with static neighbours).
     counters: orientations by how they were decided ("too_wide", "prefiltered",
     "physics_trials"; "unsimulated": undecided but left out by ``simulate``), "physics_steps"
     and "worlds_built".
@@ -286,14 +287,15 @@ class GraspTester:
             counters["prefiltered"] = int(decided.sum())
             todo = todo[~decided]
             cpu["prefilter"] = time.process_time() - t0
-        t0 = time.process_time()
+        t0, prefilter_s = time.process_time(), cpu["prefilter"]
         run = np.ones(n, dtype=bool) if simulate is None else np.asarray(simulate, dtype=bool).reshape(n)
         counters["unsimulated"] = int((~run[todo[:, 0]]).sum()) if len(todo) else 0
         if len(todo) and not cfg.reference_mode:
             if run[todo[:, 0]].any():
-                dynamic: set[int] = set()
-                for g, o in todo:  # over every undecided orientation, simulated or not
-                    dynamic |= self._dynamic_set(instance, poses[g, o])
+                # over every undecided orientation, simulated or not (fcl geometry: prefilter time)
+                t_geom = time.process_time()
+                dynamic = self._dynamic_set(instance, poses[todo[:, 0], todo[:, 1]])
+                cpu["prefilter"] += time.process_time() - t_geom
                 static = frozenset(self.bodies) - dynamic
                 if static:  # a world of this target where the other bodies are static
                     t_build = time.process_time()
@@ -311,13 +313,15 @@ class GraspTester:
             if self._sim is not self._main:
                 self._sim.close()
                 self._activate(self._main)
-        cpu["physics"] = time.process_time() - t0 - cpu["world_build"]
+        cpu["physics"] = time.process_time() - t0 - cpu["world_build"] - (cpu["prefilter"] - prefilter_s)
         return GraspTestResult(outcomes=outcomes, cpu_s=cpu, counters=counters)
 
     # -- one trial --------------------------------------------------------------------------------
     def _dynamic_set(self, instance: int, T_world_tcp: np.ndarray) -> set[int]:
-        """Target + objects reaching between the pads, closed over the touching relation."""
-        seeds = {instance} | closing_volume_owners(self.models, T_world_tcp[None], self.obstacles)[0]
+        """Target + objects reaching between the pads at any of the (m, 4, 4) poses, closed
+        over the touching relation (the closure of the union is the union of the closures,
+        so one batched query serves every orientation of the target)."""
+        seeds = {instance}.union(*closing_volume_owners(self.models, T_world_tcp, self.obstacles))
         out: set[int] = set()
         stack = list(seeds)
         while stack:
