@@ -37,7 +37,6 @@ def limit_threads() -> None:
         os.environ[name] = "1"
 
 
-@lru_cache(maxsize=4)
 def memory_mb() -> tuple[float, float]:
     """(current, peak) resident set size of this process in MiB (Linux: /proc/self/statm, ru_maxrss KiB)."""
     try:

@@ -5,6 +5,8 @@
 - Results do not depend on which worker ran which unit: the same scenes run in one process
   (the cache warm from the earlier units) and on 2 pool workers (another assignment, each
   process with its own cache) give the same digest.
+- The worker's memory counters (``worker.rss_mb``, ``worker.peak_rss_mb`` of every done
+  record) follow the process: they rise with a 64 MB block and the current one falls again.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from test_scenes_stage import cube_grasps
 from homegrasp.pipeline.io.objects import write_grasps
 from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.pipeline.worker import memory_mb
 from homegrasp.schemas.config import load_config
 from homegrasp.stages.scenes.scene_simulation import (
     NAME,
@@ -28,6 +31,16 @@ from homegrasp.stages.scenes.scene_simulation import (
 )
 
 from conftest import hg
+
+
+def test_memory_counters_follow_the_process():
+    rss0, _ = memory_mb()
+    block = np.full(64 * 2**20 // 8, 1.0)  # 64 MiB, every page written
+    rss1, peak1 = memory_mb()
+    del block
+    rss2, peak2 = memory_mb()
+    assert rss1 - rss0 > 48 and peak1 >= rss1 - 1
+    assert rss1 - rss2 > 48 and peak2 >= peak1
 
 
 def test_a_unit_is_read_once_and_again_after_a_new_commit(tmp_path):
