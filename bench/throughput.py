@@ -25,7 +25,7 @@ Parts (``--part``):
   ((k × stage wall − Σ unit durations) / units) and the load average before/after.
   ``--scaling-cheap`` runs it on the memory part's cheap scenes instead (many small units:
   the engine's overhead and load balance rather than a few long domestic units).
-- ``memory``: ``--memory-scenes`` cheap scenes (one unit each; 160×120 images, few grasps)
+- ``memory``: ``--memory-scenes`` cheap scenes (one unit each; 160×120 images, ≤ 4 objects, few grasps)
   in one worker process; its RSS after each unit, first tenth vs last tenth (flat = ±10 %).
 
 Prints JSON and one summary line; writes JSON to ``--out``
@@ -61,10 +61,10 @@ from homegrasp.stages.scenes.scene_simulation import STEPS  # noqa: E402
 STAGE = "scenes.simulate"
 THESIS_IMAGES = 542_055
 BUILTIN_SETS = ["procedural-household", "blocks", "pybullet-household"]
-# The memory part's scenes: small images and few grasps, so 200 scenes take minutes.
+# The memory part's scenes: small images, at most 4 objects, few grasps, so 200 scenes take minutes.
 MEMORY_OVERRIDES = {"render": {"width": 160, "height": 120, "fx": 155.1, "fy": 155.2, "cx": 82.8, "cy": 58.8,
                                "min_images": 2},
-                    "grasp_test": {"max_grasps_per_object": 6}}
+                    "grasp_test": {"max_grasps_per_object": 6}, "drop": {"max_objects": 4}}
 
 
 def overrides(manifest_dir: Path, max_per_set: int, ocrtoc: bool, scenes: int, tables: int, shelves: int,
