@@ -324,7 +324,7 @@ def test_lifting_into_the_board_above_is_a_retreat_collision(tmp_path, reference
         w.restore_state(tester._base_state)
         tester.gripper.teleport(T[0])
         w.client.performCollisionDetection()
-        pads = tester._pad_contacts(tester.gripper.contacts())  # the pads do touch the lower board
+        pads = tester._pad_contacts()  # the pads do touch the lower board
         assert (0, tester.furniture) in pads and (1, tester.furniture) in pads
         assert not tester._penetrating(tester.gripper.body)
     assert result.outcomes[0, 0] == Outcome.RETREAT_COLLIDES

@@ -60,7 +60,7 @@ from homegrasp.stages.scenes.grasp_prefilter import (
     prefilter_outcomes,
     scene_obstacles,
 )
-from homegrasp.stages.sim.gripper_sim import Contacts, GripperBody, contact_points, has_mesh_shape
+from homegrasp.stages.sim.gripper_sim import GripperBody, contact_points, has_mesh_shape
 from homegrasp.stages.sim.physics import PhysicsWorld
 from homegrasp.stages.sim.scene_model import SettledScene
 
@@ -333,18 +333,12 @@ class GraspTester:
         return out
 
     def _penetrating(self, body: int) -> set[int]:
-        c = contact_points(self.world.client, body)
-        return {int(b) for b in c.body_b[c.distance < -self.cfg.contact_tolerance_m]}
+        """Bodies ``body`` penetrates deeper than the contact tolerance (after the last step)."""
+        return _bodies_within(self._sim.raw.contacts(bodyA=body), -self.cfg.contact_tolerance_m)
 
-    def _pad_contacts(self, c: Contacts) -> set[tuple[int, int]]:
-        """(pad link 0/1, other body) pairs of the gripper's contacts ``c`` closer than the
-        touch distance (the palm, link -1, is left out)."""
-        near = (c.distance < self.cfg.touch_distance_m) & (c.link_a >= 0)
-        return {(int(a), int(b)) for a, b in zip(c.link_a[near], c.body_b[near])}
-
-    def _touching(self, body: int) -> set[int]:
-        c = contact_points(self.world.client, body)
-        return {int(b) for b in c.body_b[c.distance < self.cfg.touch_distance_m]}
+    def _pad_contacts(self) -> set[tuple[int, int]]:
+        """(pad link 0/1, other body) the gripper's pads touch (after the last step)."""
+        return _pad_bodies(self._sim.raw.contacts(bodyA=self.gripper.body), self.cfg.touch_distance_m)
 
     def _trial(self, instance: int, T_world_tcp: np.ndarray) -> tuple[int, int]:
         """Run one orientation; returns (outcome code, physics steps taken).
@@ -383,7 +377,7 @@ class GraspTester:
                 grip.drive_to(T_s)
                 step()
                 steps += 1
-                if label is None and _bodies_within(contacts_of(bodyA=gbody), deep_m):
+                if label is None and self._penetrating(gbody):
                     label = Outcome.APPROACH_COLLIDES
         else:
             grip.teleport(T_world_tcp)
@@ -421,7 +415,7 @@ class GraspTester:
         # nothing and is never excused, not even against a body a pad touches: the
         # furniture is one body, and a pad on the lower board must not excuse the palm
         # hitting the board above.
-        excused_pads = _pad_bodies(contacts_of(bodyA=gbody), touch) - {(0, target), (1, target)}
+        excused_pads = self._pad_contacts() - {(0, target), (1, target)}
         excused_target = _bodies_within(contacts_of(bodyA=target), touch) - {gbody}
         z_start = w.pose(target)[2, 3]
         freed = False
