@@ -60,7 +60,14 @@ from homegrasp.stages.scenes.grasp_prefilter import (
     prefilter_outcomes,
     scene_obstacles,
 )
-from homegrasp.stages.sim.gripper_sim import GripperBody, contact_points, has_mesh_shape
+from homegrasp.stages.sim.gripper_sim import (
+    GripperBody,
+    bodies_within,
+    has_mesh_shape,
+    link_bodies,
+    pad_bodies,
+    pad_states,
+)
 from homegrasp.stages.sim.physics import PhysicsWorld
 from homegrasp.stages.sim.scene_model import SettledScene
 
@@ -211,12 +218,11 @@ class GraspTester:
         self.instance_of = {b: i for i, b in self.bodies.items()}
         self.T_world_obj = {i: w.pose(b) for i, b in self.bodies.items()}
         # Which objects touch which (at the trials' start state): a moved target moves these.
-        w.client.performCollisionDetection()
+        self._sim.raw.detect_collisions()
         self.touching: dict[int, set[int]] = {}
         for i, b in self.bodies.items():
-            c = contact_points(w.client, b)
-            near = c.body_b[c.distance < cfg.touch_distance_m]
-            self.touching[i] = {self.instance_of[int(x)] for x in near if int(x) in self.instance_of}
+            near = bodies_within(self._sim.raw.contacts(bodyA=b), cfg.touch_distance_m)
+            self.touching[i] = {self.instance_of[x] for x in near if x in self.instance_of}
         # Box-primitive objects meet the gripper's boxes exactly (box-box); meshes with margins.
         margin = {i: cfg.mesh_collision_margin_m if has_mesh_shape(w.client, b) else 0.0
                   for i, b in self.bodies.items()}
@@ -334,17 +340,19 @@ class GraspTester:
 
     def _penetrating(self, body: int) -> set[int]:
         """Bodies ``body`` penetrates deeper than the contact tolerance (after the last step)."""
-        return _bodies_within(self._sim.raw.contacts(bodyA=body), -self.cfg.contact_tolerance_m)
+        return bodies_within(self._sim.raw.contacts(bodyA=body), -self.cfg.contact_tolerance_m)
 
     def _pad_contacts(self) -> set[tuple[int, int]]:
         """(pad link 0/1, other body) the gripper's pads touch (after the last step)."""
-        return _pad_bodies(self._sim.raw.contacts(bodyA=self.gripper.body), self.cfg.touch_distance_m)
+        return pad_bodies(self._sim.raw.contacts(bodyA=self.gripper.body), self.cfg.touch_distance_m)
 
     def _trial(self, instance: int, T_world_tcp: np.ndarray) -> tuple[int, int]:
         """Run one orientation; returns (outcome code, physics steps taken).
 
-        The per-step queries read pybullet's contact rows directly (``_RawCalls``), one
-        query per body and step; the decisions are the rules of the module docstring.
+        The per-step queries go through calls bound once per world (``_RawCalls``) and read
+        the contact rows as pybullet returns them (``gripper_sim.bodies_within`` and
+        friends), one query per body and step; the decisions are the rules of the module
+        docstring.
         """
         cfg, w, grip, raw = self.cfg, self.world, self.gripper, self._sim.raw
         step, contacts_of = raw.step, raw.contacts
@@ -358,8 +366,7 @@ class GraspTester:
 
         if reference:
             grip.teleport(T_world_tcp)
-            c = w.client
-            c.performCollisionDetection()
+            raw.detect_collisions()
             if self._penetrating(gbody):
                 label = Outcome.POSE_COLLIDES
             z_axis = T_world_tcp[:3, 2]
@@ -367,7 +374,7 @@ class GraspTester:
             T_pre[:3, 3] -= cfg.pregrasp_distance_m * z_axis
             grip.teleport(T_pre)
             grip.hold_open()
-            c.performCollisionDetection()
+            raw.detect_collisions()
             if label is None and self._penetrating(gbody):
                 label = Outcome.APPROACH_COLLIDES
             n = self.steps["approach"]
@@ -394,7 +401,7 @@ class GraspTester:
             steps += 1
             if reference:
                 continue
-            (q0, v0, *_), (q1, v1, *_) = joint_states(gbody, gripper_joints)
+            q0, q1, v0, v1 = pad_states(joint_states(gbody, gripper_joints))
             if open_m - (q0 + q1) < closed_m:
                 shut = True
                 break
@@ -416,7 +423,7 @@ class GraspTester:
         # furniture is one body, and a pad on the lower board must not excuse the palm
         # hitting the board above.
         excused_pads = self._pad_contacts() - {(0, target), (1, target)}
-        excused_target = _bodies_within(contacts_of(bodyA=target), touch) - {gbody}
+        excused_target = bodies_within(contacts_of(bodyA=target), touch) - {gbody}
         z_start = w.pose(target)[2, 3]
         freed = False
         n = self.steps["lift"]
@@ -430,12 +437,12 @@ class GraspTester:
             if label is not None:
                 continue
             g_rows = contacts_of(bodyA=gbody)
-            excused_pads &= _pad_bodies(g_rows, touch)
-            hit = {(r[3], r[2]) for r in g_rows if r[8] < deep_m and r[2] != target} - excused_pads
+            excused_pads &= pad_bodies(g_rows, touch)
+            hit = {(link, b) for link, b in link_bodies(g_rows, deep_m) if b != target} - excused_pads
             t_rows = contacts_of(bodyA=target)
-            if not (_bodies_within(t_rows, touch) - {gbody}):
+            if not (bodies_within(t_rows, touch) - {gbody}):
                 freed = True
-            t_hit = _bodies_within(t_rows, deep_m) - {gbody}
+            t_hit = bodies_within(t_rows, deep_m) - {gbody}
             if hit or (t_hit - excused_target) or (freed and t_hit):
                 label = Outcome.RETREAT_COLLIDES
                 if not reference:
@@ -447,29 +454,16 @@ class GraspTester:
             return label, steps
 
         # Judge.
-        held = _bodies_within(contacts_of(bodyA=gbody), touch)
+        held = bodies_within(contacts_of(bodyA=gbody), touch)
         if self.floor in held or self.furniture in held:
             return Outcome.GRASPED_FURNITURE, steps
-        target_touch = _bodies_within(contacts_of(bodyA=target), touch)
+        target_touch = bodies_within(contacts_of(bodyA=target), touch)
         rise = w.pose(target)[2, 3] - z_start
         if gbody in target_touch and not (target_touch - {gbody}) and rise >= cfg.success_min_rise_m:
             return Outcome.SUCCESS, steps
         if held - {target}:
             return Outcome.GRASPED_OTHER_OBJECT, steps
         return Outcome.FAILED_TO_GRASP, steps
-
-
-# pybullet contact rows (``getContactPoints``): flag, bodyA, bodyB, linkA, linkB, posA, posB,
-# normalB, distance (m, negative = penetration), ...
-def _bodies_within(rows, distance: float) -> set[int]:
-    """The other bodies (row[2]) of contact rows closer than ``distance``."""
-    return {r[2] for r in rows if r[8] < distance}
-
-
-def _pad_bodies(rows, distance: float) -> set[tuple[int, int]]:
-    """(pad link 0/1, other body) of the gripper's contact rows closer than ``distance``
-    (the palm, link -1, is left out)."""
-    return {(r[3], r[2]) for r in rows if r[8] < distance and r[3] >= 0}
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,6 @@ mass and inertia) are decoded here, in one place.
 from __future__ import annotations
 
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,28 +27,30 @@ FINGER_MASS_KG = 0.05
 PARK_POSITION = (0.0, 0.0, -50.0)  # far below the floor: the idle gripper touches nothing
 
 
-@dataclass(frozen=True)
-class Contacts:
-    """Decoded ``getContactPoints`` rows of one body A (one per contact point).
-
-    link_a: (m,) int32 link of body A (-1 = base); body_b: (m,) int32 the other body;
-    distance: (m,) float64 metres (negative = penetration).
-    """
-
-    link_a: np.ndarray
-    body_b: np.ndarray
-    distance: np.ndarray
+# Contact rows as ``getContactPoints`` returns them (pybullet 3.2): flag, bodyA, bodyB,
+# linkA, linkB, posA, posB, normalB, distance (m, negative = penetration), normalForce, ...
+# Read as they come (no decoding into arrays): the grasp trials query them every step.
+def bodies_within(rows, distance: float) -> set[int]:
+    """The other bodies (bodyB) of the contact rows of one body A closer than ``distance`` (m)."""
+    return {r[2] for r in rows if r[8] < distance}
 
 
-def contact_points(client, body_a: int) -> Contacts:
-    """Contact points of ``body_a`` with everything, decoded."""
-    pts = client.getContactPoints(bodyA=body_a)
-    if not pts:
-        z_i = np.zeros(0, np.int32)
-        return Contacts(z_i, z_i, np.zeros(0))
-    # Row layout (pybullet 3.2): flag, bodyA, bodyB, linkA, linkB, posA, posB, normalB, distance, normalForce, ...
-    arr = np.array([(p[3], p[2], p[8]) for p in pts], dtype=np.float64)
-    return Contacts(arr[:, 0].astype(np.int32), arr[:, 1].astype(np.int32), arr[:, 2])
+def link_bodies(rows, distance: float) -> set[tuple[int, int]]:
+    """(link of body A, other body) of the contact rows closer than ``distance`` (m); link -1
+    is the base (the gripper's palm)."""
+    return {(r[3], r[2]) for r in rows if r[8] < distance}
+
+
+def pad_bodies(rows, distance: float) -> set[tuple[int, int]]:
+    """``link_bodies`` of the gripper's pads only (links 0 and 1; the palm is left out)."""
+    return {(link, body) for link, body in link_bodies(rows, distance) if link >= 0}
+
+
+def pad_states(rows) -> tuple[float, float, float, float]:
+    """(q0, q1, v0, v1) of ``getJointStates(gripper, [0, 1])``: pad travel (m; 0 = fully
+    open) and pad speed (m/s)."""
+    (q0, v0, *_), (q1, v1, *_) = rows
+    return q0, q1, v0, v1
 
 
 def has_mesh_shape(client, body: int, link: int = -1) -> bool:
@@ -140,17 +141,16 @@ class GripperBody:
         T = np.asarray(T_world_tcp, dtype=np.float64)
         key = T[:3, :3].tobytes()
         if key != self._drive_rotation:
-            self._drive_rotation, self._drive_quat = key, matrix_to_pose(T)[1]
-        self._change_constraint(self.constraint, T[:3, 3].tolist(), self._drive_quat,
-                                maxForce=self._constraint_force)
+            self._drive_rotation, self._drive_quat = key, self.drive_quaternion(T)
+        self.drive_position(T[:3, 3].tolist(), self._drive_quat)
 
     def drive_quaternion(self, T_world_tcp: np.ndarray) -> list[float]:
         """The xyzw quaternion ``drive_to`` sends for the rotation of ``T_world_tcp``."""
         return matrix_to_pose(np.asarray(T_world_tcp, dtype=np.float64))[1]
 
     def drive_position(self, position: list[float], quat_xyzw: list[float]) -> None:
-        """``drive_to`` with the target given as a position list and a quaternion from
-        ``drive_quaternion`` (for a motion of many steps with one rotation)."""
+        """Move the constraint target to a position list and a quaternion from
+        ``drive_quaternion`` (a motion of many steps with one rotation)."""
         self._change_constraint(self.constraint, position, quat_xyzw, maxForce=self._constraint_force)
 
     # -- fingers ------------------------------------------------------------------------------
@@ -166,14 +166,5 @@ class GripperBody:
                                               targetVelocities=[speed_m_s, speed_m_s],
                                               forces=[self.max_force_n, self.max_force_n])
 
-    def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
-        """(2,) pad travel q (m) and (2,) pad speed (m/s); q = 0 is fully open."""
-        states = self.client.getJointStates(self.body, [0, 1])
-        return (np.array([s[0] for s in states], dtype=np.float64),
-                np.array([s[1] for s in states], dtype=np.float64))
-
     def tcp_pose(self) -> np.ndarray:
         return self.world.pose(self.body)
-
-    def contacts(self) -> Contacts:
-        return contact_points(self.client, self.body)
