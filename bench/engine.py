@@ -24,7 +24,7 @@ PLUGIN = REPO / "tests" / "engine_stages.py"
 def _run(root: Path, units: int, *extra: str) -> float:
     env = dict(os.environ, HOMEGRASP_TOY_UNITS=str(units), PYTHONPATH=str(REPO), RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0",
                HOMEGRASP_CACHE=str(root.parent / "cache"))
-    cmd = [sys.executable, "-m", "homegrasp.pipeline.cli", "run", "--preset", "tiny", "--out", str(root), "--stages",
+    cmd = [sys.executable, "-m", "homegrasp.cli", "run", "--preset", "tiny", "--out", str(root), "--stages",
            "toy.numbers", "--stage-plugin", str(PLUGIN), *extra]
     t0 = time.perf_counter()
     subprocess.run(cmd, cwd=REPO, env=env, check=True, capture_output=True, text=True)

@@ -103,9 +103,10 @@ def build_dataset(root: Path, config: HomegraspConfig, workers: int = 2) -> dict
     """Run ``DATA_STAGES`` on ``root`` with the real engine; returns a small summary.
     Raises RuntimeError if any unit failed (the benchmark must not silently shrink)."""
     from homegrasp.pipeline.testing import run_stages_for_test
+    from homegrasp.registry import REGISTRY
 
     t0 = time.perf_counter()
-    report = run_stages_for_test(root, config, stages=DATA_STAGES, workers=workers)
+    report = run_stages_for_test(root, config, stages=DATA_STAGES, workers=workers, registry=REGISTRY)
     if report.failed:
         raise RuntimeError(f"{report.failed} dataset units failed: "
                            + ", ".join(f"{s.name}: {s.failed}" for s in report.stages if s.failed))
@@ -125,9 +126,10 @@ class BenchDataset:
 def open_dataset(root: Path, config: HomegraspConfig, split: str = "train") -> BenchDataset:
     from homegrasp.pipeline.io.furniture import read_annotation
     from homegrasp.pipeline.testing import committed_inputs
+    from homegrasp.registry import REGISTRY
     from homegrasp.stages.scenes.scene_simulation import NAME, split_inputs
 
-    inputs = split_inputs(committed_inputs(root, config, NAME), split)
+    inputs = split_inputs(committed_inputs(root, config, NAME, registry=REGISTRY), split)
     by_category: dict[str, list[tuple[str, Path]]] = {}
     for key, unit in inputs.furniture:
         ann = read_annotation(unit)

@@ -8,7 +8,7 @@ thesis statistics (§5.2.3, Fig. 5.7, 5.9, 5.15), read with the project's reader
 - ``max_neighbour_ratio``: over neighbouring 5° β bins below 90° that both hold
   ≥ ``--min-records`` (200) records with positivity rates ≥ ``--min-rate`` (0.05), the
   largest ratio of their rates. Target ≤ 3.
-Thesis statistics (``pipeline.cli_dataset.compute_stats``, the numbers of ``homegrasp
+Thesis statistics (``stages.dataset.dataset_stats.compute_stats``, the numbers of ``homegrasp
 stats``): visible grasps and positives per image, outcome-code shares over all tested
 orientations, objects per m² of workspace and images per m³ of look-to volume (medians
 over scenes).
@@ -38,7 +38,7 @@ BIN_DEG = 5.0
 
 def beta_records(root: Path, split: str | None) -> dict[str, np.ndarray]:
     """β (deg), ψ (deg), success and stored orientation index of every visible grasp record."""
-    from homegrasp.pipeline.cli_dataset import SCENES_STAGE, committed_shards
+    from homegrasp.pipeline.io.dataset_root import SCENES_STAGE, committed_shards
     from homegrasp.pipeline.io.shards import open_shard, read_all_grasps
     from homegrasp.pipeline.store import Store
 
@@ -106,7 +106,7 @@ def neighbour_ratios(bins: list[dict], below_deg: float, min_records: int, min_r
 
 def label_stats(root: Path, split: str | None = None, tol_deg: float = 1.0, min_records: int = 200,
                 min_rate: float = 0.05) -> dict:
-    from homegrasp.pipeline.cli_dataset import compute_stats
+    from homegrasp.stages.dataset.dataset_stats import compute_stats
 
     rec = beta_records(root, split)
     beta, success = rec["beta"], rec["success"]

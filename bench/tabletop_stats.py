@@ -113,9 +113,9 @@ def main() -> int:
         return 0
     view = a.view
     if view is None:
-        from homegrasp.pipeline.cli import _root_config
+        from homegrasp.cli.options import root_config
 
-        view = _root_config(a.root).balance.name
+        view = root_config(a.root).balance.name
     res = collect(a.root, a.split, view)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(res, indent=1) + "\n")

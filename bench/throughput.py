@@ -104,7 +104,7 @@ def run_scenes(inputs_root: Path, work: Path, name: str, over: dict, flags: list
     shutil.copytree(inputs_root, root, symlinks=True)
     cfg_path = work / f"{name}.yaml"
     cfg_path.write_text(yaml.safe_dump(over))
-    cmd = [sys.executable, "-m", "homegrasp.pipeline.cli", "run", "--preset", "domestic", "--config", str(cfg_path),
+    cmd = [sys.executable, "-m", "homegrasp.cli", "run", "--preset", "domestic", "--config", str(cfg_path),
            "--split", "train", "--out", str(root), "--stages", STAGE, *flags]
     load0 = _load()
     t0 = time.perf_counter()
@@ -221,7 +221,7 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     own code can bring those steps below these figures."""
     import time as _time
 
-    from homegrasp.pipeline.cli import app
+    from homegrasp.cli.app import app
     from homegrasp.stages.scenes import grasp_testing, rendering
 
     engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0}

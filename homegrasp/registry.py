@@ -1,9 +1,10 @@
 """The stage registry: every stage of homegrasp, one declaration each, in pipeline order.
 
-This is the one place that names the stage modules. The ``homegrasp`` CLI and
-``homegrasp.pipeline.testing`` hand ``REGISTRY`` to the engine and the checker; the
-engine puts this module's import path into every unit payload, so a pool process or
-a Ray worker loads the same registry. A new stage is one ``STAGE = Stage(...)`` in
+This is the one place that names the stage modules. The ``homegrasp`` CLI
+(``homegrasp.cli``, its only importer in the library; the tests bind it in
+``tests/stage_runs.py``) hands ``REGISTRY`` to the engine and the checker; the engine
+puts this module's import path into every unit payload, so a pool process or a Ray
+worker loads the same registry. A new stage is one ``STAGE = Stage(...)`` in
 its family's module (with its layout and checks) plus one line here.
 """
 
@@ -30,5 +31,5 @@ REGISTRY = StageRegistry((
     trials.STAGE,                 # evaluation.trials  trial loop of one proposer per scene
 ), module=__name__)
 
-# The report and proposer tools the ``evaluate`` commands use (pipeline never imports stages).
+# The report and proposer tools the ``evaluate`` commands use.
 __all__ = ["REGISTRY", "EVALUATION"]

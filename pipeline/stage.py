@@ -1,7 +1,7 @@
 """What a stage is: a pure-ish function of (config, inputs, unit key, seeded RNG).
 
 A stage module defines one ``Stage``; ``homegrasp/registry.py`` lists them in a
-``StageRegistry``, which the CLI and ``pipeline.testing`` hand to the engine, the
+``StageRegistry``, which the CLI (``homegrasp.cli``) hands to the engine, the
 checker and (by module path, in the unit payload) to the workers. ``pipeline`` never
 imports a stage module by name.
 The engine decides what runs, where and when it is done; the stage only computes

@@ -1,7 +1,8 @@
-"""Helpers for tests: run stages in-process through the real engine, with ``homegrasp.registry``.
+"""Helpers for tests and benchmarks: run stages in-process through the real engine, the inputs
+a unit would be handed, and a local S3-compatible server process.
 
-Like the CLI entry point, this module hands the registry to the engine (``pipeline``'s
-other modules never import it)."""
+The caller hands over the stage registry (``tests/stage_runs.py`` binds
+``homegrasp.registry.REGISTRY``): ``pipeline`` never imports the registry or a stage."""
 
 from __future__ import annotations
 
@@ -14,27 +15,30 @@ import urllib.request
 from pathlib import Path
 from typing import BinaryIO
 
-from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import HomegraspConfig
 
 from .engine import Planner, RunReport, run_pipeline
 from .inputs import StageInputs
+from .stage import StageRegistry
 from .store import Store
 
 
 def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[str] | None = None,
-                        workers: int = 1, plugins: tuple[str, ...] = (), cache_dir: Path | None = None) -> RunReport:
-    """Run ``stages`` (default: all, with their inputs already committed) on ``root``, in-process."""
+                        workers: int = 1, plugins: tuple[str, ...] = (), cache_dir: Path | None = None, *,
+                        registry: StageRegistry) -> RunReport:
+    """Run ``stages`` of ``registry`` (default: all, with their inputs already committed) on ``root``,
+    in-process, quietly; the cache defaults to ``<root's parent>/.homegrasp-cache``."""
     cache = Path(cache_dir) if cache_dir else Path(root).parent / ".homegrasp-cache"
-    return run_pipeline(config, root, REGISTRY, stages=stages, executor="local", workers=workers, plugins=plugins,
+    return run_pipeline(config, root, registry, stages=stages, executor="local", workers=workers, plugins=plugins,
                         cache_dir=cache, show_progress=False, echo=lambda s: None)
 
 
-def committed_inputs(root: str | Path, config: HomegraspConfig, stage: str) -> StageInputs:
+def committed_inputs(root: str | Path, config: HomegraspConfig, stage: str, *,
+                     registry: StageRegistry) -> StageInputs:
     """The read-only inputs a unit of ``stage`` would be handed on ``root`` for ``config``:
     the committed upstream units matching the configuration (the engine's own plan)."""
     store = Store(root)
-    plan = Planner(config, store, REGISTRY).plan(stage)
+    plan = Planner(config, store, registry).plan(stage)
     return StageInputs(store, plan.stage.inputs, plan.manifest)
 
 
@@ -73,7 +77,7 @@ class LocalS3Server:
             with socket.socket() as s:
                 s.bind((self.host, 0))
                 self.port = s.getsockname()[1]
-        self._log_file = open(self.log, "ab") if self.log else None  # noqa: SIM115 - closed in stop()
+        self._log_file = open(self.log, "ab") if self.log else None  # closed in stop()
         proc = subprocess.Popen([*self.prefix, sys.executable, "-m", "moto.server", "-H", self.host,
                                  "-p", str(self.port)], stdout=self._log_file or subprocess.DEVNULL,
                                 stderr=subprocess.STDOUT)
@@ -113,7 +117,7 @@ class LocalS3Server:
             self._proc.terminate()
             try:
                 self._proc.wait(timeout=10)
-            except Exception:  # noqa: BLE001 - a server that ignores SIGTERM is killed
+            except subprocess.TimeoutExpired:  # a server that ignores SIGTERM is killed
                 self._proc.kill()
                 self._proc.wait()
         if self._log_file is not None:

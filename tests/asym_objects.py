@@ -54,8 +54,9 @@ def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] 
             overrides: dict | None = None, ocrtoc_names: list[str] | None = None, builtin: bool = True):
     """Run ``stages`` of the real engine on ``tmp/root`` for the asymmetric objects (tiny
     preset otherwise); returns (root, config). Fails when any unit failed."""
-    from homegrasp.pipeline.testing import run_stages_for_test
     from homegrasp.schemas.config import load_config
+
+    from stage_runs import run_stages_for_test
 
     sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names, builtin)
     data = {"objects": {"sets": sets, "max_per_set": None}}

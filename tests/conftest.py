@@ -17,7 +17,7 @@ TOY_STAGES = "toy.numbers,toy.sums,toy.total"
 
 
 def hg_command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "homegrasp.pipeline.cli", *args]
+    return [sys.executable, "-m", "homegrasp.cli", *args]
 
 
 def hg_env(tmp_path: Path, **extra: str) -> dict[str, str]:

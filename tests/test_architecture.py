@@ -1,41 +1,45 @@
 """The import graph runs one way (README "Layout", CONTRIBUTING "Layout"):
 
-- ``pipeline`` never imports ``stages`` (it is handed the registry); only the CLI entry
-  point (``cli*.py``) and ``pipeline.testing`` import ``homegrasp.registry``;
+- ``homegrasp.cli`` is the top: the only importer of ``homegrasp.registry`` (which names the
+  stages), and imported by nothing of the library;
+- ``pipeline`` never imports ``stages`` nor the registry (it is handed the registry);
 - ``schemas`` imports neither ``pipeline`` nor ``stages`` (nor anything else of ours);
 - ``training`` imports only ``schemas`` and itself; ``object_sets`` never imports ``stages``;
 - everything of ours is imported as ``homegrasp.…`` (or package-relative);
 - no function-local imports except of the optional heavy dependencies in ``LOCAL_OK``.
+
+The modules are read through the package tree ``homegrasp/`` and its committed links
+``homegrasp/<folder> -> ../<folder>``, the tree that setuptools, mypy and IDEs see.
 """
 
 from __future__ import annotations
 
 import ast
+import os
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-FOLDERS = {"homegrasp": "homegrasp", "pipeline": "homegrasp.pipeline", "stages": "homegrasp.stages",
-           "schemas": "homegrasp.schemas", "training": "homegrasp.training", "object_sets": "homegrasp.object_sets",
-           "furniture_annotations": "homegrasp.furniture_annotations"}
+PACKAGE = REPO / "homegrasp"
+# The top-level folders installed as sub-packages homegrasp.<folder> through the links.
+LINKED = ("pipeline", "stages", "schemas", "training", "object_sets", "furniture_annotations")
+CLI, REGISTRY = "homegrasp.cli", "homegrasp.registry"
 # Imported where first used, never at module level: optional (torch; fsspec for URLs in the
 # loader; pycollada for .dae files; ray in the Ray executor) or heavy native libraries whose
 # import has side effects or costs (pybullet prints a banner; CoACD, manifold3d; matplotlib
 # only for figures).
 LOCAL_OK = {"torch", "ray", "pybullet", "pybullet_data", "pybullet_utils", "coacd", "collada", "manifold3d",
             "matplotlib", "mpl_toolkits", "fsspec"}
-REGISTRY_USERS = {"homegrasp.pipeline.cli", "homegrasp.pipeline.cli_dataset", "homegrasp.pipeline.cli_furniture",
-                  "homegrasp.pipeline.cli_objects", "homegrasp.pipeline.testing",
-                  # runs the engine with the registry and calls the evaluation report tools it hands over
-                  "homegrasp.pipeline.cli_evaluate"}
 
 
 def _modules():
-    for folder, package in FOLDERS.items():
-        for path in sorted((REPO / folder).rglob("*.py")):
-            rel = path.relative_to(REPO / folder).with_suffix("")
-            parts = [p for p in rel.parts if p != "__init__"]
-            name = ".".join([package, *parts])
-            yield name, path, path.name == "__init__.py"
+    """(module name, path, is a package) of every module of the package tree, links followed."""
+    for dirpath, dirnames, filenames in os.walk(PACKAGE, followlinks=True):
+        dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
+        rel = Path(dirpath).relative_to(PACKAGE)
+        for f in sorted(filenames):
+            if f.endswith(".py"):
+                parts = [*rel.parts] + ([] if f == "__init__.py" else [f[:-3]])
+                yield ".".join(["homegrasp", *parts]), Path(dirpath) / f, f == "__init__.py"
 
 
 def _imports(name: str, path: Path, is_pkg: bool):
@@ -62,33 +66,36 @@ def _imports(name: str, path: Path, is_pkg: bool):
     yield from visit(tree, False)
 
 
-def _ours(mod: str) -> str | None:
-    for package in sorted(FOLDERS.values(), key=len, reverse=True):
-        if mod == package or mod.startswith(package + "."):
-            return package
-    return None
+def _package_of(mod: str) -> str | None:
+    """The sub-package of ours (``homegrasp.pipeline``, ``homegrasp.cli``, ...) ``mod`` belongs to,
+    ``homegrasp`` for the top-level modules, None for a third-party module."""
+    parts = mod.split(".")
+    if parts[0] != "homegrasp":
+        return None
+    return ".".join(parts[:2]) if len(parts) > 1 and parts[1] in (*LINKED, "cli") else "homegrasp"
 
 
-def _violations():
+def _violations(modules=None):
     out = []
-    for name, path, is_pkg in _modules():
-        where = f"{path.relative_to(REPO)}"
-        own = _ours(name)
+    for name, path, is_pkg in (_modules() if modules is None else modules):
+        where = str(path.relative_to(PACKAGE)) if path.is_relative_to(PACKAGE) else path.name
+        own = _package_of(name)
         for mod, node, in_func in _imports(name, path, is_pkg):
             at = f"{where}:{node.lineno}"
             top = mod.split(".")[0]
-            if top in FOLDERS and top != "homegrasp" and node.__class__ is ast.Import or (
-                    isinstance(node, ast.ImportFrom) and not node.level and top in FOLDERS and top != "homegrasp"):
+            if top in LINKED and (isinstance(node, ast.Import) or not node.level):
                 out.append(f"{at}: imports {mod!r}; use homegrasp.{mod} (one import package)")
-            target = _ours(mod)
+            target = _package_of(mod)
             if in_func and top not in LOCAL_OK:
                 out.append(f"{at}: function-local import of {mod!r} (only {sorted(LOCAL_OK)} may be)")
             if target is None or target == own:
                 continue
+            if target == CLI:
+                out.append(f"{at}: the library imports the CLI ({mod}); homegrasp.cli is the top of the graph")
+            if (mod == REGISTRY or mod.startswith(REGISTRY + ".")) and own != CLI:
+                out.append(f"{at}: only homegrasp.cli imports the registry ({mod}); hand it over as an argument")
             if own == "homegrasp.pipeline" and target == "homegrasp.stages":
                 out.append(f"{at}: pipeline imports stages ({mod})")
-            if own == "homegrasp.pipeline" and mod.startswith("homegrasp.registry") and name not in REGISTRY_USERS:
-                out.append(f"{at}: only the CLI entry point and pipeline.testing hand over the registry ({mod})")
             if own == "homegrasp.schemas":
                 out.append(f"{at}: schemas imports {mod}")
             if own == "homegrasp.training" and target != "homegrasp.schemas":
@@ -105,7 +112,22 @@ def test_dependencies_run_one_way():
 def test_the_checker_sees_every_module():
     names = {n for n, _, _ in _modules()}
     assert {"homegrasp.pipeline.engine", "homegrasp.stages.scenes.scene_simulation", "homegrasp.schemas.shard",
-            "homegrasp.training.loader", "homegrasp.registry"} <= names
+            "homegrasp.training.loader", "homegrasp.registry", "homegrasp.cli.app"} <= names
+    # every module of the repository's package folders is seen once, under one name
+    on_disk = sorted(p.resolve() for folder in (*LINKED, "homegrasp") for p in (REPO / folder).rglob("*.py")
+                     if "homegrasp" not in p.relative_to(REPO).parts[1:])
+    seen = [p.resolve() for _, p, _ in _modules()]
+    assert sorted(seen) == on_disk and len(set(seen)) == len(seen)
+
+
+def test_the_package_links_are_committed_relative_links():
+    for folder in LINKED:
+        link = PACKAGE / folder
+        assert link.is_symlink() and os.readlink(link) == f"../{folder}", link
+        assert (link / "__init__.py").samefile(REPO / folder / "__init__.py")
+    # every top-level folder that is a package (besides the tests and benchmarks) is linked
+    tops = {p.parent.name for p in REPO.glob("*/__init__.py")} - {"homegrasp", "tests", "bench"}
+    assert tops == set(LINKED)
 
 
 def test_the_checker_catches_violations(tmp_path):
@@ -114,3 +136,14 @@ def test_the_checker_catches_violations(tmp_path):
     found = list(_imports("homegrasp.pipeline.bad", bad, False))
     assert [(m, f) for m, _, f in found] == [("numpy", False), ("homegrasp.stages.sim", False),
                                               ("homegrasp.stages.sim.physics", False), ("scipy", True)]
+
+
+def test_the_rules_catch_registry_and_cli_imports(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("from homegrasp.registry import REGISTRY\nfrom homegrasp.cli import options\n"
+                   "from homegrasp.stages.sim import physics\n")
+    found = _violations([("homegrasp.pipeline.bad", bad, False)])
+    assert [v.split(": ", 1)[1].split(" (")[0] for v in found] == [
+        "only homegrasp.cli imports the registry", "only homegrasp.cli imports the registry",  # module, name
+        "the library imports the CLI", "the library imports the CLI", "pipeline imports stages", "pipeline imports stages"]
+    assert _violations([("homegrasp.cli.good", bad, False)]) == []

@@ -11,7 +11,6 @@ import pytest
 from homegrasp.pipeline.io.balance import read_report, read_selection
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.balance import BalanceConfig
@@ -24,6 +23,8 @@ from homegrasp.stages.dataset.balancing import (
     cell_counts,
     positivity_rates,
 )
+
+from stage_runs import run_stages_for_test
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
 

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from homegrasp.pipeline.cli import app
+from homegrasp.cli.app import app
 
 from conftest import TOY_PLUGIN, TOY_STAGES, hg
 from shard_fixtures import build_valid_root

@@ -10,20 +10,15 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from homegrasp.pipeline.cli import app
-from homegrasp.pipeline.cli_dataset import (
-    INSPECT_SIZE_PX,
-    STATS_SIZE_PX,
-    approach_segments,
-    compute_stats,
-    export_dataset,
-    render_inspection,
-)
-from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, read_gpnetplus_image
+from homegrasp.cli.app import app
+from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, export_dataset, read_gpnetplus_image
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
+from homegrasp.stages.dataset.dataset_stats import STATS_SIZE_PX, compute_stats
+from homegrasp.stages.dataset.inspection import INSPECT_SIZE_PX, approach_segments, render_inspection
+
+from stage_runs import run_stages_for_test
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
 

@@ -147,8 +147,9 @@ def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
 
 def test_a_stage_must_not_use_the_global_numpy_rng(monkeypatch, tmp_path):
     """Run the toy stages in-process with numpy's module-level RNG functions booby-trapped."""
-    from homegrasp.pipeline.testing import run_stages_for_test
     from homegrasp.schemas.config import load_config
+
+    from stage_runs import run_stages_for_test
 
     def trap(*a, **k):
         raise AssertionError("a stage used the global numpy RNG")

@@ -49,12 +49,13 @@ def test_train_then_evaluate_recipe(tiny_dataset, tmp_path):
     pytest.importorskip("torch")
     from typer.testing import CliRunner
 
-    from homegrasp.pipeline.cli import app
+    from homegrasp.cli.app import app
     from homegrasp.pipeline.io.evaluation import read_trials
     from homegrasp.pipeline.store import Store
-    from homegrasp.pipeline.testing import run_stages_for_test
     from homegrasp.training import GraspDataset
     from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps
+
+    from stage_runs import run_stages_for_test
 
     ckpt = tmp_path / "fcn.npz"
     res = CliRunner().invoke(app, ["train-gpnetplus", str(tiny_dataset), "-o", str(ckpt), "--images", "6",

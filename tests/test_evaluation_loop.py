@@ -14,7 +14,6 @@ import pytest
 
 from homegrasp.pipeline.io.evaluation import read_eval_scene, read_trials
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import invert_transform, project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
@@ -22,6 +21,8 @@ from homegrasp.stages.evaluation.eval_scenes import plane_model
 from homegrasp.stages.evaluation.proposers.base import proposer_slug
 from homegrasp.stages.scenes.rendering import render
 from homegrasp.stages.scenes.scene_drop import DropWorld
+
+from stage_runs import run_stages_for_test
 
 PLUGIN = Path(__file__).resolve().parent / "eval_proposers.py"
 UPSTREAM = ["objects.prepare", "objects.grasps", "furniture.annotate", "evaluation.scenes"]

@@ -25,10 +25,11 @@ from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.meshes import collada_asset, read_mesh, read_obj
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest
 from homegrasp.stages.furniture import furniture_annotation as F
+
+from stage_runs import run_stages_for_test
 
 CFG = load_config("tiny").furniture
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "furniture"

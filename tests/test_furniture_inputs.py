@@ -57,7 +57,7 @@ def test_walls_on_all_sides():
 
 
 def test_bad_units_rejected_rest_completes(tmp_path):
-    from homegrasp.pipeline.testing import run_stages_for_test
+    from stage_runs import run_stages_for_test
 
     good = _table()
     write_obj(tmp_path / "table_cm.obj", [(np.asarray(good.vertices) * 100.0, good.faces)])  # a mesh in cm

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from homegrasp.cli.furniture import app
 from homegrasp.furniture_annotations.regenerate import procedural_annotation_texts
-from homegrasp.pipeline.cli_furniture import app, unit_statistics
 from homegrasp.pipeline.io.furniture import read_annotations
 from homegrasp.schemas.config import load_config
+from homegrasp.stages.furniture.furniture_figures import unit_statistics
 
 ROOT = Path(__file__).resolve().parents[1] / "furniture_annotations"
 

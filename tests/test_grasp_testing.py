@@ -10,17 +10,17 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ helpers
 
-from bench.grasp_scenes import box_furniture  # noqa: E402
-from homegrasp.schemas.config import SPLITS, load_config  # noqa: E402
-from homegrasp.schemas.config.grasp_test import GraspTestConfig  # noqa: E402
-from homegrasp.schemas.gripper import GRIPPER_PRESETS  # noqa: E402
-from homegrasp.schemas.outcomes import Outcome  # noqa: E402
-from homegrasp.stages.scenes.grasp_prefilter import collides_with  # noqa: E402
-from homegrasp.stages.scenes.grasp_testing import GraspTester, circular_success_runs, orientation_poses  # noqa: E402
-from homegrasp.stages.scenes.scene_simulation import instance_grasps, split_inputs  # noqa: E402
-from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene  # noqa: E402
+from bench.grasp_scenes import box_furniture
+from homegrasp.schemas.config import SPLITS, load_config
+from homegrasp.schemas.config.grasp_test import GraspTestConfig
+from homegrasp.schemas.gripper import GRIPPER_PRESETS
+from homegrasp.schemas.outcomes import Outcome
+from homegrasp.stages.scenes.grasp_prefilter import collides_with
+from homegrasp.stages.scenes.grasp_testing import GraspTester, circular_success_runs, orientation_poses
+from homegrasp.stages.scenes.scene_simulation import instance_grasps, split_inputs
+from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene
 
-from scenes_fixtures import cube_object, table  # noqa: E402
+from scenes_fixtures import cube_object, table
 
 PAL = GRIPPER_PRESETS["pal"]
 TOP_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # x = world x, z = world -z
@@ -44,7 +44,8 @@ DUCK = "test-duck--duck"
 @pytest.fixture(scope="module")
 def stage_data(tmp_path_factory):
     from bench.grasp_scenes import build_dataset, open_dataset
-    from homegrasp.pipeline.testing import committed_inputs
+
+    from stage_runs import committed_inputs
 
     base = tmp_path_factory.mktemp("grasp_stage_data")
     root = base / "root"

@@ -14,14 +14,15 @@ from mesh_inputs import write_meshes
 from PIL import Image
 from typer.testing import CliRunner
 
-from homegrasp.pipeline.cli import app
-from homegrasp.pipeline.cli_objects import PREVIEW_SIZE_PX, gripper_segments, pick_grasps
+from homegrasp.cli.app import app
 from homegrasp.pipeline.io.meshes import write_obj
 from homegrasp.pipeline.io.report import furniture_report, object_report
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest
+from homegrasp.stages.objects.object_figures import PREVIEW_SIZE_PX, gripper_segments, pick_grasps
+
+from stage_runs import run_stages_for_test
 
 
 @pytest.fixture(scope="module")

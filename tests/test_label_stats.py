@@ -37,7 +37,7 @@ def test_neighbour_ratios_only_qualifying_bins_below_90():
 
 @pytest.mark.slow
 def test_label_stats_on_a_real_dataset(tiny_dataset, tmp_path):
-    from homegrasp.pipeline.cli_dataset import compute_stats
+    from homegrasp.stages.dataset.dataset_stats import compute_stats
 
     out = tmp_path / "ls.json"
     assert ls.main([str(tiny_dataset), "--out", str(out)]) == 0

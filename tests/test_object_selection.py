@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from homegrasp.pipeline.cli_objects import app as objects_app
+from homegrasp.cli.objects import app as objects_app
 from homegrasp.pipeline.io.selection import read_selection
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import committed_inputs, run_stages_for_test
 from homegrasp.schemas.config import ConfigError, load_config
 from homegrasp.stages.objects.object_metrics import grasp_difficulty, select_by_complexity
 from homegrasp.stages.scenes.scene_simulation import split_inputs
 from homegrasp.stages.tabletop.tabletop_scenes import selected_inputs
+
+from stage_runs import committed_inputs, run_stages_for_test
 
 
 @dataclass(frozen=True)

@@ -142,7 +142,9 @@ def test_shards_read_back_with_plain_zarr_and_tensorstore(tmp_path, s3):
     import tensorstore as ts
     import zarr
 
-    from homegrasp.pipeline.cli_dataset import compute_stats, export_dataset, render_inspection
+    from homegrasp.pipeline.io.export_gpnetplus import export_dataset
+    from homegrasp.stages.dataset.dataset_stats import compute_stats
+    from homegrasp.stages.dataset.inspection import render_inspection
     from homegrasp.training.loader import GraspDataset
 
     url, local = _url(s3, "shards"), tmp_path / "local"

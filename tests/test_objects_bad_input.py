@@ -9,8 +9,9 @@ import trimesh
 from mesh_inputs import write_meshes
 
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
+
+from stage_runs import run_stages_for_test
 
 
 @pytest.fixture(scope="module")

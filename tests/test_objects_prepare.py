@@ -11,8 +11,9 @@ import trimesh
 from homegrasp.object_sets import BUILTIN_SETS, resolve_set
 from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
 from homegrasp.pipeline.store import Store, digest_dir
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
+
+from stage_runs import run_stages_for_test
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 STAGES = ["objects.prepare", "objects.grasps"]

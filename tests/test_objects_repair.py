@@ -13,9 +13,10 @@ from typer.testing import CliRunner
 from homegrasp.pipeline.io.objects import read_object
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.stages.objects.mesh_cleaning import clean_mesh, nonmanifold_edges, repair_nonmanifold
+
+from stage_runs import run_stages_for_test
 
 
 def _box(lo, hi) -> trimesh.Trimesh:
@@ -104,7 +105,7 @@ def test_nonmanifold_solids_are_prepared_with_their_volume(repaired_root):
 
 
 def test_status_shows_the_repairs(repaired_root):
-    from homegrasp.pipeline.cli import app
+    from homegrasp.cli.app import app
 
     root, solids, _ = repaired_root
     res = CliRunner().invoke(app, ["status", str(root)])

@@ -173,7 +173,7 @@ def test_unit_keys():
                     reason="objects.grasps stage not available yet")
 @pytest.mark.slow
 def test_tiny_preset_through_the_engine(tmp_path):
-    from homegrasp.pipeline.testing import run_stages_for_test
+    from stage_runs import run_stages_for_test
 
     config = load_config("tiny")
     root = tmp_path / "root"

@@ -9,7 +9,6 @@ import pytest
 from homegrasp.pipeline.check import check_path
 from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_shard_attrs
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.tabletop import CameraSphereConfig
@@ -28,6 +27,8 @@ from homegrasp.stages.tabletop.tabletop_scenes import (
     swept_gripper,
 )
 from homegrasp.training.loader import GraspDataset
+
+from stage_runs import run_stages_for_test
 
 SMALL = {"scenes": {"render": {"width": 160, "height": 120, "fx": 155.1, "fy": 155.2, "cx": 82.8, "cy": 58.8}}}
 

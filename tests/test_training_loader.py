@@ -11,7 +11,6 @@ import pytest
 import zarr
 
 from homegrasp.pipeline.io.zarr_groups import read_group, write_group
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import quat_to_matrix
 from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
@@ -20,6 +19,8 @@ from homegrasp.training.fastread import ImageStackReader
 from homegrasp.training.loader import GraspDataset
 from homegrasp.training.losses import gpnetplus_loss_numpy
 from homegrasp.training.views import vgqcnn_crop
+
+from stage_runs import run_stages_for_test
 
 FIXTURE = str(Path(__file__).resolve().parent / "dataset_fixtures.py")
 H, W = 6, 8

@@ -20,7 +20,6 @@ from test_scenes_stage import cube_grasps
 
 from homegrasp.pipeline.io.objects import write_grasps
 from homegrasp.pipeline.store import Store
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.pipeline.worker import memory_mb
 from homegrasp.schemas.config import load_config
 from homegrasp.stages.scenes.scene_simulation import (
@@ -31,6 +30,7 @@ from homegrasp.stages.scenes.scene_simulation import (
 )
 
 from conftest import hg
+from stage_runs import run_stages_for_test
 
 
 def test_memory_counters_follow_the_process():

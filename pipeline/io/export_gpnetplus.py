@@ -26,9 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from homegrasp.pipeline.store import Store
 from homegrasp.schemas.conventions import project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 
+from .dataset_root import SCENES_STAGE, committed_shards
 from .shards import open_shard, read_all_grasps, read_grasp_offsets, read_scene_objects, read_shard_attrs
 
 FILE_KINDS = ("depth_image", "segmask_image", "grasps", "im_grasp_stats", "im_stats")
@@ -120,3 +122,17 @@ def read_gpnetplus_image(split_dir: str | Path, i: int) -> dict[str, np.ndarray]
 
 def count_gpnetplus_images(split_dir: str | Path) -> int:
     return len(list(Path(split_dir).glob("depth_image_*.npz")))
+
+
+EXPORT_FORMATS = ("gpnetplus",)
+
+
+def export_dataset(root: str | Path, out_dir: Path, fmt: str = "gpnetplus") -> dict[str, int]:
+    """Export every split's committed shards of ``root`` to ``out_dir/<split>``; returns images written per split."""
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}; allowed: {list(EXPORT_FORMATS)}")
+    store = Store(root)
+    out = {}
+    for split, keys in sorted(committed_shards(root).items()):
+        out[split] = export_split([store.unit_dir(SCENES_STAGE, k) for k in keys], Path(out_dir) / split)
+    return out

@@ -7,10 +7,12 @@ from pathlib import Path
 
 from homegrasp.pipeline.io.objects import read_object
 from homegrasp.pipeline.io.zarr_groups import read_group
+from homegrasp.pipeline.store import Store
 from homegrasp.schemas.objects import GraspSummary
 from homegrasp.schemas.selection import ObjectSelection, SelectionCandidate
 
 SELECTION_FILE = "selection.json"
+SELECT_STAGE, SELECT_UNIT = "objects.select", "selection"
 
 
 def write_selection(unit_dir: Path, selection: ObjectSelection) -> Path:
@@ -41,3 +43,15 @@ def object_candidates(prepared: dict[str, Path], grasps: dict[str, Path], tier_o
                                       complexity=rec.complexity, complexity_entropy=rec.complexity_entropy,
                                       difficulty=difficulty, n_grasps=n, tier=tier_of.get(rec.set), selected=False))
     return out
+
+
+def root_candidates(root: str | Path) -> tuple[list[SelectionCandidate], bool]:
+    """(candidates with complexity, difficulty and the ``selected`` flag, whether a selection
+    exists) of a root: the committed ``objects.select`` record if there is one, else every
+    committed prepared object (all unselected)."""
+    store = Store(root)
+    if SELECT_UNIT in store.committed_keys(SELECT_STAGE):
+        return list(read_selection(store.unit_dir(SELECT_STAGE, SELECT_UNIT)).candidates), True
+    prepared = {k: store.unit_dir("objects.prepare", k) for k in store.committed_keys("objects.prepare")}
+    grasps = {k: store.unit_dir("objects.grasps", k) for k in store.committed_keys("objects.grasps")}
+    return object_candidates(prepared, grasps, {}), False

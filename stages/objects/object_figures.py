@@ -1,32 +1,18 @@
-"""``homegrasp objects ...``: the ingestion report and a preview of one prepared object.
-
-- ``objects report ROOT [-o FILE.csv|.json]``: every object of the root's configured
-  sets with its outcome (prepared / repaired (what) / rejected (why) / failed /
-  pending), scale, extents, hull count, grasps found (``pipeline.io.report``).
-- ``objects stats ROOT -o fig.png``: shape complexity × grasp difficulty (thesis Fig. 5.4 a-c:
-  complexity histogram by category, difficulty histogram, scatter), difficulty in the thesis's
-  orientation (larger = harder); selected objects marked when ``objects.select`` ran.
-- ``objects preview ID --root ROOT -o x.png``: the visual mesh, the convex hulls and a
-  few sampled grasps drawn as grippers (``draw_object_preview``), object frame.
+"""Object previews and set statistics (``homegrasp objects preview | stats``): a prepared object's
+visual mesh with a few sampled grasps drawn as grippers beside its convex hulls (object frame,
+``PREVIEW_SIZE_PX``), and the shape complexity × grasp difficulty figure of the thesis' Fig. 5.4.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
 import trimesh
-import typer
 
 from homegrasp.pipeline.io.meshes import read_obj
 from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
-from homegrasp.pipeline.io.report import OBJECT_COLUMNS, _config, object_report, show_report
-from homegrasp.pipeline.io.selection import object_candidates, read_selection
-from homegrasp.pipeline.store import Store
-from homegrasp.registry import REGISTRY
 
-app = typer.Typer(help="Objects: ingestion report and previews.", no_args_is_help=True)
 PREVIEW_SIZE_PX = (1400, 700)
 _DPI = 100
 MAX_DRAWN_FACES = 6000
@@ -64,7 +50,6 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper, out: Pa
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
-
 
     rec = read_object(unit_dir)
     v, f = read_obj(Path(unit_dir) / rec.files.visual)
@@ -104,33 +89,6 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper, out: Pa
     fig.suptitle(f"{rec.name} ({rec.set}), {extents} mm, {rec.mass_kg:.3f} kg, object frame (origin = COM)", fontsize=10)
     fig.savefig(out, format="png", dpi=_DPI, metadata={"Software": None})
     return {"faces": int(len(f[::step])), "hulls": len(hulls), "grasps": int(len(chosen))}
-
-
-def _root_gripper(root: Path):
-    return _config(root).gripper
-
-
-@app.command()
-def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
-           output: Annotated[Path | None, typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
-           width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
-    """Every object of the root's sets: prepared / repaired (what) / rejected (why), scale, extents, hulls, grasps."""
-    typer.echo(show_report(object_report(root, REGISTRY), OBJECT_COLUMNS, width, output))
-
-
-SELECT_STAGE, SELECT_UNIT = "objects.select", "selection"
-
-
-def root_candidates(root: Path) -> tuple[list, bool]:
-    """(candidates with complexity, difficulty and the ``selected`` flag, whether a selection
-    exists) of a root: the committed ``objects.select`` record if there is one, else every
-    committed prepared object (all unselected)."""
-    store = Store(root)
-    if SELECT_UNIT in store.committed_keys(SELECT_STAGE):
-        return list(read_selection(store.unit_dir(SELECT_STAGE, SELECT_UNIT)).candidates), True
-    prepared = {k: store.unit_dir("objects.prepare", k) for k in store.committed_keys("objects.prepare")}
-    grasps = {k: store.unit_dir("objects.grasps", k) for k in store.committed_keys("objects.grasps")}
-    return object_candidates(prepared, grasps, {}), False
 
 
 def complexity_table(cands: list, selected_only: bool) -> str:
@@ -191,38 +149,3 @@ def complexity_difficulty_png(cands: list, selected_only: bool, out: Path) -> No
     ax.set_title("c) complexity × difficulty" + (" (filled: selected)" if marked else ""))
     fig.tight_layout()
     fig.savefig(out, format="png", dpi=_DPI, metadata={"Software": None})
-
-
-@app.command()
-def stats(root: Annotated[Path, typer.Argument(help="Dataset root.")],
-          output: Annotated[Path, typer.Option("-o", "--output", help="PNG of the complexity × difficulty figure.")]
-          = Path("objects_stats.png"),
-          selected_only: Annotated[bool, typer.Option(help="Only the objects objects.select drew.")] = False) -> None:
-    """Shape complexity × grasp difficulty of the root's objects (thesis Fig. 5.4), table + PNG."""
-    cands, has_selection = root_candidates(root)
-    if not cands:
-        raise typer.BadParameter(f"no prepared object in {root}")
-    if selected_only and not has_selection:
-        raise typer.BadParameter(f"{root} has no committed objects.select unit")
-    complexity_difficulty_png(cands, selected_only, output)
-    n_sel = sum(c.selected for c in cands)
-    typer.echo(complexity_table(cands, selected_only))
-    typer.echo(f"{len(cands)} objects" + (f", {n_sel} selected" if has_selection else "") + f"; wrote {output}")
-
-
-@app.command()
-def preview(uid: Annotated[str, typer.Argument(help="Object id, e.g. ocrtoc--mug.")],
-            output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")],
-            root: Annotated[Path, typer.Option(help="Dataset root holding objects.prepare (and objects.grasps).")],
-            grasps: Annotated[int, typer.Option(help="How many grasps to draw.")] = 4) -> None:
-    """Visual mesh, convex hulls and a few sampled grasps drawn as grippers (object frame)."""
-    store = Store(root)
-    if uid not in store.committed_keys("objects.prepare"):
-        raise typer.BadParameter(f"no prepared object {uid!r} in {root} (see `homegrasp objects report`)")
-    gdir = store.unit_dir("objects.grasps", uid) if uid in store.committed_keys("objects.grasps") else None
-    drawn = draw_object_preview(store.unit_dir("objects.prepare", uid), gdir, _root_gripper(root), output, grasps)
-    typer.echo(f"wrote {output} ({drawn['faces']} faces, {drawn['hulls']} hulls, {drawn['grasps']} grasps)")
-
-
-if __name__ == "__main__":
-    app()

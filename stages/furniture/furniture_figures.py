@@ -1,53 +1,67 @@
-"""``homegrasp furniture ...``: previews (thesis Fig. 5.8), set statistics (Fig. 5.6, 5.7, 5.9)
-and the ingestion report of a dataset root (``furniture report ROOT``).
-
-Both commands read the committed ``furniture_annotations/`` by default, or a dataset
-root's ``furniture.annotate/`` units with ``--root``.
+"""Furniture set previews and statistics (``homegrasp furniture preview | stats``): the thesis'
+Fig. 5.8 (top and side view of one unit), Fig. 5.6 (workspace area, count, look-to volume) and
+the object / image densities of Fig. 5.7 and 5.9, from the committed ``furniture_annotations/``
+(``committed_annotations_dir``) or a dataset root's ``furniture.annotate`` units.
 """
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
-from typing import Annotated
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import typer  # noqa: E402
-from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.io.report import write_report
+from homegrasp.schemas.furniture import FurnitureAnnotation
 
-from homegrasp.pipeline.io.furniture import read_annotation, read_annotations  # noqa: E402
-from homegrasp.pipeline.io.report import FURNITURE_COLUMNS, furniture_report, show_report, write_report
-from homegrasp.registry import REGISTRY  # noqa: E402
-from homegrasp.schemas.furniture import FurnitureAnnotation  # noqa: E402
-
-app = typer.Typer(help="Furniture annotations: previews and statistics.")
-DEFAULT_DIR = Path(__file__).resolve().parents[1] / "furniture_annotations"
 STATS_DRAWS = 200
+STAGE = "furniture.annotate"
 
 
-def _source_dir(root: Path | None) -> Path:
-    return DEFAULT_DIR if root is None else Path(root) / "furniture.annotate"
+def committed_annotations_dir() -> Path:
+    """The annotations shipped with the package (``homegrasp.furniture_annotations``)."""
+    return Path(str(files("homegrasp.furniture_annotations")))
 
 
-def _load(uid: str, root: Path | None) -> FurnitureAnnotation:
-    d = _source_dir(root)
+def annotation_dir(root: Path | None) -> Path:
+    """Where the annotations are read: the committed ones, or ``root``'s ``furniture.annotate`` units."""
+    return committed_annotations_dir() if root is None else Path(root) / STAGE
+
+
+def load_annotation(uid: str, root: Path | None = None) -> FurnitureAnnotation:
+    """The annotation of unit ``uid`` (``<uid>.json`` or ``<uid>/annotation.json`` in ``annotation_dir(root)``)."""
+    d = annotation_dir(root)
     path = d / f"{uid}.json" if (d / f"{uid}.json").is_file() else d / uid / "annotation.json"
     if not path.is_file():
-        raise typer.BadParameter(f"no annotation for {uid!r} in {d}")
+        raise FileNotFoundError(f"no annotation for {uid!r} in {d}")
     return read_annotation(path)
 
 
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _cells(ax, cells, size, color, label):
+    from matplotlib.patches import Rectangle
+
     for i, (x, y) in enumerate(cells):
         ax.add_patch(Rectangle((x - size / 2, y - size / 2), size, size, color=color, alpha=0.35, lw=0,
                                label=label if i == 0 else None))
 
 
 def draw_preview(ann: FurnitureAnnotation, out: Path) -> None:
+    """Write the PNG preview of ``ann`` (thesis Fig. 5.8) to ``out``: a top view (footprint, walls,
+    workspaces with their heights, camera-origin and look-to cells) and a side view (m, furniture frame)."""
+    plt = _pyplot()
+    from matplotlib.patches import Polygon as MplPolygon
+    from matplotlib.patches import Rectangle
+
     fig, (top, side) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.3, 1]})
     _cells(top, ann.camera_cells, ann.cell_size, "tab:blue", "camera-origin region")
     _cells(top, ann.look_to_cells, ann.cell_size, "tab:orange", "look-to region")
@@ -90,15 +104,6 @@ def draw_preview(ann: FurnitureAnnotation, out: Path) -> None:
     plt.close(fig)
 
 
-@app.command()
-def preview(uid: Annotated[str, typer.Argument(help="Unit id, e.g. shelf-003.")],
-            output: Annotated[Path, typer.Option("-o", "--output", help="PNG to write.")],
-            root: Annotated[Path | None, typer.Option(help="Dataset root (default: committed annotations).")] = None) -> None:
-    """Top-down view (footprint, workspaces with heights, camera and look-to regions, walls) plus a side view."""
-    draw_preview(_load(uid, root), output)
-    typer.echo(f"wrote {output}")
-
-
 def unit_statistics(anns: list[FurnitureAnnotation], seed: int = 0) -> list[dict]:
     """Per unit: wa, workspace count, lv and the median object/image densities of 200 Poisson draws.
 
@@ -119,13 +124,10 @@ def unit_statistics(anns: list[FurnitureAnnotation], seed: int = 0) -> list[dict
     return rows
 
 
-@app.command()
-def stats(output: Annotated[Path, typer.Option("-o", "--output", help="Directory for plots and tables.")],
-          root: Annotated[Path | None, typer.Option(help="Dataset root (default: committed annotations).")] = None) -> None:
-    """Workspace area, workspace count, look-to volume (Fig. 5.6) and object/image densities (Fig. 5.7, 5.9)."""
-    anns = read_annotations(_source_dir(root))
-    if not anns:
-        raise typer.BadParameter(f"no annotations in {_source_dir(root)}")
+def write_set_statistics(anns: list[FurnitureAnnotation], output: Path) -> list[str]:
+    """Write ``furniture_stats.csv`` / ``.md`` and the figures 5.6, 5.7 and 5.9 of ``anns`` into
+    ``output``; returns the per-category summary rows (Markdown)."""
+    plt = _pyplot()
     output.mkdir(parents=True, exist_ok=True)
     rows = unit_statistics(anns)
     cols = [k for k in rows[0] if not k.startswith("_")]
@@ -168,17 +170,4 @@ def stats(output: Annotated[Path, typer.Option("-o", "--output", help="Directory
         fig.tight_layout()
         fig.savefig(output / name, dpi=100)
         plt.close(fig)
-    typer.echo("\n".join(summary[1:]))
-    typer.echo(f"wrote {output}")
-
-
-@app.command()
-def report(root: Annotated[Path, typer.Argument(help="Dataset root.")],
-           output: Annotated[Path | None, typer.Option("-o", "--output", help="Also write the rows (.csv or .json).")] = None,
-           width: Annotated[int, typer.Option(help="Cut table cells to this many characters.")] = 60) -> None:
-    """Every furniture unit of the root: prepared / rejected (why), units applied, extents, workspaces and heights."""
-    typer.echo(show_report(furniture_report(root, REGISTRY), FURNITURE_COLUMNS, width, output))
-
-
-if __name__ == "__main__":
-    app()
+    return summary[1:]

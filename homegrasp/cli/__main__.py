@@ -1,0 +1,5 @@
+"""``python -m homegrasp.cli``: the ``homegrasp`` command."""
+
+from homegrasp.cli.app import app
+
+app()
