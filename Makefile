@@ -57,16 +57,11 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	HOMEGRASP_FAST_TIER=1 $(PY) -m pytest -q -ra -m "not slow" tests
 
-# ruff (rules in pyproject.toml) on the code, tests and benchmarks; mypy on the installed package
-# names: a tree of links homegrasp/<folder> -> <folder> (the package-dir mapping) in the venv.
-TYPECHECK := $(VENV)/typecheck
+# ruff (rules in pyproject.toml) on the code, tests and benchmarks; mypy on the package homegrasp,
+# the real tree that the committed links homegrasp/<folder> -> ../<folder> make (README "Layout").
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
-	rm -rf $(TYPECHECK)/homegrasp && mkdir -p $(TYPECHECK)/homegrasp
-	for f in homegrasp/*.py; do ln -s $(CURDIR)/$$f $(TYPECHECK)/homegrasp/; done
-	for d in pipeline stages schemas training object_sets furniture_annotations; do \
-	  ln -s $(CURDIR)/$$d $(TYPECHECK)/homegrasp/$$d; done
-	cd $(TYPECHECK) && $(abspath $(PY)) -m mypy --config-file $(CURDIR)/pyproject.toml -p homegrasp
+	$(PY) -m mypy -p homegrasp
 
 check: $(STAMP)
 	$(HG) check $(OUT) --stats

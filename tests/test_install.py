@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+LINKED = ("pipeline", "stages", "schemas", "training", "object_sets", "furniture_annotations")
 pytestmark = pytest.mark.slow
 
 
@@ -28,7 +29,8 @@ def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
     # Built from a copy: setuptools writes build/ and *.egg-info next to the sources.
     src = out / "src"
-    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "data",
+    # symlinks=True: the copy keeps the committed links homegrasp/<folder> -> ../<folder> as links, as a checkout does
+    shutil.copytree(REPO, src, symlinks=True, ignore=shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "data",
                                                              "__pycache__", "results", ".pytest_cache"))
     res = _run(sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(out), str(src), cwd=out)
     assert res.returncode == 0, res.stderr
@@ -54,7 +56,16 @@ def test_wheel_holds_one_package_with_its_data(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names if not n.startswith("homegrasp-")}
     assert tops == {"homegrasp"}, tops
-    for f in ("homegrasp/registry.py", "homegrasp/pipeline/cli.py", "homegrasp/stages/scenes/scene_simulation.py",
+    # every module of the package folders, once, as a regular file under its homegrasp.* path
+    modules = {f"homegrasp/{p.relative_to(REPO).as_posix()}" for folder in LINKED for p in (REPO / folder).rglob("*.py")
+               if "__pycache__" not in p.parts}
+    modules |= {p.relative_to(REPO).as_posix() for p in [*(REPO / "homegrasp").glob("*.py"),
+                                                         *(REPO / "homegrasp" / "cli").glob("*.py")]}
+    assert modules <= set(names), sorted(modules - set(names))[:5]
+    assert len(names) == len(set(names))
+    info = {i.filename: i for i in zipfile.ZipFile(wheel).infolist()}
+    assert not any((i.external_attr >> 16) & 0o170000 == 0o120000 for i in info.values()), "a link in the wheel"
+    for f in ("homegrasp/registry.py", "homegrasp/cli/app.py", "homegrasp/stages/scenes/scene_simulation.py",
               "homegrasp/schemas/presets/tiny.yaml", "homegrasp/schemas/LAYOUT.md", "homegrasp/object_sets/blocks.yaml",
               "homegrasp/furniture_annotations/table-000.json", "homegrasp/training/loader.py"):
         assert f in names, f
@@ -87,9 +98,9 @@ def test_regular_install_runs_the_cli(light_venv, tmp_path):
     # directory has no homegrasp package: the editable install here is only a path hook).
     env = {**os.environ, "PYTHONPATH": sysconfig.get_paths()["purelib"]}
     py = str(light_venv / "bin" / "python")
-    res = _run(py, "-c", "import homegrasp.registry, homegrasp.pipeline.cli as c; print(c.__file__)", cwd=tmp_path,
+    res = _run(py, "-c", "import homegrasp.registry, homegrasp.cli.app as c; print(c.__file__)", cwd=tmp_path,
                env=env)
     assert res.returncode == 0 and str(light_venv) in res.stdout, res.stdout + res.stderr
-    res = _run(py, "-m", "homegrasp.pipeline.cli", "layout", cwd=tmp_path, env=env)
+    res = _run(py, "-m", "homegrasp.cli", "layout", cwd=tmp_path, env=env)
     assert res.returncode == 0, res.stderr
     assert res.stdout == (REPO / "schemas" / "LAYOUT.md").read_text()
