@@ -9,6 +9,8 @@ from collections.abc import Callable
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.progress import Progress as RichProgress
 
+from homegrasp.schemas.tolerances import ELAPSED_FLOOR_S
+
 
 class Progress:
     def __init__(self, stage: str, total: int, tty: bool | None, echo: Callable[[str], None], every_s: float = 10.0):
@@ -39,7 +41,7 @@ class Progress:
         self.done += 1
         self.failed += int(failed)
         now = time.perf_counter()
-        rate = self.done / max(now - self._t0, 1e-9)
+        rate = self.done / max(now - self._t0, ELAPSED_FLOOR_S)
         if self._rich is not None:
             self._rich.update(self._task, advance=1, rate=f"{rate:.2f} u/s")
         elif now - self._last >= self.every_s or self.done == self.total:

@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from .layout import ArraySpec, GroupSpec
+from .tolerances import ROUNDING_SLACK
 
 BALANCE_SCHEMA_VERSION = "1"
 
@@ -75,5 +76,5 @@ SELECTION_LAYOUT = GroupSpec(
 
 def bin_edges(lo_deg: float, hi_deg: float, width_deg: float) -> np.ndarray:
     """Edges (deg) of bins of ``width_deg`` covering [lo, hi]; the last bin may be narrower."""
-    n = int(np.ceil((hi_deg - lo_deg) / width_deg - 1e-9))
+    n = int(np.ceil((hi_deg - lo_deg) / width_deg - ROUNDING_SLACK))
     return np.minimum(lo_deg + width_deg * np.arange(n + 1), hi_deg)

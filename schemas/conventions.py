@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .tolerances import COINCIDENT_M, PARALLEL_SIN
+
 GRAVITY = (0.0, 0.0, -9.81)
 
 
@@ -123,12 +125,12 @@ def look_at(origin: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0
     origin = np.asarray(origin, dtype=np.float64)
     z = np.asarray(target, dtype=np.float64) - origin
     norm = np.linalg.norm(z)
-    if norm < 1e-9:
+    if norm < COINCIDENT_M:
         raise DegenerateView("camera origin and look-to point coincide")
     z /= norm
     x = np.cross(z, up)
     nx = np.linalg.norm(x)
-    if nx < 1e-3:
+    if nx < PARALLEL_SIN:
         raise DegenerateView("view direction is vertical")
     x /= nx
     y = np.cross(z, x)

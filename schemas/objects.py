@@ -17,6 +17,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .layout import ArraySpec, GroupSpec
+from .tolerances import UNIT_SUM_ATOL
 
 # The object record's repair notes (``ObjectRecord.notes``): a note starting with
 # REPAIR_PREFIX says the mesh was changed to make it a valid solid; older datasets wrote
@@ -141,7 +142,7 @@ class SplitRule(_Model):
 
     @model_validator(mode="after")
     def _sum(self) -> SplitRule:
-        if abs(sum(self.fractions) - 1.0) > 1e-9 or min(self.fractions) < 0:
+        if abs(sum(self.fractions) - 1.0) > UNIT_SUM_ATOL or min(self.fractions) < 0:
             raise ValueError("split fractions must be >= 0 and sum to 1")
         return self
 

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from homegrasp.schemas.tolerances import NORM_FLOOR
+
 from .losses import gpnetplus_loss_torch
 
 ARCH_KEY = "__arch__"
@@ -57,7 +59,7 @@ def build_fcn(channels: int = 16, layers: int = 3) -> Any:
             y = self.body(x)
             gc = torch.sigmoid(y[:, 0])
             q = y[:, 1:5]
-            q = q / q.norm(dim=1, keepdim=True).clamp_min(1e-12)
+            q = q / q.norm(dim=1, keepdim=True).clamp_min(NORM_FLOOR)
             return gc, q, torch.sigmoid(y[:, 5])
 
     return GPNetPlusFCN()

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from homegrasp.schemas.tolerances import NORM_FLOOR
+
 LAMBDA_SUCCESS = 100.0
 LAMBDA_NEGATIVE = 1.0
 LAMBDA_CONFIG = 2.0
@@ -32,7 +34,7 @@ def grasp_confidence_numpy(quat: np.ndarray, pred_quat: np.ndarray, width: np.nd
     """Eq. 5.3. quat/pred_quat (B, 4, H, W); width/pred_width/success (B, H, W).
 
     Returns (gc (B, H, W) float64, |r·r̂| (B, H, W) float64)."""
-    r_hat = pred_quat / np.maximum(np.linalg.norm(pred_quat, axis=1, keepdims=True), 1e-12)
+    r_hat = pred_quat / np.maximum(np.linalg.norm(pred_quat, axis=1, keepdims=True), NORM_FLOOR)
     dot = np.abs(np.sum(quat * r_hat, axis=1))
     a = (2.0 / np.pi) * np.arccos(np.clip(dot, 0.0, 1.0))
     gc = np.where(success, 1.0 - np.minimum(1.0, 2.0 * (a + np.abs(width - pred_width))), 0.0)
@@ -72,7 +74,7 @@ def gpnetplus_loss_torch(pred_gc, pred_quat, pred_width, success, negative, quat
     negative = negative.to(pred_gc.dtype)
     quat = quat.to(pred_gc.dtype)
     width = width.to(pred_gc.dtype)
-    r_hat = pred_quat / pred_quat.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    r_hat = pred_quat / pred_quat.norm(dim=1, keepdim=True).clamp_min(NORM_FLOOR)
     dot = (quat * r_hat).sum(dim=1).abs()
     with torch.no_grad():
         a = (2.0 / np.pi) * torch.arccos(dot.clamp(0.0, 1.0))

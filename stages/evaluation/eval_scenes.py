@@ -27,6 +27,7 @@ from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import SPLITS, HomegraspConfig
 from homegrasp.schemas.config.evaluation import EvaluationConfig
 from homegrasp.schemas.evaluation import EvalObject, EvalScene
+from homegrasp.schemas.tolerances import ROTATION_ATOL
 from homegrasp.stages.scenes.scene_drop import DropWorld, drop_objects
 from homegrasp.stages.scenes.scene_simulation import (
     FURNITURE_STAGE,
@@ -172,7 +173,7 @@ def check_scene_unit(unit_dir: Path, data: dict, ctx) -> list[tuple[str, object,
     for o in scene.objects:
         T = np.asarray(o.T_world_obj, dtype=np.float64)
         R = T[:3, :3] if T.shape == (4, 4) else np.zeros((3, 3))
-        if T.shape != (4, 4) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or not np.allclose(T[3], [0, 0, 0, 1]):
+        if T.shape != (4, 4) or not np.allclose(R.T @ R, np.eye(3), atol=ROTATION_ATOL) or not np.allclose(T[3], [0, 0, 0, 1]):
             out.append((SCENE_FILE, o.instance, "T_world_obj is not a rigid transform"))
     return out
 

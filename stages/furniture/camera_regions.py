@@ -36,6 +36,7 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
 from homegrasp.schemas.furniture import FurnitureAnnotation, RegionPart, Workspace, stored_ring
+from homegrasp.schemas.tolerances import SLIVER_AREA_M2, SNAP_M
 from homegrasp.stages.sampling import sample_triangles
 
 # Far side of a wall is cut with a half-plane approximated by a rectangle this large (m).
@@ -58,10 +59,10 @@ def footprint_hull(vertices: np.ndarray, faces: np.ndarray, ratio: float) -> Pol
     """
     tris = np.asarray(vertices)[np.asarray(faces)][:, :, :2]
     polys = shapely.polygons(np.round(tris, 6))
-    polys = polys[shapely.area(polys) > 1e-10]
-    shadow = shapely.union_all(polys, grid_size=1e-6) if len(polys) else Polygon()
+    polys = polys[shapely.area(polys) > SLIVER_AREA_M2]
+    shadow = shapely.union_all(polys, grid_size=SNAP_M) if len(polys) else Polygon()
     hull = shapely.concave_hull(MultiPoint(np.unique(np.round(tris.reshape(-1, 2), 6), axis=0)), ratio=ratio)
-    merged = shapely.make_valid(shapely.union_all([hull, shadow], grid_size=1e-6))
+    merged = shapely.make_valid(shapely.union_all([hull, shadow], grid_size=SNAP_M))
     if merged.geom_type != "Polygon":
         merged = merged.convex_hull  # disjoint pieces: join them
     return orient(Polygon(merged.exterior), sign=1.0)

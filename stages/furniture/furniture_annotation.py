@@ -42,6 +42,7 @@ from homegrasp.schemas.furniture import (
     Workspace,
     stored_ring,
 )
+from homegrasp.schemas.tolerances import ANNOTATION_ROUNDING
 from homegrasp.stages.furniture import camera_regions as cr
 from homegrasp.stages.furniture import procedural_furniture as pf
 from homegrasp.stages.furniture.workspaces import extract_workspaces, horizontal_regions
@@ -330,12 +331,12 @@ def check_unit(unit_dir: Path, data: dict | None = None, ctx=None) -> list[tuple
     for i, w in enumerate(ann.workspaces):
         if not (ann.look_to_height_range[0] < w.height < ann.look_to_height_range[1]):
             problems.append((fio.ANNOTATION_FILE, i, "workspace height outside the look-to height range"))
-    if abs(ann.wa - sum(w.area for w in ann.workspaces)) > 1e-4:
+    if abs(ann.wa - sum(w.area for w in ann.workspaces)) > ANNOTATION_ROUNDING:
         problems.append((fio.ANNOTATION_FILE, "wa", "wa differs from the sum of workspace areas"))
     if ann.version >= 2 and not (ann.camera_region and ann.look_to_region):
         problems.append((fio.ANNOTATION_FILE, "regions", "no camera-origin or look-to region polygon"))
     lv = cr.region_area(ann.look_to_region) * (ann.look_to_height_range[1] - ann.look_to_height_range[0])
-    if ann.version >= 2 and abs(ann.lv - lv) > 1e-4:
+    if ann.version >= 2 and abs(ann.lv - lv) > ANNOTATION_ROUNDING:
         problems.append((fio.ANNOTATION_FILE, "lv", "lv differs from the look-to region's area times its height range"))
     return problems
 

@@ -28,9 +28,10 @@ import trimesh
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
+from homegrasp.schemas.tolerances import DEGENERATE_AREA_M2, SNAP_M
+
 # Coordinates are snapped to this grid (m) before the union so that faces sharing
 # an edge up to floating-point noise merge into one region.
-SNAP_M = 1e-6
 # Rays start this far above the face (m); larger than the height error of a face
 # tilted by the normal tolerance over a few centimetres, tiny against any headroom.
 RAY_START_M = 0.002
@@ -111,7 +112,7 @@ def horizontal_regions(vertices: np.ndarray, faces: np.ndarray, tolerance_rad: f
     by (height, x, y) of their representative point, so the order is deterministic.
     """
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-    up = upward_faces(mesh.face_normals, tolerance_rad) & (mesh.area_faces > 1e-12)
+    up = upward_faces(mesh.face_normals, tolerance_rad) & (mesh.area_faces > DEGENERATE_AREA_M2)
     if not up.any():
         return []
     tris = mesh.triangles[up]

@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from homegrasp.schemas.config.grasps import RobustnessNoise
 from homegrasp.schemas.config.tabletop import FerrariCannyConfig
+from homegrasp.schemas.tolerances import COINCIDENT_M, NORM_FLOOR, WRENCH_RANK_TOL
 
 __all__ = ["antipodal_closure", "jaw_contacts", "perturb_grasps", "robust_force_closure", "contact_wrenches",
            "ferrari_canny", "robust_ferrari_canny"]
@@ -42,11 +43,11 @@ def antipodal_closure(p1: np.ndarray, n1: np.ndarray, p2: np.ndarray, n2: np.nda
     """
     d = p2 - p1
     norm = np.linalg.norm(d, axis=-1, keepdims=True)
-    d = d / np.maximum(norm, 1e-12)
+    d = d / np.maximum(norm, NORM_FLOOR)
     cos_cone = np.cos(np.arctan(np.asarray(mu, dtype=np.float64)))
     ok1 = np.einsum("...i,...i->...", d, -n1) >= cos_cone
     ok2 = np.einsum("...i,...i->...", -d, -n2) >= cos_cone
-    return ok1 & ok2 & (norm[..., 0] > 1e-9)
+    return ok1 & ok2 & (norm[..., 0] > COINCIDENT_M)
 
 
 def _first_hits(intersector, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,7 +188,7 @@ def ferrari_canny(wrenches: np.ndarray) -> float:
     the convex hull of its primitive wrenches (k, 6); 0 if the origin is not strictly inside
     (no force closure) or the hull is degenerate (fewer than 6 independent directions)."""
     w = np.asarray(wrenches, dtype=np.float64)
-    if len(w) < 7 or np.linalg.matrix_rank(w, tol=1e-9) < 6:
+    if len(w) < 7 or np.linalg.matrix_rank(w, tol=WRENCH_RANK_TOL) < 6:
         return 0.0
     try:
         hull = ConvexHull(w)

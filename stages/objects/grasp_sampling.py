@@ -39,6 +39,7 @@ from homegrasp.schemas.config.grasps import GraspSamplingConfig
 from homegrasp.schemas.conventions import make_transform, orientation_angles, rotation_about_x
 from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary
+from homegrasp.schemas.tolerances import MIN_GRASP_WIDTH_M, UNIT_Z_SLACK
 from homegrasp.stages.sampling import sample_triangles
 from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
 
@@ -85,7 +86,7 @@ def reference_frames(contacts: np.ndarray) -> np.ndarray:
     c1, c2 = contacts[:, 0], contacts[:, 1]
     x = c2 - c1
     x /= np.linalg.norm(x, axis=1, keepdims=True)
-    ref = np.where(np.abs(x[:, 2:3]) > 1.0 - 1e-9, np.array([[0.0, -1.0, 0.0]]), np.array([[0.0, 0.0, -1.0]]))
+    ref = np.where(np.abs(x[:, 2:3]) > 1.0 - UNIT_Z_SLACK, np.array([[0.0, -1.0, 0.0]]), np.array([[0.0, 0.0, -1.0]]))
     z = ref - np.einsum("ij,ij->i", ref, x)[:, None] * x
     z /= np.linalg.norm(z, axis=1, keepdims=True)
     y = np.cross(z, x)
@@ -163,7 +164,7 @@ def sample_antipodal_grasps(mesh: trimesh.Trimesh, cfg: GraspSamplingConfig, max
         hit = np.zeros(len(origins), dtype=bool)
         hit[ray] = True
         width = np.linalg.norm(np.nan_to_num(p2) - starts, axis=1)
-        ok = hit & (np.einsum("ij,ij->i", n2, axes) >= cos_a) & (width <= max_opening_m) & (width > 1e-4)
+        ok = hit & (np.einsum("ij,ij->i", n2, axes) >= cos_a) & (width <= max_opening_m) & (width > MIN_GRASP_WIDTH_M)
         eps = np.full(len(origins), -1.0)
         if ok.any():
             idx = np.flatnonzero(ok)

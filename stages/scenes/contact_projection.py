@@ -23,6 +23,7 @@ import numpy as np
 
 from homegrasp.schemas.config.scenes import ProjectionConfig
 from homegrasp.schemas.conventions import deproject, invert_transform, matrix_to_quat, project
+from homegrasp.schemas.tolerances import IN_FRONT_M
 from homegrasp.stages.sim.physics import PhysicsWorld
 
 
@@ -104,7 +105,7 @@ def visible_contacts(contacts: np.ndarray, instance: np.ndarray, T_world_cam: np
     T_cam_world = invert_transform(T_world_cam)
     c_cam = np.asarray(contacts, dtype=np.float64) @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
     p = nearer_contact(c_cam) if n else np.zeros((0, 3))
-    keep = p[:, 2] > 1e-6
+    keep = p[:, 2] > IN_FRONT_M
     uv = np.full((n, 2), -1, dtype=np.int64)
     if keep.any():
         uv[keep] = np.round(project(p[keep], K)).astype(np.int64)

@@ -37,6 +37,7 @@ import numpy as np
 
 from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.outcomes import Outcome
+from homegrasp.schemas.tolerances import MIN_BOX_EDGE_M
 from homegrasp.stages.sim.gripper_collision import (
     GripperModel,
     Obstacle,
@@ -114,7 +115,7 @@ def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> Grip
     sizes, centers: (3, 3) full extents and centres (m, TCP frame). Used with
     opening 0, slots 1 and 2 are not shifted, so any three boxes can be tested.
     """
-    sizes = np.maximum(np.asarray(sizes, dtype=np.float64), 1e-6)
+    sizes = np.maximum(np.asarray(sizes, dtype=np.float64), MIN_BOX_EDGE_M)
     centers = np.asarray(centers, dtype=np.float64)
     objects = tuple(fcl.CollisionObject(fcl.Box(*s), fcl.Transform()) for s in sizes)
     return GripperModel(spec=spec, half_extents=0.5 * sizes, centers=centers.copy(), objects=objects)
@@ -148,7 +149,7 @@ class PrefilterModels:
 
     def _build(self, kind: str, grow: float) -> GripperModel:
         spec = self.spec
-        speck = np.full(3, 1e-6)
+        speck = np.full(3, MIN_BOX_EDGE_M)
         if kind == "closing":
             pad = spec.finger_boxes()[0]
             gap = np.array([spec.max_opening_m, pad.size[1], pad.size[2]])

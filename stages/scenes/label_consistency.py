@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 
 from homegrasp.schemas.conventions import deproject, project, quat_to_matrix
+from homegrasp.schemas.tolerances import BARYCENTRIC_SLACK, DEGENERATE_AREA_PX2, RASTER_NEAR_M, ROUNDING_SLACK
 
 # Candidate pixels per processing chunk of the rasteriser (memory bound, ~100 MB).
 _CHUNK_CANDIDATES = 2_000_000
@@ -32,7 +33,7 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def rasterize_depth(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, width: int, height: int,
-                    near: float = 1e-3, far: float = np.inf) -> np.ndarray:
+                    near: float = RASTER_NEAR_M, far: float = np.inf) -> np.ndarray:
     """Z-buffer rasterisation of a triangle mesh given in the camera frame.
 
     vertices_cam: (V, 3) float64 m, OpenCV camera frame; faces: (F, 3) int vertex indices;
@@ -57,15 +58,15 @@ def rasterize_depth(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, 
     uv = project(np.column_stack([v[:, :2], zs]), K)
     P = uv[f]                                   # (F, 3, 2)
     iz = 1.0 / z[f]                             # (F, 3) inverse depth, linear in screen space
-    lo = np.ceil(P.min(axis=1) - 1e-9).astype(np.int64)
-    hi = np.floor(P.max(axis=1) + 1e-9).astype(np.int64)
+    lo = np.ceil(P.min(axis=1) - ROUNDING_SLACK).astype(np.int64)
+    hi = np.floor(P.max(axis=1) + ROUNDING_SLACK).astype(np.int64)
     lo = np.maximum(lo, 0)
     hi = np.minimum(hi, [width - 1, height - 1])
     span = hi - lo + 1                          # (F, 2) pixel columns / rows of the bounding box
     # twice the signed area; degenerate (edge-on) triangles cover no pixel centre
     e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
     area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    ok = (span > 0).all(axis=1) & (np.abs(area) > 1e-12)
+    ok = (span > 0).all(axis=1) & (np.abs(area) > DEGENERATE_AREA_PX2)
     side = np.maximum(span[:, 0], span[:, 1])
     # Small triangles in batches of one square window size (powers of two); large ones
     # one by one over their exact bounding box.
@@ -91,7 +92,7 @@ def rasterize_depth(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, 
         w2 = (p0[..., 0] - uu) * (p1[..., 1] - vv) - (p0[..., 1] - vv) * (p1[..., 0] - uu)
         a = area[t][:, None]
         w0, w1, w2 = w0 / a, w1 / a, w2 / a       # barycentrics, sum 1
-        tol = -1e-9
+        tol = -BARYCENTRIC_SLACK
         inside &= (w0 >= tol) & (w1 >= tol) & (w2 >= tol)
         inv = w0 * iz[t, 0][:, None] + w1 * iz[t, 1][:, None] + w2 * iz[t, 2][:, None]
         dz = 1.0 / np.where(inside & (inv > 0), inv, np.nan)

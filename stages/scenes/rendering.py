@@ -17,6 +17,7 @@ import numpy as np
 from homegrasp.schemas.config.scenes import RenderConfig
 from homegrasp.schemas.conventions import DegenerateView, intrinsic_matrix, invert_transform, look_at
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
+from homegrasp.schemas.tolerances import FAR_PLANE_SLACK, IN_FRONT_M
 from homegrasp.stages.sim.physics import PhysicsWorld, pybullet
 
 # OpenCV camera axes expressed in OpenGL camera axes (x right, y up, z backward).
@@ -86,7 +87,7 @@ def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
     n, f = cfg.near_m, cfg.far_m
     # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection.
     depth = f * n / (f - (f - n) * zbuf)
-    empty = (seg < 0) | (zbuf >= 1.0 - 1e-7)
+    empty = (seg < 0) | (zbuf >= 1.0 - FAR_PLANE_SLACK)
     depth[empty] = 0.0
     lut_keys = np.array(sorted(segment_of_body), dtype=np.int64)
     lut_vals = np.array([segment_of_body[k] for k in lut_keys], dtype=np.uint16)
@@ -158,7 +159,7 @@ def boxes_pixel_window(corners_world: np.ndarray, T_world_cam: np.ndarray, K: np
                       for i in (0, 1) for j in (0, 1) for k in (0, 1)], axis=1).reshape(-1, 3)
     T_cam_world = invert_transform(T_world_cam)
     p = grown @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-    if (p[:, 2] <= 1e-6).any():
+    if (p[:, 2] <= IN_FRONT_M).any():
         return None
     u = K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2]
     v = K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]

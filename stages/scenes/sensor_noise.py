@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from homegrasp.schemas.config.scenes import NoiseConfig
+from homegrasp.schemas.tolerances import FULL_WEIGHT_SLACK
 
 
 def dot_pattern(shape: tuple[int, int], fraction: float, rng: np.random.Generator) -> np.ndarray:
@@ -138,7 +139,7 @@ def kinect_noise(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) 
     jittered = remap_bilinear(depth, shifts).astype(np.float64)
     # A sample that mixes in "no surface" (0) is not a depth: treat it as invalid rather
     # than as a phantom surface halfway to the camera.
-    valid = remap_bilinear((depth > 0).astype(np.float32), shifts) >= 1.0 - 1e-6
+    valid = remap_bilinear((depth > 0).astype(np.float32), shifts) >= 1.0 - FULL_WEIGHT_SLACK
     fb = cfg.focal_px * cfg.baseline_m
     disp = quantise(fb / np.where(valid, jittered, 1.0), cfg.disparity_quantum_px)
     valid &= disp > 0.0

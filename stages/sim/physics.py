@@ -45,6 +45,7 @@ from homegrasp.schemas.conventions import (
     wxyz_to_xyzw,
     xyzw_to_wxyz,
 )
+from homegrasp.schemas.tolerances import ROUNDING_SLACK
 
 
 class PhysicsError(RuntimeError):
@@ -215,7 +216,7 @@ class PhysicsWorld:
 
     def steps_for(self, seconds: float) -> int:
         """Number of physics steps covering ``seconds`` of simulated time."""
-        return int(np.ceil(seconds / self.time_step_s - 1e-9))
+        return int(np.ceil(seconds / self.time_step_s - ROUNDING_SLACK))
 
     # -- state -----------------------------------------------------------------------
     def link_inertial(self, body: int) -> np.ndarray:

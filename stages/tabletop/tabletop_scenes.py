@@ -45,6 +45,7 @@ from homegrasp.schemas.conventions import (
 from homegrasp.schemas.objects import ObjectRecord
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, Outcome
 from homegrasp.schemas.shard import PLANE_SUPPORT_ID, SceneRecord, ShardAttrs
+from homegrasp.schemas.tolerances import IN_FRONT_M, NORM_FLOOR
 from homegrasp.stages.objects import object_selection
 from homegrasp.stages.objects.force_closure import robust_ferrari_canny
 from homegrasp.stages.objects.grasp_sampling import load_prepared_mesh
@@ -195,7 +196,7 @@ def _load_object(ctx: UnitContext, object_id: str, tt: TabletopConfig) -> _Objec
         mesh = load_prepared_mesh(unit)
         c = np.asarray(table.contacts, dtype=np.float64)
         axes = c[:, 1] - c[:, 0]
-        axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
+        axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), NORM_FLOOR)
         quality = robust_ferrari_canny(mesh, c.mean(axis=1), axes, ctx.config.gripper.max_opening_m,
                                        ctx.config.grasps.robustness, tt.ferrari_canny, ctx.child_rng("eps_q"))
         ok = quality >= tt.ferrari_canny.threshold
@@ -239,7 +240,7 @@ def _best_quality_per_pixel(records: GraspRecords, T_world_cam: np.ndarray, K: n
     R = T_world_cam[:3, :3]
     c_cam = (records.contacts - T_world_cam[:3, 3]) @ R
     p = nearer_contact(c_cam)
-    front = p[:, 2] > 1e-6
+    front = p[:, 2] > IN_FRONT_M
     uv = np.full((n, 2), -1, dtype=np.int64)
     uv[front] = np.round(project(p[front], K)).astype(np.int64)
     inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)

@@ -33,6 +33,7 @@ import numpy as np
 
 from homegrasp.pipeline.stage import import_file
 from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.tolerances import PROPOSED_ROTATION_ATOL
 
 BUILTINS = {
     "oracle": "homegrasp.stages.evaluation.proposers.oracle:OracleProposer",
@@ -151,7 +152,7 @@ def validate_proposals(spec: str, proposals: Any) -> list[GraspProposal]:
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise ProposerError(f"proposer {spec!r}: proposal {i}: T_cam_grasp must be a finite 4 x 4 matrix")
         R = T[:3, :3]
-        if not (np.allclose(R.T @ R, np.eye(3), atol=1e-5) and np.linalg.det(R) > 0
+        if not (np.allclose(R.T @ R, np.eye(3), atol=PROPOSED_ROTATION_ATOL) and np.linalg.det(R) > 0
                 and np.allclose(T[3], [0, 0, 0, 1])):
             raise ProposerError(f"proposer {spec!r}: proposal {i}: T_cam_grasp is not a rigid transform")
         if not (np.isfinite(p.width_m) and p.width_m >= 0 and np.isfinite(p.quality)):

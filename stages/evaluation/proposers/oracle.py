@@ -8,7 +8,7 @@ visible (projected into the image, on the instance in the segmentation, within
 ``max_deprojection_error_m`` of the clean depth: Algorithm 5.3's rule, without the ray test),
 and test them with the dataset's tester in all orientations. Every successful run of
 orientations is a proposal at its median orientation, with quality = run length /
-orientations (+ 1e-3 ε_FC to break ties). The search stops once ``enough`` successful grasps
+orientations (+ ``ORACLE_TIE_BREAK_WEIGHT`` ε_FC to break ties). The search stops once ``enough`` successful grasps
 were found.
 
 It uses the simulator (``uses_simulator``); the trial loop executes its best proposal with the
@@ -21,6 +21,7 @@ import numpy as np
 
 from homegrasp.schemas.conventions import invert_transform, project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
+from homegrasp.schemas.tolerances import IN_FRONT_M, ORACLE_TIE_BREAK_WEIGHT
 from homegrasp.stages.scenes.contact_projection import nearer_contact
 from homegrasp.stages.scenes.grasp_testing import circular_success_runs, orientation_poses
 from homegrasp.stages.scenes.scene_simulation import instance_grasps
@@ -57,7 +58,7 @@ class OracleProposer:
                 continue
             c_cam = drawn.contacts @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
             p = nearer_contact(c_cam)
-            ok = p[:, 2] > 1e-6
+            ok = p[:, 2] > IN_FRONT_M
             uv = np.full((len(p), 2), -1, dtype=np.int64)
             uv[ok] = np.round(project(p[ok], obs.K)).astype(np.int64)
             ok &= (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
@@ -75,7 +76,7 @@ class OracleProposer:
                 for _, median in circular_success_runs(row):
                     run_len = _run_length(row == Outcome.SUCCESS, median)
                     out.append(GraspProposal(T_cam_grasp=T_cam_world @ poses[j, median], width_m=float(drawn.width[sel[j]]),
-                                             quality=run_len / n_orient + 1e-3 * float(eps[j])))
+                                             quality=run_len / n_orient + ORACLE_TIE_BREAK_WEIGHT * float(eps[j])))
             if len(out) >= self.enough:
                 break
         return out
