@@ -32,6 +32,7 @@ from pydantic import ValidationError
 from homegrasp import schemas
 from homegrasp.schemas.layout import ArraySpec, GroupSpec, done_relpath
 from homegrasp.schemas.records import DoneRecord, RootAttrs
+from homegrasp.schemas.tolerances import QUATERNION_NORM_ATOL
 
 from .stage import Stage, StageRegistry
 from .store import META, Store, digest_dir, is_url
@@ -75,7 +76,7 @@ def _member(group: zarr.Group, name: str, path: str, result: CheckResult, option
     except KeyError:
         if not optional:
             result.add(path, f"missing {kind}")
-    except Exception as exc:  # noqa: BLE001 - zarr raises JSON/metadata errors of many types
+    except Exception as exc:  # zarr raises JSON/metadata errors of many types
         result.add(f"{path}/zarr.json", f"unreadable {kind} metadata: {type(exc).__name__}: {exc}")
     return None
 
@@ -91,7 +92,7 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
     if group is None:
         try:
             group = zarr.open_group(str(path), mode="r", zarr_format=3)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             result.add(path, f"not a readable Zarr v3 group: {type(exc).__name__}: {exc}")
             return data
     if spec.attrs_model:
@@ -132,7 +133,7 @@ def validate_group(path: Path, spec: GroupSpec, result: CheckResult, sizes: dict
             continue
         try:
             values = np.asarray(node[...])
-        except Exception as exc:  # noqa: BLE001 - truncated/corrupted chunk
+        except Exception as exc:  # truncated/corrupted chunk
             result.add(apath, f"unreadable data: {type(exc).__name__}: {exc}")
             continue
         data[a.name] = values
@@ -174,8 +175,8 @@ def _check_values(apath: str, a: ArraySpec, v: np.ndarray, result: CheckResult) 
         result.add(apath, f"value above {a.max}", first_bad(v > a.max))
     if a.kind == "unit_quaternion":
         norm = np.linalg.norm(v.astype(np.float64), axis=-1)
-        if (np.abs(norm - 1.0) > 1e-3).any():
-            result.add(apath, "quaternion not unit norm", first_bad(np.abs(norm - 1.0) > 1e-3))
+        if (np.abs(norm - 1.0) > QUATERNION_NORM_ATOL).any():
+            result.add(apath, "quaternion not unit norm", first_bad(np.abs(norm - 1.0) > QUATERNION_NORM_ATOL))
         if (v[..., 0] < 0).any():
             result.add(apath, "quaternion with w < 0", first_bad(v[..., 0] < 0))
     if a.kind == "enum":
@@ -236,7 +237,7 @@ def _check_standalone(path: Path, registry: StageRegistry, result: CheckResult) 
     result.units += 1
     try:
         attrs = dict(zarr.open_group(str(path), mode="r", zarr_format=3).attrs)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         result.add(path, f"not a readable Zarr v3 group: {type(exc).__name__}: {exc}")
         return
     matches = []
@@ -347,7 +348,7 @@ def check_root(root: Path, registry: StageRegistry, result: CheckResult) -> None
         if attrs.schema_version.split(".")[0] != schemas.SCHEMA_VERSION.split(".")[0]:
             result.add(store.location("zarr.json"), f"schema version {attrs.schema_version}, this checker reads "
                        f"{schemas.SCHEMA_VERSION}")
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         result.add(store.location("zarr.json"),
                    f"root attributes invalid: {type(exc).__name__}: {str(exc).splitlines()[0]}")
     ctx = CheckContext(store, result)

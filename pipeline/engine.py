@@ -328,7 +328,7 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
         lock.acquire()
     except (LockHeld, RootError):
         raise
-    except Exception as exc:  # noqa: BLE001 - the first write to an object store: name what is wrong with it
+    except Exception as exc:  # the first write to an object store: name what is wrong with it
         if not store.remote:
             raise
         raise RootError(f"{store.url}: cannot write there ({type(exc).__name__}: {exc}); check the bucket, the "

@@ -80,7 +80,7 @@ def execute_unit(payload_json: str) -> str:
         config = _config(p["config"])
         stage = _registry(p["registry"], tuple(p.get("plugins", ())))[stage_name]
         manifest = _manifest(store, p.get("manifest", ""))
-    except Exception as exc:  # noqa: BLE001 - e.g. a worker with other code than the driver
+    except Exception as exc:  # e.g. a worker with other code than the driver
         rec = _failure(stage_name, key, fingerprint, "error", exc, 1, p)
         store.write_failure(rec)
         return json.dumps({"stage": stage_name, "key": key, "status": "failed", "kind": "error",
@@ -112,7 +112,7 @@ def execute_unit(payload_json: str) -> str:
             shutil.rmtree(tmp, ignore_errors=True)
             last = _failure(stage_name, key, fingerprint, "rejected", exc, attempt, p)
             break  # deterministic bad input: retrying cannot help
-        except Exception as exc:  # noqa: BLE001 - any stage error is recorded, the run goes on
+        except Exception as exc:  # any stage error is recorded, the run goes on
             shutil.rmtree(tmp, ignore_errors=True)
             last = _failure(stage_name, key, fingerprint, "error", exc, attempt, p)
     assert last is not None

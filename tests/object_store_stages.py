@@ -12,7 +12,7 @@ from homegrasp.pipeline.stage import Stage, UnitContext
 
 # Loaded by file path in worker processes too, where tests/ is not on sys.path.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from shard_fixtures import shard_arrays  # noqa: E402
+from shard_fixtures import shard_arrays
 
 
 def _shard(ctx: UnitContext) -> None:

@@ -16,12 +16,11 @@ import numpy as np
 import trimesh
 import yaml
 
-from homegrasp.pipeline.io.meshes import UP_ROTATIONS, read_mesh
+from homegrasp.pipeline.io.meshes import MESH_SUFFIXES, UP_ROTATIONS, read_mesh
 from homegrasp.schemas.conventions import quat_to_matrix
 from homegrasp.schemas.furniture import BoxSpec, FurnitureAnnotation, FurnitureManifest, FurnitureManifestFile
 
 ANNOTATION_FILE = "annotation.json"
-MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 
 
 # ---------------------------------------------------------------- annotations

@@ -28,7 +28,10 @@ import trimesh
 from homegrasp.pipeline.stage import UnitRejected
 
 __all__ = ["MeshUnits", "UP_ROTATIONS", "collada_asset", "read_mesh", "up_rotation", "write_obj", "read_obj",
-           "read_obj_pieces", "files_sha256", "UrdfMeshRef", "read_urdf_meshes"]
+           "read_obj_pieces", "files_sha256", "UrdfMeshRef", "read_urdf_meshes", "MESH_SUFFIXES"]
+
+# The mesh file formats read_mesh loads (objects and furniture alike), lower-case.
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 
 # R maps source coordinates to z-up coordinates (v_zup = R @ v_src) for the named source up axis.
 UP_ROTATIONS: dict[str, np.ndarray] = {

@@ -33,11 +33,12 @@ from homegrasp.schemas.balance import (
     SELECTION_LAYOUT,
     BalanceAttrs,
     BetaBinStats,
-    bin_edges,  # noqa: F401  (the bins of the balance report)
+    bin_edges,
 )
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.balance import BalanceConfig
-from homegrasp.schemas.conventions import camera_inclination  # noqa: F401  (the definition of phi)
+from homegrasp.schemas.conventions import camera_inclination
+from homegrasp.schemas.tolerances import ROUNDING_SLACK
 
 SCENES_STAGE = "scenes.simulate"
 
@@ -132,7 +133,7 @@ def uniform_cells(cell: np.ndarray, success: np.ndarray, cell_pr: np.ndarray, ce
     p = np.asarray(cell_pr, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         capacity = np.minimum(np.where(p > 0, n_pos / p, np.inf), np.where(p < 1, n_neg / (1 - p), np.inf))
-    capacity = np.floor(np.minimum(capacity, n) + 1e-9).astype(np.int64)
+    capacity = np.floor(np.minimum(capacity, n) + ROUNDING_SLACK).astype(np.int64)
     kept = (n >= min_cell_records) & (capacity > 0)
     keep = np.zeros(len(cell), dtype=bool)
     if not kept.any():
@@ -140,7 +141,7 @@ def uniform_cells(cell: np.ndarray, success: np.ndarray, cell_pr: np.ndarray, ce
     target = int(cell_target) if cell_target is not None else int(capacity[kept].min())
     k = np.where(kept, np.minimum(target, capacity), 0)
     expected = k * p
-    k_pos = np.floor(expected + 1e-9).astype(np.int64)
+    k_pos = np.floor(expected + ROUNDING_SLACK).astype(np.int64)
     group = np.asarray(cell_group)
     for g in np.unique(group[kept]):
         members = np.flatnonzero(kept & (group == g))
@@ -409,8 +410,9 @@ def check_selection(unit_dir: Path, data: dict[str, np.ndarray], ctx: object = N
         return out  # the layout violation is reported by the generic checker
     try:
         cols, attrs = read_selection(unit_dir)
-    except Exception:  # noqa: BLE001 - invalid attributes: reported by the generic checker
-        return out
+    except Exception as exc:  # the generic checker names the bad attribute; this says what is left unchecked
+        return [*out, (str(unit_dir), None, f"selection unreadable ({type(exc).__name__}); selection invariants "
+                                            "not checked")]
     sel_path = str(unit_dir)
     shard, grow, irow = cols["shard"].astype(np.int64), cols["grasp_row"], cols["image_row"]
     if len(grow) != attrs.n_records_after:

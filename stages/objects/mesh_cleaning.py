@@ -33,11 +33,17 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from homegrasp.pipeline.io.meshes import read_mesh
+from homegrasp.pipeline.io.meshes import MESH_SUFFIXES, read_mesh
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.schemas.objects import REPAIR_PREFIX, is_repair_note  # noqa: F401  (the notes' vocabulary)
+from homegrasp.schemas.tolerances import (
+    DEGENERATE_FACE_HEIGHT_M,
+    FLAT_EXTENT_RATIO,
+    MIN_SHELL_VOLUME_M3,
+    NORM_FLOOR,
+    ZERO_VOLUME_M3,
+)
 
-MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 VOXEL_CELLS = (64, 128)  # voxels along the longest extent, tried in order (last resort only)
 
 
@@ -165,17 +171,19 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
         if part.is_watertight:
             trimesh.repair.fix_winding(part)
             trimesh.repair.fix_inversion(part)
-        if part.is_watertight and len(nonmanifold_edges(part.faces)) == 0 and part.volume > 1e-15:
+        if part.is_watertight and len(nonmanifold_edges(part.faces)) == 0 and part.volume > MIN_SHELL_VOLUME_M3:
             shells.append(part)
         else:
             dropped_faces += len(idx)
             dropped_area += float(part.area)
     ref_volume = abs(float(m.volume))
     solid = None
+    union_error = ""
     if shells:
         try:
             solid = shells[0] if len(shells) == 1 else trimesh.boolean.union(shells, engine="manifold")
-        except Exception:  # noqa: BLE001  (manifold3d refuses some inputs; the voxel fallback follows)
+        except Exception as exc:  # manifold3d refuses some inputs: the reason is kept, the voxel fallback follows
+            union_error = f"; the union of {len(shells)} shells failed ({type(exc).__name__}: {exc})"
             solid = None
         if solid is not None and not (solid.is_watertight and solid.volume > 0):
             solid = None
@@ -189,7 +197,7 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
         return solid, notes
     if ref_volume <= 0:
         raise UnitRejected(f"non-manifold: {what}; no closed shell after separating at them and no enclosed "
-                           "volume to re-mesh")
+                           f"volume to re-mesh{union_error}")
     tried = []
     for cells in voxel_cells:
         vox = _voxel_remesh(m, cells)
@@ -201,7 +209,7 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
             return vox, [f"{REPAIR_PREFIX}non-manifold ({what}): voxel re-meshed at {cells} voxels across "
                          f"(pitch {float(m.extents.max()) / cells * 1000:.3g} mm), volume change {100 * change:+.2f} %"]
         tried.append(f"{cells} voxels: volume change {100 * change:+.1f} %")
-    raise UnitRejected(f"non-manifold: {what}; repair failed (no closed shells; voxel re-meshing "
+    raise UnitRejected(f"non-manifold: {what}; repair failed (no closed shells{union_error}; voxel re-meshing "
                        f"{'; '.join(tried)}, limit {100 * max_voxel_volume_change:g} %)")
 
 
@@ -221,13 +229,13 @@ def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel
     if not np.isfinite(v).all():
         raise UnitRejected(f"non-finite vertices: {int((~np.isfinite(v)).any(axis=1).sum())} with NaN/inf coordinates")
     ext = np.ptp(v, axis=0) if len(v) else np.zeros(3)
-    if ext.min() <= 1e-6 * max(float(ext.max()), 1e-12):
+    if ext.min() <= FLAT_EXTENT_RATIO * max(float(ext.max()), NORM_FLOOR):
         raise UnitRejected(f"zero volume: flat mesh, extents {np.round(ext, 6).tolist()}")
     notes: list[str] = []
     m = trimesh.Trimesh(v, f, process=False)
     m.merge_vertices(merge_tex=True, merge_norm=True)
     n0 = len(m.faces)
-    m.update_faces(m.nondegenerate_faces(height=1e-12))
+    m.update_faces(m.nondegenerate_faces(height=DEGENERATE_FACE_HEIGHT_M))
     m.update_faces(m.unique_faces())
     m.remove_unreferenced_vertices()
     if len(m.faces) < n0:
@@ -265,11 +273,11 @@ def validate_extent(mesh: trimesh.Trimesh, min_extent_m: float, max_extent_m: fl
     ``too large`` (e.g. a mm model declared as m), ``too small``.
     """
     ext = np.asarray(mesh.extents, dtype=np.float64)
-    if ext.min() <= 1e-6 * max(ext.max(), 1e-12):
+    if ext.min() <= FLAT_EXTENT_RATIO * max(ext.max(), NORM_FLOOR):
         raise UnitRejected(f"zero volume: flat mesh, extents {np.round(ext, 6).tolist()} m")
     if ext.max() > max_extent_m:
         raise UnitRejected(f"too large: {ext.max():.3g} m extent > {max_extent_m} m (wrong units? mm declared as m)")
     if ext.max() < min_extent_m:
         raise UnitRejected(f"too small: {ext.max():.3g} m extent < {min_extent_m} m (wrong units?)")
-    if mesh.is_watertight and abs(mesh.volume) < 1e-12:
+    if mesh.is_watertight and abs(mesh.volume) < ZERO_VOLUME_M3:
         raise UnitRejected("zero volume: enclosed volume is 0")

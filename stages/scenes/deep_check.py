@@ -51,6 +51,7 @@ from homegrasp.schemas.config.check import DeepCheckConfig
 from homegrasp.schemas.conventions import invert_transform, project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.records import RootAttrs
+from homegrasp.schemas.tolerances import DEPROJECTION_SLACK_M, PIXEL_SLACK_PX
 
 from .label_consistency import (
     deprojection_error,
@@ -64,8 +65,6 @@ from .label_consistency import (
 )
 
 SCENES_STAGE = "scenes.simulate"
-_PIXEL_SLACK = 1e-3          # px
-_DEPROJECTION_SLACK_M = 1e-5  # m
 METRICS = ("coverage", "depth_share", "depth_median_mm", "contact_mm", "table_mm", "deprojection_mm", "hull_mm")
 
 
@@ -153,7 +152,7 @@ def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> De
     try:
         attrs = RootAttrs.model_validate(dict(read_group(root).attrs))
         config = config_from_json(json.dumps(attrs.config))
-    except Exception as exc:  # noqa: BLE001 - reported as a violation: the root cannot be read
+    except Exception as exc:  # reported as a violation: the root cannot be read
         result.add(root / "zarr.json", f"no readable dataset configuration: {type(exc).__name__}: {exc}")
         return result
     render = config.scenes.render
@@ -257,7 +256,7 @@ def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: di
     err = deprojection_error(grasps["uv"], visible, depth_clean, K)
     proj = project(visible, K)
     # The records store float32 poses: allow their rounding (~1e-4 px, ~1e-7 m) at the limits.
-    off_pixel = np.abs(proj - grasps["uv"]).max(axis=1) > 0.5 + _PIXEL_SLACK
+    off_pixel = np.abs(proj - grasps["uv"]).max(axis=1) > 0.5 + PIXEL_SLACK_PX
     for k in range(n):
         oid = scene.ids[inst[k]] if inst[k] < len(scene.ids) else "?"
         if np.isfinite(err[k]):
@@ -265,6 +264,6 @@ def _check_image(result: DeepResult, shard: str, i: int, first_row: int, img: di
         if off_pixel[k]:
             result.add(f"{shard}/grasps/uv", f"pixel {grasps['uv'][k].tolist()} is not the projection "
                        f"{np.round(proj[k], 2).tolist()} of the visible contact", first_row + k)
-        elif not err[k] < max_deproj + _DEPROJECTION_SLACK_M:
+        elif not err[k] < max_deproj + DEPROJECTION_SLACK_M:
             result.add(f"{shard}/grasps/uv", f"visible contact de-projects from depth_clean with "
                        f"{1e3 * err[k]:.1f} mm error (>= {1e3 * max_deproj:g} mm)", first_row + k)

@@ -27,6 +27,7 @@ from homegrasp.pipeline.io.shards import open_shard, read_shard_attrs
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
 from homegrasp.schemas.shard import PLANE_SUPPORT_ID
+from homegrasp.schemas.tolerances import ROTATION_ATOL
 
 OBJECTS_STAGE = "objects.prepare"
 GRASPS_STAGE = "objects.grasps"
@@ -36,16 +37,20 @@ NEED = ("scenes/object_offsets", "images/scene_index", "images/grasp_offsets", "
         "images/segmentation")
 
 
-def _grasp_count(ctx: CheckContext, object_id: str) -> int | None:
-    """Rows of the committed grasp table of ``object_id`` (None: unknown or unreadable)."""
-    if ctx.store is None:
-        return None
+def _grasp_count(ctx: CheckContext, object_id: str) -> tuple[int | None, str | None]:
+    """(rows of the committed grasp table of ``object_id``, None); (None, None) without a root or a
+    committed grasp unit of the object (nothing to compare with); (None, why) when the committed
+    table cannot be read (the grasp unit's own check reports it in full)."""
+    committed = ctx.committed(GRASPS_STAGE)
+    if committed is None or object_id not in committed:
+        return None, None
     memo = ctx.memo.setdefault(GRASPS_STAGE, {})
     if object_id not in memo:
         try:
-            memo[object_id] = int(read_group(ctx.store.unit_dir(GRASPS_STAGE, object_id) / "grasps")["width"].shape[0])
-        except Exception:  # noqa: BLE001 - the grasp unit's own check reports it
-            memo[object_id] = None
+            memo[object_id] = (int(read_group(ctx.store.unit_dir(GRASPS_STAGE, object_id) / "grasps")["width"].shape[0]),
+                               None)
+        except Exception as exc:  # any reason the table cannot be read is named in the violation
+            memo[object_id] = None, f"{type(exc).__name__}: {exc}"
     return memo[object_id]
 
 
@@ -54,8 +59,8 @@ def check_shard(path: Path, d: dict[str, np.ndarray], ctx: CheckContext) -> list
     out: list[tuple[str, Any, str]] = []
     try:
         attrs = read_shard_attrs(open_shard(path))
-    except Exception:  # noqa: BLE001 - already reported by the layout validation
-        return out
+    except Exception as exc:  # the layout validation names the bad attribute; this says what is left unchecked
+        return [("zarr.json", None, f"shard attributes unreadable ({type(exc).__name__}); shard invariants not checked")]
     if any(k not in d for k in NEED):
         return out
     n_scenes = len(attrs.scenes)
@@ -109,7 +114,12 @@ def check_shard(path: Path, d: dict[str, np.ndarray], ctx: CheckContext) -> list
         if gi is not None and ctx.store is not None and inst.size and not bad.any():
             # Grasp counts per instance row of the shard, then one vectorised comparison.
             oids = [oid for rec in attrs.scenes for oid in rec.object_ids]
-            counts_of = [_grasp_count(ctx, o) for o in oids]
+            counted = {o: _grasp_count(ctx, o) for o in dict.fromkeys(oids)}
+            counts_of = [counted[o][0] for o in oids]
+            for o, (_, why) in counted.items():
+                if why is not None:
+                    out.append(("grasps/grasp_index", None, f"grasp indices of {o} not checked: its grasp table "
+                                f"is unreadable ({why})"))
             limit = np.array([np.iinfo(np.int64).max if c is None else c for c in counts_of] or [0], dtype=np.int64)
             row = obj_off[scene_index[image_of_grasp]] + inst
             over = gi >= limit[row]
@@ -125,17 +135,17 @@ def check_shard(path: Path, d: dict[str, np.ndarray], ctx: CheckContext) -> list
             out.append(("images/segmentation", first_bad(bad), "segment value of no object in the scene"))
     P = d.get("scenes/object_pose")
     if P is not None and P.size:
-        not_rigid = (np.abs(np.einsum("nij,nkj->nik", P[:, :3, :3], P[:, :3, :3]) - np.eye(3)).max(axis=(1, 2)) > 1e-6) \
+        not_rigid = (np.abs(np.einsum("nij,nkj->nik", P[:, :3, :3], P[:, :3, :3]) - np.eye(3)).max(axis=(1, 2)) > ROTATION_ATOL) \
             | (np.linalg.det(P[:, :3, :3]) < 0) | (np.abs(P[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) > 0)
         if not_rigid.any():
             out.append(("scenes/object_pose", first_bad(not_rigid), "object pose is not a rigid transform"))
     T = d["images/T_world_cam"]
     if T.size:
         R = T[:, :3, :3]
-        ortho = np.abs(np.einsum("nij,nkj->nik", R, R) - np.eye(3)).max(axis=(1, 2)) > 1e-6
+        ortho = np.abs(np.einsum("nij,nkj->nik", R, R) - np.eye(3)).max(axis=(1, 2)) > ROTATION_ATOL
         if ortho.any():
             out.append(("images/T_world_cam", first_bad(ortho), "rotation not orthonormal"))
-        tilted = np.abs(R[:, 2, 0]) > 1e-6
+        tilted = np.abs(R[:, 2, 0]) > ROTATION_ATOL
         if tilted.any():
             out.append(("images/T_world_cam", first_bad(tilted), "camera x-axis not parallel to the floor"))
     split = attrs.scenes[0].split if attrs.scenes else "?"
