@@ -8,6 +8,7 @@ import hashlib
 from pathlib import Path
 
 import pytest
+import typer.main
 import yaml
 from typer.testing import CliRunner
 
@@ -144,3 +145,19 @@ def test_dry_run_end_to_end_on_the_real_stages(tmp_path):
     for stage in ("objects.prepare", "objects.grasps", "furniture.annotate", "scenes.simulate", "dataset.balance"):
         assert f"run   {stage}/" in out
     assert out.splitlines()[-1].startswith("plan: ") and "units to run" in out.splitlines()[-1]
+
+
+def test_every_command_is_mounted_whatever_sys_argv_says(monkeypatch):
+    # The app is built at import, the same for `homegrasp digest` as for `homegrasp objects ...`.
+    monkeypatch.setattr("sys.argv", ["homegrasp", "digest", "x"])
+    group = typer.main.get_command(app)
+    assert set(group.commands) == {"run", "status", "check", "digest", "layout", "config", "inspect", "stats", "export",
+                                   "evaluate", "evaluate-report", "train-gpnetplus", "objects", "furniture"}
+    assert set(group.commands["objects"].commands) == {"report", "stats", "preview"}
+    assert set(group.commands["furniture"].commands) == {"preview", "stats", "report"}
+    assert set(group.commands["config"].commands) == {"show", "presets"}
+
+
+def test_root_config_names_what_is_wrong(tmp_path, cli):
+    out = cli("status", str(tmp_path / "nowhere"), code=2)
+    assert "is not a homegrasp dataset root" in out
