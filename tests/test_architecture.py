@@ -15,7 +15,10 @@ The modules are read through the package tree ``homegrasp/`` and its committed l
 from __future__ import annotations
 
 import ast
+import io
 import os
+import re
+import tokenize
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -147,3 +150,25 @@ def test_the_rules_catch_registry_and_cli_imports(tmp_path):
         "only homegrasp.cli imports the registry", "only homegrasp.cli imports the registry",  # module, name
         "the library imports the CLI", "the library imports the CLI", "pipeline imports stages", "pipeline imports stages"]
     assert _violations([("homegrasp.cli.good", bad, False)]) == []
+
+
+def test_tolerances_are_named_once_with_a_reason():
+    """No ``1e-…`` literal in the library outside ``schemas/tolerances.py`` (configuration
+    defaults in ``schemas/config/`` are fields with descriptions), and every constant there has
+    a comment above it (its unit and why it has its value)."""
+    literals = []
+    for name, path, _ in _modules():
+        if name == "homegrasp.schemas.tolerances" or name.startswith("homegrasp.schemas.config"):
+            continue
+        for tok in tokenize.generate_tokens(io.StringIO(path.read_text()).readline):
+            if tok.type == tokenize.NUMBER and re.fullmatch(r"1(\.0*)?e-\d+", tok.string.lower()):
+                literals.append(f"{path.relative_to(PACKAGE)}:{tok.start[0]}: {tok.string}")
+    assert literals == []
+    lines = (REPO / "schemas" / "tolerances.py").read_text().splitlines()
+    names = [(i, m.group(1)) for i, line in enumerate(lines) if (m := re.match(r"([A-Z][A-Z0-9_]*) = ", line))]
+    assert len(names) >= 20
+    for i, name in names:
+        above = i - 1
+        while above >= 0 and re.match(r"[A-Z][A-Z0-9_]* = ", lines[above]):
+            above -= 1  # a pair of constants under one comment
+        assert lines[above].startswith("# "), f"{name}: no comment with its unit and reason"
