@@ -40,9 +40,9 @@ def beta_records(root: Path, split: str | None) -> dict[str, np.ndarray]:
     """β (deg), ψ (deg), success and stored orientation index of every visible grasp record."""
     from homegrasp.pipeline.cli_dataset import SCENES_STAGE, committed_shards
     from homegrasp.pipeline.io.shards import open_shard, read_all_grasps
-    from homegrasp.pipeline.store import Store
+    from homegrasp.pipeline.store import open_store
 
-    store = Store(root)
+    store = open_store(root)
     cols: dict[str, list[np.ndarray]] = {"beta": [], "psi": [], "success": [], "orientation_index": [], "grasp_key": []}
     n_shards = 0
     for s, keys in committed_shards(root).items():

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.pipeline.io.shards import write_shard
-from homegrasp.pipeline.store import Store, digest_dir
+from homegrasp.pipeline.store import ObjectStore, Store, digest_dir, open_store
 from homegrasp.pipeline.testing import LocalS3Server
 from homegrasp.schemas import SCHEMA_VERSION
 from homegrasp.schemas.config.engine import StoreConfig
@@ -102,9 +102,9 @@ def main() -> None:
             os.environ.update(server.env())
             bucket = server.make_bucket("bench")
             for name, root in (("local_dir", str(tmp / "root")), ("s3_loopback", f"{bucket}/root")):
-                store = Store(root, cache_dir=tmp / "cache")
+                store = open_store(root, cache_dir=tmp / "cache")
                 r = write_units(store, args.units, args.images, args.height, args.width)
-                if store.remote:
+                if isinstance(store, ObjectStore):
                     rel = store.unit_relpath("scenes.simulate", "train-00000")
                     r["objects_in_bucket_per_unit"] = len(store.fs.find(store.location(rel))) + 1
                 total = r["write_s"] + r["commit_s"]

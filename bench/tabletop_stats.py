@@ -38,11 +38,11 @@ def _hist(values_deg: np.ndarray, success: np.ndarray, lo: float, hi: float, ste
 def collect(root: Path, split: str, view: str) -> dict:
     from homegrasp.pipeline.io.balance import read_selection
     from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_grasp_offsets, read_shard_attrs
-    from homegrasp.pipeline.store import Store
+    from homegrasp.pipeline.store import open_store
     from homegrasp.schemas.conventions import camera_inclination
     from homegrasp.stages.tabletop.tabletop_scenes import SUPPORT_ID
 
-    store = Store(root)
+    store = open_store(root)
     poses, cols = [], {k: [] for k in ("psi", "beta", "phi", "success", "shard", "row")}
     shard_keys = []
     for key in store.committed_keys(SCENES):

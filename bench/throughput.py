@@ -54,7 +54,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.append(str(REPO))  # for ``bench.*``; ``homegrasp`` comes from the installed package (or PYTHONPATH)
 
 from bench.grasp_scenes import OCRTOC_DIR, build_dataset, mesh_manifests  # noqa: E402
-from homegrasp.pipeline.store import Store  # noqa: E402
+from homegrasp.pipeline.store import LocalStore  # noqa: E402
 from homegrasp.schemas.config import load_config  # noqa: E402
 from homegrasp.stages.scenes.scene_simulation import STEPS  # noqa: E402
 
@@ -111,8 +111,8 @@ def run_scenes(inputs_root: Path, work: Path, name: str, over: dict, flags: list
     # cwd outside the repository: ``python -m`` puts the cwd first on sys.path.
     proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    store = Store(root)
-    records = store.done_records(STAGE) if store.meta.is_dir() else {}
+    store = LocalStore(root)
+    records = store.done_records(STAGE) if store.exists() else {}
     # Exit 1 with committed units: some scenes could not be built (e.g. every dropped object
     # removed), a property of the drawn scene, not an error of the run; they are counted.
     if proc.returncode not in (0, 1) or not records:
@@ -275,7 +275,7 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     finally:
         grasp_testing._RawCalls.of = raw_of  # type: ignore[method-assign]
         rendering.render = render
-    recs = Store(root).done_records(STAGE)
+    recs = LocalStore(root).done_records(STAGE)
     images = _sum(recs, "images")
     shutil.rmtree(root, ignore_errors=True)
     per = lambda x: round(x / images, 4) if images else None  # noqa: E731

@@ -34,7 +34,7 @@ from homegrasp.schemas.layout import ArraySpec, GroupSpec, done_relpath
 from homegrasp.schemas.records import DoneRecord, RootAttrs
 
 from .stage import Stage, StageRegistry
-from .store import META, Store, digest_dir, is_url
+from .store import META, LocalStore, ObjectStore, Store, UnitCorrupt, is_url
 
 
 @dataclass
@@ -220,7 +220,7 @@ def check_path(path: str | Path, registry: StageRegistry, stage_checks: bool = T
     if (path / META).is_dir():
         check_root(path, registry, result)
     elif (path / "zarr.json").is_file() and (path.parent.parent / META).is_dir():
-        store = Store(path.parent.parent)
+        store = LocalStore(path.parent.parent)
         stage, key = path.parent.name, path.name
         _check_unit(store, registry, stage, key, result, CheckContext(store, result))
     elif (path / "zarr.json").is_file():
@@ -267,7 +267,7 @@ def _check_layouts_and_invariants(udir: Path, st: Stage, result: CheckResult, ct
             result.add(p if p and Path(p).is_absolute() else (udir / p if p else udir), message, index)
 
 
-def _check_unit(store: Store, registry: StageRegistry, stage: str, key: str, result: CheckResult,
+def _check_unit(store: LocalStore, registry: StageRegistry, stage: str, key: str, result: CheckResult,
                 ctx: CheckContext) -> None:
     result.units += 1
     dpath = store.location(done_relpath(stage, key))
@@ -280,7 +280,7 @@ def _check_unit(store: Store, registry: StageRegistry, stage: str, key: str, res
         result.add(dpath, "unit has no done record")
         return
     try:
-        rec = DoneRecord.model_validate_json(text)
+        DoneRecord.model_validate_json(text)
     except ValueError as exc:
         result.add(dpath, f"done record invalid: {str(exc).splitlines()[0]}")
         return
@@ -288,9 +288,10 @@ def _check_unit(store: Store, registry: StageRegistry, stage: str, key: str, res
     if not udir.is_dir():
         result.add(udir, "done record without unit directory")
         return
-    actual = digest_dir(udir)
-    if actual != rec.digest:
-        result.add(udir, f"digest mismatch: record {rec.digest[:16]}…, data {actual[:16]}…")
+    try:
+        store.verify_unit(stage, key)
+    except UnitCorrupt as exc:
+        result.add(exc.path, exc.reason)
     _check_layouts_and_invariants(udir, st, result, ctx)
 
 
@@ -306,16 +307,16 @@ def _check_remote_root(url: str, registry: StageRegistry, result: CheckResult) -
     """An object-store root is checked on a temporary local mirror (every committed unit
     downloaded and verified against its digest; stage checks may read neighbouring units
     by their local layout); violations are shown under the URL."""
-    store = Store(url)
+    store = ObjectStore(url)
     if not store.exists():
         result.add(url, "not a homegrasp dataset root (no root group, no done records)")
         return
     tmp = Path(tempfile.mkdtemp(prefix="homegrasp-check-"))
     try:
         mirror = tmp / "root"
-        for where, reason in store.mirror(mirror, store.done_stages()):
+        for bad in store.mirror(mirror, store.done_stages()):
             result.units += 1
-            result.add(where, reason)
+            result.add(bad.path, bad.reason)
         first = len(result.violations)
         check_root(mirror, registry, result)
         result.violations[first:] = [relocate(v, mirror, url) for v in result.violations[first:]]
@@ -331,7 +332,7 @@ def deep_check_root(root: str | Path, registry: StageRegistry) -> Iterator[Path]
     if not is_url(root):
         yield Path(root)
         return
-    store = Store(root)
+    store = ObjectStore(str(root))
     tmp = Path(tempfile.mkdtemp(prefix="homegrasp-deep-"))
     try:
         store.mirror(tmp / "root", [s for s in registry if s in set(store.done_stages())])
@@ -341,7 +342,7 @@ def deep_check_root(root: str | Path, registry: StageRegistry) -> Iterator[Path]
 
 
 def check_root(root: Path, registry: StageRegistry, result: CheckResult) -> None:
-    store = Store(root)
+    store = LocalStore(root)
     try:
         attrs = RootAttrs.model_validate(dict(zarr.open_group(store.url, mode="r", zarr_format=3).attrs))
         if attrs.schema_version.split(".")[0] != schemas.SCHEMA_VERSION.split(".")[0]:

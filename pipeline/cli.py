@@ -23,7 +23,8 @@ from .cli_args import ROOT_HELP, root_arg
 from .engine import IncompleteInputs, Planner, StageDryRun, plan_run, run_pipeline, topo_order
 from .io.report import repair_notes
 from .layout_doc import layout_markdown
-from .store import LockHeld, RootError, Store
+from .store import LockHeld, RootError
+from .store import open_store as Store
 
 app = typer.Typer(help="homegrasp: resumable, deterministic generation of 6-DoF grasp datasets in domestic scenes.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)

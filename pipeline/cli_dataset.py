@@ -28,7 +28,7 @@ from homegrasp.pipeline.io.shards import (
     read_scene_objects,
     read_shard_attrs,
 )
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store as Store
 from homegrasp.schemas.balance import bin_edges
 from homegrasp.schemas.conventions import camera_inclination, deproject, project, quat_to_matrix
 from homegrasp.schemas.outcomes import OUTCOME_NAMES, SEG_FIRST_OBJECT

@@ -23,7 +23,7 @@ from homegrasp.pipeline.io.meshes import read_obj
 from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
 from homegrasp.pipeline.io.report import OBJECT_COLUMNS, _config, object_report, show_report
 from homegrasp.pipeline.io.selection import object_candidates, read_selection
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store as Store
 from homegrasp.registry import REGISTRY
 
 app = typer.Typer(help="Objects: ingestion report and previews.", no_args_is_help=True)

@@ -34,7 +34,7 @@ from . import __version__
 from .executors import make_executor
 from .progress import Progress
 from .stage import Stage, StageRegistry
-from .store import META, READ_ONLY_PROTOCOLS, LockHeld, RootError, RunLock, Store, default_cache_dir
+from .store import META, Store, default_cache_dir, open_store
 from .worker import crashed_failure
 
 
@@ -171,8 +171,6 @@ def write_root_attrs(store: Store, config: HomegraspConfig, stage_names: list[st
     attrs = RootAttrs(schema_version=schemas.SCHEMA_VERSION, software_version=__version__,
                       master_seed=config.run.seed, config=config.model_dump(mode="json"),
                       dependency_versions=dependency_versions(), stages=stage_names)
-    if not store.remote:
-        store.root.mkdir(parents=True, exist_ok=True)
     group = zarr.open_group(store.url, mode="a", zarr_format=3)
     group.attrs.put(attrs.model_dump(mode="json"))
     for name in stage_names:
@@ -183,47 +181,21 @@ def write_root_attrs(store: Store, config: HomegraspConfig, stage_names: list[st
 class RunLog:
     """The JSON-lines log of one run (``_homegrasp/logs/<run_id>.jsonl``), written by the driver only.
 
-    Local root: appended line by line. Object-store root (no appends): kept in memory and
-    uploaded whole at every ``flush`` (end of each stage) and at ``close``."""
+    Where the lines go is the store's (``Store.open_log``): a local root appends them; an
+    object-store root (no appends) uploads the whole log at every ``flush`` (end of each
+    stage) and at ``close``."""
 
     def __init__(self, store: Store, run_id: str):
-        self.store = store
-        self.rel = f"{META}/logs/{run_id}.jsonl"
-        self._lines: list[str] = []
-        self._f = None
-        if not store.remote:
-            path = store.root / self.rel
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._f = path.open("a", buffering=1)
+        self._sink = store.open_log(f"{META}/logs/{run_id}.jsonl")
 
     def event(self, kind: str, **fields) -> None:
-        line = json.dumps({"t": round(time.time(), 3), "event": kind, **fields}, sort_keys=True) + "\n"
-        if self._f is not None:
-            self._f.write(line)
-        else:
-            self._lines.append(line)
+        self._sink.write(json.dumps({"t": round(time.time(), 3), "event": kind, **fields}, sort_keys=True) + "\n")
 
     def flush(self) -> None:
-        if self._f is None and self._lines:
-            self.store.write_bytes(self.rel, "".join(self._lines).encode())
+        self._sink.flush()
 
     def close(self) -> None:
-        if self._f is not None:
-            self._f.close()
-        else:
-            self.flush()
-
-
-def _check_writable(store: Store, executor: str, workers: int | None) -> None:
-    """Refuse a root the writer cannot honour, before anything is written: a read-only
-    fsspec backend, or an in-memory filesystem that worker processes would not share."""
-    if not store.remote:
-        return
-    if store.fs_protocol in READ_ONLY_PROTOCOLS or getattr(store.fs, "read_only", False):
-        raise RootError(f"{store.url}: the {store.fs_protocol}:// backend is read-only; a dataset cannot be "
-                        "written there")
-    if store.fs_protocol == "memory" and (executor != "local" or (workers or os.cpu_count() or 1) > 1):
-        raise RootError(f"{store.url}: a memory:// root lives in one process; run it with --workers 1")
+        self._sink.close()
 
 
 def new_run_id() -> str:
@@ -278,7 +250,7 @@ def plan_run(config: HomegraspConfig, root: str | Path, registry: StageRegistry,
     all_stages = registry.with_plugins(plugins)
     order = topo_order(all_stages, list(stages) if stages else None)
     selected = order if not stages else [s for s in order if s in set(stages)]
-    store = Store(root)
+    store = open_store(root)
     planner = Planner(config, store, all_stages)
     to_run: dict[str, int] = {}
     out: list[StageDryRun] = []
@@ -319,20 +291,12 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
     order = topo_order(all_stages, list(stages) if stages else None)
     selected = order if not stages else [s for s in order if s in set(stages)]
     cache = Path(cache_dir) if cache_dir else default_cache_dir()
-    store = Store(root, cache_dir=cache)
-    _check_writable(store, executor, workers)
+    store = open_store(root, cache_dir=cache)
+    store.check_writable(one_process=executor == "local" and (workers or os.cpu_count() or 1) <= 1)
     run_id = new_run_id()
     cache.mkdir(parents=True, exist_ok=True)
-    lock = RunLock(store, run_id, config.engine.lock_stale_after_s, config.engine.heartbeat_s)
-    try:
-        lock.acquire()
-    except (LockHeld, RootError):
-        raise
-    except Exception as exc:  # noqa: BLE001 - the first write to an object store: name what is wrong with it
-        if not store.remote:
-            raise
-        raise RootError(f"{store.url}: cannot write there ({type(exc).__name__}: {exc}); check the bucket, the "
-                        "endpoint (AWS_ENDPOINT_URL) and the credentials") from exc
+    lock = store.lock(run_id, config.engine.lock_stale_after_s, config.engine.heartbeat_s)
+    lock.acquire()
     t_run = time.perf_counter()
     log = RunLog(store, run_id)
     reports: list[StageReport] = []
@@ -365,7 +329,7 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
             if ex is None:
                 ex = make_executor(executor, workers, ray_address,
                                    in_flight_per_worker=config.engine.max_in_flight_per_worker)
-            payloads = [json.dumps({"root": store.url if store.remote else str(store.root.resolve()),
+            payloads = [json.dumps({"root": store.shared_url,
                                     "stage": name, "key": k,
                                     "fingerprint": plan.expected[k], "config": config.to_json(),
                                     "manifest": manifest_rel, "registry": registry.module,

@@ -22,10 +22,6 @@ class StageInputs:
         if stage not in self._allowed:
             raise KeyError(f"stage {stage!r} is not a declared input (declared: {self._allowed})")
 
-    @property
-    def root(self) -> Path:
-        return self._store.root
-
     def keys(self, stage: str) -> list[str]:
         """Sorted keys of the committed units of ``stage`` (failed units are absent)."""
         self._check(stage)

@@ -19,7 +19,7 @@ from homegrasp.schemas.config import HomegraspConfig
 
 from .engine import Planner, RunReport, run_pipeline
 from .inputs import StageInputs
-from .store import Store
+from .store import open_store as Store
 
 
 def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[str] | None = None,

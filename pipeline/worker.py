@@ -26,7 +26,7 @@ from homegrasp.schemas.records import DoneRecord, FailureRecord
 from .inputs import StageInputs
 from .seeding import unit_rng
 from .stage import StageRegistry, UnitContext, UnitRejected, load_registry
-from .store import Store, digest_dir
+from .store import Store, digest_dir, open_store
 
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")
 
@@ -71,7 +71,7 @@ def _manifest(store: Store, rel: str) -> dict[str, dict[str, str]]:
 def execute_unit(payload_json: str) -> str:
     """Run, retry (bounded) and commit one unit. Returns a JSON result line."""
     p = json.loads(payload_json)
-    store = Store(p["root"], cache_dir=Path(p["cache_dir"]))
+    store = open_store(p["root"], cache_dir=Path(p["cache_dir"]))
     stage_name, key, fingerprint = p["stage"], p["key"], p["fingerprint"]
     existing = store.read_done(stage_name, key)
     if existing and existing.fingerprint == fingerprint and store.has_unit(stage_name, key, existing):

@@ -10,7 +10,7 @@ import numpy as np
 from homegrasp.pipeline.engine import write_root_attrs
 from homegrasp.pipeline.io.furniture import ANNOTATION_FILE
 from homegrasp.pipeline.io.zarr_groups import write_group
-from homegrasp.pipeline.store import Store, digest_dir
+from homegrasp.pipeline.store import Store, digest_dir, open_store
 from homegrasp.schemas import SCHEMA_VERSION
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import make_transform
@@ -91,7 +91,7 @@ def _furniture_unit(d: Path) -> None:
 
 def build_valid_root(root: Path, arrays: dict | None = None, attrs: ShardAttrs | None = None) -> Path:
     """A root with two fake objects, one furniture unit and one shard; returns the shard path."""
-    store = Store(root)
+    store = open_store(root)
     write_root_attrs(store, load_config("tiny"), ["objects.prepare", "furniture.annotate", "scenes.simulate"])
     for oid in ("blocks--a", "blocks--b"):
         _commit(store, "objects.prepare", oid, lambda d: (d / "marker.txt").write_text("fixture"))

@@ -10,7 +10,7 @@ import pytest
 
 from homegrasp.pipeline.io.balance import read_report, read_selection
 from homegrasp.pipeline.io.zarr_groups import read_group
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
@@ -131,7 +131,7 @@ def test_stage_writes_selection_and_report(tmp_path):
         "name": "coarse", "beta_bin_deg": 30, "phi_bin_deg": 90, "min_cell_records": 3}})
     root = tmp_path / "root"
     run_stages_for_test(root, cfg, stages=["scenes.simulate", "dataset.balance"], plugins=(FIXTURE,))
-    store = Store(root)
+    store = open_store(root)
     assert store.committed_keys("dataset.balance") == ["coarse.test", "coarse.train", "coarse.val"]
     cols, attrs = read_selection(store.unit_dir("dataset.balance", "coarse.train"))
     assert attrs.view == "coarse" and attrs.split == "train" and attrs.shard_keys == ["train-00000", "train-00001"]
@@ -156,7 +156,7 @@ def test_stage_writes_selection_and_report(tmp_path):
     root2 = tmp_path / "root2"
     run_stages_for_test(root2, cfg, stages=["scenes.simulate", "dataset.balance"], plugins=(FIXTURE,))
     def digest(r):
-        d = Store(r).unit_dir("dataset.balance", "coarse.train")
+        d = open_store(r).unit_dir("dataset.balance", "coarse.train")
         return hashlib.sha256(b"".join(p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file())).hexdigest()
     assert digest(root) == digest(root2)
 
@@ -172,7 +172,7 @@ def test_checker_accepts_views_and_catches_bad_selections(tmp_path):
     result = check_path(root, REGISTRY)
     assert result.units >= 3
     assert [v for v in result.violations if "dataset.balance" in v.path] == []
-    unit = Store(root).unit_dir("dataset.balance", "default.train")
+    unit = open_store(root).unit_dir("dataset.balance", "default.train")
     cols, attrs = read_selection(unit)
     assert check_path(unit, REGISTRY).violations == []
     csv_text, md, png = read_report(unit)
@@ -205,7 +205,7 @@ def test_two_views_coexist(tmp_path):
                                             "drop_psi_ge_90": False})):
         cfg = load_config("tiny", overrides={"balance": {**base, "name": name, **extra}})
         run_stages_for_test(root, cfg, stages=["scenes.simulate", "dataset.balance"], plugins=(FIXTURE,))
-    store = Store(root)
+    store = open_store(root)
     assert store.committed_keys("dataset.balance") == ["pr19.train", "raw.train"]
     _, raw = read_selection(store.unit_dir("dataset.balance", "raw.train"))
     _, pr19 = read_selection(store.unit_dir("dataset.balance", "pr19.train"))

@@ -17,7 +17,7 @@ import pytest
 import zarr
 
 from homegrasp.pipeline.check import check_path
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config.check import DeepCheckConfig
 from homegrasp.schemas.conventions import intrinsic_matrix
@@ -41,7 +41,7 @@ OCRTOC_NAMES = ["mug", "power_drill", "plastic_banana", "scissors", "bleach_clea
 def _build(tmp, shared=None, ocrtoc_names=None, builtin=True, scenes=2):
     root, config = prepare(tmp, shared, stages=STAGES, ocrtoc_names=ocrtoc_names, builtin=builtin,
                            overrides={"scenes": {"scenes_per_split": {"train": scenes}, "render": RENDER}})
-    assert Store(root).committed_keys("scenes.simulate"), "no scene shard committed"
+    assert open_store(root).committed_keys("scenes.simulate"), "no scene shard committed"
     return root
 
 
@@ -86,7 +86,7 @@ def test_deep_check_finds_inertial_frame_poses(asym_root, tmp_path):
 
     root = tmp_path / "root"
     shutil.copytree(asym_root, root)
-    store = Store(root)
+    store = open_store(root)
     rotation = {}
     with PhysicsWorld() as world:
         for key in store.committed_keys("objects.prepare"):

@@ -21,7 +21,7 @@ from homegrasp.pipeline.cli_dataset import (
 )
 from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, read_gpnetplus_image
 from homegrasp.pipeline.io.zarr_groups import read_group
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 
@@ -83,7 +83,7 @@ def test_export_round_trips_a_shard(root, tmp_path):
     res = CliRunner().invoke(app, ["export", str(root), "--format", "gpnetplus", "-o", str(out)])
     assert res.exit_code == 0, res.output
     assert count_gpnetplus_images(out / "train") == 8 and count_gpnetplus_images(out / "test") == 4
-    g = read_group(Store(root).unit_dir("scenes.simulate", "train-00001"))
+    g = read_group(open_store(root).unit_dir("scenes.simulate", "train-00001"))
     offsets = np.asarray(g["images/grasp_offsets"][...])
     K = np.asarray(g["images/intrinsics"][...])
     T = np.asarray(g["images/T_world_cam"][...])
@@ -131,7 +131,7 @@ def test_real_tiny_dataset_end_to_end(tmp_path, tiny_dataset):
     from homegrasp.training.loader import GraspDataset
 
     root = tiny_dataset
-    store = Store(root)
+    store = open_store(root)
     assert store.committed_keys("dataset.balance") == ["default.train"]
     shards = store.committed_keys("scenes.simulate")
     n_images = sum(len(np.asarray(read_group(store.unit_dir("scenes.simulate", k))["images/scene_index"][...]))

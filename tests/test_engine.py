@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from homegrasp.pipeline.seeding import unit_entropy, unit_rng
-from homegrasp.pipeline.store import LockHeld, RunLock, Store
+from homegrasp.pipeline.store import LocalStore, LockHeld, open_store
 
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 
@@ -72,7 +72,7 @@ def test_failures_are_recorded_and_the_run_goes_on(tmp_path):
     root = tmp_path / "root"
     proc = hg(tmp_path, *toy_run_args(root, "--workers", "1"), check=False, HOMEGRASP_TOY_FAIL="u001", HOMEGRASP_TOY_REJECT="u002")
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    store = Store(root)
+    store = open_store(root)
     assert store.committed_keys("toy.numbers") == ["u000", "u003", "u004", "u005"]
     fails = store.failures("toy.numbers")
     assert fails["u001"].kind == "error" and fails["u001"].attempts == 3
@@ -100,12 +100,12 @@ def test_invalid_config_names_the_field(tmp_path):
 
 
 def test_lock_blocks_a_second_writer_and_stale_locks_are_taken_over(tmp_path):
-    store = Store(tmp_path / "root")
-    lock = RunLock(store, "run-a", stale_after_s=60, heartbeat_s=0.2)
+    store = LocalStore(tmp_path / "root")
+    lock = store.lock("run-a", stale_after_s=60, heartbeat_s=0.2)
     lock.acquire()
     try:
         with pytest.raises(LockHeld, match="run-a"):
-            RunLock(store, "run-b").acquire()
+            store.lock("run-b").acquire()
     finally:
         lock.release()
     # A lock left by a dead process on this host is stale at once.
@@ -113,7 +113,7 @@ def test_lock_blocks_a_second_writer_and_stale_locks_are_taken_over(tmp_path):
     dead.wait()
     (store.meta / "lock.json").write_text(json.dumps({"run_id": "run-dead", "host": os.uname().nodename,
                                                        "pid": dead.pid, "started": 0.0, "heartbeat": time.time()}))
-    taker = RunLock(store, "run-c")
+    taker = store.lock("run-c")
     taker.acquire()
     assert taker.took_over_from is not None and taker.took_over_from.run_id == "run-dead"
     taker.release()
@@ -138,7 +138,7 @@ def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
     for i, delay in enumerate((1.2, 2.5, 4.0)):
         root = tmp_path / f"killed{i}"
         _kill_run_after(tmp_path, root, delay)
-        interrupted += len(Store(root).committed_keys("toy.numbers")) < 10
+        interrupted += len(open_store(root).committed_keys("toy.numbers")) < 10
         hg(tmp_path, *toy_run_args(root, "--workers", "2"), HOMEGRASP_TOY_DELAY_S="0.3", HOMEGRASP_TOY_UNITS="10")
         assert digest_of(tmp_path, root) == expected
         assert not any((root / "toy.numbers" / ".tmp").glob("*"))
@@ -200,7 +200,7 @@ def test_unit_listing_fields_do_not_invalidate_existing_units(tmp_path):
     from homegrasp.registry import REGISTRY
     from homegrasp.schemas.config import load_config
 
-    store = Store(tmp_path / "empty")
+    store = open_store(tmp_path / "empty")
     small = load_config("tiny")
     more = load_config("tiny", overrides={"scenes": {"scenes_per_split": {"train": 5}},
                                           "objects": {"max_per_set": 6}})

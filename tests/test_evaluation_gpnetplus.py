@@ -51,7 +51,7 @@ def test_train_then_evaluate_recipe(tiny_dataset, tmp_path):
 
     from homegrasp.pipeline.cli import app
     from homegrasp.pipeline.io.evaluation import read_trials
-    from homegrasp.pipeline.store import Store
+    from homegrasp.pipeline.store import open_store
     from homegrasp.pipeline.testing import run_stages_for_test
     from homegrasp.training import GraspDataset
     from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps
@@ -76,7 +76,7 @@ def test_train_then_evaluate_recipe(tiny_dataset, tmp_path):
     rep = run_stages_for_test(tmp_path / "eval", cfg, stages=["objects.prepare", "objects.grasps", "furniture.annotate",
                                                               "evaluation.scenes", "evaluation.trials"])
     assert rep.failed == 0
-    store = Store(tmp_path / "eval")
+    store = open_store(tmp_path / "eval")
     (key,) = store.committed_keys("evaluation.trials")
     log = read_trials(store.unit_dir("evaluation.trials", key))
     assert key.startswith("gpnetplus-") and log.proposer == "gpnetplus"

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from homegrasp.pipeline.io.evaluation import read_eval_scene, read_trials
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import invert_transform, project
@@ -45,14 +45,14 @@ def root(tmp_path_factory) -> Path:
 
 def _trials(root: Path, cfg) -> dict[str, object]:
     rep = run_stages_for_test(root, cfg, stages=["evaluation.trials"])
-    store = Store(root)
+    store = open_store(root)
     slug = proposer_slug(cfg.evaluation.proposer, cfg.evaluation.proposer_options)
     return {k.split(".", 1)[1] if "." in k else k: read_trials(store.unit_dir("evaluation.trials", k))
             for k in store.committed_keys("evaluation.trials") if k.rpartition(".")[0] == slug} | {"_report": rep}
 
 
 def test_scenes_are_piles_inside_the_square(root):
-    store = Store(root)
+    store = open_store(root)
     scenes = [read_eval_scene(store.unit_dir("evaluation.scenes", k)) for k in store.committed_keys("evaluation.scenes")]
     assert [s.n_objects_requested for s in scenes] == [1, 3]
     for s in scenes:
@@ -91,14 +91,14 @@ def test_an_invalid_proposal_fails_the_unit_with_the_reason(root):
     rep = run_stages_for_test(root, cfg.model_copy(update={"engine": cfg.engine.model_copy(update={"max_attempts": 1})}),
                               stages=["evaluation.trials"])
     assert rep.failed == 2
-    failures = Store(root).failures("evaluation.trials")
+    failures = open_store(root).failures("evaluation.trials")
     assert any("not a rigid transform" in f.message for f in failures.values())
 
 
 @pytest.mark.slow
 def test_oracle_clears_and_its_grasps_are_where_the_image_shows_the_target(root):
     logs = _trials(root, _config("oracle"))
-    store = Store(root)
+    store = open_store(root)
     cfg = _config()
     for key in ("scene-00000", "scene-00001"):
         log = logs[key]
@@ -149,11 +149,11 @@ def test_check_validates_evaluation_units(root, tmp_path):
     assert check_path(root, REGISTRY).violations == []
     bad = tmp_path / "bad"
     shutil.copytree(root, bad)
-    key = next(k for k in Store(bad).committed_keys("evaluation.trials"))
-    path = Store(bad).unit_dir("evaluation.trials", key) / "trials.json"
+    key = next(k for k in open_store(bad).committed_keys("evaluation.trials"))
+    path = open_store(bad).unit_dir("evaluation.trials", key) / "trials.json"
     log = read_trials(path.parent)
     path.write_text(log.model_copy(update={"cleared": [0]}).model_dump_json())
-    scene = Store(bad).unit_dir("evaluation.scenes", "scene-00000") / "scene.json"
+    scene = open_store(bad).unit_dir("evaluation.scenes", "scene-00000") / "scene.json"
     scene.write_text(scene.read_text().replace('"instance": 0', '"instance": 4'))
     messages = [v.message for v in check_path(bad, REGISTRY).violations]
     assert any("cleared instances are not the targets" in m for m in messages)

@@ -24,7 +24,7 @@ import yaml
 from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.meshes import collada_asset, read_mesh, read_obj
 from homegrasp.pipeline.stage import UnitRejected
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.furniture import FurnitureManifest
@@ -179,7 +179,7 @@ def test_self_made_sdf_read_as_gazebo_reads_it(tmp_path, monkeypatch):
                                                           "manifests": [str(manifest_dir / "units.yaml")]}})
     root = tmp_path / "root"
     run_stages_for_test(root, config, stages=[F.STAGE_NAME])
-    unit = Store(root).unit_dir(F.STAGE_NAME, "ext-desk")
+    unit = open_store(root).unit_dir(F.STAGE_NAME, "ext-desk")
     ann2 = read_annotation(unit)
     assert ann2.workspaces == ann.workspaces and ann2.files.collision_mesh == "collision.obj"
     cv, _ = read_obj(unit / "collision.obj")

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from homegrasp.pipeline.cli_objects import app as objects_app
 from homegrasp.pipeline.io.selection import read_selection
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import committed_inputs, run_stages_for_test
 from homegrasp.schemas.config import ConfigError, load_config
 from homegrasp.stages.objects.object_metrics import grasp_difficulty, select_by_complexity
@@ -76,7 +76,7 @@ def test_select_stage_records_the_draw_and_scenes_see_only_the_selection(tmp_pat
     cfg = load_config("gpnet-tabletop", overrides=over)
     root = tmp_path / "root"
     run_stages_for_test(root, cfg, stages=["objects.prepare", "objects.grasps", "objects.select", "scenes.simulate"])
-    store = Store(root)
+    store = open_store(root)
     sel = read_selection(store.unit_dir("objects.select", "selection"))
     assert len(sel.candidates) == len(store.committed_keys("objects.prepare")) == 6
     chosen = sel.selected_ids()

@@ -16,7 +16,7 @@ import zarr
 
 from homegrasp.pipeline.engine import run_pipeline
 from homegrasp.pipeline.stage import StageRegistry
-from homegrasp.pipeline.store import LockHeld, RootError, RunLock, Store, digest_dir, parse_root
+from homegrasp.pipeline.store import LockHeld, RootError, digest_dir, open_store, parse_root
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.layout import done_relpath
 from homegrasp.schemas.records import DoneRecord
@@ -51,7 +51,7 @@ def test_memory_root_matches_local_digest_and_units_resolve_through_done_records
     assert report.ran == 13 and report.failed == 0
     local = tmp_path / "local"
     _run(local, tmp_path)
-    remote, local_store = Store(mem_url, cache_dir=tmp_path / "cache"), Store(local)
+    remote, local_store = open_store(mem_url, cache_dir=tmp_path / "cache"), open_store(local)
     assert remote.dataset_digest() == local_store.dataset_digest()
     rec = remote.read_done("toy.numbers", "u002")
     assert rec is not None and len(rec.attempt) == 16
@@ -69,7 +69,7 @@ def test_memory_root_matches_local_digest_and_units_resolve_through_done_records
 
 
 def test_two_attempts_of_one_unit_cannot_both_win_and_losers_are_collected(tmp_path, mem_url):
-    store = Store(mem_url, cache_dir=tmp_path / "cache")
+    store = open_store(mem_url, cache_dir=tmp_path / "cache")
     attempts = []
     for _i in range(2):
         tmp = store.new_tmp_dir("toy.numbers", "u000")
@@ -104,7 +104,7 @@ def test_two_attempts_of_one_unit_cannot_both_win_and_losers_are_collected(tmp_p
 
 def test_a_corrupted_object_is_caught_by_the_digest(tmp_path, mem_url):
     _run(mem_url, tmp_path)
-    store = Store(mem_url, cache_dir=tmp_path / "cache2")
+    store = open_store(mem_url, cache_dir=tmp_path / "cache2")
     rel = store.unit_relpath("toy.sums", "u001")
     fsspec.filesystem("memory").pipe_file(f"{mem_url}/{rel}/sum.json", b'{"sum": 0}')
     with pytest.raises(ValueError, match="digest mismatch"):
@@ -112,29 +112,29 @@ def test_a_corrupted_object_is_caught_by_the_digest(tmp_path, mem_url):
 
 
 def test_object_store_lock_blocks_a_second_writer_and_a_stale_lock_is_taken_over(mem_url):
-    store = Store(mem_url)
-    lock = RunLock(store, "run-a", stale_after_s=60, heartbeat_s=0.1)
+    store = open_store(mem_url)
+    lock = store.lock("run-a", stale_after_s=60, heartbeat_s=0.1)
     lock.acquire()
     with pytest.raises(LockHeld, match="run-a"):
-        RunLock(store, "run-b").acquire()
+        store.lock("run-b").acquire()
     time.sleep(0.35)  # heartbeats rewrite the lock generation
     first = json.loads(store.read_text(lock.rel))
     assert first["heartbeat"] > first["started"]
     lock.release()
     assert store.list_names("_homegrasp/lock") == []
     # A lock whose owner stopped beating (another host: its pid cannot be probed) is stale.
-    old = RunLock(store, "run-old", stale_after_s=0.5, heartbeat_s=60)
+    old = store.lock("run-old", stale_after_s=0.5, heartbeat_s=60)
     old.acquire()
     store.write_json(old.rel, {"run_id": "run-old", "host": "elsewhere", "pid": 1, "started": 0.0,
                                "heartbeat": time.time() - 10})
-    taker = RunLock(store, "run-new", stale_after_s=0.5, heartbeat_s=60)
+    taker = store.lock("run-new", stale_after_s=0.5, heartbeat_s=60)
     taker.acquire()
     assert taker.took_over_from is not None and taker.took_over_from.run_id == "run-old"
     assert store.list_names("_homegrasp/lock") == ["000000000002"]  # generation 2; generation 1 deleted
     old.release()  # the old owner lost the lock: its release must not delete the new one
     assert store.list_names("_homegrasp/lock") == ["000000000002"]
     with pytest.raises(LockHeld, match="run-new"):
-        RunLock(store, "run-c", stale_after_s=60).acquire()
+        store.lock("run-c", stale_after_s=60).acquire()
     taker.release()
 
 

@@ -23,7 +23,7 @@ import uuid
 import numpy as np
 import pytest
 
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import LocalS3Server
 
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
@@ -103,7 +103,7 @@ def test_same_digest_on_the_bucket_as_locally_with_1_and_2_workers(tmp_path, s3,
 
 def digest_of_url(url: str) -> str:
     """The dataset digest of an object-store root (what ``homegrasp digest URL`` prints)."""
-    return Store(url).dataset_digest()[0]
+    return open_store(url).dataset_digest()[0]
 
 
 def test_sigkill_mid_run_then_resume_gives_the_same_digest_and_no_orphans(tmp_path, s3, reference):
@@ -207,7 +207,7 @@ def test_check_on_the_bucket_reports_what_it_reports_locally(tmp_path, s3):
         assert shown.path == f"{url}/scenes.simulate/train-00000"
     assert not mirror.exists()
     # A corrupted object is a digest violation at its URL, not a crash.
-    store = Store(url)
+    store = open_store(url)
     rel = store.unit_relpath("scenes.simulate", "train-00000")
     s3fs.S3FileSystem().pipe_file(f"{url.removeprefix('s3://')}/{rel}/images/depth_noisy/c/0/0/0", b"garbage")
     proc = hg(tmp_path, "check", url, check=False, **s3.env())

@@ -8,7 +8,7 @@ import pytest
 import trimesh
 from mesh_inputs import write_meshes
 
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 
@@ -77,7 +77,7 @@ def test_bad_inputs_rejected_with_specific_reasons(corpus, tmp_path):
                                          "grasps": {"target_count": 10, "max_attempts": 200}})
     root = tmp_path / "ds"
     report = run_stages_for_test(root, cfg, stages=["objects.prepare", "objects.grasps"])
-    store = Store(root)
+    store = open_store(root)
     failures = store.failures("objects.prepare")
     reasons = {key.split("--", 1)[1]: rec for key, rec in failures.items()}
     assert set(reasons) == set(EXPECTED)

@@ -10,7 +10,7 @@ import trimesh
 
 from homegrasp.object_sets import BUILTIN_SETS, resolve_set
 from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
-from homegrasp.pipeline.store import Store, digest_dir
+from homegrasp.pipeline.store import digest_dir, open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 
@@ -27,7 +27,7 @@ def _cfg(sets, n=3, grasps=20, **objects):
 def test_builtin_set_prepares_end_to_end(set_name, tmp_path):
     cfg = _cfg([set_name])
     run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES, cache_dir=tmp_path / "cache")
-    store = Store(tmp_path / "ds")
+    store = open_store(tmp_path / "ds")
     keys = [e.id for e in resolve_set(set_name, 3)]
     assert store.committed_keys("objects.prepare") == sorted(keys)
     assert store.committed_keys("objects.grasps") == sorted(keys)
@@ -47,7 +47,7 @@ def test_builtin_set_prepares_end_to_end(set_name, tmp_path):
 def test_urdf_loads_in_pybullet_with_com_at_origin_and_friction(tmp_path):
     cfg = _cfg(["procedural-household"], n=5)
     run_stages_for_test(tmp_path / "ds", cfg, stages=["objects.prepare"], cache_dir=tmp_path / "cache")
-    unit = Store(tmp_path / "ds").unit_dir("objects.prepare", "procedural-household--004-mug")
+    unit = open_store(tmp_path / "ds").unit_dir("objects.prepare", "procedural-household--004-mug")
     rec = read_object(unit)
     mesh = trimesh.load(unit / "visual.obj", force="mesh", process=False)
     assert np.allclose(trimesh.Trimesh(mesh.vertices, mesh.faces).center_mass, 0.0, atol=1e-6)
@@ -86,8 +86,8 @@ def test_coacd_cache_second_run_decomposes_nothing(tmp_path, monkeypatch):
     c1, c2 = first.stages[0].counters, second.stages[0].counters
     assert c1.get("coacd_decompositions") == 1
     assert c2.get("coacd_decompositions", 0) == 0 and c2.get("coacd_cache_hits") == 1
-    ua = Store(tmp_path / "a").unit_dir("objects.prepare", "lset--ell")
-    ub = Store(tmp_path / "b").unit_dir("objects.prepare", "lset--ell")
+    ua = open_store(tmp_path / "a").unit_dir("objects.prepare", "lset--ell")
+    ub = open_store(tmp_path / "b").unit_dir("objects.prepare", "lset--ell")
     assert read_object(ua).decomposition == "coacd" and read_object(ua).n_hulls >= 2
     assert digest_dir(ua) == digest_dir(ub)
 
@@ -97,8 +97,8 @@ def test_outputs_byte_identical_for_same_seed(tmp_path):
     for name in ("a", "b"):
         run_stages_for_test(tmp_path / name, cfg, stages=STAGES, cache_dir=tmp_path / "cache")
     for stage in STAGES:
-        for key in Store(tmp_path / "a").committed_keys(stage):
-            assert digest_dir(Store(tmp_path / "a").unit_dir(stage, key)) == digest_dir(Store(tmp_path / "b").unit_dir(stage, key))
+        for key in open_store(tmp_path / "a").committed_keys(stage):
+            assert digest_dir(open_store(tmp_path / "a").unit_dir(stage, key)) == digest_dir(open_store(tmp_path / "b").unit_dir(stage, key))
 
 
 @pytest.mark.slow
@@ -110,7 +110,7 @@ def test_ocrtoc_meshes_prepare(tmp_path):
     names = [e.name for e in resolve_set(str(manifest))][:3]
     cfg = _cfg([str(manifest)], n=3)
     run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES, cache_dir=tmp_path / "cache")
-    store = Store(tmp_path / "ds")
+    store = open_store(tmp_path / "ds")
     assert store.committed_keys("objects.prepare") == sorted(f"ocrtoc--{n}" for n in names)
     for key in store.committed_keys("objects.prepare"):
         rec = read_object(store.unit_dir("objects.prepare", key))

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from homegrasp.pipeline.io.objects import read_object
 from homegrasp.pipeline.stage import UnitRejected
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.stages.objects.mesh_cleaning import clean_mesh, nonmanifold_edges, repair_nonmanifold
@@ -84,7 +84,7 @@ def repaired_root(tmp_path_factory):
 
 def test_nonmanifold_solids_are_prepared_with_their_volume(repaired_root):
     root, solids, report = repaired_root
-    store = Store(root)
+    store = open_store(root)
     assert report.failed == 0, store.failures("objects.prepare")
     assert store.committed_keys("objects.prepare") == sorted(f"repair--{n}" for n in solids)
     for name, (_, volume, n_bad) in solids.items():

@@ -22,7 +22,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 
@@ -127,4 +127,4 @@ def test_ray_cluster_run_survives_a_killed_worker(tmp_path, ray_cluster):
     assert proc.returncode == 0, out
     assert "17 units ran, 0 failed" in out, out
     assert digest_of(tmp_path, root) == expected
-    assert len(Store(root).committed_keys("toy.numbers")) == 8
+    assert len(open_store(root).committed_keys("toy.numbers")) == 8

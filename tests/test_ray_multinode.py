@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 
 from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
 
@@ -123,4 +123,4 @@ def test_losing_a_ray_node_mid_run_loses_nothing(tmp_path, two_hosts):
     assert proc.returncode == 0, out
     assert "17 units ran, 0 failed" in out, out
     assert digest_of(tmp_path, root) == expected
-    assert len(Store(root).committed_keys("toy.numbers")) == 8
+    assert len(open_store(root).committed_keys("toy.numbers")) == 8

@@ -75,7 +75,7 @@ def test_a_worker_node_without_the_drivers_filesystem_writes_its_units_to_the_bu
         assert "17 units ran, 0 failed" in out, out
 
         # Read the bucket from inside host A (the server listens on A's namespace address only).
-        code = ("import json, sys; from homegrasp.pipeline.store import Store; s = Store(sys.argv[1]); "
+        code = ("import json, sys; from homegrasp.pipeline.store import open_store; s = open_store(sys.argv[1]); "
                 "print(json.dumps({'digest': s.dataset_digest()[0], 'pids': [r.pid for st in ('toy.numbers', "
                 "'toy.sums') for r in s.done_records(st).values()]}))")
         read = subprocess.run(["ip", "netns", "exec", h["a"], sys.executable, "-c", code, url],

@@ -8,7 +8,7 @@ import pytest
 
 from homegrasp.pipeline.check import check_path
 from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_shard_attrs
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
@@ -107,7 +107,7 @@ def test_tabletop_preset_runs_checks_and_labels(tmp_path, preset):
     root = tmp_path / "root"
     report = run_stages_for_test(root, cfg)
     assert report.failed == 0
-    store = Store(root)
+    store = open_store(root)
     keys = store.committed_keys("scenes.simulate")
     assert len(keys) >= 2 and any("duck" in k for k in keys)
     res = check_path(root, REGISTRY)

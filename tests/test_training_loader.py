@@ -180,16 +180,16 @@ def test_views_on_engine_root_and_balanced_selection(tmp_path):
     assert len(full) == 8 and full.max_opening_m == 0.08          # tiny preset: 2 shards × 2 scenes × 2 images
     bal = GraspDataset(str(root), "train", balanced="default")
     from homegrasp.pipeline.io.balance import read_selection
-    from homegrasp.pipeline.store import Store
+    from homegrasp.pipeline.store import open_store
 
-    cols, attrs = read_selection(Store(root).unit_dir("dataset.balance", "default.train"))
+    cols, attrs = read_selection(open_store(root).unit_dir("dataset.balance", "default.train"))
     assert 0 < len(bal) <= len(full)
     n_grasp_pixels = 0
     for i in range(len(bal)):
         it = bal[i]
         s = attrs.shard_keys.index(it["shard"])
         rows = cols["grasp_row"][(cols["shard"] == s) & (cols["image_row"] == it["image_row"])]
-        uv = np.asarray(read_group(Store(root).unit_dir("scenes.simulate", it["shard"]))["grasps/uv"][...])[rows]
+        uv = np.asarray(read_group(open_store(root).unit_dir("scenes.simulate", it["shard"]))["grasps/uv"][...])[rows]
         marked = np.zeros_like(it["success"])
         marked[uv[:, 1], uv[:, 0]] = True
         labelled = (it["quat"] != 0).any(axis=0)
@@ -201,7 +201,7 @@ def test_views_on_engine_root_and_balanced_selection(tmp_path):
     item = vgq[0]
     assert item["image"].shape == (32, 32) and item["image"].dtype == np.float32
     assert item["quat"].shape == (4,) and abs(np.linalg.norm(item["quat"]) - 1) < 1e-5 and item["quat"][0] >= 0
-    g = read_group(Store(root).unit_dir("scenes.simulate", item["shard"]))
+    g = read_group(open_store(root).unit_dir("scenes.simulate", item["shard"]))
     tcp = np.asarray(g["grasps/tcp_cam"][...])[item["grasp_row"]]
     assert item["z"] == pytest.approx(np.linalg.norm(tcp))
     with pytest.raises(FileNotFoundError):

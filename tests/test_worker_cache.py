@@ -19,7 +19,7 @@ import pytest
 from test_scenes_stage import cube_grasps
 
 from homegrasp.pipeline.io.objects import write_grasps
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.pipeline.worker import memory_mb
 from homegrasp.schemas.config import load_config
@@ -81,7 +81,7 @@ def test_digest_does_not_depend_on_which_worker_ran_which_unit(tmp_path):
     assert input_cache_info()["hits"] > 0
     # b: the same units on 2 pool workers through the CLI.
     hg(tmp_path, "run", "--preset", "tiny", "--out", str(b), "--stages", NAME, "--workers", "2", *over)
-    recs_a, recs_b = Store(a).done_records(NAME), Store(b).done_records(NAME)
+    recs_a, recs_b = open_store(a).done_records(NAME), open_store(b).done_records(NAME)
     assert len({r.pid for r in recs_b.values()}) == 2, "both pool workers ran units"
-    assert Store(a).dataset_digest([NAME]) == Store(b).dataset_digest([NAME])
+    assert open_store(a).dataset_digest([NAME]) == open_store(b).dataset_digest([NAME])
     assert {k: r.digest for k, r in recs_a.items()} == {k: r.digest for k, r in recs_b.items()}

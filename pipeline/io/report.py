@@ -28,7 +28,7 @@ import zarr
 
 from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.objects import read_grasps, read_object
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import Store, open_store
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.objects import is_repair_note
 
@@ -53,7 +53,7 @@ def _config(root: Path):
 
 
 def _outcomes(root: Path, stage: str) -> tuple[set[str], dict]:
-    store = Store(root)
+    store = open_store(root)
     done = set(store.committed_keys(stage))
     fails = {k: f for k, f in store.failures(stage).items() if k not in done}
     return done, fails
@@ -65,7 +65,7 @@ def _rows(root: Path, registry: Mapping, stage: str, columns: tuple[str, ...],
     failed unit beyond them): ``fill(row, store, key)`` for committed units, else the
     failure outcome or ``pending``."""
     root = Path(root)
-    store = Store(root)
+    store = open_store(root)
     keys = registry.stage(stage).list_units(_config(root))
     done, fails = _outcomes(root, stage)
     rows = []
@@ -103,7 +103,7 @@ def _units_applied(source) -> str:
 
 def repair_notes(root: str | Path) -> dict[str, list[str]]:
     """{object id: its repair notes} for the committed ``objects.prepare`` units that were repaired."""
-    store = Store(root)
+    store = open_store(root)
     out = {}
     for key in store.committed_keys(PREPARE):
         try:

@@ -21,7 +21,7 @@ from homegrasp.pipeline.io.evaluation import (
 )
 from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.objects import read_grasps, read_object
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.evaluation import EvalReport, Metrics, TrialLog
 
@@ -39,7 +39,7 @@ FURNITURE_STAGE = "furniture.annotate"
 def committed_trials(root: Path) -> tuple[dict[str, list[TrialLog]], dict[str, dict[str, tuple[float, float]]]]:
     """Committed trial logs of ``root`` by proposer slug (sorted by scene), and per slug the CPU
     seconds of each scene's trial loop from its done record: scene id -> (total, proposer)."""
-    store = Store(root)
+    store = open_store(root)
     out: dict[str, list[TrialLog]] = {}
     cpu: dict[str, dict[str, tuple[float, float]]] = {}
     for key, rec in store.done_records(TRIALS_STAGE).items():
@@ -53,7 +53,7 @@ def committed_trials(root: Path) -> tuple[dict[str, list[TrialLog]], dict[str, d
 
 def _scene_context(root: Path) -> tuple[dict[str, str], dict[str, str]]:
     """(scene id -> group, scene id -> furniture id) of the committed evaluation scenes."""
-    store = Store(root)
+    store = open_store(root)
     category: dict[str, str] = {}
     for key in store.committed_keys(FURNITURE_STAGE):
         category[key] = read_annotation(store.unit_dir(FURNITURE_STAGE, key)).category
@@ -68,7 +68,7 @@ def _scene_context(root: Path) -> tuple[dict[str, str], dict[str, str]]:
 
 def _object_info(root: Path) -> dict[str, tuple[int | None, float | None]]:
     """Object id -> (EGAD shape complexity of objects.prepare, grasp difficulty of objects.grasps)."""
-    store = Store(root)
+    store = open_store(root)
     graspable = set(store.committed_keys(GRASPS_STAGE))
     out: dict[str, tuple[int | None, float | None]] = {}
     for key in store.committed_keys(OBJECTS_STAGE):

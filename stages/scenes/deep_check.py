@@ -45,7 +45,7 @@ from homegrasp.pipeline.io.shards import (
     read_shard_attrs,
 )
 from homegrasp.pipeline.io.zarr_groups import read_group
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import Store, open_store
 from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.check import DeepCheckConfig
 from homegrasp.schemas.conventions import invert_transform, project
@@ -145,9 +145,9 @@ def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
 def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> DeepResult:
     """Run checks (a)-(c) on a sample of ``cfg.sample_images`` images of the dataset ``root``."""
     root = Path(root)
-    store = Store(root)
+    store = open_store(root)
     result = DeepResult()
-    if not store.meta.is_dir():
+    if not store.exists():
         result.add(root, "--deep needs a dataset root (it reads the objects' meshes and grasp tables)")
         return result
     try:

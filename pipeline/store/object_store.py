@@ -1,0 +1,324 @@
+"""A dataset root on object storage: any writable fsspec URL (``s3://bucket/prefix``,
+``gs://``, ``memory://`` in tests). No rename exists there, so (package docstring, steps
+1-5):
+
+- a unit is written into a private local directory, uploaded under a fresh attempt prefix
+  ``<stage>/<key>/<attempt>/``, then its done record is created with a conditional create
+  (``pipe_file(mode="create")``; S3: ``If-None-Match: *``) that only one attempt wins;
+- attempts no done record names are deleted by ``clean_tmp`` (under the lock);
+- readers resolve a unit through its done record, and get local copies verified against
+  its digest (``unit_dir``, ``mirror``);
+- the lock is a ``GenerationLock``; the run log is uploaded whole at every flush.
+
+Endpoints and credentials come from the usual s3fs/botocore configuration
+(``AWS_ENDPOINT_URL``, ``AWS_ACCESS_KEY_ID``/``AWS_SECRET_ACCESS_KEY`` or an instance role).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import uuid
+from pathlib import Path
+
+import fsspec
+
+from homegrasp.schemas.layout import done_relpath, unit_relpath
+from homegrasp.schemas.records import DoneRecord
+
+from .digest import verify_digest
+from .errors import CommitRace, NonDeterministicUnit, NotCommitted, RootError, UnitCorrupt
+from .local import write_json_atomic
+from .lock import GenerationLock, RunLock
+from .protocol import CommitStatus
+from .records import RecordKeeping, json_bytes
+from .roots import META, READ_ONLY_PROTOCOLS, check_key, default_cache_dir, is_url, parse_root
+
+
+class _UploadedLog:
+    """A run log kept in memory and uploaded whole at every ``flush`` (objects cannot be appended)."""
+
+    def __init__(self, store: ObjectStore, rel: str):
+        self._store, self._rel = store, rel
+        self._lines: list[str] = []
+
+    def write(self, line: str) -> None:
+        self._lines.append(line)
+
+    def flush(self) -> None:
+        if self._lines:
+            self._store.fs.pipe_file(self._store.path(self._rel), "".join(self._lines).encode())
+
+    def close(self) -> None:
+        self.flush()
+
+
+class ObjectStore(RecordKeeping):
+    """The bookkeeping of an object-store root ``url`` (normalised by ``parse_root``).
+
+    ``fs`` is its fsspec filesystem, ``protocol`` its scheme; local copies of units go to
+    ``cache_dir`` (default: ``default_cache_dir()``)."""
+
+    def __init__(self, url: str, cache_dir: Path | None = None):
+        self.url = parse_root(url)
+        if not is_url(self.url):
+            raise RootError(f"{url}: not an object-store URL")
+        self.fs, self._base = fsspec.core.url_to_fs(url)
+        self.protocol = url.split("://", 1)[0]
+        self._cache_dir = cache_dir
+
+    @property
+    def shared_url(self) -> str:
+        return self.url
+
+    def path(self, rel: str) -> str:
+        """The root-relative ``rel`` as a path of ``fs`` (no scheme)."""
+        return f"{self._base.rstrip('/')}/{rel}" if rel else self._base
+
+    def location(self, rel: str) -> str:
+        return f"{self.url}/{rel}"
+
+    # -- metadata files ---------------------------------------------------------------
+    def read_text(self, rel: str) -> str | None:
+        try:
+            return self.fs.cat_file(self.path(rel)).decode()
+        except FileNotFoundError:
+            return None
+
+    def read_many(self, rels: list[str]) -> dict[str, str]:
+        """Fetched concurrently (fsspec ``cat``)."""
+        if not rels:
+            return {}
+        got = self.fs.cat([self.path(r) for r in rels], on_error="omit")
+        base = self.path("")
+        out = {}
+        for path, data in got.items():
+            rel = path[len(base):].lstrip("/") if path.startswith(base) else path
+            if isinstance(data, bytes):
+                out[rel] = data.decode()
+        return out
+
+    def write_json(self, rel: str, payload: dict) -> None:
+        self.fs.pipe_file(self.path(rel), json_bytes(payload))
+
+    def create_json(self, rel: str, payload: dict) -> bool:
+        """Create a root-relative JSON file only if it does not exist; False if it does
+        (fsspec ``mode="create"``; S3: ``If-None-Match: *``, atomic on the server, so of two
+        concurrent creators exactly one succeeds)."""
+        try:
+            self.fs.pipe_file(self.path(rel), json_bytes(payload), mode="create")
+        except FileExistsError:
+            return False
+        except NotImplementedError as exc:
+            raise RootError(f"{self.url}: the {self.protocol}:// backend cannot write ({exc})") from None
+        return True
+
+    def delete(self, rel: str) -> None:
+        try:
+            self.fs.rm_file(self.path(rel))
+        except FileNotFoundError:
+            pass
+        self.fs.invalidate_cache()
+
+    def _ls(self, rel_dir: str) -> list[str]:
+        try:
+            entries = self.fs.ls(self.path(rel_dir), detail=False, refresh=True)
+        except FileNotFoundError:
+            return []
+        return [e.rstrip("/").rsplit("/", 1)[-1] for e in entries]
+
+    def list_names(self, rel_dir: str, suffix: str = ".json") -> list[str]:
+        return sorted(n[: -len(suffix)] for n in self._ls(rel_dir) if n.endswith(suffix) and not n.startswith("."))
+
+    def list_folder(self, rel_dir: str) -> list[str]:
+        return self._ls(rel_dir)
+
+    def exists(self) -> bool:
+        """The root group or any done/failure record is there."""
+        return self.fs.exists(self.path("zarr.json")) or bool(self.stages_with_records())
+
+    # -- units --------------------------------------------------------------------------
+    def unit_relpath(self, stage: str, key: str, record: DoneRecord | None = None) -> str:
+        """The committed unit's attempt prefix relative to the root, resolved through its done
+        record (``record``, or read now)."""
+        rec = record or self.read_done(stage, key)
+        if rec is None or not rec.attempt:
+            raise NotCommitted(self.url, stage, key, "has no (readable) done record naming an attempt")
+        return unit_relpath(stage, check_key(key), rec.attempt)
+
+    def unit_url(self, stage: str, key: str, record: DoneRecord | None = None) -> str:
+        return self.location(self.unit_relpath(stage, key, record))
+
+    def has_unit(self, stage: str, key: str, record: DoneRecord) -> bool:
+        if not record.attempt:
+            return False
+        return self.fs.exists(self.path(unit_relpath(stage, key, record.attempt)))
+
+    def unit_dir(self, stage: str, key: str) -> Path:
+        """A local, digest-verified copy of the unit in the cache (downloaded once per digest)."""
+        rec = self.read_done(stage, key)
+        if rec is None:
+            raise NotCommitted(self.url, stage, key)
+        cache = (self._cache_dir or default_cache_dir()) / "units" / stage / f"{key}.{rec.digest[:24]}"
+        if not cache.is_dir():
+            self.fetch_unit(rec, cache)
+        return cache
+
+    def fetch_unit(self, rec: DoneRecord, dest: Path) -> Path:
+        """Download the unit ``rec`` names into the local directory ``dest`` (absent), verified
+        against the record's digest (``UnitCorrupt`` otherwise; nothing is left at ``dest``)."""
+        tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}")
+        rel = self.unit_relpath(rec.stage, rec.key, rec)
+        prefix = self.path(rel)
+        files = sorted(self.fs.find(prefix))
+        tmp.mkdir(parents=True)
+        if files:
+            self.fs.get(files, [str(tmp / f[len(prefix):].lstrip("/")) for f in files])
+        try:
+            verify_digest(tmp, rec.digest, self.location(rel))
+        except UnitCorrupt:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        try:
+            os.rename(tmp, dest)
+        except OSError:  # another reader put the same (content-addressed) copy in place first
+            shutil.rmtree(tmp, ignore_errors=True)
+        return dest
+
+    def verify_unit(self, stage: str, key: str) -> None:
+        """Downloads the unit into a temporary directory (removed afterwards)."""
+        rec = self.read_done(stage, key)
+        if rec is None:
+            raise NotCommitted(self.url, stage, key)
+        with tempfile.TemporaryDirectory(prefix="homegrasp-verify-") as tmp:
+            self.fetch_unit(rec, Path(tmp) / "unit")
+
+    def new_tmp_dir(self, stage: str, key: str) -> Path:
+        """A private local directory (uploaded by ``commit``)."""
+        return Path(tempfile.mkdtemp(prefix=f"homegrasp-{stage}-{check_key(key)}."))
+
+    def commit(self, tmp: Path, record: DoneRecord) -> CommitStatus:
+        """Upload ``tmp`` under a fresh attempt prefix, then create the done record naming it.
+
+        Of two attempts of one unit only one create succeeds; the loser finds the winner's
+        record and deletes its own objects. A record of an older fingerprint is deleted, then
+        created anew; an unreadable one is replaced."""
+        attempt = uuid.uuid4().hex[:16]
+        prefix = self.path(unit_relpath(record.stage, check_key(record.key), attempt))
+        files = sorted(p for p in tmp.rglob("*") if p.is_file())
+        try:
+            if files:
+                self.fs.put([str(p) for p in files], [f"{prefix}/{p.relative_to(tmp).as_posix()}" for p in files])
+        except BaseException:
+            self._rm_prefix(prefix)  # best effort: otherwise the next run's GC removes it
+            raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        mine = record.model_copy(update={"attempt": attempt})
+        done_rel = done_relpath(record.stage, record.key)
+        for _ in range(5):
+            if self.create_json(done_rel, mine.model_dump(mode="json")):
+                return "committed"
+            existing = self.read_done(record.stage, record.key)
+            if existing is None:
+                if self.read_text(done_rel) is None:
+                    continue  # deleted meanwhile: try to create again
+                # Unreadable (corrupt) record: it does not count as committed; replace it.
+                self.delete(done_rel)
+                continue
+            if existing.fingerprint != record.fingerprint:
+                # Committed for an older configuration: it stops counting; our record replaces it
+                # (its attempt is garbage-collected by the next run).
+                self.delete(done_rel)
+                continue
+            # Same unit committed by another attempt: that attempt won.
+            self._rm_prefix(prefix)
+            if existing.digest != record.digest:
+                raise NonDeterministicUnit(record.stage, record.key, existing.digest, record.digest)
+            return "duplicate"
+        raise CommitRace(record.stage, record.key)
+
+    def _rm_prefix(self, prefix: str) -> None:
+        try:
+            self.fs.rm(prefix, recursive=True)
+        except FileNotFoundError:
+            pass
+        self.fs.invalidate_cache()
+
+    def clean_tmp(self, stage: str) -> int:
+        """Delete the attempts of ``stage`` that no done record names (killed or losing
+        attempts); an unreadable done record keeps every attempt of its unit for ``check``."""
+        base = self.path(stage)
+        try:
+            files = self.fs.find(base)
+        except FileNotFoundError:
+            return 0
+        self.fs.invalidate_cache()
+        keys_with_records = set(self.list_names(f"{META}/done/{stage}"))
+        records = self.done_records(stage)
+        doomed: set[tuple[str, str]] = set()
+        for f in files:
+            parts = f[len(base):].lstrip("/").split("/")
+            if len(parts) < 3:
+                continue  # the stage group's zarr.json
+            key, attempt = parts[0], parts[1]
+            if key in keys_with_records and key not in records:
+                continue  # unreadable record: keep everything of that unit for the checker to report
+            if key in records and records[key].attempt == attempt:
+                continue
+            doomed.add((key, attempt))
+        for key, attempt in sorted(doomed):
+            self._rm_prefix(f"{base}/{key}/{attempt}")
+        return len(doomed)
+
+    def mirror(self, dest: Path, stages: list[str]) -> list[UnitCorrupt]:
+        """Make ``dest`` a local dataset root holding the root group, the stage groups, and the
+        done records and committed units of ``stages`` (downloaded, digest-verified), for tools
+        that need a local root (``check``, ``check --deep``). Unparsable done records are copied
+        as they are (the checker reports them). Returns the units that could not be mirrored:
+        data missing or not matching its digest."""
+        dest.mkdir(parents=True, exist_ok=True)
+        for rel in ["zarr.json", *[f"{s}/zarr.json" for s in stages]]:
+            text = self.read_text(rel)
+            if text is not None:
+                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+                (dest / rel).write_text(text)
+        bad: list[UnitCorrupt] = []
+        for stage in stages:
+            keys = self.list_names(f"{META}/done/{stage}")
+            texts = self.read_many([done_relpath(stage, k) for k in keys])
+            for key in keys:
+                text = texts.get(done_relpath(stage, key), "")
+                target = dest / done_relpath(stage, key)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                try:
+                    rec = DoneRecord.model_validate_json(text)
+                except ValueError:
+                    target.write_text(text)
+                    continue
+                if not self.has_unit(stage, key, rec):
+                    bad.append(UnitCorrupt(self.location(unit_relpath(stage, key, rec.attempt)),
+                                           f"done record without unit data (attempt {rec.attempt or '-'} missing)"))
+                    continue
+                try:
+                    self.fetch_unit(rec, dest / unit_relpath(stage, key))
+                except UnitCorrupt as exc:
+                    bad.append(exc)
+                    continue
+                write_json_atomic(target, rec.model_copy(update={"attempt": ""}).model_dump(mode="json"))
+        return bad
+
+    # -- the writer run -----------------------------------------------------------------
+    def check_writable(self, one_process: bool) -> None:
+        if self.protocol in READ_ONLY_PROTOCOLS or getattr(self.fs, "read_only", False):
+            raise RootError(f"{self.url}: the {self.protocol}:// backend is read-only; a dataset cannot be "
+                            "written there")
+        if self.protocol == "memory" and not one_process:
+            raise RootError(f"{self.url}: a memory:// root lives in one process; run it with --workers 1")
+
+    def lock(self, run_id: str, stale_after_s: float = 60.0, heartbeat_s: float = 5.0) -> RunLock:
+        return GenerationLock(self, run_id, stale_after_s, heartbeat_s)
+
+    def open_log(self, rel: str) -> _UploadedLog:
+        return _UploadedLog(self, rel)

@@ -1,0 +1,157 @@
+"""What the engine, the workers, the checker and the tools ask of a dataset root: the
+``Store`` protocol. ``open_store`` (``pipeline.store``) returns the backend for a root:
+``LocalStore`` (a local or shared-filesystem directory, ``local.py``) or ``ObjectStore``
+(a writable fsspec URL such as ``s3://bucket/prefix``, ``object_store.py``).
+
+Metadata files are addressed by their path relative to the root ('/'-separated). Errors
+are the typed ones of ``errors.py``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, Protocol
+
+from homegrasp.schemas.records import DoneRecord, FailureRecord
+
+from .lock import RunLock
+
+CommitStatus = Literal["committed", "duplicate"]
+
+
+class LogSink(Protocol):
+    """Where a run's JSON-lines log goes: ``write`` a line, ``flush`` at the end of each stage
+    (an object store uploads the whole log then: objects cannot be appended), ``close`` last."""
+
+    def write(self, line: str) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class Store(Protocol):
+    """The bookkeeping of one dataset root (see the package docstring for the layout)."""
+
+    @property
+    def url(self) -> str:
+        """The root as given (a local path or a URL): what zarr opens and messages show."""
+        ...
+
+    @property
+    def shared_url(self) -> str:
+        """The root as a process elsewhere (a pool worker, a Ray node) opens it: an absolute
+        path or the URL."""
+        ...
+
+    def location(self, rel: str) -> str:
+        """The root-relative ``rel`` as a local path or URL (for messages and zarr)."""
+        ...
+
+    # -- metadata files ----------------------------------------------------------------
+    def read_text(self, rel: str) -> str | None:
+        """The text of a root-relative file, or None when absent."""
+        ...
+
+    def write_json(self, rel: str, payload: dict) -> None:
+        """Write (or replace) a root-relative JSON file; readers see the old or the new one whole."""
+        ...
+
+    def list_names(self, rel_dir: str, suffix: str = ".json") -> list[str]:
+        """Sorted file names (without ``suffix``) directly in a root-relative folder."""
+        ...
+
+    def exists(self) -> bool:
+        """The root holds homegrasp bookkeeping."""
+        ...
+
+    # -- done and failure records -------------------------------------------------------
+    def done_stages(self) -> list[str]:
+        """Stages that have done records."""
+        ...
+
+    def stages_with_records(self) -> list[str]:
+        """Stages that have done or failure records."""
+        ...
+
+    def read_done(self, stage: str, key: str) -> DoneRecord | None:
+        """The unit's done record; None when absent or unreadable (the checker reports those)."""
+        ...
+
+    def done_records(self, stage: str) -> dict[str, DoneRecord]:
+        """Every readable done record of ``stage``, by key."""
+        ...
+
+    def committed_keys(self, stage: str, expected: dict[str, str] | None = None) -> list[str]:
+        """Keys with a done record (and, if ``expected`` is given, the expected fingerprint)."""
+        ...
+
+    def write_failure(self, rec: FailureRecord) -> None: ...
+
+    def clear_failure(self, stage: str, key: str) -> None: ...
+
+    def failures(self, stage: str) -> dict[str, FailureRecord]:
+        """Every readable failure record of ``stage``, by key."""
+        ...
+
+    def dataset_digest(self, stages: list[str] | None = None) -> tuple[str, int]:
+        """Content digest over the done records (stage, key, fingerprint, digest), sorted, and
+        the number of units: the same on either backend."""
+        ...
+
+    # -- units ---------------------------------------------------------------------------
+    def unit_url(self, stage: str, key: str, record: DoneRecord | None = None) -> str:
+        """Where zarr (or fsspec) reads the committed unit: a local path or a URL."""
+        ...
+
+    def has_unit(self, stage: str, key: str, record: DoneRecord) -> bool:
+        """The unit ``record`` describes is present (its data, not only its record)."""
+        ...
+
+    def unit_dir(self, stage: str, key: str) -> Path:
+        """A local directory holding the committed unit: the unit itself (local root; check
+        ``has_unit``), or a local copy verified against its done record (object store:
+        ``NotCommitted`` without a readable record, ``UnitCorrupt`` when the data does not
+        match it)."""
+        ...
+
+    def verify_unit(self, stage: str, key: str) -> None:
+        """Check the committed data against its done record's digest, read from the root now
+        (no cached copy): ``UnitCorrupt`` when it does not match, ``NotCommitted`` without a
+        readable record."""
+        ...
+
+    def new_tmp_dir(self, stage: str, key: str) -> Path:
+        """A private, empty local directory for one attempt of a unit."""
+        ...
+
+    def commit(self, tmp: Path, record: DoneRecord) -> CommitStatus:
+        """Make the attempt in ``tmp`` the unit, atomically, and write its done record (last).
+
+        Returns "committed", or "duplicate" when an identical unit (same fingerprint and
+        digest) was already committed by another attempt (e.g. a Ray retry of a task whose
+        first run finished on a lost node). ``NonDeterministicUnit`` when a record of the same
+        fingerprint names other data (the stage is not deterministic; nothing is overwritten);
+        ``CommitRace`` when concurrent attempts kept racing."""
+        ...
+
+    def clean_tmp(self, stage: str) -> int:
+        """Delete the attempts of ``stage`` that no done record names; returns how many (the
+        object store counts them). Only while holding the lock, with no unit of ``stage`` in
+        flight."""
+        ...
+
+    # -- the writer run ------------------------------------------------------------------
+    def check_writable(self, one_process: bool) -> None:
+        """Raise ``RootError`` when a writer cannot use this root, before anything is written:
+        a read-only backend, or one that lives in this process (``memory://``) while units
+        run in other processes (``one_process`` False)."""
+        ...
+
+    def lock(self, run_id: str, stale_after_s: float, heartbeat_s: float) -> RunLock:
+        """The single-writer lock of this root for the run ``run_id`` (not yet acquired)."""
+        ...
+
+    def open_log(self, rel: str) -> LogSink:
+        """The sink of a run's JSON-lines log at the root-relative ``rel``."""
+        ...
