@@ -32,6 +32,7 @@ from homegrasp.schemas.records import RootAttrs
 
 from . import __version__
 from .executors import make_executor
+from .payload import UnitPayload
 from .progress import Progress
 from .stage import Stage, StageRegistry
 from .store import META, Store, default_cache_dir, open_store
@@ -329,33 +330,28 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
             if ex is None:
                 ex = make_executor(executor, workers, ray_address,
                                    in_flight_per_worker=config.engine.max_in_flight_per_worker)
-            payloads = [json.dumps({"root": store.shared_url,
-                                    "stage": name, "key": k,
-                                    "fingerprint": plan.expected[k], "config": config.to_json(),
-                                    "manifest": manifest_rel, "registry": registry.module,
-                                    "plugins": list(plugins),
-                                    "cache_dir": str(cache.resolve()), "run_id": run_id,
-                                    "max_attempts": config.engine.max_attempts}) for k in todo]
+            config_json = config.to_json()
+            payloads = [UnitPayload(root=store.shared_url, stage=name, key=k, fingerprint=plan.expected[k],
+                                    config=config_json, manifest=manifest_rel, registry=registry.module,
+                                    plugins=plugins, cache_dir=str(cache.resolve()), run_id=run_id,
+                                    max_attempts=config.engine.max_attempts) for k in todo]
             t0 = time.perf_counter()
             with Progress(name, len(todo), show_progress, echo) as bar:
-                for line in ex.map(payloads):
-                    res = json.loads(line)
-                    status = res["status"]
-                    if status == "crashed":
-                        store.write_failure(crashed_failure(name, res["key"], plan.expected[res["key"]],
-                                                            res.get("error", ""), res.get("attempts", 1), run_id))
-                        status = "failed"
-                    if status == "failed":
+                for res in ex.map(payloads):
+                    failed = res.status in ("failed", "crashed")
+                    if res.status == "crashed":
+                        store.write_failure(crashed_failure(name, res.key, plan.expected[res.key], res.error,
+                                                            res.attempts or 1, run_id))
+                    if failed:
                         rep.failed += 1
-                        bar.note(f"{name}/{res['key']} failed: {res.get('error', '')}")
+                        bar.note(f"{name}/{res.key} failed: {res.error}")
                     else:
                         rep.ran += 1
-                        for c, v in res.get("counters", {}).items():
+                        for c, v in (res.counters or {}).items():
                             rep.counters[c] = rep.counters.get(c, 0) + v
-                    log.event("unit", stage=name, key=res["key"], status=res["status"],
-                              attempts=res.get("attempts"), duration_s=res.get("duration_s"),
-                              counters=res.get("counters"), error=res.get("error"))
-                    bar.advance(failed=status == "failed")
+                    log.event("unit", stage=name, key=res.key, status=res.status, attempts=res.attempts,
+                              duration_s=res.duration_s, counters=res.counters, error=res.error or None)
+                    bar.advance(failed=failed)
             rep.seconds = time.perf_counter() - t0
             planner.settle(name)
             store.clean_tmp(name)

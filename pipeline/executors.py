@@ -7,34 +7,34 @@
 - ``RayExecutor`` (``--executor ray``): Ray tasks with system-failure retries and
   ``ray.wait`` bounding the work in flight; the driver only schedules and records.
 
-Payloads and results are JSON strings (see ``pipeline.worker``).
+Each takes ``UnitPayload`` records and yields ``UnitResult`` records; what crosses to the
+worker and back is their JSON (``pipeline.payload``, ``worker.execute_unit_json``), in
+process too, so every executor runs the same bytes.
 """
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
-from .worker import execute_unit, limit_threads
+from .payload import UnitPayload, UnitResult
+from .worker import execute_unit_json, limit_threads
 
 
-def _crash_result(payload: str, message: str, attempts: int) -> str:
-    p = json.loads(payload)
-    return json.dumps({"stage": p["stage"], "key": p["key"], "status": "crashed", "error": message,
-                       "attempts": attempts})
+def _crash_result(payload: UnitPayload, message: str, attempts: int) -> UnitResult:
+    return UnitResult(stage=payload.stage, key=payload.key, status="crashed", error=message, attempts=attempts)
 
 
 class InProcessExecutor:
     name = "inprocess"
     workers = 1
 
-    def map(self, payloads: list[str]) -> Iterator[str]:
+    def map(self, payloads: Sequence[UnitPayload]) -> Iterator[UnitResult]:
         for payload in payloads:
-            yield execute_unit(payload)
+            yield UnitResult.model_validate_json(execute_unit_json(payload.model_dump_json()))
 
     def close(self) -> None:
         pass
@@ -53,22 +53,22 @@ class PoolExecutor:
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=limit_threads)
 
-    def map(self, payloads: list[str]) -> Iterator[str]:
+    def map(self, payloads: Sequence[UnitPayload]) -> Iterator[UnitResult]:
         pending = list(reversed(payloads))
-        crashes: dict[str, int] = {}
-        in_flight: dict[Future, str] = {}
+        crashes: dict[UnitPayload, int] = {}
+        in_flight: dict[Future, UnitPayload] = {}
         self._pool = self._new_pool()
         limit = self.in_flight_per_worker * self.workers
         while pending or in_flight:
             while pending and len(in_flight) < limit:
                 payload = pending.pop()
-                in_flight[self._pool.submit(execute_unit, payload)] = payload
+                in_flight[self._pool.submit(execute_unit_json, payload.model_dump_json())] = payload
             done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
             broken = False
             for fut in done:
                 payload = in_flight.pop(fut)
                 try:
-                    yield fut.result()
+                    yield UnitResult.model_validate_json(fut.result())
                 except BrokenProcessPool:
                     broken = True
                     crashes[payload] = crashes.get(payload, 0) + 1
@@ -120,9 +120,9 @@ class RayExecutor:
             self._owns = True
         self.workers = int(ray.cluster_resources().get("CPU", 1))
         # num_cpus=1 makes Ray set OMP_NUM_THREADS=1 in the worker (CoACD is OpenMP).
-        self._task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(execute_unit)
+        self._task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(execute_unit_json)
 
-    def map(self, payloads: list[str]) -> Iterator[str]:
+    def map(self, payloads: Sequence[UnitPayload]) -> Iterator[UnitResult]:
         ray = self._ray
         pending = list(reversed(payloads))
         in_flight: dict = {}
@@ -130,12 +130,12 @@ class RayExecutor:
         while pending or in_flight:
             while pending and len(in_flight) < limit:
                 payload = pending.pop()
-                in_flight[self._task.remote(payload)] = payload
+                in_flight[self._task.remote(payload.model_dump_json())] = payload
             ready, _ = ray.wait(list(in_flight), num_returns=1)
             for ref in ready:
                 payload = in_flight.pop(ref)
                 try:
-                    yield ray.get(ref)
+                    yield UnitResult.model_validate_json(ray.get(ref))
                 except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
                         ray.exceptions.RayTaskError, ray.exceptions.ObjectLostError) as exc:
                     yield _crash_result(payload, f"{type(exc).__name__}: {exc}"[:500], 1)

@@ -1,10 +1,10 @@
 """Runs one unit wherever the executor put it: in-process, a pool process or a Ray worker.
 
-The payload and the result are JSON strings, so the same function serves every
-executor and nothing but JSON crosses process boundaries. The worker commits its
-own output (rename + done record, or upload + conditional done record on an object
-store: ``Store.commit``) directly into the root, so a unit survives the loss of the
-driver the moment it finishes.
+The payload and the result are frozen records (``pipeline.payload``) sent as JSON strings
+(``execute_unit_json``), so the same function serves every executor and nothing but JSON
+crosses process boundaries. The worker commits its own output (rename + done record, or
+upload + conditional done record on an object store: ``Store.commit``) directly into the
+root, so a unit survives the loss of the driver the moment it finishes.
 """
 
 from __future__ import annotations
@@ -19,11 +19,13 @@ import time
 import traceback
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from homegrasp.schemas.config import HomegraspConfig, config_from_json
 from homegrasp.schemas.records import DoneRecord, FailureRecord
 
 from .inputs import StageInputs
+from .payload import UnitPayload, UnitResult
 from .seeding import unit_rng
 from .stage import StageRegistry, UnitContext, UnitRejected, load_registry
 from .store import Store, digest_dir, open_store
@@ -68,31 +70,35 @@ def _manifest(store: Store, rel: str) -> dict[str, dict[str, str]]:
     return json.loads(text)
 
 
-def execute_unit(payload_json: str) -> str:
-    """Run, retry (bounded) and commit one unit. Returns a JSON result line."""
-    p = json.loads(payload_json)
-    store = open_store(p["root"], cache_dir=Path(p["cache_dir"]))
-    stage_name, key, fingerprint = p["stage"], p["key"], p["fingerprint"]
+def execute_unit_json(payload_json: str) -> str:
+    """``execute_unit`` between JSON strings: what every executor submits."""
+    return execute_unit(UnitPayload.model_validate_json(payload_json)).model_dump_json()
+
+
+def execute_unit(p: UnitPayload) -> UnitResult:
+    """Run, retry (bounded) and commit one unit."""
+    cache_dir = Path(p.cache_dir)
+    store = open_store(p.root, cache_dir=cache_dir)
+    stage_name, key, fingerprint = p.stage, p.key, p.fingerprint
     existing = store.read_done(stage_name, key)
     if existing and existing.fingerprint == fingerprint and store.has_unit(stage_name, key, existing):
-        return json.dumps({"stage": stage_name, "key": key, "status": "skipped"})
+        return UnitResult(stage=stage_name, key=key, status="skipped")
     try:
-        config = _config(p["config"])
-        stage = _registry(p["registry"], tuple(p.get("plugins", ())))[stage_name]
-        manifest = _manifest(store, p.get("manifest", ""))
-    except Exception as exc:  # noqa: BLE001 - e.g. a worker with other code than the driver
-        rec = _failure(stage_name, key, fingerprint, "error", exc, 1, p)
+        config = _config(p.config)
+        stage = _registry(p.registry, p.plugins)[stage_name]
+        manifest = _manifest(store, p.manifest)
+    except Exception as exc:  # e.g. a worker with other code than the driver: recorded as a failure
+        rec = _failure(p, "error", exc, 1)
         store.write_failure(rec)
-        return json.dumps({"stage": stage_name, "key": key, "status": "failed", "kind": "error",
-                           "error": f"worker set-up failed: {rec.exception_type}: {rec.message}", "attempts": 1})
+        return UnitResult(stage=stage_name, key=key, status="failed", kind="error",
+                          error=f"worker set-up failed: {rec.exception_type}: {rec.message}", attempts=1)
     inputs = StageInputs(store, stage.inputs, manifest)
-    max_attempts = int(p.get("max_attempts", config.engine.max_attempts))
     last: FailureRecord | None = None
-    for attempt in range(1, max_attempts + 1):
+    for attempt in range(1, p.max_attempts + 1):
         rng, entropy = unit_rng(config.run.seed, stage_name, key)
         tmp = store.new_tmp_dir(stage_name, key)
         ctx = UnitContext(config=config, stage=stage_name, key=key, rng=rng, seed_entropy=entropy, out_dir=tmp,
-                          inputs=inputs, cache_dir=Path(p["cache_dir"]))
+                          inputs=inputs, cache_dir=cache_dir)
         t0, c0 = time.perf_counter(), time.process_time()
         try:
             stage.run_unit(ctx)
@@ -102,33 +108,32 @@ def execute_unit(payload_json: str) -> str:
             ctx.count("worker.peak_rss_mb", peak)
             record = DoneRecord(stage=stage_name, key=key, fingerprint=fingerprint, digest=digest_dir(tmp),
                                 seed_entropy=list(entropy), counters=dict(sorted(ctx.counters.items())),
-                                attempts=attempt, run_id=p.get("run_id", ""), host=socket.gethostname(),
+                                attempts=attempt, run_id=p.run_id, host=socket.gethostname(),
                                 pid=os.getpid(), duration_s=time.perf_counter() - t0)
             status = store.commit(tmp, record)
             store.clear_failure(stage_name, key)
-            return json.dumps({"stage": stage_name, "key": key, "status": status, "attempts": attempt,
-                               "duration_s": record.duration_s, "counters": record.counters})
+            return UnitResult(stage=stage_name, key=key, status=status, attempts=attempt,
+                              duration_s=record.duration_s, counters=record.counters)
         except UnitRejected as exc:
             shutil.rmtree(tmp, ignore_errors=True)
-            last = _failure(stage_name, key, fingerprint, "rejected", exc, attempt, p)
+            last = _failure(p, "rejected", exc, attempt)
             break  # deterministic bad input: retrying cannot help
-        except Exception as exc:  # noqa: BLE001 - any stage error is recorded, the run goes on
+        except Exception as exc:  # any stage error is recorded as a failure, the run goes on
             shutil.rmtree(tmp, ignore_errors=True)
-            last = _failure(stage_name, key, fingerprint, "error", exc, attempt, p)
+            last = _failure(p, "error", exc, attempt)
     assert last is not None
     store.write_failure(last)
-    return json.dumps({"stage": stage_name, "key": key, "status": "failed", "kind": last.kind,
-                       "error": f"{last.exception_type}: {last.message}", "attempts": last.attempts})
+    return UnitResult(stage=stage_name, key=key, status="failed", kind=last.kind,
+                      error=f"{last.exception_type}: {last.message}", attempts=last.attempts)
 
 
-def _failure(stage: str, key: str, fingerprint: str, kind: str, exc: BaseException, attempt: int,
-             p: dict) -> FailureRecord:
+def _failure(p: UnitPayload, kind: Literal["rejected", "error"], exc: BaseException, attempt: int) -> FailureRecord:
     tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
     frames = "".join(traceback.format_tb(exc.__traceback__))
-    return FailureRecord(stage=stage, key=key, fingerprint=fingerprint, kind=kind,
+    return FailureRecord(stage=p.stage, key=p.key, fingerprint=p.fingerprint, kind=kind,
                          exception_type=type(exc).__name__, message=str(exc)[:2000],
                          traceback_digest=hashlib.sha256(frames.encode()).hexdigest()[:16], traceback=tb[-8000:],
-                         attempts=attempt, run_id=p.get("run_id", ""))
+                         attempts=attempt, run_id=p.run_id)
 
 
 def crashed_failure(stage: str, key: str, fingerprint: str, message: str, attempts: int, run_id: str) -> FailureRecord:
