@@ -1,12 +1,12 @@
-"""Object-store roots, fast tier: the rename-free commit protocol, garbage collection, the
-generation lock and URL arguments, on fsspec's in-process ``memory://`` filesystem (the
-real S3 server is exercised in tests/test_object_store_s3.py)."""
+"""Object-store roots, fast tier: the rename-free commit protocol, garbage collection and
+URL arguments, on fsspec's in-process ``memory://`` filesystem (the real S3 server is
+exercised in tests/test_object_store_s3.py; the generation lock, like every behaviour both
+backends share, in tests/test_store_conformance.py)."""
 
 from __future__ import annotations
 
 import json
 import subprocess
-import time
 import uuid
 
 import fsspec
@@ -16,7 +16,7 @@ import zarr
 
 from homegrasp.pipeline.engine import run_pipeline
 from homegrasp.pipeline.stage import StageRegistry
-from homegrasp.pipeline.store import LockHeld, RootError, digest_dir, open_store, parse_root
+from homegrasp.pipeline.store import RootError, digest_dir, open_store, parse_root
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.layout import done_relpath
 from homegrasp.schemas.records import DoneRecord
@@ -109,33 +109,6 @@ def test_a_corrupted_object_is_caught_by_the_digest(tmp_path, mem_url):
     fsspec.filesystem("memory").pipe_file(f"{mem_url}/{rel}/sum.json", b'{"sum": 0}')
     with pytest.raises(ValueError, match="digest mismatch"):
         store.unit_dir("toy.sums", "u001")
-
-
-def test_object_store_lock_blocks_a_second_writer_and_a_stale_lock_is_taken_over(mem_url):
-    store = open_store(mem_url)
-    lock = store.lock("run-a", stale_after_s=60, heartbeat_s=0.1)
-    lock.acquire()
-    with pytest.raises(LockHeld, match="run-a"):
-        store.lock("run-b").acquire()
-    time.sleep(0.35)  # heartbeats rewrite the lock generation
-    first = json.loads(store.read_text(lock.rel))
-    assert first["heartbeat"] > first["started"]
-    lock.release()
-    assert store.list_names("_homegrasp/lock") == []
-    # A lock whose owner stopped beating (another host: its pid cannot be probed) is stale.
-    old = store.lock("run-old", stale_after_s=0.5, heartbeat_s=60)
-    old.acquire()
-    store.write_json(old.rel, {"run_id": "run-old", "host": "elsewhere", "pid": 1, "started": 0.0,
-                               "heartbeat": time.time() - 10})
-    taker = store.lock("run-new", stale_after_s=0.5, heartbeat_s=60)
-    taker.acquire()
-    assert taker.took_over_from is not None and taker.took_over_from.run_id == "run-old"
-    assert store.list_names("_homegrasp/lock") == ["000000000002"]  # generation 2; generation 1 deleted
-    old.release()  # the old owner lost the lock: its release must not delete the new one
-    assert store.list_names("_homegrasp/lock") == ["000000000002"]
-    with pytest.raises(LockHeld, match="run-new"):
-        store.lock("run-c", stale_after_s=60).acquire()
-    taker.release()
 
 
 def test_root_arguments_reject_what_the_writer_cannot_honour(tmp_path, mem_url):

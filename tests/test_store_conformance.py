@@ -199,6 +199,8 @@ def test_the_lock_admits_one_live_writer_and_a_stale_lock_is_taken_over(store):
     assert first["run_id"] == "run-a" and first["heartbeat"] > first["started"]
     lock.release()
     assert store.read_text(lock.rel) is None
+    if isinstance(store, ObjectStore):  # a generation per lock; released: none left
+        assert store.list_names("_homegrasp/lock") == []
     # A lock whose owner stopped beating (another host: its pid cannot be probed) is stale.
     old = store.lock("run-old", stale_after_s=0.5, heartbeat_s=60)
     old.acquire()
@@ -207,7 +209,10 @@ def test_the_lock_admits_one_live_writer_and_a_stale_lock_is_taken_over(store):
     taker = store.lock("run-new", stale_after_s=0.5, heartbeat_s=60)
     taker.acquire()
     assert taker.took_over_from is not None and taker.took_over_from.run_id == "run-old"
+    if isinstance(store, ObjectStore):  # taken over by creating generation 2; generation 1 deleted
+        assert store.list_names("_homegrasp/lock") == ["000000000002"]
     old.release()  # the old owner lost the lock: its release must not delete the new one
+    assert json.loads(store.read_text(taker.rel))["run_id"] == "run-new"
     with pytest.raises(LockHeld, match="run-new"):
         store.lock("run-c", stale_after_s=60).acquire()
     taker.release()

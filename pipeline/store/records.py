@@ -6,11 +6,16 @@ from __future__ import annotations
 import hashlib
 import json
 from abc import ABC, abstractmethod
+from typing import TypeVar
+
+from pydantic import BaseModel
 
 from homegrasp.schemas.layout import done_relpath
 from homegrasp.schemas.records import DoneRecord, FailureRecord
 
 from .roots import META, check_key
+
+R = TypeVar("R", bound=BaseModel)
 
 
 def json_bytes(payload: dict) -> bytes:
@@ -66,19 +71,23 @@ class RecordKeeping(ABC):
         except ValueError:
             return None  # a corrupted record counts as not done; the checker reports it
 
-    def done_records(self, stage: str) -> dict[str, DoneRecord]:
-        keys = self.list_names(f"{META}/done/{stage}")
-        texts = self.read_many([done_relpath(stage, k) for k in keys])
-        out: dict[str, DoneRecord] = {}
+    def _records(self, folder: str, model: type[R]) -> dict[str, R]:
+        """The readable ``model`` records ``<folder>/<key>.json``, by key (unreadable ones left out)."""
+        keys = self.list_names(folder)
+        texts = self.read_many([f"{folder}/{k}.json" for k in keys])
+        out: dict[str, R] = {}
         for k in keys:
-            text = texts.get(done_relpath(stage, k))
+            text = texts.get(f"{folder}/{k}.json")
             if text is None:
                 continue
             try:
-                out[k] = DoneRecord.model_validate_json(text)
+                out[k] = model.model_validate_json(text)
             except ValueError:
                 continue
         return out
+
+    def done_records(self, stage: str) -> dict[str, DoneRecord]:
+        return self._records(f"{META}/done/{stage}", DoneRecord)
 
     def committed_keys(self, stage: str, expected: dict[str, str] | None = None) -> list[str]:
         recs = self.done_records(stage)
@@ -93,18 +102,7 @@ class RecordKeeping(ABC):
         self.delete(failure_relpath(stage, check_key(key)))
 
     def failures(self, stage: str) -> dict[str, FailureRecord]:
-        keys = self.list_names(f"{META}/failures/{stage}")
-        texts = self.read_many([failure_relpath(stage, k) for k in keys])
-        out: dict[str, FailureRecord] = {}
-        for k in keys:
-            text = texts.get(failure_relpath(stage, k))
-            if text is None:
-                continue
-            try:
-                out[k] = FailureRecord.model_validate_json(text)
-            except ValueError:
-                continue
-        return out
+        return self._records(f"{META}/failures/{stage}", FailureRecord)
 
     def dataset_digest(self, stages: list[str] | None = None) -> tuple[str, int]:
         """Content digest over all done records (stage, key, fingerprint, output digest),
