@@ -20,7 +20,7 @@ from homegrasp.schemas.config import HomegraspConfig
 from .engine import Planner, RunReport, run_pipeline
 from .inputs import StageInputs
 from .stage import StageRegistry
-from .store import Store
+from .store import open_store
 
 
 def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[str] | None = None,
@@ -37,7 +37,7 @@ def committed_inputs(root: str | Path, config: HomegraspConfig, stage: str, *,
                      registry: StageRegistry) -> StageInputs:
     """The read-only inputs a unit of ``stage`` would be handed on ``root`` for ``config``:
     the committed upstream units matching the configuration (the engine's own plan)."""
-    store = Store(root)
+    store = open_store(root)
     plan = Planner(config, store, registry).plan(stage)
     return StageInputs(store, plan.stage.inputs, plan.manifest)
 

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from homegrasp.pipeline.check import check_path, deep_check_root, relocate
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config.check import DeepCheckConfig
 
@@ -71,7 +71,7 @@ def _echo_deep(res) -> None:
 
 def digest(root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_arg)]) -> None:
     """Content digest over all committed outputs (independent of timing, hosts and worker count)."""
-    value, n = Store(root).dataset_digest()
+    value, n = open_store(root).dataset_digest()
     typer.echo(f"{value}  ({n} units)")
 
 

@@ -21,7 +21,7 @@ import typer
 
 from homegrasp.pipeline.io.report import OBJECT_COLUMNS, object_report, show_report
 from homegrasp.pipeline.io.selection import root_candidates
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.registry import REGISTRY
 from homegrasp.stages.objects.object_figures import complexity_difficulty_png, complexity_table, draw_object_preview
 
@@ -61,7 +61,7 @@ def preview(uid: Annotated[str, typer.Argument(help="Object id, e.g. ocrtoc--mug
             root: Annotated[Path, typer.Option(help="Dataset root holding objects.prepare (and objects.grasps).")],
             grasps: Annotated[int, typer.Option(help="How many grasps to draw.")] = 4) -> None:
     """Visual mesh, convex hulls and a few sampled grasps drawn as grippers (object frame)."""
-    store = Store(root)
+    store = open_store(root)
     if uid not in store.committed_keys("objects.prepare"):
         raise typer.BadParameter(f"no prepared object {uid!r} in {root} (see `homegrasp objects report`)")
     gdir = store.unit_dir("objects.grasps", uid) if uid in store.committed_keys("objects.grasps") else None

@@ -10,7 +10,7 @@ import typer
 
 from homegrasp.pipeline.engine import IncompleteInputs, Planner, StageDryRun, plan_run, run_pipeline, topo_order
 from homegrasp.pipeline.io.report import repair_notes
-from homegrasp.pipeline.store import LockHeld, RootError, Store
+from homegrasp.pipeline.store import LockHeld, RootError, open_store
 from homegrasp.registry import REGISTRY
 
 from .options import PRESET_HELP, ROOT_HELP, fail, resolve_config, root_arg, root_config
@@ -81,7 +81,7 @@ def status(
 ) -> None:
     """Per stage: done / failed / pending units (for the root's last configuration), and recent errors."""
     cfg = root_config(root)
-    store = Store(root)
+    store = open_store(root)
     all_stages = REGISTRY.with_plugins(tuple(str(p.resolve()) for p in stage_plugin))
     with_records = set(store.stages_with_records())
     wanted = [s for s in all_stages if s in with_records]

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.conventions import project
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 
@@ -131,7 +131,7 @@ def export_dataset(root: str | Path, out_dir: Path, fmt: str = "gpnetplus") -> d
     """Export every split's committed shards of ``root`` to ``out_dir/<split>``; returns images written per split."""
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; allowed: {list(EXPORT_FORMATS)}")
-    store = Store(root)
+    store = open_store(root)
     out = {}
     for split, keys in sorted(committed_shards(root).items()):
         out[split] = export_split([store.unit_dir(SCENES_STAGE, k) for k in keys], Path(out_dir) / split)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from homegrasp.pipeline.io.objects import read_object
 from homegrasp.pipeline.io.zarr_groups import read_group
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.objects import GraspSummary
 from homegrasp.schemas.selection import ObjectSelection, SelectionCandidate
 
@@ -49,7 +49,7 @@ def root_candidates(root: str | Path) -> tuple[list[SelectionCandidate], bool]:
     """(candidates with complexity, difficulty and the ``selected`` flag, whether a selection
     exists) of a root: the committed ``objects.select`` record if there is one, else every
     committed prepared object (all unselected)."""
-    store = Store(root)
+    store = open_store(root)
     if SELECT_UNIT in store.committed_keys(SELECT_STAGE):
         return list(read_selection(store.unit_dir(SELECT_STAGE, SELECT_UNIT)).candidates), True
     prepared = {k: store.unit_dir("objects.prepare", k) for k in store.committed_keys("objects.prepare")}

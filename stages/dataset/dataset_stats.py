@@ -12,7 +12,7 @@ from homegrasp.pipeline.io.dataset_root import SCENES_STAGE, committed_shards
 from homegrasp.pipeline.io.figures import figure, png_bytes
 from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_scene_objects, read_shard_attrs
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.balance import bin_edges
 from homegrasp.schemas.conventions import camera_inclination
 from homegrasp.schemas.outcomes import OUTCOME_NAMES
@@ -23,7 +23,7 @@ STATS_SIZE_PX = (800, 500)
 
 def compute_stats(root: str | Path, beta_bin_deg: float = 5.0) -> dict:
     """Dataset statistics (plain numbers and arrays) over the committed shards of every split."""
-    store = Store(root)
+    store = open_store(root)
     splits: dict[str, dict] = {}
     beta_edges = bin_edges(0.0, 180.0, beta_bin_deg)
     n_beta = len(beta_edges) - 1

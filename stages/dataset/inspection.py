@@ -10,7 +10,7 @@ import numpy as np
 from homegrasp.pipeline.io.dataset_root import SCENES_STAGE
 from homegrasp.pipeline.io.figures import figure, png_bytes
 from homegrasp.pipeline.io.shards import open_shard, read_grasp_offsets, read_grasps_of_image, read_image
-from homegrasp.pipeline.store import Store
+from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.conventions import deproject, project, quat_to_matrix
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.tolerances import IN_FRONT_M
@@ -43,7 +43,7 @@ def render_inspection(root: str | Path, shard: str | None = None, image: int | N
     (green = successful, red = failed) with a short line towards where the gripper comes from."""
     from matplotlib.collections import LineCollection
 
-    store = Store(root)
+    store = open_store(root)
     keys = store.committed_keys(SCENES_STAGE)
     if not keys:
         raise FileNotFoundError(f"{root}: no committed {SCENES_STAGE} shard")
