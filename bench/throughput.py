@@ -222,23 +222,18 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     import time as _time
 
     from homegrasp.pipeline.cli import app
-    from homegrasp.stages.scenes import grasp_testing, rendering
+    from homegrasp.stages.scenes import rendering
+    from homegrasp.stages.sim.physics import BoundCalls
 
     engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0}
-    raw_of = grasp_testing._RawCalls.of
+    bound_step = BoundCalls.step  # the grasp trials' per-step call (drops and settling use PhysicsWorld.step)
     render = rendering.render
 
-    def timed_raw(world):
-        calls = raw_of(world)
-        step = calls.step
-
-        def timed_step():
-            t0 = _time.process_time()
-            step()
-            engine["step_s"] += _time.process_time() - t0
-            engine["steps"] += 1
-        return grasp_testing._RawCalls(step=timed_step, contacts=calls.contacts, joint_states=calls.joint_states,
-                                       detect_collisions=calls.detect_collisions)
+    def timed_step(calls):
+        t0 = _time.process_time()
+        bound_step(calls)
+        engine["step_s"] += _time.process_time() - t0
+        engine["steps"] += 1
 
     def timed_render(world, T_world_cam, cfg, segment_of_body, roi=None):
         c = world.client
@@ -263,7 +258,7 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     shutil.copytree(inputs_root, root, symlinks=True)
     cfg_path = work / "floor.yaml"
     cfg_path.write_text(yaml.safe_dump(over))
-    grasp_testing._RawCalls.of = timed_raw  # type: ignore[method-assign]
+    BoundCalls.step = timed_step  # type: ignore[method-assign]
     rendering.render = timed_render
     try:
         try:
@@ -273,7 +268,7 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             if exc.code not in (0, 1, None):
                 raise
     finally:
-        grasp_testing._RawCalls.of = raw_of  # type: ignore[method-assign]
+        BoundCalls.step = bound_step  # type: ignore[method-assign]
         rendering.render = render
     recs = Store(root).done_records(STAGE)
     images = _sum(recs, "images")

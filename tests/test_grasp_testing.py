@@ -193,8 +193,8 @@ def test_trials_restore_the_world_and_free_saved_states(tmp_path):
         assert runs[0].counters["physics_trials"] > 0 and runs[0].counters.get("worlds_built") == 1
         friction = tester.world.friction(tester.gripper.body, 0)[0]
         assert friction == pytest.approx(1.0)
-    assert main_world._states == set()
-    assert main_world.client is None
+    assert main_world.saved_state_count == 0
+    assert not main_world.is_open
 
 
 def test_prefilter_separates_pose_approach_and_free_poses(tmp_path):
@@ -246,10 +246,10 @@ def test_prefilter_pose_check_equals_pybullet_contacts(tmp_path, stage_data):
         fcl_hit = collides_with(tester.models, "pose", P, tester.obstacles)
         physics_hit = np.zeros(len(P), dtype=bool)
         for k, T in enumerate(P):
-            tester.world.restore_state(tester._base_state)
+            tester.world.restore_state(tester.trial_world.start_state)
             tester.gripper.teleport(T)
-            tester.world.client.performCollisionDetection()
-            physics_hit[k] = bool(tester._penetrating(tester.gripper.body))
+            tester.world.calls.detect_collisions()
+            physics_hit[k] = bool(tester.trial_world.penetrated_by(tester.gripper.body))
     assert 0 < physics_hit.sum() < len(P)  # both kinds occur
     assert np.array_equal(fcl_hit, physics_hit), np.flatnonzero(fcl_hit != physics_hit)
 
@@ -321,12 +321,12 @@ def test_lifting_into_the_board_above_is_a_retreat_collision(tmp_path, reference
     with GraspTester(SettledScene(scene_id=above, furniture=shelf, objects=(obj,)), PAL, cfg) as tester:
         result = tester.test(0, T, np.array([0.05]), _rng())
         w = tester.world
-        w.restore_state(tester._base_state)
+        w.restore_state(tester.trial_world.start_state)
         tester.gripper.teleport(T[0])
-        w.client.performCollisionDetection()
-        pads = tester._pad_contacts()  # the pads do touch the lower board
+        w.calls.detect_collisions()
+        pads = tester.trial_world.pad_contacts()  # the pads do touch the lower board
         assert (0, tester.furniture) in pads and (1, tester.furniture) in pads
-        assert not tester._penetrating(tester.gripper.body)
+        assert not tester.trial_world.penetrated_by(tester.gripper.body)
     assert result.outcomes[0, 0] == Outcome.RETREAT_COLLIDES
     if reference:  # the lift would otherwise succeed: only the board above made it collide
         low = box_furniture(tmp_path / "low_only", "low_only", np.array([sizes[0]]), np.array([centers[0]]))
@@ -382,7 +382,7 @@ def test_a_trial_does_not_depend_on_the_trials_before_it(tmp_path, stage_data):
         assert len(trials) >= 6, "the duck needs top-down grasps whose approach is free"
 
         def final_pose(T):
-            code, _ = tester._trial(0, T)
+            code, _ = tester.trial(0, T)
             return code, tester.world.pose(tester.bodies[0])
 
         first = [final_pose(T) for T in trials]

@@ -53,7 +53,7 @@ def test_friction_is_set_and_read_back():
             world.step(world.steps_for(0.5))
             assert world.pose(body)[2, 3] < 0.1
         assert world.pose(body)[2, 3] == pytest.approx(0.5)  # restored, and the state was freed
-        assert not world._states
+        assert world.saved_state_count == 0
 
 
 def test_drop_is_deterministic_and_objects_rest_on_the_table(tmp_path, drop_cfg):

@@ -1,5 +1,5 @@
 """Robot-head camera: pose from an origin and a look-to point, pinhole projection,
-depth + segmentation rendering through pybullet, and view acceptance (Alg. 5.1 l. 15-27).
+depth + segmentation rendering (the world's ``camera_image``), and view acceptance (Alg. 5.1 l. 15-27).
 
 Camera frame: OpenCV (x right, y down, z forward along the principal ray); the
 x-axis is kept parallel to the floor so images are upright. Pixel (u, v) =
@@ -17,7 +17,7 @@ import numpy as np
 from homegrasp.schemas.config.scenes import RenderConfig
 from homegrasp.schemas.conventions import DegenerateView, intrinsic_matrix, invert_transform, look_at
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT
-from homegrasp.stages.sim.physics import PhysicsWorld, pybullet
+from homegrasp.stages.sim.physics import PhysicsWorld
 
 # OpenCV camera axes expressed in OpenGL camera axes (x right, y up, z backward).
 _T_GL_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -75,14 +75,7 @@ def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
         K[1, 2] -= v0
         width, height = u1 - u0, v1 - v0
     P = projection_matrix_gl(K, width, height, cfg.near_m, cfg.far_m, world.renderer_in_use)
-    view = invert_transform(T_world_cam @ _T_GL_CV)
-    renderer = pybullet.ER_BULLET_HARDWARE_OPENGL if world.renderer_in_use == "egl" else pybullet.ER_TINY_RENDERER
-    # pybullet takes column-major 4×4 matrices as flat lists.
-    _, _, _, zbuf, seg = world.client.getCameraImage(
-        width, height, viewMatrix=view.T.ravel().tolist(), projectionMatrix=P.T.ravel().tolist(),
-        renderer=renderer, shadow=0)
-    zbuf = np.asarray(zbuf, dtype=np.float64).reshape(height, width)
-    seg = np.asarray(seg, dtype=np.int64).reshape(height, width)
+    zbuf, seg = world.camera_image(invert_transform(T_world_cam @ _T_GL_CV), P, width, height)
     n, f = cfg.near_m, cfg.far_m
     # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection.
     depth = f * n / (f - (f - n) * zbuf)

@@ -7,9 +7,8 @@ velocity motor whose force limit is the grip force (PLATFORM_NOTES: a velocity
 motor with force=5 pushes with 5 N once blocked). The whole gripper is carried by
 a fixed constraint to the world, moved along the approach and the lift.
 
-The world is a ``stages.physics.PhysicsWorld``. The engine tuples the grasp test
-needs beyond that wrapper (contact rows with link ids and distances, joint states,
-mass and inertia) are decoded here, in one place.
+The world is a ``stages.sim.physics.PhysicsWorld``, which decodes the engine's rows
+(contacts, joint states); what they mean for the gripper (pads, pad travel) is read here.
 """
 
 from __future__ import annotations
@@ -20,43 +19,17 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.schemas.gripper import GripperSpec
-from homegrasp.stages.sim.physics import PhysicsWorld, matrix_to_pose
+from homegrasp.stages.sim.physics import Contacts, PhysicsWorld, matrix_to_pose
 
 PALM_MASS_KG = 0.3
 FINGER_MASS_KG = 0.05
 PARK_POSITION = (0.0, 0.0, -50.0)  # far below the floor: the idle gripper touches nothing
 
 
-# Contact rows as ``getContactPoints`` returns them (pybullet 3.2): flag, bodyA, bodyB,
-# linkA, linkB, posA, posB, normalB, distance (m, negative = penetration), normalForce, ...
-# Read as they come (no decoding into arrays): the grasp trials query them every step.
-def bodies_within(rows, distance: float) -> set[int]:
-    """The other bodies (bodyB) of the contact rows of one body A closer than ``distance`` (m)."""
-    return {r[2] for r in rows if r[8] < distance}
-
-
-def link_bodies(rows, distance: float) -> set[tuple[int, int]]:
-    """(link of body A, other body) of the contact rows closer than ``distance`` (m); link -1
-    is the base (the gripper's palm)."""
-    return {(r[3], r[2]) for r in rows if r[8] < distance}
-
-
-def pad_bodies(rows, distance: float) -> set[tuple[int, int]]:
-    """``link_bodies`` of the gripper's pads only (links 0 and 1; the palm is left out)."""
-    return {(link, body) for link, body in link_bodies(rows, distance) if link >= 0}
-
-
-def pad_states(rows) -> tuple[float, float, float, float]:
-    """(q0, q1, v0, v1) of ``getJointStates(gripper, [0, 1])``: pad travel (m; 0 = fully
-    open) and pad speed (m/s)."""
-    (q0, v0, *_), (q1, v1, *_) = rows
-    return q0, q1, v0, v1
-
-
-def has_mesh_shape(client, body: int, link: int = -1) -> bool:
-    """Does any collision shape of the link come from a mesh (pybullet grows those by a margin)?"""
-    # Row layout: body, link, geometryType, dimensions, filename, localPos, localOrn.
-    return any(int(row[2]) == client.GEOM_MESH for row in client.getCollisionShapeData(body, link))
+def pad_bodies(contacts: Contacts, distance: float) -> set[tuple[int, int]]:
+    """(pad link 0/1, other body) of the gripper's contacts closer than ``distance`` (m); the
+    palm (link -1) is left out."""
+    return {(link, body) for link, body in contacts.links_within(distance) if link >= 0}
 
 
 def _box_link_xml(name: str, size, center, mass: float) -> str:
@@ -120,6 +93,8 @@ class GripperBody:
         self._change_constraint = client.changeConstraint  # looked up once: BulletClient wraps every access
         self._drive_rotation: bytes = b""
         self._drive_quat: list[float] = [0.0, 0.0, 0.0, 1.0]
+        self._joint_states = world.calls.joint_states
+        self._pad_joints = [0, 1]
 
     # -- pose ---------------------------------------------------------------------------------
     def teleport(self, T_world_tcp: np.ndarray, opening_m: float | None = None) -> None:
@@ -165,6 +140,12 @@ class GripperBody:
         self.client.setJointMotorControlArray(self.body, [0, 1], self.client.VELOCITY_CONTROL,
                                               targetVelocities=[speed_m_s, speed_m_s],
                                               forces=[self.max_force_n, self.max_force_n])
+
+    def pad_states(self) -> tuple[float, float, float, float]:
+        """(q0, q1, v0, v1): travel of each pad (m; 0 = fully open, the opening is
+        ``max_opening_m - q0 - q1``) and its speed (m/s), after the last step."""
+        (q0, v0), (q1, v1) = self._joint_states(self.body, self._pad_joints)
+        return q0, q1, v0, v1
 
     def tcp_pose(self) -> np.ndarray:
         return self.world.pose(self.body)

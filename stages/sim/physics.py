@@ -31,7 +31,7 @@ import functools
 import importlib.util
 import os
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -88,16 +88,78 @@ def matrix_to_pose(T: np.ndarray) -> tuple[list[float], list[float]]:
     return T[:3, 3].tolist(), q.tolist()
 
 
+class Contacts:
+    """The contact rows of one body A after the last step or collision detection
+    (``getContactPoints(bodyA=a)``), kept as pybullet returns them and read only here.
+
+    Row layout (pybullet 3.2): flag, bodyA, bodyB, linkA, linkB, posA, posB, normalB,
+    distance (m, negative = penetration), normalForce, ... Not decoded into arrays: the
+    grasp trials query them every step.
+    """
+
+    __slots__ = ("_rows",)
+
+    def __init__(self, rows: Sequence[tuple]) -> None:
+        self._rows = rows
+
+    def bodies_within(self, distance: float) -> set[int]:
+        """The other bodies (bodyB) of the rows closer than ``distance`` (m)."""
+        return {r[2] for r in self._rows if r[8] < distance}
+
+    def links_within(self, distance: float) -> set[tuple[int, int]]:
+        """(link of body A, other body) of the rows closer than ``distance`` (m); link -1 is the base."""
+        return {(r[3], r[2]) for r in self._rows if r[8] < distance}
+
+
+class BoundCalls:
+    """The engine calls of a loop that runs every physics step (the grasp trials), bound once
+    to one world's client (``BulletClient`` builds a new ``functools.partial`` on every
+    attribute access), their rows decoded here. ``PhysicsWorld.step`` is the bulk stepping
+    of everything else (drops, settling)."""
+
+    __slots__ = ("_step", "_detect", "_contacts", "_joint_states")
+
+    def __init__(self, client_id: int) -> None:
+        self._step = functools.partial(pybullet.stepSimulation, physicsClientId=client_id)
+        self._detect = functools.partial(pybullet.performCollisionDetection, physicsClientId=client_id)
+        self._contacts = functools.partial(pybullet.getContactPoints, physicsClientId=client_id)
+        self._joint_states = functools.partial(pybullet.getJointStates, physicsClientId=client_id)
+
+    def step(self) -> None:
+        """One physics step."""
+        self._step()
+
+    def detect_collisions(self) -> None:
+        """Recompute the contacts of the current poses without stepping (after a teleport)."""
+        self._detect()
+
+    def contacts(self, body: int) -> Contacts:
+        """The contact rows of ``body`` as body A (after the last step or collision detection)."""
+        return Contacts(self._contacts(bodyA=body))
+
+    def joint_states(self, body: int, joints: list[int]) -> list[tuple[float, float]]:
+        """(position, velocity) of each of ``joints`` of ``body`` (m and m/s for a prismatic joint)."""
+        return [(row[0], row[1]) for row in self._joint_states(body, joints)]
+
+
 class PhysicsWorld:
     """One pybullet DIRECT world. Use as a context manager (disconnects on exit).
 
-    time_step_s: physics step (s); the default 1/240 s is pybullet's and SPEC's 240 Hz.
-    renderer:    "tiny" (TinyRenderer) or "egl" (EGL plugin, loaded before any body;
-                 falls back to TinyRenderer when it does not load, see ``renderer_in_use``).
+    time_step_s:       physics step (s); the default 1/240 s is pybullet's and SPEC's 240 Hz.
+    renderer:          "tiny" (TinyRenderer) or "egl" (EGL plugin, loaded before any body;
+                       falls back to TinyRenderer when it does not load, see ``renderer_in_use``).
+    solver_iterations: the constraint solver's iterations (None: pybullet's default).
+    constraint_erp:    error reduction of joints and constraints, not contacts (None:
+                       pybullet's 0.2).
+    sorted_pairs:      solve contact pairs in a sorted order (``deterministicOverlappingPairs``)
+                       instead of the order the broadphase's pair cache created them in, so a
+                       trial restored from a saved state does not depend on what ran before it.
+    ``calls`` are the per-step calls of tight loops (``BoundCalls``).
     """
 
     def __init__(self, time_step_s: float = 1.0 / 240.0, renderer: str = "tiny",
-                 solver_iterations: int | None = None):
+                 solver_iterations: int | None = None, constraint_erp: float | None = None,
+                 sorted_pairs: bool = False):
         self.time_step_s = float(time_step_s)
         with silenced_c_output():
             self.client = BulletClient(connection_mode=pybullet.DIRECT)
@@ -110,7 +172,12 @@ class PhysicsWorld:
         self.client.setTimeStep(self.time_step_s)
         if solver_iterations is not None:
             self.client.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations))
+        if constraint_erp is not None:
+            self.client.setPhysicsEngineParameter(erp=float(constraint_erp))
+        if sorted_pairs:
+            self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         self._states: set[int] = set()
+        self.calls = BoundCalls(self.client._client)
 
     # -- lifecycle -----------------------------------------------------------------
     def _load_egl(self) -> int | None:
@@ -133,6 +200,11 @@ class PhysicsWorld:
                 self.client.unloadPlugin(self._egl_plugin)
             self.client.disconnect()
         self.client = None
+
+    @property
+    def is_open(self) -> bool:
+        """Still connected (``close`` not called yet)."""
+        return self.client is not None
 
     def __enter__(self) -> PhysicsWorld:
         return self
@@ -204,10 +276,10 @@ class PhysicsWorld:
     def mass(self, body: int, link: int = -1) -> float:
         return float(self.client.getDynamicsInfo(body, link)[0])
 
-    def bound(self, name: str) -> Callable:
-        """``pybullet.<name>`` bound to this world's client, for loops that call it every step
-        (``BulletClient`` builds a new ``functools.partial`` on every attribute access)."""
-        return functools.partial(getattr(pybullet, name), physicsClientId=self.client._client)
+    def has_mesh_shape(self, body: int, link: int = -1) -> bool:
+        """Does any collision shape of the link come from a mesh (pybullet grows those by a margin)?"""
+        # Row layout: body, link, geometryType, dimensions, filename, localPos, localOrn.
+        return any(int(row[2]) == pybullet.GEOM_MESH for row in self.client.getCollisionShapeData(body, link))
 
     def step(self, n: int = 1) -> None:
         for _ in range(int(n)):
@@ -264,6 +336,11 @@ class PhysicsWorld:
         """Bodies currently in contact with ``body`` (after the last step)."""
         return {int(p[2]) for p in self.client.getContactPoints(bodyA=body)}
 
+    @property
+    def saved_state_count(self) -> int:
+        """Snapshots this world holds (``save_state`` not yet freed by ``remove_state``/``close``)."""
+        return len(self._states)
+
     def save_state(self) -> int:
         sid = self.client.saveState()
         self._states.add(sid)
@@ -285,6 +362,24 @@ class PhysicsWorld:
         finally:
             self.restore_state(sid)
             self.remove_state(sid)
+
+    # -- camera ----------------------------------------------------------------------
+    def camera_image(self, view_gl: np.ndarray, projection_gl: np.ndarray, width: int, height: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Render with the renderer in use (``renderer_in_use``), no shadows.
+
+        view_gl: (4, 4) OpenGL view matrix (T_glcam_world, camera x right, y up, z backward);
+        projection_gl: (4, 4) OpenGL projection matrix. Returns the depth buffer (height, width)
+        float64 (non-linear window depth in [0, 1], 1 = nothing) and the body id per pixel
+        (height, width) int64 (negative = no body).
+        """
+        renderer = pybullet.ER_BULLET_HARDWARE_OPENGL if self.renderer_in_use == "egl" else pybullet.ER_TINY_RENDERER
+        # pybullet takes column-major 4×4 matrices as flat lists.
+        _, _, _, zbuf, seg = self.client.getCameraImage(
+            width, height, viewMatrix=np.asarray(view_gl).T.ravel().tolist(),
+            projectionMatrix=np.asarray(projection_gl).T.ravel().tolist(), renderer=renderer, shadow=0)
+        return (np.asarray(zbuf, dtype=np.float64).reshape(height, width),
+                np.asarray(seg, dtype=np.int64).reshape(height, width))
 
     # -- rays ------------------------------------------------------------------------
     def ray_test(self, origins: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
