@@ -34,7 +34,7 @@ from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
 from homegrasp.stages.scenes.grasp_testing import GraspTester
 from homegrasp.stages.scenes.label_consistency import hull_signed_distance
 from homegrasp.stages.scenes.rendering import intrinsics, sample_views
-from homegrasp.stages.scenes.scene_drop import CandidateObject, DropWorld, _settle, world_points
+from homegrasp.stages.scenes.scene_drop import CandidateObject, DropWorld, settle, world_points
 from homegrasp.stages.scenes.scene_simulation import object_box_corners
 from homegrasp.stages.scenes.sensor_noise import kinect_noise
 from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
@@ -246,7 +246,7 @@ def _settle_rest(dw: DropWorld, bodies: dict[int, int], objects: dict[int, Place
     their instances) those that left their workspace meanwhile (fell off, or rest outside it)."""
     if not bodies:
         return []
-    _settle(dw.world, list(bodies.values()), settle_cfg)
+    settle(dw.world, list(bodies.values()), settle_cfg)
     fallen = []
     for i in sorted(bodies):
         o = objects[i]

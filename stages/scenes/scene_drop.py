@@ -112,7 +112,7 @@ class DropWorld:
         self.close()
 
 
-def _settle(world: PhysicsWorld, bodies: Sequence[int], cfg: DropConfig) -> None:
+def settle(world: PhysicsWorld, bodies: Sequence[int], cfg: DropConfig) -> None:
     """Step for at most cfg.settle_time_s of simulated time; stop early once every body
     rests (slower than the rest-exit thresholds) at two consecutive checks."""
     chunk = max(1, world.steps_for(cfg.rest_check_interval_s))
@@ -207,14 +207,14 @@ def drop_objects(dw: DropWorld, scene_id: str, furniture: FurnitureModel, lambda
             continue
         placed.append({"body": body, "cand": cand, "scale": scale, "ws": int(ws_index),
                        "z": float(xyz[2]), "hulls": hulls, "attempt": attempt})
-        _settle(world, [p["body"] for p in placed], cfg)
+        settle(world, [p["body"] for p in placed], cfg)
         # Check every present object: a newcomer may have knocked an earlier one off.
         placed, removed = _remove_departed(dw, placed, contains, cfg, removals)
     # The final settle: a last removal may have left a neighbour unsupported, so settle (and
     # check) again until a pass removes nothing. What is stored, rendered and grasp-tested is
     # then the world at rest. Bounded: every repeat removes at least one object.
     while removed and placed:
-        _settle(world, [p["body"] for p in placed], cfg)
+        settle(world, [p["body"] for p in placed], cfg)
         placed, removed = _remove_departed(dw, placed, contains, cfg, removals)
 
     objects, bodies, heights = [], {}, {}
