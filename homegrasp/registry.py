@@ -15,14 +15,14 @@ from homegrasp.stages.evaluation import eval_scenes, trials
 from homegrasp.stages.evaluation.report import EVALUATION
 from homegrasp.stages.furniture import furniture_annotation
 from homegrasp.stages.objects import grasp_sampling, object_preparation, object_selection
-from homegrasp.stages.tabletop import tabletop_scenes
+from homegrasp.stages.scenes import simulate_stage
 
 REGISTRY = StageRegistry((
     object_preparation.STAGE,     # objects.prepare    SPEC §2: load, clean, CoACD, mass, stable poses
     grasp_sampling.STAGE,         # objects.grasps     SPEC §2: antipodal sampling + eps_FC
     furniture_annotation.STAGE,   # furniture.annotate SPEC §3: workspaces, camera regions
     object_selection.STAGE,       # objects.select     SPEC §2 step 6: complexity-balanced objects (§5.2.1)
-    tabletop_scenes.STAGE,        # scenes.simulate    SPEC §4-§6: Alg. 5.1, 5.2, 5.3 (domestic, wrapped);
+    simulate_stage.STAGE,         # scenes.simulate    SPEC §4-§6: Alg. 5.1, 5.2, 5.3 (domestic);
                                   #                    with config.tabletop SPEC §9 (GP-net / VG-dset)
     balancing.STAGE,              # dataset.balance    SPEC §7
     # Evaluation (SPEC §10): no units unless evaluation.setup is tabletop or domestic.

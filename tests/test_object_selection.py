@@ -15,7 +15,7 @@ from homegrasp.pipeline.testing import committed_inputs, run_stages_for_test
 from homegrasp.schemas.config import ConfigError, load_config
 from homegrasp.stages.objects.object_metrics import grasp_difficulty, select_by_complexity
 from homegrasp.stages.scenes.scene_simulation import split_inputs
-from homegrasp.stages.tabletop.tabletop_scenes import selected_inputs
+from homegrasp.stages.scenes.simulate_stage import selected_inputs
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,6 @@
-"""The ``scenes.simulate`` stage: Algorithms 5.1-5.3 for a batch of scenes, one shard per unit.
+"""Domestic units of the ``scenes.simulate`` stage: Algorithms 5.1-5.3 for a batch of scenes, one shard per unit.
+
+The stage itself (``simulate_stage``) runs a unit here unless ``config.tabletop`` is set.
 
 Per scene (its own generator ``ctx.child_rng(scene_index)``): draw a furniture unit
 of the split uniformly, drop objects (``scene_drop``), render n_i accepted views
@@ -37,7 +39,7 @@ from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.objects import GraspTable, read_grasps, read_hulls, read_object
 from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
 from homegrasp.pipeline.seeding import derive_entropy
-from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
+from homegrasp.pipeline.stage import UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
 from homegrasp.schemas.furniture import FurnitureAnnotation
@@ -54,12 +56,10 @@ from homegrasp.stages.sim.physics import PhysicsError
 from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 
 from .contact_projection import GraspRecords, visible_contacts, visible_grasps
-from .deep_check import check_deep
 from .grasp_testing import GraspTester, circular_success_runs
 from .rendering import DegenerateView, intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
 from .sensor_noise import kinect_noise
-from .shard_check import check_shard
 
 NAME = "scenes.simulate"
 OBJECTS_STAGE = "objects.prepare"
@@ -522,18 +522,3 @@ def run_unit(ctx: UnitContext) -> None:
                            image_width=cfg.render.width, image_height=cfg.render.height,
                            reference_mode=cfg.grasp_test.reference_mode)
         write_shard(ctx.out_dir, arrays, attrs, ctx.config.store)
-
-
-
-STAGE = Stage(
-    name=NAME,
-    inputs=(OBJECTS_STAGE, GRASPS_STAGE, FURNITURE_STAGE),
-    config_sections=("gripper", "scenes", "!scenes.scenes_per_split"),
-    version="1",
-    list_units=list_units,
-    run_unit=run_unit,
-    layouts=(UnitLayout("", SHARD_LAYOUT),),
-    checks=(check_shard,),
-    deep_check=check_deep,
-    description="Algorithms 5.1-5.3: drop, render + noise, 12-orientation grasp test, contact projection, one shard per unit.",
-)

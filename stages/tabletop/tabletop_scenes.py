@@ -1,11 +1,11 @@
 """Tabletop scenes (SPEC §9; thesis §3.3.1 Alg. 3.1 VG-dset, §4.3 GP-net) as ``scenes.simulate`` units.
 
-With ``config.tabletop`` set, ``scenes.simulate`` builds tabletop scenes instead of domestic
-ones (``STAGE`` wraps the domestic stage: same name, layout, shard writer and checks, so the
-balancing stage, the loader views, ``inspect``, ``stats`` and ``check --deep`` read tabletop
-shards as they are). One unit per object of the split (key ``<split>-<object id>``); one
-*scene* per stable pose (probability >= ``min_pose_probability``, at most
-``max_stable_poses``):
+With ``config.tabletop`` set, the ``scenes.simulate`` stage (``stages.scenes.simulate_stage``)
+runs its units here instead of in the domestic ``scene_simulation``: same name, layout, shard
+writer and checks, so the balancing stage, the loader views, ``inspect``, ``stats`` and
+``check --deep`` read tabletop shards as they are. One unit per object of the split (key
+``<split>-<object id>``); one *scene* per stable pose (probability >= ``min_pose_probability``,
+at most ``max_stable_poses``):
 
 1. the object rests in the pose on the plane z = 0 (world frame), its centre of mass above
    the workspace origin (0, 0, 0): T_world_obj = T_plane_obj with x = y = 0;
@@ -28,11 +28,10 @@ import fcl
 import numpy as np
 
 from homegrasp.object_sets import resolve_sets
-from homegrasp.pipeline.inputs import StageInputs
 from homegrasp.pipeline.io.objects import GraspTable, read_grasps, read_hulls, read_object
 from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
 from homegrasp.pipeline.seeding import derive_entropy
-from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
+from homegrasp.pipeline.stage import UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.tabletop import CameraSphereConfig, TabletopConfig
 from homegrasp.schemas.conventions import (
@@ -45,7 +44,6 @@ from homegrasp.schemas.conventions import (
 from homegrasp.schemas.objects import ObjectRecord
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, Outcome
 from homegrasp.schemas.shard import PLANE_SUPPORT_ID, SceneRecord, ShardAttrs
-from homegrasp.stages.objects import object_selection
 from homegrasp.stages.objects.force_closure import robust_ferrari_canny
 from homegrasp.stages.objects.grasp_sampling import load_prepared_mesh
 from homegrasp.stages.scenes import scene_simulation
@@ -64,8 +62,8 @@ from homegrasp.stages.sim.gripper_collision import (
 )
 from homegrasp.stages.sim.physics import PhysicsWorld
 
-__all__ = ["STAGE", "SUPPORT_ID", "camera_sphere_pose", "resting_pose", "flip_from_below", "static_labels",
-           "plane_obstacle", "swept_gripper", "selected_inputs", "list_units", "run_unit"]
+__all__ = ["SUPPORT_ID", "camera_sphere_pose", "resting_pose", "flip_from_below", "static_labels",
+           "plane_obstacle", "swept_gripper", "list_units", "unit_salts", "run_unit"]
 
 SUPPORT_ID = PLANE_SUPPORT_ID  # the SceneRecord.furniture_id of a tabletop scene: the plane z = 0
 OBJECTS_STAGE = scene_simulation.OBJECTS_STAGE
@@ -340,29 +338,21 @@ def pose_indices(record: ObjectRecord, tt: TabletopConfig) -> list[int]:
     return keep[: tt.max_stable_poses]
 
 
-def selected_inputs(inputs: StageInputs, selected: set[str]) -> StageInputs:
-    """A unit's inputs showing only the objects of the committed ``objects.select`` unit among
-    the prepared objects and grasp tables (everything else unchanged)."""
-    return inputs.restricted(OBJECTS_STAGE, selected).restricted(GRASPS_STAGE, selected)
+def unit_salts(config: HomegraspConfig) -> dict[str, str]:
+    """Tabletop units carry the tabletop section and the grasps section in their fingerprint
+    (the stage's config sections are the domestic ones)."""
+    assert config.tabletop is not None
+    text = config.tabletop.model_dump_json() + config.grasps.model_dump_json()
+    return {k: text for k in list_units(config)}
 
 
-def _selected(ctx: UnitContext) -> set[str] | None:
-    """The selected object ids when ``objects.select`` is configured (None: every object)."""
-    if ctx.config.objects.select is None:
-        return None
-    ids = object_selection.selected_ids(ctx.inputs)
-    if ids is None:
-        raise UnitRejected("objects.select is configured but no objects.select unit is committed")
-    return ids
+def run_unit(ctx: UnitContext, selected: set[str] | None) -> None:
+    """One tabletop unit ``<split>-<object id>``: every used stable pose of the object, one shard.
 
-
-def run_unit(ctx: UnitContext) -> None:
+    selected: the object ids drawn by ``objects.select`` (None: it is not configured).
+    """
     tt = ctx.config.tabletop
-    selected = _selected(ctx)
-    if tt is None:
-        if selected is not None:
-            ctx = dataclasses.replace(ctx, inputs=selected_inputs(ctx.inputs, selected))
-        return _BASE.run_unit(ctx)
+    assert tt is not None
     split, _, object_id = ctx.key.partition("-")
     if split not in ctx.config.run.splits() or not object_id:
         raise UnitRejected(f"unit key {ctx.key!r} is not <split>-<object id>")
@@ -380,36 +370,3 @@ def run_unit(ctx: UnitContext) -> None:
     attrs = ShardAttrs(schema_version=SHARD_SCHEMA_VERSION, unit_key=ctx.key, scenes=[o.record for o in outputs],
                        image_width=cfg.render.width, image_height=cfg.render.height)
     write_shard(ctx.out_dir, arrays, attrs, ctx.config.store)
-    return None
-
-
-# ---------------------------------------------------------------- the wrapped stage
-def _list_units(config: HomegraspConfig) -> list[str]:
-    return list_units(config) if config.tabletop is not None else _BASE.list_units(config)
-
-
-def _unit_salts(config: HomegraspConfig) -> dict[str, str]:
-    """Tabletop units carry the tabletop section and the object sets in their fingerprint
-    (domestic units are unchanged: ``scenes.simulate``'s config sections stay the domestic ones)."""
-    if config.tabletop is None:
-        return _BASE.unit_salts(config) if _BASE.unit_salts else {}
-    text = config.tabletop.model_dump_json() + config.grasps.model_dump_json()
-    return {k: text for k in list_units(config)}
-
-
-_BASE = scene_simulation.STAGE
-STAGE = Stage(
-    name=_BASE.name,
-    inputs=_BASE.inputs + (object_selection.NAME,),
-    config_sections=_BASE.config_sections,
-    version=_BASE.version,
-    list_units=_list_units,
-    run_unit=run_unit,
-    unit_inputs=_BASE.unit_inputs,
-    unit_salts=_unit_salts,
-    layouts=_BASE.layouts,
-    checks=_BASE.checks,
-    deep_check=_BASE.deep_check,
-    description=_BASE.description + " With config.tabletop: single objects in their stable poses on a plane, "
-                                    "cameras on a sphere, static labels (SPEC §9).",
-)
