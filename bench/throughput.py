@@ -17,8 +17,9 @@ Parts (``--part``):
   per CPU-second, physics trials and their mean CPU cost, worlds built, the worker's peak
   RSS, and the projected core-hours for 542,055 images (the thesis's dataset).
 - ``floor``: the cost part's scenes run in this process with pybullet's ``stepSimulation``
-  (grasp trials) and ``getCameraImage`` (renders) timed: what the engine itself costs per
-  image, below which no change of our code can go with the labels and images unchanged.
+  (grasp trials, ``BoundCalls.step``) and ``getCameraImage`` (renders, the world's
+  ``camera_image``: the call plus ~0.3 ms reshaping its buffers) timed: what the engine itself
+  costs per image, below which no change of our code can go with the labels and images unchanged.
 - ``scaling``: the same scenes with 1 and 2 local workers and a private Ray instance of 2
   CPUs: wall-clock throughput of the stage (images/s, from the run log), efficiency =
   throughput_k / (k × throughput_1), the per-unit overhead of each executor
@@ -216,18 +217,18 @@ def bench_memory(inputs_root: Path, work: Path, over: dict, env: dict) -> dict:
 
 def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     """The same scenes as ``cost``, run in this process with the engine calls timed: the CPU
-    spent inside pybullet's ``stepSimulation`` during the grasp trials and inside the
-    renderer's ``getCameraImage``. With the labels and images unchanged, no change to our
-    own code can bring those steps below these figures."""
+    spent inside pybullet's ``stepSimulation`` during the grasp trials (``BoundCalls.step``) and
+    inside the renderer's ``getCameraImage`` (``PhysicsWorld.camera_image``, which adds ~0.3 ms
+    per 640 × 480 image reshaping the buffers). With the labels and images unchanged, no change
+    to our own code can bring those steps below these figures."""
     import time as _time
 
     from homegrasp.pipeline.cli import app
-    from homegrasp.stages.scenes import rendering
-    from homegrasp.stages.sim.physics import BoundCalls
+    from homegrasp.stages.sim.physics import BoundCalls, PhysicsWorld
 
     engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0}
     bound_step = BoundCalls.step  # the grasp trials' per-step call (drops and settling use PhysicsWorld.step)
-    render = rendering.render
+    camera_image = PhysicsWorld.camera_image  # getCameraImage and the reshape of its buffers
 
     def timed_step(calls):
         t0 = _time.process_time()
@@ -235,22 +236,13 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
         engine["step_s"] += _time.process_time() - t0
         engine["steps"] += 1
 
-    def timed_render(world, T_world_cam, cfg, segment_of_body, roi=None):
-        c = world.client
-        get_image = c.getCameraImage
-
-        def timed_get(*a, **k):
-            t0 = _time.process_time()
-            try:
-                return get_image(*a, **k)
-            finally:
-                engine["render_s"] += _time.process_time() - t0
-                engine["renders"] += 1
-        c.getCameraImage = timed_get
+    def timed_camera_image(world, *args, **kwargs):
+        t0 = _time.process_time()
         try:
-            return render(world, T_world_cam, cfg, segment_of_body, roi)
+            return camera_image(world, *args, **kwargs)
         finally:
-            del c.getCameraImage
+            engine["render_s"] += _time.process_time() - t0
+            engine["renders"] += 1
 
     root = work / "floor"
     if root.exists():
@@ -259,7 +251,7 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     cfg_path = work / "floor.yaml"
     cfg_path.write_text(yaml.safe_dump(over))
     BoundCalls.step = timed_step  # type: ignore[method-assign]
-    rendering.render = timed_render
+    PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
     try:
         try:
             app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
@@ -269,7 +261,7 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
                 raise
     finally:
         BoundCalls.step = bound_step  # type: ignore[method-assign]
-        rendering.render = render
+        PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
     recs = Store(root).done_records(STAGE)
     images = _sum(recs, "images")
     shutil.rmtree(root, ignore_errors=True)
