@@ -18,19 +18,19 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ helpers
 
-from bench.grasp_scenes import box_furniture  # noqa: E402
-from homegrasp.object_sets import write_set_manifests  # noqa: E402
-from homegrasp.pipeline.testing import run_stages_for_test  # noqa: E402
-from homegrasp.schemas.config import load_config  # noqa: E402
-from homegrasp.schemas.config.grasp_test import GraspTestConfig  # noqa: E402
-from homegrasp.schemas.gripper import GRIPPER_PRESETS  # noqa: E402
-from homegrasp.schemas.outcomes import Outcome  # noqa: E402
-from homegrasp.stages.scenes import grasp_trial  # noqa: E402
-from homegrasp.stages.scenes.grasp_trial import TrialWorld, load_trial_world  # noqa: E402
-from homegrasp.stages.sim.physics import PhysicsWorld  # noqa: E402
-from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene  # noqa: E402
+from bench.grasp_scenes import box_furniture
+from homegrasp.object_sets import write_set_manifests
+from homegrasp.pipeline.testing import run_stages_for_test
+from homegrasp.schemas.config import load_config
+from homegrasp.schemas.config.grasp_test import GraspTestConfig
+from homegrasp.schemas.gripper import GRIPPER_PRESETS
+from homegrasp.schemas.outcomes import Outcome
+from homegrasp.stages.scenes import grasp_trial
+from homegrasp.stages.scenes.grasp_trial import TrialWorld, load_trial_world
+from homegrasp.stages.sim.physics import PhysicsWorld
+from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene
 
-from asym_objects import candidates  # noqa: E402
+from asym_objects import candidates
 
 PAL = GRIPPER_PRESETS["pal"]
 SCALE = 0.7
