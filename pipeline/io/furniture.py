@@ -17,6 +17,7 @@ import trimesh
 import yaml
 
 from homegrasp.pipeline.io.meshes import UP_ROTATIONS, read_mesh
+from homegrasp.pipeline.io.ros_packages import package_search_path, resolve_package_uri
 from homegrasp.schemas.conventions import quat_to_matrix
 from homegrasp.schemas.furniture import BoxSpec, FurnitureAnnotation, FurnitureManifest, FurnitureManifestFile
 
@@ -111,6 +112,8 @@ def resolve_uri(uri: str, sdf_dir: Path, search: tuple[Path, ...]) -> Path:
     ``model://NAME/rest`` (also ``model:///NAME``): ``<dir>/NAME/rest`` for the first
     ``dir`` of ``_model_bases``: the SDF's model folder's parent and its parents, then
     ``search``, then ``models/`` folders beside the SDF's folder and its parents.
+    ``package://PKG/rest``: ``rest`` in ROS package PKG, found on ``search`` and the ROS
+    package path (``ros_packages.package_search_path``).
     ``file:///abs`` and ``/abs``: that path. ``file://rel`` and ``rel``: relative to the
     SDF's folder, its parents, then ``search`` (how AWS RoboMaker's
     ``file://models/<model>/...`` resolves from the world's package). Raises
@@ -118,6 +121,11 @@ def resolve_uri(uri: str, sdf_dir: Path, search: tuple[Path, ...]) -> Path:
     """
     sdf_dir = Path(sdf_dir)
     text = uri.strip()
+    if text.startswith("package://"):
+        path = resolve_package_uri(text, package_search_path(tuple(str(s) for s in search)))
+        if path.is_file():
+            return path
+        raise FileNotFoundError(f"mesh not found: {uri} (no file {path})")
     if text.startswith("model://"):
         rel = text[len("model://"):].lstrip("/")
         bases = _model_bases(sdf_dir, search)

@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError, field_validator
 
-from ..gripper import GRIPPER_PRESETS, GripperSpec
+from ..gripper import GRIPPER_PRESETS, ROBOT_GRIPPER_PRESETS, GripperSpec, RobotGripperSpec
 from .balance import BalanceConfig
 from .base import Section
 from .engine import EngineConfig, StoreConfig
@@ -51,6 +51,12 @@ class HomegraspConfig(Section):
     @field_validator("gripper", mode="before")
     @classmethod
     def _gripper_preset(cls, value: Any) -> Any:
+        named = value if isinstance(value, str) else value.get("preset") if isinstance(value, dict) else None
+        if named in ROBOT_GRIPPER_PRESETS or (isinstance(value, dict) and "urdf" in value) \
+                or isinstance(value, RobotGripperSpec):
+            raise ValueError("a gripper from a robot description (schemas.gripper.RobotGripperSpec, e.g. "
+                             f"{sorted(ROBOT_GRIPPER_PRESETS)}) is read by stages.sim.gripper_model but not yet "
+                             f"used by the pipeline stages; allowed here: {sorted(GRIPPER_PRESETS)}")
         if isinstance(value, str):
             if value not in GRIPPER_PRESETS:
                 raise ValueError(f"unknown gripper preset {value!r}; allowed: {sorted(GRIPPER_PRESETS)}")
