@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+import xacro
+from xacro import substitution_args
 
 from homegrasp.pipeline.io.furniture import resolve_uri
 from homegrasp.pipeline.io.ros_packages import PackageNotFound, find_ros_package
@@ -120,9 +122,6 @@ def _xacro_process(path: Path, search: tuple[Path, ...], args: dict[str, str]) -
     ``$(eval ...)``) for the duration of one expansion, under a lock, and restores it.
     This is the only place homegrasp touches xacro's internals.
     """
-    import xacro
-    from xacro import substitution_args
-
     def find(pkg: str) -> str:
         return str(find_ros_package(pkg, search))
 
@@ -232,9 +231,11 @@ def _joint(elem: ET.Element, links: dict[str, Link]) -> Joint:
     lim = elem.find("limit")
     lower = upper = effort = None
     if lim is not None:
-        effort = float(lim.get("effort")) if lim.get("effort") is not None else None
+        if lim.get("effort") is not None:
+            effort = float(_floats(lim.get("effort"), 1, f"{what} limit effort", "")[0])
         if kind in ("revolute", "prismatic"):
-            lower, upper = float(lim.get("lower", "0")), float(lim.get("upper", "0"))
+            lower = float(_floats(lim.get("lower"), 1, f"{what} limit lower", "0")[0])
+            upper = float(_floats(lim.get("upper"), 1, f"{what} limit upper", "0")[0])
     elif kind in ("revolute", "prismatic"):
         raise RobotDescriptionError(f"{what}: a {kind} joint needs <limit>")
     if lower is not None and upper is not None and lower > upper:
