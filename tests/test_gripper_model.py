@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from homegrasp.pipeline.io.furniture import resolve_uri
 from homegrasp.pipeline.io.robot_description import (
     RobotDescriptionError,
     parse_urdf,
@@ -211,6 +212,40 @@ def test_ros_package_search(tmp_path):
         find_ros_package("toy_other", search)
     with pytest.raises(RobotDescriptionError, match="no such file"):
         resolve_description_path("$(find toy_gripper_description)/urdf/nope.urdf", search)
+    # the furniture reader's URI resolver answers package:// the same way (SDF meshes in ROS packages)
+    uri = "package://toy_gripper_description/meshes/palm.stl"
+    assert resolve_uri(uri, tmp_path, (tmp_path / "ws",)) == (tmp_path / "ws" / "src" / "toy" / "meshes" / "palm.stl").resolve()
+    with pytest.raises(FileNotFoundError, match="no file"):
+        resolve_uri(uri.replace("palm", "gone"), tmp_path, (tmp_path / "ws",))
+
+
+@pytest.mark.slow
+def test_concave_collision_mesh_is_decomposed_and_cached(tmp_path):
+    """A U-shaped palm (concave): CoACD pieces, cached by content; a second model reads the cache."""
+    pkg = toy_package(tmp_path)
+    parts = [trimesh.creation.box((0.06, 0.03, 0.01)), trimesh.creation.box((0.01, 0.03, 0.03)),
+             trimesh.creation.box((0.01, 0.03, 0.03))]
+    for p, t in zip(parts, ((0, 0, 0.005), (-0.025, 0, 0.015), (0.025, 0, 0.015))):
+        p.apply_translation(t)
+    u = trimesh.boolean.union(parts, engine="manifold")
+    assert u.is_watertight and u.volume < 0.8 * u.convex_hull.volume
+    u.export(pkg / "meshes" / "palm_u.stl")
+    (pkg / "urdf" / "toy.urdf").write_text((pkg / "urdf" / "toy.urdf").read_text().replace("palm.stl", "palm_u.stl"))
+    counts: dict[str, float] = {}
+
+    def count(name: str, n: float) -> None:
+        counts[name] = counts.get(name, 0) + n
+
+    spec = toy_spec(tmp_path)
+    model = GripperModel.from_description(spec, cache_dir=tmp_path / "cache", environ=NO_ENV, count=count)
+    palm = [v for ln, v in zip(model.piece_links, model.pieces(0.05)) if ln == "palm"]
+    assert len(palm) >= 2 and counts == {"coacd_decompositions": 1}
+    # no piece fills the notch between the uprights (x in (-0.02, 0.02), z > 1 cm above the base)
+    notch = np.array([0.0, 0.0, 0.02 - 0.055])  # a point in the notch, TCP frame
+    assert all(not (np.all(notch > v.min(axis=0)) and np.all(notch < v.max(axis=0))) for v in palm)
+    again = GripperModel.from_description(spec, cache_dir=tmp_path / "cache", environ=NO_ENV, count=count)
+    assert counts == {"coacd_decompositions": 1, "coacd_cache_hits": 1}
+    assert all(np.array_equal(a, b) for a, b in zip(again.pieces(0.05), model.pieces(0.05)))
 
 
 # ---------------------------------------------------------------- specific errors

@@ -56,7 +56,8 @@ def test_wheel_holds_one_package_with_its_data(wheel):
     assert tops == {"homegrasp"}, tops
     for f in ("homegrasp/registry.py", "homegrasp/pipeline/cli.py", "homegrasp/stages/scenes/scene_simulation.py",
               "homegrasp/schemas/presets/tiny.yaml", "homegrasp/schemas/LAYOUT.md", "homegrasp/object_sets/blocks.yaml",
-              "homegrasp/furniture_annotations/table-000.json", "homegrasp/training/loader.py"):
+              "homegrasp/furniture_annotations/table-000.json", "homegrasp/training/loader.py",
+              "homegrasp/pipeline/io/ros_stand_ins/pal_urdf_utils/urdf/deg_to_rad.urdf.xacro"):
         assert f in names, f
 
 
