@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial.transform import Rotation
 
 from homegrasp.pipeline.io.furniture import resolve_uri
+from homegrasp.pipeline.io.meshes import read_obj_pieces
 from homegrasp.pipeline.io.robot_description import (
     RobotDescriptionError,
     parse_urdf,
@@ -28,6 +30,14 @@ from homegrasp.schemas.gripper import (
     GripperSpec,
     RobotGripperSpec,
     gripper_from_config,
+)
+from homegrasp.stages.sim.gripper_collision import (
+    Obstacle,
+    convex_gripper,
+    gripper_model,
+    obstacle_from_hulls,
+    pieces_collide,
+    poses_collide,
 )
 from homegrasp.stages.sim.gripper_model import GripperModel, GripperModelError, box_corners
 from homegrasp.stages.sim.gripper_sim import gripper_urdf
@@ -399,3 +409,51 @@ def test_robotiq_2f85_opening_and_curling_tips():
         assert centres[1, 0] - centres[0, 0] == pytest.approx(w, abs=1e-6)
         assert np.allclose(centres[:, 2], 0.0, atol=1e-6)
         assert np.ptp(bounds[:, :, 2], axis=1) == pytest.approx([0.038, 0.038], abs=2e-3)
+
+
+# ---------------------------------------------------------------- fcl collision with the pieces
+
+
+def _duck() -> Obstacle:
+    """pybullet's duck as its 5 V-HACD hulls (concave overall, ~8 x 8 x 6 cm), in its own frame."""
+    import pybullet_data
+
+    pieces = read_obj_pieces(Path(pybullet_data.getDataPath()) / "duck_vhacd.obj")
+    assert pieces is not None
+    return obstacle_from_hulls([0.05 * p for p in pieces])
+
+
+def _random_poses(rng: np.random.Generator, n: int, spread: float) -> np.ndarray:
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
+    T[:, :3, 3] = rng.uniform(-spread, spread, (n, 3))
+    return T
+
+
+@pytest.mark.parametrize("preset", sorted(GRIPPER_PRESETS))
+def test_convex_pieces_collide_like_the_boxes(preset):
+    """The box presets' pieces through the convex-piece path give the box path's answers on a
+    concave object, pose for pose (random TCP poses about the duck, several openings)."""
+    spec = GRIPPER_PRESETS[preset]
+    model, boxes, duck = GripperModel.from_spec(spec), gripper_model(spec), _duck()
+    rng = np.random.default_rng(23)
+    for w in (spec.max_opening_m, 0.5 * spec.max_opening_m, 0.01):
+        T = _random_poses(rng, 600, 0.12)
+        want = poses_collide(boxes, T, w, duck)
+        got = pieces_collide(convex_gripper(model.pieces(w), w), T, duck)
+        assert 0.1 < want.mean() < 0.9 and np.array_equal(got, want)
+
+
+@needs_shared
+def test_robotiq_pieces_in_collision():
+    """The open Robotiq clears a 6 cm cube centred between its pads; closed to 5 cm its pads
+    are inside it; and with the TCP 5 cm past the cube centre the base (4 cm behind the TCP) hits."""
+    spec = ROBOT_GRIPPER_PRESETS["robotiq-2f85"].model_copy(update={"search_path": (str(GRIPPERS),)})
+    model = GripperModel.from_description(spec, environ=NO_ENV)
+    cube = obstacle_from_hulls([trimesh.creation.box((0.06, 0.06, 0.06)).vertices])
+    at = np.eye(4)[None]
+    deep = np.eye(4)[None].copy()
+    deep[0, 2, 3] = 0.05
+    w = model.max_opening_m
+    assert pieces_collide(convex_gripper(model.pieces(w), w), np.concatenate([at, deep]), cube).tolist() == [False, True]
+    assert pieces_collide(convex_gripper(model.pieces(0.05), 0.05), at, cube).tolist() == [True]

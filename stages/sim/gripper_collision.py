@@ -15,6 +15,10 @@ Public API (stable; used by object grasp sampling and by scene grasp testing):
 - ``obstacle_from_mesh(vertices, faces, T_obs_part=None) -> Obstacle``
 - ``merge_obstacles(*obstacles) -> Obstacle``
 - ``poses_collide(gripper, T_obs_tcp, opening_m, obstacle) -> (n,) bool``
+- ``convex_gripper(pieces, opening_m) -> ConvexGripper`` and
+  ``pieces_collide(convex, T_obs_tcp, obstacle) -> (n,) bool``: the same test for the
+  convex pieces of any ``stages.sim.gripper_model.GripperModel`` at one opening (a hand
+  from its robot description; for a box preset they agree with the boxes)
 
 Python-fcl's per-call overhead dominates (~20 µs per box-vs-geometry test), so
 ``poses_collide`` first rejects poses whose gripper bounding sphere misses the
@@ -33,7 +37,7 @@ from scipy.spatial import ConvexHull
 from homegrasp.schemas.gripper import GripperSpec
 
 __all__ = ["GripperModel", "Obstacle", "gripper_model", "obstacle_from_hulls", "obstacle_from_mesh",
-           "merge_obstacles", "poses_collide"]
+           "merge_obstacles", "poses_collide", "ConvexGripper", "convex_gripper", "pieces_collide"]
 
 
 @dataclass(frozen=True)
@@ -176,28 +180,80 @@ def poses_collide(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.nd
     Returns (n,) bool, True where any gripper box touches or penetrates any part.
     """
     T = np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4)
-    n = len(T)
     poses = box_poses(gripper, T, opening_m)
-    # Bounding-sphere pre-test per box: boxes whose sphere misses the obstacle AABB
+    return _shapes_collide(gripper.objects, np.linalg.norm(gripper.half_extents, axis=1), poses, obstacle)
+
+
+def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, poses: np.ndarray,
+                    obstacle: Obstacle) -> np.ndarray:
+    """(n,) bool: does any of the gripper's shapes (``objects``, each centred on its own origin
+    with bounding radius ``radius`` (S,)) posed at ``poses`` (n, S, 4, 4, obstacle frame)
+    touch any part of ``obstacle``?"""
+    n = len(poses)
+    # Bounding-sphere pre-test per shape: shapes whose sphere misses the obstacle AABB
     # cannot collide, which skips fcl for most poses far from the obstacle.
-    radius = np.linalg.norm(gripper.half_extents, axis=1)                         # (3,)
-    centre = poses[:, :, :3, 3]                                                   # (n, 3, 3)
+    centre = poses[:, :, :3, 3]                                                   # (n, S, 3)
     gap = np.maximum(0.0, np.maximum(obstacle.lo - centre, centre - obstacle.hi))
-    near = np.linalg.norm(gap, axis=-1) <= radius                                 # (n, 3)
+    near = np.linalg.norm(gap, axis=-1) <= radius                                 # (n, S)
     part_lo = obstacle.part_lo if obstacle.part_lo is not None else np.broadcast_to(obstacle.lo, (len(obstacle.objects), 3))
     part_hi = obstacle.part_hi if obstacle.part_hi is not None else np.broadcast_to(obstacle.hi, (len(obstacle.objects), 3))
     hit = np.zeros(n, dtype=bool)
     request = fcl.CollisionRequest()
     for i in np.flatnonzero(near.any(axis=1)):
-        # the same sphere test per part, so fcl only sees parts the box may reach
-        c = centre[i][:, None, :]                                                 # (3, 1, 3)
+        # the same sphere test per part, so fcl only sees parts the shape may reach
+        c = centre[i][:, None, :]                                                 # (S, 1, 3)
         gap_p = np.maximum(0.0, np.maximum(part_lo[None] - c, c - part_hi[None]))
-        near_p = np.linalg.norm(gap_p, axis=-1) <= radius[:, None]                # (3, P)
+        near_p = np.linalg.norm(gap_p, axis=-1) <= radius[:, None]                # (S, P)
         for b in np.flatnonzero(near_p.any(axis=1)):
-            box = gripper.objects[b]
-            box.setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
-            if any(fcl.collide(box, obstacle.objects[p], request, fcl.CollisionResult())
+            shape = objects[b]
+            shape.setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
+            if any(fcl.collide(shape, obstacle.objects[p], request, fcl.CollisionResult())
                    for p in np.flatnonzero(near_p[b])):
                 hit[i] = True
                 break
     return hit
+
+
+@dataclass(frozen=True)
+class ConvexGripper:
+    """fcl convex pieces of a gripper at one opening (``stages.sim.gripper_model.GripperModel.pieces``).
+    ``centers`` (S, 3): each piece's bounding-box centre in the TCP frame (m); each fcl object
+    holds its piece's vertices relative to that centre; ``radius`` (S,) its bounding sphere."""
+
+    opening_m: float
+    centers: np.ndarray
+    radius: np.ndarray
+    objects: tuple[fcl.CollisionObject, ...]
+
+
+def convex_gripper(pieces: Sequence[np.ndarray], opening_m: float) -> ConvexGripper:
+    """fcl shapes of convex pieces: (k_i, 3) vertex arrays in the TCP frame (m), the hand at ``opening_m``."""
+    centers, radius, objects = [], [], []
+    for verts in pieces:
+        v = np.ascontiguousarray(verts, dtype=np.float64)
+        c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        local = v - c
+        hull = ConvexHull(local)
+        used = np.unique(hull.simplices)
+        remap = np.full(len(local), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        tris = remap[hull.simplices]
+        faces = np.hstack([np.full((len(tris), 1), 3, dtype=np.int64), tris]).ravel()
+        objects.append(fcl.CollisionObject(fcl.Convex(local[used], len(tris), faces), fcl.Transform()))
+        centers.append(c)
+        radius.append(float(np.linalg.norm(local[used], axis=1).max()))
+    return ConvexGripper(opening_m=float(opening_m), centers=np.array(centers), radius=np.array(radius),
+                         objects=tuple(objects))
+
+
+def pieces_collide(gripper: ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """``poses_collide`` for convex pieces: (n,) bool, True where any piece of ``gripper``
+    (``convex_gripper``) at the TCP poses ``T_obs_tcp`` (n, 4, 4, obstacle frame, m)
+    touches or penetrates any part of ``obstacle``."""
+    T = np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    n, S = len(T), len(gripper.objects)
+    poses = np.zeros((n, S, 4, 4))
+    poses[:, :, :3, :3] = T[:, None, :3, :3]
+    poses[:, :, :3, 3] = np.einsum("nij,sj->nsi", T[:, :3, :3], gripper.centers) + T[:, None, :3, 3]
+    poses[:, :, 3, 3] = 1.0
+    return _shapes_collide(gripper.objects, gripper.radius, poses, obstacle)
