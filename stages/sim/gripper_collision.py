@@ -88,6 +88,17 @@ def _transform_points(T: np.ndarray | None, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
+def _fcl_convex(v: np.ndarray) -> tuple[fcl.Convex, np.ndarray]:
+    """The fcl convex hull of the (k, 3) float64 points ``v``, and its (h, 3) vertices."""
+    hull = ConvexHull(v)
+    used = np.unique(hull.simplices)
+    remap = np.full(len(v), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    tris = remap[hull.simplices]
+    faces = np.hstack([np.full((len(tris), 1), 3, dtype=np.int64), tris]).ravel()
+    return fcl.Convex(v[used], len(tris), faces), v[used]
+
+
 def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | None = None) -> Obstacle:
     """Obstacle from convex pieces.
 
@@ -101,15 +112,9 @@ def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | No
         v = np.ascontiguousarray(verts, dtype=np.float64)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
             raise ValueError(f"a hull needs (k>=4, 3) vertices, got {v.shape}")
-        hull = ConvexHull(v)
-        used = np.unique(hull.simplices)
-        remap = np.full(len(v), -1, dtype=np.int64)
-        remap[used] = np.arange(len(used))
-        tris = remap[hull.simplices]
-        faces = np.hstack([np.full((len(tris), 1), 3, dtype=np.int64), tris]).ravel()
-        geom = fcl.Convex(v[used], len(tris), faces)
+        geom, used = _fcl_convex(v)
         objects.append(fcl.CollisionObject(geom, _pose(T_obs_part)))
-        all_pts.append(_transform_points(T_obs_part, v[used]))
+        all_pts.append(_transform_points(T_obs_part, used))
     if not objects:
         raise ValueError("obstacle_from_hulls needs at least one hull")
     pts = np.concatenate(all_pts)
@@ -232,16 +237,10 @@ def convex_gripper(pieces: Sequence[np.ndarray], opening_m: float) -> ConvexGrip
     for verts in pieces:
         v = np.ascontiguousarray(verts, dtype=np.float64)
         c = 0.5 * (v.min(axis=0) + v.max(axis=0))
-        local = v - c
-        hull = ConvexHull(local)
-        used = np.unique(hull.simplices)
-        remap = np.full(len(local), -1, dtype=np.int64)
-        remap[used] = np.arange(len(used))
-        tris = remap[hull.simplices]
-        faces = np.hstack([np.full((len(tris), 1), 3, dtype=np.int64), tris]).ravel()
-        objects.append(fcl.CollisionObject(fcl.Convex(local[used], len(tris), faces), fcl.Transform()))
+        geom, used = _fcl_convex(v - c)
+        objects.append(fcl.CollisionObject(geom, fcl.Transform()))
         centers.append(c)
-        radius.append(float(np.linalg.norm(local[used], axis=1).max()))
+        radius.append(float(np.linalg.norm(used, axis=1).max()))
     return ConvexGripper(opening_m=float(opening_m), centers=np.array(centers), radius=np.array(radius),
                          objects=tuple(objects))
 
