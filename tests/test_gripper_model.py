@@ -457,3 +457,64 @@ def test_robotiq_pieces_in_collision():
     w = model.max_opening_m
     assert pieces_collide(convex_gripper(model.pieces(w), w), np.concatenate([at, deep]), cube).tolist() == [False, True]
     assert pieces_collide(convex_gripper(model.pieces(0.05), 0.05), at, cube).tolist() == [True]
+
+
+# ---------------------------------------------------------------- forward kinematics vs. pybullet
+
+
+def _pybullet_frames(desc, values: dict[str, float], search: tuple[Path, ...], tmp: Path) -> dict[str, np.ndarray]:
+    """{link: T_root_link} pybullet computes for the description with the joints at ``values``
+    (pybullet ignores <mimic>: every joint is set explicitly)."""
+    import re
+
+    import pybullet
+
+    text = re.sub(r'filename="package://([^/"]+)/', lambda m: f'filename="{find_ros_package(m.group(1), search)}/',
+                  desc.urdf)
+    path = tmp / "robot.urdf"
+    path.write_text(text)
+    cid = pybullet.connect(pybullet.DIRECT)
+    try:
+        body = pybullet.loadURDF(str(path), useFixedBase=True, physicsClientId=cid)
+        frames = {desc.root: np.eye(4)}
+        for i in range(pybullet.getNumJoints(body, physicsClientId=cid)):
+            info = pybullet.getJointInfo(body, i, physicsClientId=cid)
+            pybullet.resetJointState(body, i, values.get(info[1].decode(), 0.0), physicsClientId=cid)
+        for i in range(pybullet.getNumJoints(body, physicsClientId=cid)):
+            link = pybullet.getJointInfo(body, i, physicsClientId=cid)[12].decode()
+            state = pybullet.getLinkState(body, i, computeForwardKinematics=True, physicsClientId=cid)
+            T = np.eye(4)
+            T[:3, :3] = np.array(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+            T[:3, 3] = state[4]
+            frames[link] = T
+        return frames
+    finally:
+        pybullet.disconnect(cid)
+
+
+def _check_fk_against_pybullet(model: GripperModel, search: tuple[Path, ...], tmp: Path) -> float:
+    worst = 0.0
+    for w in np.linspace(model.min_opening_m, model.max_opening_m, 4):
+        q = model.driving_value(w)
+        ours = model.link_poses(q)
+        theirs = _pybullet_frames(model.description, model.joint_values(q), search, tmp)
+        T_root_base = theirs[model.base_link]
+        for link, T in theirs.items():
+            diff = np.abs(np.linalg.inv(T_root_base) @ T - ours[link]).max()
+            worst = max(worst, float(diff))
+    return worst
+
+
+def test_forward_kinematics_agrees_with_pybullet(tmp_path):
+    model = toy_model(tmp_path)
+    assert _check_fk_against_pybullet(model, (tmp_path,), tmp_path) < 1e-6
+
+
+@needs_shared
+@pytest.mark.parametrize("preset", ["pal-urdf", "robotiq-2f85"])
+def test_real_descriptions_forward_kinematics_agrees_with_pybullet(preset, tmp_path):
+    """Every link frame of the PAL and Robotiq descriptions at four openings, mimic joints set
+    from the model, against pybullet's forward kinematics of the same expanded URDF."""
+    spec = ROBOT_GRIPPER_PRESETS[preset].model_copy(update={"search_path": (str(GRIPPERS),)})
+    model = GripperModel.from_description(spec, environ=NO_ENV)
+    assert _check_fk_against_pybullet(model, package_search_path(spec.search_path, NO_ENV), tmp_path) < 1e-6
