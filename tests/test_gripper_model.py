@@ -118,6 +118,7 @@ def test_box_presets_give_their_boxes_vertex_for_vertex(preset):
                                    [-0.5 * spec.max_opening_m, 0.5 * spec.finger_width_m, spec.pad_z_max]])
     with pytest.raises(GripperModelError, match="outside the limits"):
         model.pieces(spec.max_opening_m + 0.001)
+    assert model.driving_effort(spec.max_force_n, 0.04) == pytest.approx(spec.max_force_n)  # GripperBody's motors
 
 
 def test_the_pybullet_gripper_urdf_is_the_same_hand(tmp_path):
@@ -150,6 +151,7 @@ def test_self_made_gripper_follows_its_mimic_joint(tmp_path):
     T = model.T_base_tcp(0.05)
     assert np.allclose(T[:3, :3], np.eye(3)) and np.allclose(T[:3, 3], [0.001, 0.0, 0.055], atol=1e-8)
     assert model.tcp_depth_m(0.01) == pytest.approx(0.0, abs=1e-12)
+    assert model.driving_effort(5.0, 0.05) == pytest.approx(10.0)  # one motor moves both pads
     pieces = dict(zip(model.piece_links, model.pieces(0.05)))
     assert set(pieces) == {"palm", "finger_a", "finger_b"}
     a, b = pieces["finger_a"], pieces["finger_b"]
@@ -398,6 +400,11 @@ def test_robotiq_2f85_opening_and_curling_tips():
     depths = np.array([model.tcp_depth_m(w) for w in np.linspace(model.max_opening_m, model.min_opening_m, 9)])
     assert depths[0] == 0.0 and np.all(np.diff(depths[:7]) > 0.0)
     assert depths.max() == pytest.approx(0.0137, abs=5e-4) and depths[-1] == pytest.approx(0.0135, abs=5e-4)
+    # 5 N at the pads is a knuckle torque of 5 N x |dw/dq| (measured: 0.43 N m open, 0.55 at 4 cm)
+    rates = [model.opening_rate(w) for w in (0.085, 0.04, 0.01)]
+    assert rates == pytest.approx([0.0868, 0.1105, 0.1143], abs=5e-4)
+    assert model.driving_effort(5.0, 0.04) == pytest.approx(5.0 * rates[1])
+    assert model.driving_value(0.085) == model.driving_value(model.max_opening_m)  # 0.085 on a 0.08499999 m hand
     # in the frame of the open hand's TCP the fingertip pieces move forward along z while closing
     tips = [i for i, ln in enumerate(model.piece_links) if ln in model.pad_links]
     z_open = [model.pieces(model.max_opening_m)[i][:, 2].max() for i in tips]

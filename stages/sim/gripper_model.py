@@ -58,6 +58,7 @@ __all__ = ["GripperModel", "GripperModelError", "Piece", "box_corners", "PAD_SUR
 PAD_SURFACE_TOL_M = 1e-3      # pad vertices this close to the pad's innermost point form its contact patch
 OPENING_SAMPLES = 65          # driving values sampled to prove the opening monotonic
 OPENING_TOL_M = 1e-9          # the bisection stops this close to the requested opening
+LIMIT_SLACK_M = 1e-6          # an opening this far outside the limits is taken as the limit (0.085 on a 0.08499999 hand)
 MIN_OPENING_RANGE_M = 1e-3    # jaws that open less than this "do not close"
 AXIS_TOLERANCE_DEG = 10.0     # pad separation vs. the closing axis at the widest opening
 CYLINDER_SEGMENTS = 32
@@ -338,10 +339,11 @@ class GripperModel:
                                     "first pad to the second (reverse closing_axis or swap pad_links)")
         self.mechanical_max_opening_m = float(w.max())
         self.min_opening_m = max(0.0, float(w.min()))
-        if cap is not None and cap > self.mechanical_max_opening_m + 1e-9:
+        if cap is not None and cap > self.mechanical_max_opening_m + LIMIT_SLACK_M:
             raise GripperModelError(f"{self.name}: max_opening_m {cap} is outside the joint limits "
                                     f"(widest opening {self.mechanical_max_opening_m:.6f} m)")
-        self.max_opening_m = float(cap) if cap is not None else self.mechanical_max_opening_m
+        self.max_opening_m = min(float(cap), self.mechanical_max_opening_m) if cap is not None \
+            else self.mechanical_max_opening_m
         if self.max_opening_m <= self.min_opening_m:
             raise GripperModelError(f"{self.name}: max_opening_m {self.max_opening_m} is not above the "
                                     f"narrowest opening {self.min_opening_m:.6f} m")
@@ -365,11 +367,12 @@ class GripperModel:
     def driving_value(self, opening_m: float) -> float:
         """The driving value q (rad or m) at which the pads are ``opening_m`` apart (bisection
         over the joint limits; the opening is monotonic in q). Raises GripperModelError outside
-        [min_opening_m, max_opening_m]."""
+        [min_opening_m, max_opening_m] (by more than LIMIT_SLACK_M: within it, the limit's q)."""
         w = float(opening_m)
-        if not (self.min_opening_m - 1e-9 <= w <= self.max_opening_m + 1e-9):
+        if not (self.min_opening_m - LIMIT_SLACK_M <= w <= self.max_opening_m + LIMIT_SLACK_M):
             raise GripperModelError(f"{self.name}: opening {w:.6f} m is outside the limits "
                                     f"[{self.min_opening_m:.6f}, {self.max_opening_m:.6f}] m")
+        w = min(max(w, self.min_opening_m), self.max_opening_m)
         if w not in self._q_cache:
             if len(self._q_cache) > 4096:
                 self._q_cache.clear()
@@ -392,6 +395,20 @@ class GripperModel:
         """{joint: value} of every movable joint at ``opening_m`` (what a simulator must set,
         mimic joints included)."""
         return self.joint_values(self.driving_value(opening_m))
+
+    def opening_rate(self, opening_m: float) -> float:
+        """|d opening / d q| at ``opening_m`` (m per rad or m per m; central difference)."""
+        q = self.driving_value(opening_m)
+        h = 1e-6 * (self.q_upper - self.q_lower)
+        lo, hi = max(self.q_lower, q - h), min(self.q_upper, q + h)
+        return abs(self._opening_at(hi) - self._opening_at(lo)) / (hi - lo)
+
+    def driving_effort(self, force_n: float, opening_m: float) -> float:
+        """The effort (N m or N) per opening joint that squeezes with ``force_n`` at each pad at
+        ``opening_m``: by virtual work on a rigid, frictionless linkage, n_joints * effort * dq
+        = force * d opening, so effort = force * |d opening / d q| / n_joints. For the box
+        presets (two joints, opening = 2 q) that is ``force_n`` itself."""
+        return float(force_n) * self.opening_rate(opening_m) / len(self.opening_joints)
 
     # ------------------------------------------------------------------ pads and TCP
     def _patch(self, v: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
