@@ -210,7 +210,7 @@ def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, 
         gap_p = np.maximum(0.0, np.maximum(part_lo[None] - c, c - part_hi[None]))
         near_p = np.linalg.norm(gap_p, axis=-1) <= radius[:, None]                # (S, P)
         for b in np.flatnonzero(near_p.any(axis=1)):
-            shape = objects[b]
+            shape = objects[int(b)]
             shape.setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
             if any(fcl.collide(shape, obstacle.objects[p], request, fcl.CollisionResult())
                    for p in np.flatnonzero(near_p[b])):
