@@ -8,7 +8,8 @@ Two sources give the same model:
   (``pipeline.io.robot_description``). Links, joints and collision geometry come from
   the file; the opening joints are driven to one value q and every ``<mimic>`` joint
   follows (``q_j = multiplier * q_source + offset``, chains allowed), since pybullet
-  ignores ``<mimic>``. Collision meshes become convex pieces: a convex mesh its hull, a
+  ignores ``<mimic>``; any other movable joint rests at 0 (clipped to its limits), and
+  the driving range is where every driven joint stays within its own limits. Collision meshes become convex pieces: a convex mesh its hull, a
   concave one CoACD's decomposition (``stages.objects.convex_decomposition.decompose``,
   cached by content); boxes, cylinders and spheres their corners / polygon prisms /
   icospheres.
