@@ -145,7 +145,7 @@ def test_self_made_gripper_follows_its_mimic_joint(tmp_path):
     assert model.base_link == "palm" and model.q_lower == 0.0 and model.q_upper == pytest.approx(0.038)
     assert model.min_opening_m == pytest.approx(0.002) and model.max_opening_m == pytest.approx(0.078)
     q = model.driving_value(0.05)
-    assert q == pytest.approx(0.024, abs=1e-8)
+    assert q == pytest.approx(0.024, abs=1e-8) and model.opening_at(q) == pytest.approx(0.05, abs=1e-8)
     assert model.joint_positions(0.05) == pytest.approx({"finger_a_joint": 0.024, "finger_b_joint": 0.026}, abs=1e-8)
     # TCP midway between the inner faces (x = -q and q + 2 mm), at the middle of the pads along z
     T = model.T_base_tcp(0.05)

@@ -314,14 +314,16 @@ class GripperModel:
             out.append(v @ self.R_base_tcp)
         return out[0], out[1]
 
-    def _opening_at(self, q: float) -> float:
+    def opening_at(self, q: float) -> float:
+        """The gap (m) between the pads along the closing axis at driving value ``q`` (what a
+        simulator's measured joint value means as an opening; negative where the pads overlap)."""
         v0, v1 = self._pad_vertices(q)
         return float(v1[:, 0].min() - v0[:, 0].max())
 
     # ------------------------------------------------------------------ validation
     def _validate_opening(self, cap: float | None) -> None:
         qs = np.linspace(self.q_lower, self.q_upper, OPENING_SAMPLES)
-        w = np.array([self._opening_at(q) for q in qs])
+        w = np.array([self.opening_at(q) for q in qs])
         span = float(w.max() - w.min())
         if span < MIN_OPENING_RANGE_M:
             raise GripperModelError(f"{self.name}: the opening joints {self.opening_joints} do not close the jaws: "
@@ -386,7 +388,7 @@ class GripperModel:
             lo, hi = hi, lo
         for _ in range(200):
             mid = 0.5 * (lo + hi)
-            wm = self._opening_at(mid)
+            wm = self.opening_at(mid)
             if abs(wm - w) <= OPENING_TOL_M:
                 return mid
             lo, hi = (mid, hi) if wm < w else (lo, mid)
@@ -402,7 +404,7 @@ class GripperModel:
         q = self.driving_value(opening_m)
         h = 1e-6 * (self.q_upper - self.q_lower)
         lo, hi = max(self.q_lower, q - h), min(self.q_upper, q + h)
-        return abs(self._opening_at(hi) - self._opening_at(lo)) / (hi - lo)
+        return abs(self.opening_at(hi) - self.opening_at(lo)) / (hi - lo)
 
     def driving_effort(self, force_n: float, opening_m: float) -> float:
         """The effort (N m or N) per opening joint that squeezes with ``force_n`` at each pad at
