@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from homegrasp.schemas.gripper import GRIPPER_PRESETS, ROBOT_GRIPPER_PRESETS  # noqa: E402
-from homegrasp.stages.sim.gripper_model import GripperModel  # noqa: E402
+from homegrasp.schemas.gripper import GRIPPER_PRESETS, ROBOT_GRIPPER_PRESETS
+from homegrasp.stages.sim.gripper_model import GripperModel
 
 
 def mm(x) -> float | list:

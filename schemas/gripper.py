@@ -16,6 +16,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from homegrasp.schemas.tolerances import AXIS_NORM_MIN, PERPENDICULAR_COS
+
 
 class BoxSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -126,9 +128,9 @@ class RobotGripperSpec(BaseModel):
     def _axes(self) -> RobotGripperSpec:
         c, a = self.closing_axis, self.approach_axis
         nc, na = math.hypot(*c), math.hypot(*a)
-        if nc < 1e-9 or na < 1e-9:
+        if nc < AXIS_NORM_MIN or na < AXIS_NORM_MIN:
             raise ValueError("closing_axis and approach_axis must be non-zero")
-        if abs(sum(x * y for x, y in zip(c, a))) / (nc * na) > 1e-6:
+        if abs(sum(x * y for x, y in zip(c, a))) / (nc * na) > PERPENDICULAR_COS:
             raise ValueError("closing_axis and approach_axis must be perpendicular")
         if self.pad_links[0] == self.pad_links[1]:
             raise ValueError("pad_links must name two different links")

@@ -124,3 +124,17 @@ RASTER_NEAR_M = 1e-3
 # Weight of eps_FC in the oracle's ranking (dimensionless): eps_FC is below 1, so it only
 # breaks ties between grasps with the same run of successful orientations (a share of 12).
 ORACLE_TIE_BREAK_WEIGHT = 1e-3
+
+# ---------------------------------------------------------------- gripper descriptions
+
+# A user-given or URDF axis shorter than this is no axis (dimensionless, axes are written as
+# unit-scale triples such as "0 0 1").
+AXIS_NORM_MIN = 1e-9
+
+# Closing and approach axes count as perpendicular when |cos| of their angle is below this
+# (dimensionless): 0.06 mrad, far tighter than any axis a description writes by hand.
+PERPENDICULAR_COS = 1e-6
+
+# Step of the central difference of the opening over the driving joint, as a share of the joint's
+# range (dimensionless): small against the linkage's curvature, large against float64 rounding.
+DIFFERENCE_STEP_SHARE = 1e-6

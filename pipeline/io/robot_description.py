@@ -25,6 +25,7 @@ from xacro import substitution_args
 
 from homegrasp.pipeline.io.furniture import resolve_uri
 from homegrasp.pipeline.io.ros_packages import PackageNotFound, find_ros_package
+from homegrasp.schemas.tolerances import AXIS_NORM_MIN
 
 __all__ = ["RobotDescriptionError", "CollisionGeometry", "Link", "Joint", "Mimic", "RobotDescription",
            "JOINT_TYPES", "expand_xacro", "parse_urdf", "read_robot_description", "resolve_description_path"]
@@ -225,7 +226,7 @@ def _joint(elem: ET.Element, links: dict[str, Link]) -> Joint:
     axis = _floats(axis_elem.get("xyz") if axis_elem is not None else None, 3, f"{what} axis", "1 0 0")
     if kind != "fixed":
         norm = float(np.linalg.norm(axis))
-        if norm < 1e-9:
+        if norm < AXIS_NORM_MIN:
             raise RobotDescriptionError(f"{what}: zero axis")
         axis = axis / norm
     lim = elem.find("limit")

@@ -52,6 +52,7 @@ from homegrasp.pipeline.io.ros_packages import package_search_path
 from homegrasp.pipeline.store import default_cache_dir
 from homegrasp.schemas.config.objects import COACD_PROFILES, CoacdParams
 from homegrasp.schemas.gripper import BoxSpec, GripperSpec, RobotGripperSpec
+from homegrasp.schemas.tolerances import DIFFERENCE_STEP_SHARE, PERPENDICULAR_COS
 from homegrasp.stages.objects.convex_decomposition import decompose, is_convex
 
 __all__ = ["GripperModel", "GripperModelError", "Piece", "box_corners", "PAD_SURFACE_TOL_M"]
@@ -168,7 +169,7 @@ class GripperModel:
         x = np.asarray(closing_axis, dtype=np.float64)
         z = np.asarray(approach_axis, dtype=np.float64)
         x, z = x / np.linalg.norm(x), z / np.linalg.norm(z)
-        if abs(float(x @ z)) > 1e-6:
+        if abs(float(x @ z)) > PERPENDICULAR_COS:
             raise GripperModelError(f"{name}: closing_axis and approach_axis are not perpendicular")
         self.R_base_tcp = np.column_stack([x, np.cross(z, x), z])  # TCP axes in the base frame
         self._affine = self._joint_affine()
@@ -402,7 +403,7 @@ class GripperModel:
     def opening_rate(self, opening_m: float) -> float:
         """|d opening / d q| at ``opening_m`` (m per rad or m per m; central difference)."""
         q = self.driving_value(opening_m)
-        h = 1e-6 * (self.q_upper - self.q_lower)
+        h = DIFFERENCE_STEP_SHARE * (self.q_upper - self.q_lower)
         lo, hi = max(self.q_lower, q - h), min(self.q_upper, q + h)
         return abs(self.opening_at(hi) - self.opening_at(lo)) / (hi - lo)
 
