@@ -16,7 +16,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from homegrasp.schemas.tolerances import AXIS_NORM_MIN, PERPENDICULAR_COS
+from .tolerances import AXIS_NORM_MIN, PERPENDICULAR_COS
 
 
 class BoxSpec(BaseModel):
