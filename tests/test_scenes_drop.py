@@ -217,6 +217,7 @@ def test_grasp_trials_start_where_the_scene_was_stored(tmp_path, asym):
     dynamic, and a per-target world with static neighbours) start their trials with every
     object within 1 mm of the pose the drop stored (= the rendered pose)."""
     from homegrasp.stages.scenes.grasp_testing import GraspTester
+    from homegrasp.stages.scenes.grasp_trial import load_trial_world
 
     config, cands = asym
     cfg = config.scenes.drop
@@ -238,7 +239,7 @@ def test_grasp_trials_start_where_the_scene_was_stored(tmp_path, asym):
                                                   axis=1).max())
                 # the per-target world of the fast mode: neighbours static (fixed base)
             static = frozenset(tester.bodies) - {0}
-            sim = tester._build_sim(static, tester.T_world_obj)
+            sim = load_trial_world(scene, config.gripper, config.scenes.grasp_test, static, tester.T_world_obj)
             try:
                 for o in scene.objects:
                     T = sim.world.pose(sim.bodies[o.instance])
