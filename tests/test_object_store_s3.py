@@ -41,9 +41,13 @@ def s3(tmp_path_factory):
         server.bucket = server.make_bucket("homegrasp-test")
         saved = {k: os.environ.get(k) for k in server.env()}
         os.environ.update(server.env())  # in-process readers (zarr, s3fs) find the server like the CLI does
+        # fsspec reuses an S3FileSystem made for an earlier module's server (it caches instances
+        # by their arguments, not the environment): start and end without one.
+        _fs_class().clear_instance_cache()
         try:
             yield server
         finally:
+            _fs_class().clear_instance_cache()
             for k, v in saved.items():
                 if v is None:
                     os.environ.pop(k, None)
@@ -63,10 +67,14 @@ def _url(s3, name: str) -> str:
     return f"{s3.bucket}/{name}-{uuid.uuid4().hex[:8]}"
 
 
-def _fs():
+def _fs_class():
     import s3fs
 
-    return s3fs.S3FileSystem()
+    return s3fs.S3FileSystem
+
+
+def _fs():
+    return _fs_class()()
 
 
 def _orphans(url: str, stage: str) -> list[str]:
