@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -65,17 +64,16 @@ def tiny_dataset(tmp_path_factory) -> Path:
 
 
 def package_modules() -> list[str]:
-    """Every module of the installed package (``homegrasp.*``), from pyproject's package-dir mapping."""
-    mapping = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+    """Every module of the installed package (``homegrasp.*``): the package tree ``homegrasp/``,
+    its links ``homegrasp/<folder> -> ../<folder>`` followed. ``__main__`` modules run only as
+    ``python -m`` (a subprocess: the end-to-end tests), so they are not counted."""
     out = []
-    for package, folder in mapping.items():
-        for path in sorted((REPO / folder).rglob("*.py")):
-            rel = path.relative_to(REPO / folder).with_suffix("")
-            parts = [p for p in rel.parts if p != "__init__"]
-            name = ".".join([package, *parts])
-            if not any(name.startswith(p + ".") for p in mapping if p != package and p.startswith(package + ".")):
-                out.append(name)
-    return sorted(set(out))
+    for dirpath, dirnames, filenames in os.walk(REPO / "homegrasp", followlinks=True):
+        dirnames[:] = [d for d in dirnames if d != "__pycache__"]
+        rel = Path(dirpath).relative_to(REPO / "homegrasp").parts
+        out += [".".join(["homegrasp", *rel, *([] if f == "__init__.py" else [f[:-3]])])
+                for f in filenames if f.endswith(".py") and f != "__main__.py"]
+    return sorted(out)
 
 
 def pytest_sessionfinish(session, exitstatus):
