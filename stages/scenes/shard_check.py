@@ -42,7 +42,7 @@ def _grasp_count(ctx: CheckContext, object_id: str) -> tuple[int | None, str | N
     committed grasp unit of the object (nothing to compare with); (None, why) when the committed
     table cannot be read (the grasp unit's own check reports it in full)."""
     committed = ctx.committed(GRASPS_STAGE)
-    if committed is None or object_id not in committed:
+    if ctx.store is None or committed is None or object_id not in committed:
         return None, None
     memo = ctx.memo.setdefault(GRASPS_STAGE, {})
     if object_id not in memo:
