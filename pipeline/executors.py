@@ -3,7 +3,8 @@
 - ``InProcessExecutor`` (``--workers 1``): runs in the driver process (debuggable).
 - ``PoolExecutor`` (``--workers N``): a spawn-context process pool; a killed worker
   breaks the pool, so the pool is rebuilt and the units not yet committed are
-  resubmitted (bounded per unit).
+  resubmitted (bounded per unit). A worker exits when the driver dies, however it
+  dies (``pipeline.worker_lifetime``).
 - ``RayExecutor`` (``--executor ray``): Ray tasks with system-failure retries and
   ``ray.wait`` bounding the work in flight; the driver only schedules and records.
 
@@ -20,12 +21,19 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 
 from .worker import execute_unit, limit_threads
+from .worker_lifetime import exit_with_parent
 
 
 def _crash_result(payload: str, message: str, attempts: int) -> str:
     p = json.loads(payload)
     return json.dumps({"stage": p["stage"], "key": p["key"], "status": "crashed", "error": message,
                        "attempts": attempts})
+
+
+def _init_pool_worker(driver_pid: int) -> None:
+    """Initializer of every pool worker: one compute thread, and exit when the driver dies."""
+    limit_threads()
+    exit_with_parent(driver_pid)
 
 
 class InProcessExecutor:
@@ -51,7 +59,7 @@ class PoolExecutor:
 
     def _new_pool(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=limit_threads)
+                                   initializer=_init_pool_worker, initargs=(os.getpid(),))
 
     def map(self, payloads: list[str]) -> Iterator[str]:
         pending = list(reversed(payloads))
