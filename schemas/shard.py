@@ -10,7 +10,9 @@ Segmentation values: 0 = nothing, 1 = floor, 2 = furniture (and walls),
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 from .layout import ArraySpec, GroupSpec
 from .outcomes import Outcome
@@ -30,6 +32,17 @@ class Removal(BaseModel):
 PLANE_SUPPORT_ID = "tabletop-plane"
 
 
+class SceneDraw(BaseModel):
+    """An earlier draw of a scene whose drop left no object on the furniture, so the scene
+    was drawn again (``scenes.drop_redraws``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    draw: int = Field(description="0: the scene's own generator; a >= 1: re-draw a.")
+    seed_entropy: list[int] = Field(description="SeedSequence entropy words of that draw's generator.")
+    n_objects_requested: int
+    removals: list[Removal]
+
+
 class SceneRecord(BaseModel):
     """Per-scene metadata, stored in the ``scenes`` group attributes as a list."""
 
@@ -37,12 +50,23 @@ class SceneRecord(BaseModel):
     scene_id: str
     split: str
     furniture_id: str
-    seed_entropy: list[int] = Field(description="SeedSequence entropy words of this scene's generator.")
+    seed_entropy: list[int] = Field(description="SeedSequence entropy words of the generator of the draw that "
+                                                "built this scene (the last one, see redraws).")
     object_ids: list[str] = Field(description="Object id per placed instance (instance i -> segmentation 3 + i).")
     n_objects_requested: int
     removals: list[Removal] = []
     n_images_rejected: int = 0
     notes: list[str] = []
+    redraws: list[SceneDraw] = Field([], description="The earlier draws whose drop left no object, in order "
+                                                     "(empty: the scene's first draw built it).")
+
+    @model_serializer(mode="wrap")
+    def _without_empty_redraws(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # A scene built by its first draw is written exactly as before re-draws existed.
+        data = handler(self)
+        if not self.redraws:
+            data.pop("redraws", None)
+        return data
 
 
 class ShardAttrs(BaseModel):

@@ -62,9 +62,16 @@ class ProjectionConfig(Section):
     ray_overshoot_m: float = Field(0.01, ge=0.0, description="The visibility ray ends this far beyond the contact so that it reaches the object's collision hull.")
 
 
+DEFAULT_DROP_REDRAWS = 3
+
+
 class ScenesConfig(Section):
     scenes_per_split: dict[str, int] = Field(default_factory=lambda: {"train": 700, "val": 150, "test": 150})
     scenes_per_shard: int = Field(1, ge=1)
+    drop_redraws: int = Field(DEFAULT_DROP_REDRAWS, ge=0, description=(
+        "A drop that leaves no object on the furniture (every object slid off or was removed) is drawn again, "
+        "on the same furniture unit, at most this many times, each with its own recorded generator; then the "
+        "scene counts as failed."))
     drop: DropConfig = DropConfig()
     render: RenderConfig = RenderConfig()
     noise: NoiseConfig = NoiseConfig()

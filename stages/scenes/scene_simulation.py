@@ -14,9 +14,10 @@ read once per worker process (``cached_object`` / ``cached_grasps`` /
 ``cached_annotation``), keyed by the unit directory's stamp.
 
 Unit keys: ``<split>-<batch:05d>``; batch b holds scenes b·k … b·k + k − 1 of the
-split (k = scenes_per_shard). A scene that cannot be built (no workspace, every
-object removed, ...) is kept in the shard's scene list with its reason and no
-images; a unit none of whose scenes could be built is rejected with the reasons, and
+split (k = scenes_per_shard). A drop that leaves no object is drawn again, a bounded
+number of times, each draw recorded (``build_scene``). A scene that cannot be built
+(no workspace, every object removed in every draw, ...) is kept in the shard's scene
+list with its reason and no images; a unit none of whose scenes could be built is rejected with the reasons, and
 so is a unit with a furniture URDF that pybullet refuses (``PhysicsError``). Any other
 exception (a bug) propagates: the engine retries the unit, then records the failure --
 it never becomes a note in a committed shard.
@@ -39,10 +40,11 @@ from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
 from homegrasp.pipeline.seeding import derive_entropy
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
+from homegrasp.schemas.config.scenes import DEFAULT_DROP_REDRAWS
 from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
 from homegrasp.schemas.furniture import FurnitureAnnotation
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
-from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
+from homegrasp.schemas.shard import SHARD_LAYOUT, SceneDraw, SceneRecord, ShardAttrs
 from homegrasp.stages.furniture.camera_regions import (
     sample_camera_origin,
     sample_look_to,
@@ -212,6 +214,7 @@ class SceneOutput:
     segmentation: list[np.ndarray] = field(default_factory=list)
     T_world_cam: list[np.ndarray] = field(default_factory=list)
     grasps: list[dict[str, np.ndarray]] = field(default_factory=list)  # per image
+    empty_drop: bool = False  # failed because its drop left no object (a re-draw may build it)
 
 
 @contextmanager
@@ -411,7 +414,33 @@ def failed_scene(scene_id: str, split: str, furniture_id: str, entropy: list[int
 
 def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int], site: SceneSite,
                 inputs: SplitInputs, rng: np.random.Generator) -> SceneOutput:
-    """Drop, render + noise, grasp test and projection of one scene on ``site``."""
+    """Drop, render + noise, grasp test and projection of one scene on ``site``.
+
+    A drop that leaves no object on the furniture (a physics outcome, not bad input) is
+    drawn again on the same site, at most ``scenes.drop_redraws`` times: draw a >= 1 uses
+    its own generator ``ctx.child_rng(scene_id, "redraw", a)``. Each earlier draw is
+    recorded (``SceneRecord.redraws``) and counted (``scenes.redraws``); the record's
+    ``seed_entropy`` is that of the draw that built the scene. A scene whose first draw
+    succeeds is built, and written, exactly as without re-draws."""
+    out = _build_scene_once(ctx, scene_id, split, entropy, site, inputs, rng)
+    earlier: list[SceneDraw] = []
+    for draw in range(1, ctx.config.scenes.drop_redraws + 1):
+        if not out.empty_drop:
+            break
+        earlier.append(SceneDraw(draw=draw - 1, seed_entropy=list(out.record.seed_entropy),
+                                 n_objects_requested=out.record.n_objects_requested,
+                                 removals=list(out.record.removals)))
+        ctx.count("scenes.redraws", 1)
+        words = (scene_id, "redraw", draw)
+        out = _build_scene_once(ctx, scene_id, split, [int(w) for w in derive_entropy(ctx.seed_entropy, *words)],
+                                site, inputs, ctx.child_rng(*words))
+    if earlier:
+        out.record = out.record.model_copy(update={"redraws": earlier})
+    return out
+
+
+def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list[int], site: SceneSite,
+                      inputs: SplitInputs, rng: np.random.Generator) -> SceneOutput:
     cfg = ctx.config.scenes
     notes: list[str] = []
     try:
@@ -424,8 +453,10 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
                                 site.contains, cfg.drop, rng)
         scene = drop.scene
         if not scene.objects:
-            return failed_scene(scene_id, split, site.furniture_id, entropy, "every dropped object was removed",
-                                drop.removals, drop.n_requested)
+            empty = failed_scene(scene_id, split, site.furniture_id, entropy, "every dropped object was removed",
+                                 drop.removals, drop.n_requested)
+            empty.empty_drop = True
+            return empty
         if cfg.render.renderer == "egl" and dw.world.renderer_in_use != "egl":
             notes.append("EGL renderer unavailable: rendered with TinyRenderer")
         render_stats: dict[str, int] = {}
@@ -514,7 +545,9 @@ def run_unit(ctx: UnitContext) -> None:
         raise UnitRejected(f"no committed object with grasps of split {split!r}")
     outputs = [simulate_scene(ctx, split, i, inputs) for i in indices]
     if not any(o.depth_clean for o in outputs):
-        reasons = "; ".join(f"{o.record.scene_id}: {o.record.notes[-1]}" for o in outputs)
+        reasons = "; ".join(f"{o.record.scene_id}: {o.record.notes[-1]}"
+                            + (f" (also in {len(o.record.redraws)} re-draws)" if o.record.redraws else "")
+                            for o in outputs)
         raise UnitRejected(f"no scene of {ctx.key} could be built ({reasons})")
     with _cpu(ctx, "write"):
         arrays = shard_arrays(outputs, intrinsics(cfg.render), cfg.render.height, cfg.render.width)
@@ -525,13 +558,23 @@ def run_unit(ctx: UnitContext) -> None:
 
 
 
+def unit_salts(config: HomegraspConfig) -> dict[str, str]:
+    """``scenes.drop_redraws`` enters the units' fingerprints only when it differs from its
+    default: with the default, a unit keeps the fingerprint it had before re-draws existed
+    (its bytes differ only if one of its drops left nothing, which then failed the scene)."""
+    if config.scenes.drop_redraws == DEFAULT_DROP_REDRAWS:
+        return {}
+    return {k: f"drop_redraws={config.scenes.drop_redraws}" for k in list_units(config)}
+
+
 STAGE = Stage(
     name=NAME,
     inputs=(OBJECTS_STAGE, GRASPS_STAGE, FURNITURE_STAGE),
-    config_sections=("gripper", "scenes", "!scenes.scenes_per_split"),
+    config_sections=("gripper", "scenes", "!scenes.scenes_per_split", "!scenes.drop_redraws"),
     version="1",
     list_units=list_units,
     run_unit=run_unit,
+    unit_salts=unit_salts,
     layouts=(UnitLayout("", SHARD_LAYOUT),),
     checks=(check_shard,),
     deep_check=check_deep,
