@@ -272,6 +272,7 @@ def _mount_optional() -> None:
         app.add_typer(importlib.import_module("homegrasp.pipeline.cli_objects").app, name="objects")
     if importlib.util.find_spec("homegrasp.pipeline.cli_dataset") is not None:
         importlib.import_module("homegrasp.pipeline.cli_dataset").register(app)
+    app.add_typer(importlib.import_module("homegrasp.pipeline.cli_cache").app, name="cache")
     if importlib.util.find_spec("homegrasp.pipeline.cli_evaluate") is not None:
         importlib.import_module("homegrasp.pipeline.cli_evaluate").register(app, _parse_set, _resolve, _root_config)
 

@@ -74,8 +74,11 @@ import time
 import uuid
 from pathlib import Path
 
+from homegrasp.schemas.config.engine import DEFAULT_WORKER_CACHE_BYTES
 from homegrasp.schemas.layout import META_DIR, done_relpath, unit_relpath
 from homegrasp.schemas.records import DoneRecord, FailureRecord, LockRecord
+
+from .input_cache import InputCache
 
 META = META_DIR
 _SAFE = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
@@ -180,6 +183,7 @@ class Store:
         text = parse_root(root)
         self.remote = is_url(text)
         self._cache_dir = cache_dir
+        self._input_cache: InputCache | None = None
         if self.remote:
             import fsspec
 
@@ -400,17 +404,30 @@ class Store:
 
     def unit_dir(self, stage: str, key: str) -> Path:
         """A local directory holding the committed unit: the unit itself (local root), or a
-        local, digest-verified copy of it in the cache (object-store root; downloaded once per
-        digest). Raises ``UnitCorrupt`` when the downloaded data does not match its record."""
+        local, digest-verified copy of it in the host's input cache (object-store root;
+        downloaded once per digest, in use until ``release_inputs``). Raises ``UnitCorrupt``
+        when the downloaded data does not match its record."""
         if not self.remote:
             return self.root / stage / check_key(key)
         rec = self.read_done(stage, key)
         if rec is None:
             raise FileNotFoundError(f"{self.url}: {stage}/{key} is not committed (no readable done record)")
-        cache = (self._cache_dir or default_cache_dir()) / "units" / stage / f"{key}.{rec.digest[:24]}"
-        if not cache.is_dir():
-            self.fetch_unit(rec, cache)
-        return cache
+        return self.input_cache.lease(stage, check_key(key), rec.digest, lambda dest: self.fetch_unit(rec, dest))
+
+    @property
+    def input_cache(self) -> InputCache:
+        """The host's cache of local unit copies (``pipeline.input_cache``): entries handed out by
+        ``unit_dir`` stay in use until ``release_inputs``. Its limit defaults to
+        ``engine.worker_cache_bytes``' default; a worker sets the configured one."""
+        if self._input_cache is None:
+            self._input_cache = InputCache((self._cache_dir or default_cache_dir()) / "units",
+                                           DEFAULT_WORKER_CACHE_BYTES)
+        return self._input_cache
+
+    def release_inputs(self) -> None:
+        """End the use of the local unit copies ``unit_dir`` handed out, and trim the cache."""
+        if self._input_cache is not None:
+            self._input_cache.release()
 
     def fetch_unit(self, rec: DoneRecord, dest: Path) -> Path:
         """Download the unit ``rec`` names into the local directory ``dest`` (absent), verified

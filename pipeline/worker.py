@@ -69,9 +69,19 @@ def _manifest(store: Store, rel: str) -> dict[str, dict[str, str]]:
 
 
 def execute_unit(payload_json: str) -> str:
-    """Run, retry (bounded) and commit one unit. Returns a JSON result line."""
+    """Run, retry (bounded) and commit one unit. Returns a JSON result line.
+
+    The local copies of input units it read (object-store root) are in use until it
+    returns; then the host's input cache is trimmed to ``engine.worker_cache_bytes``."""
     p = json.loads(payload_json)
     store = Store(p["root"], cache_dir=Path(p["cache_dir"]))
+    try:
+        return _execute_unit(p, store)
+    finally:
+        store.release_inputs()
+
+
+def _execute_unit(p: dict, store: Store) -> str:
     stage_name, key, fingerprint = p["stage"], p["key"], p["fingerprint"]
     existing = store.read_done(stage_name, key)
     if existing and existing.fingerprint == fingerprint and store.has_unit(stage_name, key, existing):
@@ -80,6 +90,7 @@ def execute_unit(payload_json: str) -> str:
         config = _config(p["config"])
         stage = _registry(p["registry"], tuple(p.get("plugins", ())))[stage_name]
         manifest = _manifest(store, p.get("manifest", ""))
+        store.input_cache.limit_bytes = config.engine.worker_cache_bytes
     except Exception as exc:  # noqa: BLE001 - e.g. a worker with other code than the driver
         rec = _failure(stage_name, key, fingerprint, "error", exc, 1, p)
         store.write_failure(rec)
