@@ -16,20 +16,30 @@ import zarr
 from homegrasp.schemas.config.engine import StoreConfig
 from homegrasp.schemas.shard import SHARD_LAYOUT, ShardAttrs
 
-from .zarr_groups import read_group, write_group
+from .zarr_groups import GroupWriter, read_group
 
 SHARD_SCHEMA_VERSION = "1"
 IMAGE_ARRAYS = ("depth_clean", "depth_noisy", "segmentation", "intrinsics", "T_world_cam", "scene_index")
 GRASP_ARRAYS = tuple(a.name for a in SHARD_LAYOUT.subgroup("grasps").arrays)
 
 
-def write_shard(out_dir: str | Path, arrays: dict[str, np.ndarray], attrs: ShardAttrs, store_config: StoreConfig) -> None:
+def shard_writer(out_dir: str | Path, store_config: StoreConfig) -> GroupWriter:
+    """A writer of one shard into ``out_dir`` (absent or an empty directory): image stacks
+    ("images/depth_clean", "images/depth_noisy", "images/segmentation") can be streamed into it
+    image by image (``add_image``) before ``write_shard(..., writer=)`` writes the rest."""
+    return GroupWriter(Path(out_dir), SHARD_LAYOUT, zstd_level=store_config.zstd_level,
+                       images_per_shard=store_config.images_per_zarr_shard)
+
+
+def write_shard(out_dir: str | Path, arrays: dict[str, np.ndarray], attrs: ShardAttrs, store_config: StoreConfig,
+                writer: GroupWriter | None = None) -> None:
     """Write one shard into ``out_dir`` (absent or an empty directory, e.g. a unit's out_dir).
 
-    arrays: "group/array" paths of SHARD_LAYOUT ("images/depth_clean", "grasps/uv", ...).
+    arrays: "group/array" paths of SHARD_LAYOUT ("images/depth_clean", "grasps/uv", ...),
+    without the stacks already streamed into ``writer`` (``shard_writer`` of this out_dir).
+    The bytes do not depend on which stacks were streamed.
     """
-    write_group(Path(out_dir), SHARD_LAYOUT, arrays, attrs.model_dump(mode="json"), zstd_level=store_config.zstd_level,
-                images_per_shard=store_config.images_per_zarr_shard)
+    (writer or shard_writer(out_dir, store_config)).close(arrays, attrs.model_dump(mode="json"))
 
 
 def open_shard(path: str | Path) -> zarr.Group:

@@ -175,7 +175,8 @@ def sample_views(world: PhysicsWorld, n_images: int, cfg: RenderConfig, segment_
                  sample_origin: Callable[[np.random.Generator], np.ndarray],
                  sample_look_to: Callable[[np.random.Generator], np.ndarray],
                  rng: np.random.Generator, object_corners: np.ndarray | None = None,
-                 stats: dict[str, int] | None = None) -> tuple[list[View], int]:
+                 stats: dict[str, int] | None = None,
+                 keep: Callable[[View], View] | None = None) -> tuple[list[View], int]:
     """Render ``n_images`` accepted views (Alg. 5.1 lines 16-27).
 
     A view is kept if an object is visible; after ``cfg.max_rejections`` rejected
@@ -196,6 +197,9 @@ def sample_views(world: PhysicsWorld, n_images: int, cfg: RenderConfig, segment_
     stats: optional dict, incremented with the viewpoints rejected by frustum culling
     ("culled") and by the window pre-check ("window_rejected"), and the full renders
     ("full_renders").
+
+    keep: optional; every accepted view is handed to it, in order, and what it returns is
+    kept in the result (e.g. the view without its segmentation, which the caller stored).
     """
     counts = stats if stats is not None else {}
     for name in ("culled", "window_rejected", "full_renders"):
@@ -232,7 +236,8 @@ def sample_views(world: PhysicsWorld, n_images: int, cfg: RenderConfig, segment_
         depth, seg = render(world, T, cfg, segment_of_body)
         counts["full_renders"] += 1
         if objects_visible(seg, cfg.min_visible_pixels) or last_chance:
-            views.append(View(T, depth, seg))
+            view = View(T, depth, seg)
+            views.append(keep(view) if keep is not None else view)
             in_a_row = 0
         else:
             rejected += 1

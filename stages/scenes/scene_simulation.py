@@ -26,9 +26,10 @@ it never becomes a note in a committed shard.
 from __future__ import annotations
 
 import time
+import zlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -36,7 +37,8 @@ import numpy as np
 
 from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.objects import GraspTable, read_grasps, read_hulls, read_object
-from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
+from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, shard_writer, write_shard
+from homegrasp.pipeline.io.zarr_groups import GroupWriter
 from homegrasp.pipeline.seeding import derive_entropy
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
@@ -58,7 +60,7 @@ from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, Settl
 from .contact_projection import GraspRecords, visible_contacts, visible_grasps
 from .deep_check import check_deep
 from .grasp_testing import GraspTester, circular_success_runs
-from .rendering import DegenerateView, intrinsics, number_of_images, sample_views
+from .rendering import DegenerateView, View, intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
 from .sensor_noise import kinect_noise
 from .shard_check import check_shard
@@ -67,6 +69,8 @@ NAME = "scenes.simulate"
 OBJECTS_STAGE = "objects.prepare"
 GRASPS_STAGE = "objects.grasps"
 FURNITURE_STAGE = "furniture.annotate"
+CLEAN, NOISY, SEGMENTATION = "images/depth_clean", "images/depth_noisy", "images/segmentation"
+_NO_SEGMENTATION = np.zeros((0, 0), dtype=np.uint16)  # a view whose segmentation went to the shard writer
 STEPS = ("drop", "render", "noise", "prefilter", "world_build", "physics", "visibility", "projection", "write")
 
 
@@ -389,8 +393,10 @@ def object_box_corners(scene: SettledScene) -> np.ndarray:
     return np.asarray(out, dtype=np.float64).reshape(-1, 8, 3)
 
 
-def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs) -> SceneOutput:
-    """Draw the furniture unit of scene ``scene_index`` and build the scene on it."""
+def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: SplitInputs,
+                   images: GroupWriter | None = None) -> SceneOutput:
+    """Draw the furniture unit of scene ``scene_index`` and build the scene on it (its image
+    stacks streamed into ``images`` when given, see ``build_scene``)."""
     rng = ctx.child_rng(scene_index)
     entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, scene_index)]
     scene_id = f"{split}-{scene_index:06d}"
@@ -401,7 +407,7 @@ def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: Split
     if not ann.camera_cells or not ann.look_to_cells:
         return failed_scene(scene_id, split, ann.id, entropy, f"furniture {ann.id} has an empty camera-origin or "
                                                               "look-to region")
-    return build_scene(ctx, scene_id, split, entropy, furniture_site(ann, fdir), inputs, rng)
+    return build_scene(ctx, scene_id, split, entropy, furniture_site(ann, fdir), inputs, rng, images)
 
 
 def failed_scene(scene_id: str, split: str, furniture_id: str, entropy: list[int], reason: str,
@@ -413,8 +419,14 @@ def failed_scene(scene_id: str, split: str, furniture_id: str, entropy: list[int
 
 
 def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int], site: SceneSite,
-                inputs: SplitInputs, rng: np.random.Generator) -> SceneOutput:
+                inputs: SplitInputs, rng: np.random.Generator, images: GroupWriter | None = None) -> SceneOutput:
     """Drop, render + noise, grasp test and projection of one scene on ``site``.
+
+    ``images``: the unit's shard writer (``pipeline.io.shards.shard_writer``). When given, the
+    scene's clean depth and segmentation are added to it once its views are rendered and
+    each noisy depth once it is made, so a worker holds one scene's clean depth rather
+    than every image of the unit three times; the output's image lists stay empty (its
+    ``T_world_cam`` has one entry per image). Otherwise the images are in the output.
 
     A drop that leaves no object on the furniture (a physics outcome, not bad input) is
     drawn again on the same site, at most ``scenes.drop_redraws`` times: draw a >= 1 uses
@@ -422,7 +434,7 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
     recorded (``SceneRecord.redraws``) and counted (``scenes.redraws``); the record's
     ``seed_entropy`` is that of the draw that built the scene. A scene whose first draw
     succeeds is built, and written, exactly as without re-draws."""
-    out = _build_scene_once(ctx, scene_id, split, entropy, site, inputs, rng)
+    out = _build_scene_once(ctx, scene_id, split, entropy, site, inputs, rng, images)
     earlier: list[SceneDraw] = []
     for draw in range(1, ctx.config.scenes.drop_redraws + 1):
         if not out.empty_drop:
@@ -433,14 +445,14 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
         ctx.count("scenes.redraws", 1)
         words = (scene_id, "redraw", draw)
         out = _build_scene_once(ctx, scene_id, split, [int(w) for w in derive_entropy(ctx.seed_entropy, *words)],
-                                site, inputs, ctx.child_rng(*words))
+                                site, inputs, ctx.child_rng(*words), images)
     if earlier:
         out.record = out.record.model_copy(update={"redraws": earlier})
     return out
 
 
 def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list[int], site: SceneSite,
-                      inputs: SplitInputs, rng: np.random.Generator) -> SceneOutput:
+                      inputs: SplitInputs, rng: np.random.Generator, images: GroupWriter | None) -> SceneOutput:
     cfg = ctx.config.scenes
     notes: list[str] = []
     try:
@@ -460,32 +472,61 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
         if cfg.render.renderer == "egl" and dw.world.renderer_in_use != "egl":
             notes.append("EGL renderer unavailable: rendered with TinyRenderer")
         render_stats: dict[str, int] = {}
+        seen: set[int] = set()       # instances some view shows
+        packed: list[bytes] = []     # with ``images``: the views' segmentations, zlib-packed (~100x) until written
+        pack_s = [0.0]
+
+        def keep(v: View) -> View:
+            seen.update(int(x) - SEG_FIRST_OBJECT for x in np.unique(v.segmentation) if x >= SEG_FIRST_OBJECT)
+            if images is None:
+                return v
+            t0 = time.process_time()
+            packed.append(zlib.compress(np.ascontiguousarray(v.segmentation, dtype=np.uint16).tobytes(), 1))
+            pack_s[0] += time.process_time() - t0
+            return replace(v, segmentation=_NO_SEGMENTATION)
+
         try:
             with _cpu(ctx, "render"):
                 views, n_rejected = sample_views(dw.world, number_of_images(site.lambda_i, cfg.render, rng),
                                                  cfg.render, dw.segment_of_body(drop.bodies), site.sample_origin,
-                                                 site.sample_look_to, rng, object_box_corners(scene), render_stats)
+                                                 site.sample_look_to, rng, object_box_corners(scene), render_stats,
+                                                 keep)
+            ctx.count("cpu_s.render", -pack_s[0])  # packing is part of writing the shard
+            ctx.count("cpu_s.write", pack_s[0])
             for name, value in render_stats.items():
                 ctx.count(f"render.{name}", value)
         except DegenerateView as exc:  # the camera regions only give vertical view directions
             return failed_scene(scene_id, split, site.furniture_id, entropy, f"no camera view: {exc}",
                                 drop.removals, drop.n_requested, notes)
-        if not any((v.segmentation >= SEG_FIRST_OBJECT).any() for v in views):
+        if not seen:
             notes.append("no view sees an object")
-        noisy = []
-        with _cpu(ctx, "noise"):
-            for v in views:
-                noisy.append(kinect_noise(v.depth, cfg.noise, rng))
-        seen = set()
+        first = images.count(NOISY) if images is not None else 0  # the shard index of this scene's first image
+        if images is not None:
+            # Every view of the scene is rendered: its images go into the shard (the views keep
+            # pose and clean depth, which the visibility test and the projection read).
+            with _cpu(ctx, "write"):
+                for v, seg in zip(views, packed, strict=True):
+                    images.add_image(SEGMENTATION, np.frombuffer(zlib.decompress(seg), np.uint16).reshape(v.depth.shape))
+                    images.add_image(CLEAN, v.depth)
+            packed.clear()
+        noisy: list[np.ndarray] = []
         for v in views:
-            seen.update(int(x) - SEG_FIRST_OBJECT for x in np.unique(v.segmentation) if x >= SEG_FIRST_OBJECT)
+            with _cpu(ctx, "noise"):
+                dn = kinect_noise(v.depth, cfg.noise, rng)
+            if images is None:
+                noisy.append(dn)
+                continue
+            with _cpu(ctx, "write"):
+                images.add_image(NOISY, dn)
+            del dn
         K = intrinsics(cfg.render)
         body_of_instance = np.array([drop.bodies[i] for i in range(len(scene.objects))], dtype=np.int64)
         records = tested_grasp_records(ctx, scene, inputs, rng, notes, seen,
                                        contacts_visible_in_views(views, K, body_of_instance, dw.world, cfg.projection))
         per_image = []
         with _cpu(ctx, "projection"):
-            for v, dn in zip(views, noisy):
+            for j, v in enumerate(views):
+                dn = noisy[j] if images is None else images.image(NOISY, first + j)
                 per_image.append(visible_grasps(records, v.T_world_cam, K, v.depth, dn, body_of_instance, dw.world,
                                                 cfg.projection))
     ctx.count("scenes", 1)
@@ -497,30 +538,32 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
                          removals=drop.removals, n_images_rejected=n_rejected, notes=notes)
     return SceneOutput(record=record, object_pose=np.stack([o.T_world_obj for o in scene.objects]),
                        object_scale=np.array([o.scale for o in scene.objects]),
-                       depth_clean=[v.depth for v in views], depth_noisy=noisy,
-                       segmentation=[v.segmentation for v in views], T_world_cam=[v.T_world_cam for v in views],
-                       grasps=per_image)
+                       depth_clean=[v.depth for v in views] if images is None else [], depth_noisy=noisy,
+                       segmentation=[v.segmentation for v in views] if images is None else [],
+                       T_world_cam=[v.T_world_cam for v in views], grasps=per_image)
 
 
 # ---------------------------------------------------------------- shard assembly
-def shard_arrays(outputs: list[SceneOutput], K: np.ndarray, height: int, width: int) -> dict[str, np.ndarray]:
-    """Concatenate scene outputs into SHARD_LAYOUT columns ("group/array" keys)."""
+def shard_arrays(outputs: list[SceneOutput], K: np.ndarray, height: int, width: int,
+                 streamed: bool = False) -> dict[str, np.ndarray]:
+    """Concatenate scene outputs into SHARD_LAYOUT columns ("group/array" keys); without the
+    image stacks when they were ``streamed`` into the shard writer (``build_scene(images=)``)."""
     n_inst = [len(o.object_scale) for o in outputs]
     arrays: dict[str, np.ndarray] = {
         "scenes/object_offsets": np.concatenate([[0], np.cumsum(n_inst)]).astype(np.int64),
         "scenes/object_pose": np.concatenate([o.object_pose.reshape(-1, 4, 4) for o in outputs]) if outputs else np.zeros((0, 4, 4)),
         "scenes/object_scale": np.concatenate([o.object_scale for o in outputs]) if outputs else np.zeros(0),
     }
-    depth_c = [d for o in outputs for d in o.depth_clean]
-    n_img = len(depth_c)
-    stack = lambda xs, dt: np.stack(xs).astype(dt) if xs else np.zeros((0, height, width), dtype=dt)  # noqa: E731
-    arrays["images/depth_clean"] = stack(depth_c, np.float32)
-    arrays["images/depth_noisy"] = stack([d for o in outputs for d in o.depth_noisy], np.float32)
-    arrays["images/segmentation"] = stack([s for o in outputs for s in o.segmentation], np.uint16)
+    n_img = sum(len(o.T_world_cam) for o in outputs)
+    if not streamed:
+        stack = lambda xs, dt: np.stack(xs).astype(dt) if xs else np.zeros((0, height, width), dtype=dt)  # noqa: E731
+        arrays[CLEAN] = stack([d for o in outputs for d in o.depth_clean], np.float32)
+        arrays[NOISY] = stack([d for o in outputs for d in o.depth_noisy], np.float32)
+        arrays[SEGMENTATION] = stack([s for o in outputs for s in o.segmentation], np.uint16)
     arrays["images/intrinsics"] = np.broadcast_to(K, (n_img, 3, 3)).copy()
     arrays["images/T_world_cam"] = (np.stack([t for o in outputs for t in o.T_world_cam]) if n_img
                                     else np.zeros((0, 4, 4)))
-    arrays["images/scene_index"] = np.array([i for i, o in enumerate(outputs) for _ in o.depth_clean], dtype=np.int32)
+    arrays["images/scene_index"] = np.array([i for i, o in enumerate(outputs) for _ in o.T_world_cam], dtype=np.int32)
     per_image = [g for o in outputs for g in o.grasps]
     counts = [len(g["uv"]) for g in per_image]
     arrays["images/grasp_offsets"] = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -543,18 +586,19 @@ def run_unit(ctx: UnitContext) -> None:
         raise UnitRejected(f"no committed furniture unit of split {split!r}")
     if not inputs.objects:
         raise UnitRejected(f"no committed object with grasps of split {split!r}")
-    outputs = [simulate_scene(ctx, split, i, inputs) for i in indices]
-    if not any(o.depth_clean for o in outputs):
+    images = shard_writer(ctx.out_dir, ctx.config.store)
+    outputs = [simulate_scene(ctx, split, i, inputs, images) for i in indices]
+    if not any(o.T_world_cam for o in outputs):
         reasons = "; ".join(f"{o.record.scene_id}: {o.record.notes[-1]}"
                             + (f" (also in {len(o.record.redraws)} re-draws)" if o.record.redraws else "")
                             for o in outputs)
         raise UnitRejected(f"no scene of {ctx.key} could be built ({reasons})")
     with _cpu(ctx, "write"):
-        arrays = shard_arrays(outputs, intrinsics(cfg.render), cfg.render.height, cfg.render.width)
+        arrays = shard_arrays(outputs, intrinsics(cfg.render), cfg.render.height, cfg.render.width, streamed=True)
         attrs = ShardAttrs(schema_version=SHARD_SCHEMA_VERSION, unit_key=ctx.key, scenes=[o.record for o in outputs],
                            image_width=cfg.render.width, image_height=cfg.render.height,
                            reference_mode=cfg.grasp_test.reference_mode)
-        write_shard(ctx.out_dir, arrays, attrs, ctx.config.store)
+        write_shard(ctx.out_dir, arrays, attrs, ctx.config.store, images)
 
 
 
