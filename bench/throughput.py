@@ -25,14 +25,20 @@ Parts (``--part``):
   ((k × stage wall − Σ unit durations) / units) and the load average before/after.
   ``--scaling-cheap`` runs it on the memory part's cheap scenes instead (many small units:
   the engine's overhead and load balance rather than a few long domestic units).
-- ``memory``: ``--memory-scenes`` cheap scenes (one unit each; 160×120 images, ≤ 4 objects, few grasps)
+- ``memory``: peak RSS of a worker against the images of its unit: for each count of
+  ``--memory-images`` (25,50,100,200) one unit of one domestic scene with that many 640×480
+  images (``render.min_images``; ≤ 3 objects, 5 grasps each, so the images dominate), each in
+  its own ``--workers 1`` process (its ``worker.peak_rss_mb``); the least-squares slope in MB
+  per image (the unit's largest scene's clean depth, 1.2 MB per image, is all that grows).
+- ``leak``: ``--leak-scenes`` cheap scenes (one unit each; 160×120 images, ≤ 4 objects, few grasps)
   in one worker process; its RSS after each unit, first tenth vs last tenth (flat = ±10 %).
 
 Prints JSON and one summary line; writes JSON to ``--out``
 (default ``bench/results/throughput.json``).
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/throughput.py [--part all|cost|floor|scaling|memory] [--scenes 8]
-        [--scaling-scenes 8] [--scaling-cheap] [--memory-scenes 200] [--max-per-set 6] [--data DIR] [--no-ocrtoc] [--no-ray]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/throughput.py [--part all|cost|floor|scaling|memory|leak] [--scenes 8]
+        [--scaling-scenes 8] [--scaling-cheap] [--memory-images 25,50,100,200] [--leak-scenes 200] [--max-per-set 6]
+        [--data DIR] [--no-ocrtoc] [--no-ray]
 """
 
 from __future__ import annotations
@@ -46,8 +52,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
@@ -61,8 +69,8 @@ from homegrasp.stages.scenes.scene_simulation import STEPS  # noqa: E402
 STAGE = "scenes.simulate"
 THESIS_IMAGES = 542_055
 BUILTIN_SETS = ["procedural-household", "blocks", "pybullet-household"]
-# The memory part's scenes: small images, at most 4 objects, few grasps, so 200 scenes take minutes.
-MEMORY_OVERRIDES = {"render": {"width": 160, "height": 120, "fx": 155.1, "fy": 155.2, "cx": 82.8, "cy": 58.8,
+# The leak part's scenes: small images, at most 4 objects, few grasps, so 200 scenes take minutes.
+LEAK_OVERRIDES = {"render": {"width": 160, "height": 120, "fx": 155.1, "fy": 155.2, "cx": 82.8, "cy": 58.8,
                                "min_images": 2},
                     "grasp_test": {"max_grasps_per_object": 6}, "drop": {"max_objects": 4}}
 
@@ -201,8 +209,35 @@ def bench_scaling(inputs_root: Path, work: Path, over: dict, env: dict, ray: boo
     return out
 
 
-def bench_memory(inputs_root: Path, work: Path, over: dict, env: dict) -> dict:
-    run = run_scenes(inputs_root, work, "memory", over, ["--workers", "1"], env)
+def memory_unit(n_images: int) -> dict:
+    """Scene overrides of the memory part: one scene of at least ``n_images`` 640×480 images
+    (the domestic render), ≤ 3 objects with 5 grasps each, so that the images dominate."""
+    return {"render": {"min_images": n_images, "max_rejections": 2}, "grasp_test": {"max_grasps_per_object": 5},
+            "drop": {"max_objects": 3}}
+
+
+def bench_memory(inputs_root: Path, work: Path, overrides_for: Callable[[int], dict], images: list[int],
+                 env: dict) -> dict:
+    """Peak RSS of one worker process per unit size: one unit of ``n`` images per run."""
+    rows = []
+    for n in images:
+        run = run_scenes(inputs_root, work, f"memory-{n}", overrides_for(n), ["--workers", "1"], env)
+        (rec,) = run["records"].values()
+        rows.append({"images": int(rec.counters.get("images", 0)),
+                     "peak_rss_mb": round(rec.counters.get("worker.peak_rss_mb", 0.0), 1),
+                     "cpu_s": round(rec.counters.get("cpu_s.total", 0.0), 1),
+                     "cpu_s_write": round(rec.counters.get("cpu_s.write", 0.0), 2), "digest": run["digest"]})
+        print(f"  memory: {json.dumps(rows[-1])}", file=sys.stderr, flush=True)
+        shutil.rmtree(run["root"], ignore_errors=True)
+    x = np.array([r["images"] for r in rows], dtype=np.float64)
+    y = np.array([r["peak_rss_mb"] for r in rows], dtype=np.float64)
+    slope, intercept = np.polyfit(x, y, 1) if len(rows) > 1 else (0.0, float(y[0]))
+    return {"units": rows, "mb_per_image": round(float(slope), 3), "mb_at_0_images": round(float(intercept), 1),
+            "peak_rss_mb_max": float(y.max()), "images_max": int(x.max())}
+
+
+def bench_leak(inputs_root: Path, work: Path, over: dict, env: dict) -> dict:
+    run = run_scenes(inputs_root, work, "leak", over, ["--workers", "1"], env)
     recs = sorted(run["records"].values(), key=lambda r: r.key)
     rss = [r.counters.get("worker.rss_mb", 0.0) for r in recs]
     tenth = max(1, len(rss) // 10)
@@ -290,12 +325,13 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("all", "cost", "floor", "scaling", "memory"), default="all")
+    ap.add_argument("--part", choices=("all", "cost", "floor", "scaling", "memory", "leak"), default="all")
     ap.add_argument("--scenes", type=int, default=8, help="train scenes of the cost part")
     ap.add_argument("--scaling-scenes", type=int, default=8, help="train scenes of each scaling run")
     ap.add_argument("--scaling-cheap", action="store_true",
-                    help="scaling on the memory part's cheap scenes (160x120, few grasps): many small units")
-    ap.add_argument("--memory-scenes", type=int, default=200)
+                    help="scaling on the leak part's cheap scenes (160x120, few grasps): many small units")
+    ap.add_argument("--memory-images", default="25,50,100,200", help="images per unit of the memory part's runs")
+    ap.add_argument("--leak-scenes", type=int, default=200)
     ap.add_argument("--max-per-set", type=int, default=6, help="objects per built-in / OCRTOC set")
     ap.add_argument("--tables", type=int, default=6)
     ap.add_argument("--shelves", type=int, default=6)
@@ -315,7 +351,7 @@ def main() -> None:
         data.mkdir(parents=True, exist_ok=True)
         env = _env(tmp)
         inputs_root = data / "inputs"
-        n_max = max(args.scenes, args.scaling_scenes, args.memory_scenes)
+        n_max = max(args.scenes, args.scaling_scenes, args.leak_scenes)
         base = overrides(data / "object_sets", args.max_per_set, not args.no_ocrtoc, n_max, args.tables, args.shelves)
         config = load_config("domestic", overrides=base)
         env["HOMEGRASP_CACHE"] = str(data / "cache")  # CoACD decompositions outlive the run with --data
@@ -334,12 +370,15 @@ def main() -> None:
             result["floor"] = bench_floor(inputs_root, work, mk(args.scenes))
             print(f"  floor: {json.dumps(result['floor'])}", file=sys.stderr, flush=True)
         if args.part in ("all", "scaling"):
-            extra = MEMORY_OVERRIDES if args.scaling_cheap else None
+            extra = LEAK_OVERRIDES if args.scaling_cheap else None
             result["scaling"] = bench_scaling(inputs_root, work, mk(args.scaling_scenes, extra), env, not args.no_ray)
             result["scaling"]["cheap_scenes"] = bool(args.scaling_cheap)
             print(f"  scaling: {json.dumps(result['scaling'])}", file=sys.stderr, flush=True)
         if args.part in ("all", "memory"):
-            result["memory"] = bench_memory(inputs_root, work, mk(args.memory_scenes, MEMORY_OVERRIDES), env)
+            counts = [int(n) for n in args.memory_images.split(",") if n.strip()]
+            result["memory"] = bench_memory(inputs_root, work, lambda n: mk(1, memory_unit(n)), counts, env)
+        if args.part in ("all", "leak"):
+            result["leak"] = bench_leak(inputs_root, work, mk(args.leak_scenes, LEAK_OVERRIDES), env)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         if env:
@@ -366,6 +405,10 @@ def main() -> None:
                      + f", same digest {s['same_digest']}")
     if "memory" in result:
         m = result["memory"]
+        parts.append("peak RSS per unit " + ", ".join(f"{r['images']} images {r['peak_rss_mb']} MB" for r in m["units"])
+                     + f" ({m['mb_per_image']} MB per image)")
+    if "leak" in result:
+        m = result["leak"]
         parts.append(f"memory over {m['scenes']} scenes {m['rss_mb_first_tenth']} -> {m['rss_mb_last_tenth']} MB "
                      f"({100 * (m['change'] or 0):+.1f} %)")
     print(f"throughput ({os.cpu_count()} cores): " + "; ".join(parts))
