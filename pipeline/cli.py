@@ -181,14 +181,17 @@ def check(
                                        "contacts on the surfaces, contact de-projection (a dataset root only).")] = False,
     sample: Annotated[int, typer.Option(help="--deep: number of images checked (seeded sample).", min=1)] = 20,
     seed: Annotated[int, typer.Option(help="--deep: seed of the image sample.", min=0)] = 0,
+    stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (the root's plugin "
+                                                          "stages: their units are checked, not unknown).")] = [],
 ) -> None:
     """Validate layout, dtypes, shapes, ranges, invariants and digests; exit 1 on any violation."""
-    result = check_path(root, REGISTRY, stage_checks=stage_checks)
+    registry = REGISTRY.with_plugins(tuple(str(p.resolve()) for p in stage_plugin))
+    result = check_path(root, registry, stage_checks=stage_checks)
     violations = list(result.violations)
     deep_results = []
     if deep:
-        with deep_check_root(root, REGISTRY) as local_root:
-            for st in REGISTRY.values():
+        with deep_check_root(root, registry) as local_root:
+            for st in registry.values():
                 if st.deep_check is not None:
                     deep_results.append(st.deep_check(local_root, DeepCheckConfig(sample_images=sample, seed=seed)))
                     violations += [relocate(v, local_root, root) for v in deep_results[-1].violations]
