@@ -76,9 +76,19 @@ def execute_unit_json(payload_json: str) -> str:
 
 
 def execute_unit(p: UnitPayload) -> UnitResult:
-    """Run, retry (bounded) and commit one unit."""
+    """Run, retry (bounded) and commit one unit.
+
+    The local copies of input units it read (object-store root) are in use until it
+    returns; then the host's input cache is trimmed to ``engine.worker_cache_bytes``."""
+    store = open_store(p.root, cache_dir=Path(p.cache_dir))
+    try:
+        return _execute_unit(p, store)
+    finally:
+        store.release_inputs()
+
+
+def _execute_unit(p: UnitPayload, store: Store) -> UnitResult:
     cache_dir = Path(p.cache_dir)
-    store = open_store(p.root, cache_dir=cache_dir)
     stage_name, key, fingerprint = p.stage, p.key, p.fingerprint
     existing = store.read_done(stage_name, key)
     if existing and existing.fingerprint == fingerprint and store.has_unit(stage_name, key, existing):
@@ -87,6 +97,7 @@ def execute_unit(p: UnitPayload) -> UnitResult:
         config = _config(p.config)
         stage = _registry(p.registry, p.plugins)[stage_name]
         manifest = _manifest(store, p.manifest)
+        store.limit_input_cache(config.engine.worker_cache_bytes)
     except Exception as exc:  # e.g. a worker with other code than the driver: recorded as a failure
         rec = _failure(p, "error", exc, 1)
         store.write_failure(rec)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import typer
 
-from . import check, config, dataset, evaluate, furniture, objects, run
+from . import cache, check, config, dataset, evaluate, furniture, objects, run
 
 app = typer.Typer(help="homegrasp: resumable, deterministic generation of 6-DoF grasp datasets in domestic scenes.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
@@ -15,6 +15,7 @@ for _group in (run, check, config, dataset, evaluate):
 app.add_typer(config.app, name="config")
 app.add_typer(objects.app, name="objects")
 app.add_typer(furniture.app, name="furniture")
+app.add_typer(cache.app, name="cache")
 
 
 def main() -> None:  # pragma: no cover

@@ -128,6 +128,12 @@ class LocalStore(RecordKeeping):
         """The committed unit itself (its directory may be absent: check ``has_unit``)."""
         return self.root / stage / check_key(key)
 
+    def limit_input_cache(self, limit_bytes: int) -> None:
+        """No input cache: a local root's units are read in place."""
+
+    def release_inputs(self) -> None:
+        """Nothing to release: a local root's units are read in place."""
+
     def verify_unit(self, stage: str, key: str) -> None:
         rec = self.read_done(stage, key)
         if rec is None:

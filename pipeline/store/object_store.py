@@ -24,9 +24,11 @@ from pathlib import Path
 
 import fsspec
 
+from homegrasp.schemas.config.engine import DEFAULT_WORKER_CACHE_BYTES
 from homegrasp.schemas.layout import done_relpath, unit_relpath
 from homegrasp.schemas.records import DoneRecord
 
+from ..input_cache import InputCache
 from .digest import verify_digest
 from .errors import CommitRace, NonDeterministicUnit, NotCommitted, RootError, UnitCorrupt
 from .local import write_json_atomic
@@ -67,6 +69,7 @@ class ObjectStore(RecordKeeping):
         self.fs, self._base = fsspec.core.url_to_fs(url)
         self.protocol = url.split("://", 1)[0]
         self._cache_dir = cache_dir
+        self._input_cache: InputCache | None = None
 
     @property
     def shared_url(self) -> str:
@@ -156,14 +159,29 @@ class ObjectStore(RecordKeeping):
         return self.fs.exists(self.path(unit_relpath(stage, key, record.attempt)))
 
     def unit_dir(self, stage: str, key: str) -> Path:
-        """A local, digest-verified copy of the unit in the cache (downloaded once per digest)."""
+        """A local, digest-verified copy of the unit in the host's input cache (downloaded once
+        per digest, in use until ``release_inputs``)."""
         rec = self.read_done(stage, key)
         if rec is None:
             raise NotCommitted(self.url, stage, key)
-        cache = (self._cache_dir or default_cache_dir()) / "units" / stage / f"{key}.{rec.digest[:24]}"
-        if not cache.is_dir():
-            self.fetch_unit(rec, cache)
-        return cache
+        return self.input_cache.lease(stage, check_key(key), rec.digest, lambda dest: self.fetch_unit(rec, dest))
+
+    @property
+    def input_cache(self) -> InputCache:
+        """The host's cache of local unit copies (``pipeline.input_cache``): entries handed out by
+        ``unit_dir`` stay in use until ``release_inputs``. Its limit defaults to
+        ``engine.worker_cache_bytes``' default; a worker sets the configured one."""
+        if self._input_cache is None:
+            self._input_cache = InputCache((self._cache_dir or default_cache_dir()) / "units",
+                                           DEFAULT_WORKER_CACHE_BYTES)
+        return self._input_cache
+
+    def limit_input_cache(self, limit_bytes: int) -> None:
+        self.input_cache.limit_bytes = limit_bytes
+
+    def release_inputs(self) -> None:
+        if self._input_cache is not None:
+            self._input_cache.release()
 
     def fetch_unit(self, rec: DoneRecord, dest: Path) -> Path:
         """Download the unit ``rec`` names into the local directory ``dest`` (absent), verified

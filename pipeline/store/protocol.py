@@ -115,6 +115,15 @@ class Store(Protocol):
         match it)."""
         ...
 
+    def limit_input_cache(self, limit_bytes: int) -> None:
+        """Bound the host's input cache (``engine.worker_cache_bytes``) for the next trim."""
+        ...
+
+    def release_inputs(self) -> None:
+        """End the use of the local unit copies ``unit_dir`` handed out (an object store's host
+        input cache may then evict them, down to ``engine.worker_cache_bytes``)."""
+        ...
+
     def verify_unit(self, stage: str, key: str) -> None:
         """Check the committed data against its done record's digest, read from the root now
         (no cached copy): ``UnitCorrupt`` when it does not match, ``NotCommitted`` without a

@@ -12,7 +12,8 @@ rejected).
 
 Fingerprints: version and config sections are the domestic ones; a tabletop unit adds the
 tabletop and grasps sections as its salt (``tabletop_scenes.unit_salts``), so committed
-domestic units keep their fingerprints.
+domestic units keep their fingerprints; a domestic unit adds ``scenes.drop_redraws`` only
+when it is not the default (``scene_simulation.unit_salts``).
 """
 
 from __future__ import annotations
@@ -38,7 +39,9 @@ def list_units(config: HomegraspConfig) -> list[str]:
 
 
 def unit_salts(config: HomegraspConfig) -> dict[str, str]:
-    return tabletop_scenes.unit_salts(config) if config.tabletop is not None else {}
+    if config.tabletop is not None:
+        return tabletop_scenes.unit_salts(config)
+    return scene_simulation.unit_salts(config)
 
 
 def selected_inputs(inputs: StageInputs, selected: set[str]) -> StageInputs:
@@ -72,7 +75,7 @@ STAGE = Stage(
     name=scene_simulation.NAME,
     inputs=(scene_simulation.OBJECTS_STAGE, scene_simulation.GRASPS_STAGE, scene_simulation.FURNITURE_STAGE,
             object_selection.NAME),
-    config_sections=("gripper", "scenes", "!scenes.scenes_per_split"),
+    config_sections=("gripper", "scenes", "!scenes.scenes_per_split", "!scenes.drop_redraws"),
     version="1",
     list_units=list_units,
     run_unit=run_unit,
