@@ -138,3 +138,19 @@ PERPENDICULAR_COS = 1e-6
 # Step of the central difference of the opening over the driving joint, as a share of the joint's
 # range (dimensionless): small against the linkage's curvature, large against float64 rounding.
 DIFFERENCE_STEP_SHARE = 1e-6
+
+# Pad vertices this close to the pad's innermost point (along the closing axis) form its contact
+# patch (m): 1 mm, the flat of a real pad mesh, far below a finger's thickness.
+PAD_SURFACE_TOL_M = 1e-3
+
+# The opening bisection stops this close to the requested opening (m): 1 nm, below any length a
+# grasp record stores (float32 metres).
+OPENING_TOL_M = 1e-9
+
+# An opening this far outside the hand's limits is taken as the limit (m): 1 µm, the rounding of
+# limits written in a description (0.085 on a hand whose joints reach 0.08499999).
+LIMIT_SLACK_M = 1e-6
+
+# Jaws that open less than this over their joint range "do not close" (m): 1 mm, below any real
+# parallel-jaw stroke.
+MIN_OPENING_RANGE_M = 1e-3

@@ -52,16 +52,19 @@ from homegrasp.pipeline.io.ros_packages import package_search_path
 from homegrasp.pipeline.store import default_cache_dir
 from homegrasp.schemas.config.objects import COACD_PROFILES, CoacdParams
 from homegrasp.schemas.gripper import BoxSpec, GripperSpec, RobotGripperSpec
-from homegrasp.schemas.tolerances import DIFFERENCE_STEP_SHARE, PERPENDICULAR_COS
+from homegrasp.schemas.tolerances import (
+    DIFFERENCE_STEP_SHARE,
+    LIMIT_SLACK_M,
+    MIN_OPENING_RANGE_M,
+    OPENING_TOL_M,
+    PAD_SURFACE_TOL_M,
+    PERPENDICULAR_COS,
+)
 from homegrasp.stages.objects.convex_decomposition import decompose, is_convex
 
 __all__ = ["GripperModel", "GripperModelError", "Piece", "box_corners", "PAD_SURFACE_TOL_M"]
 
-PAD_SURFACE_TOL_M = 1e-3      # pad vertices this close to the pad's innermost point form its contact patch
 OPENING_SAMPLES = 65          # driving values sampled to prove the opening monotonic
-OPENING_TOL_M = 1e-9          # the bisection stops this close to the requested opening
-LIMIT_SLACK_M = 1e-6          # an opening this far outside the limits is taken as the limit (0.085 on a 0.08499999 hand)
-MIN_OPENING_RANGE_M = 1e-3    # jaws that open less than this "do not close"
 AXIS_TOLERANCE_DEG = 10.0     # pad separation vs. the closing axis at the widest opening
 CYLINDER_SEGMENTS = 32
 SPHERE_SUBDIVISIONS = 2
