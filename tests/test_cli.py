@@ -152,10 +152,11 @@ def test_every_command_is_mounted_whatever_sys_argv_says(monkeypatch):
     monkeypatch.setattr("sys.argv", ["homegrasp", "digest", "x"])
     group = typer.main.get_command(app)
     assert set(group.commands) == {"run", "status", "check", "digest", "layout", "config", "inspect", "stats", "export",
-                                   "evaluate", "evaluate-report", "train-gpnetplus", "objects", "furniture"}
+                                   "evaluate", "evaluate-report", "train-gpnetplus", "objects", "furniture", "cache"}
     assert set(group.commands["objects"].commands) == {"report", "stats", "preview"}
     assert set(group.commands["furniture"].commands) == {"preview", "stats", "report"}
     assert set(group.commands["config"].commands) == {"show", "presets"}
+    assert set(group.commands["cache"].commands) == {"info", "prune"}
 
 
 def test_root_config_names_what_is_wrong(tmp_path, cli):

@@ -20,7 +20,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ helpers
 
 from bench.grasp_scenes import box_furniture
 from homegrasp.object_sets import write_set_manifests
-from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.config.grasp_test import GraspTestConfig
 from homegrasp.schemas.gripper import GRIPPER_PRESETS
@@ -31,6 +30,7 @@ from homegrasp.stages.sim.physics import PhysicsWorld
 from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene
 
 from asym_objects import candidates
+from stage_runs import run_stages_for_test
 
 PAL = GRIPPER_PRESETS["pal"]
 SCALE = 0.7
