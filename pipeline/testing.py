@@ -19,13 +19,14 @@ from homegrasp.schemas.config import HomegraspConfig
 
 from .engine import Planner, RunReport, run_pipeline
 from .inputs import StageInputs
-from .store import Store
+from .store import Store, default_cache_dir
 
 
 def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[str] | None = None,
                         workers: int = 1, plugins: tuple[str, ...] = (), cache_dir: Path | None = None) -> RunReport:
-    """Run ``stages`` (default: all, with their inputs already committed) on ``root``, in-process."""
-    cache = Path(cache_dir) if cache_dir else Path(root).parent / ".homegrasp-cache"
+    """Run ``stages`` (default: all, with their inputs already committed) on ``root``, in-process; the
+    cache defaults to the engine's (``HOMEGRASP_CACHE``: the test run's shared cache)."""
+    cache = Path(cache_dir) if cache_dir else default_cache_dir()
     return run_pipeline(config, root, REGISTRY, stages=stages, executor="local", workers=workers, plugins=plugins,
                         cache_dir=cache, show_progress=False, echo=lambda s: None)
 

@@ -1,11 +1,29 @@
-"""Shared test helpers: run the real ``homegrasp`` CLI in a subprocess."""
+"""Shared test helpers and the fixtures built once per test run.
+
+- ``hg``: the real ``homegrasp`` CLI in a subprocess (for tests that kill a run, or need a fresh
+  process); ``invoke_cli``: the same commands in-process through typer's ``CliRunner`` (no import
+  cost). ``CLI_MODULE`` is the one place that names the CLI's module.
+- One content-addressed cache per test run (``HOMEGRASP_CACHE``, CoACD decompositions and local
+  copies of object-store units), shared by every test, subprocess and xdist worker; tests of the
+  cache itself pass their own.
+- Session fixtures built once per test run, across xdist workers (``build_once``): the tiny
+  upstream root (objects, grasps, furniture of the tiny preset), the tiny dataset built on it, and
+  the digests of the toy stages. Tests only read them; a test that writes copies the root first
+  (``copy_root``).
+"""
 
 from __future__ import annotations
 
+import fcntl
+import importlib
+import json
 import os
+import shutil
 import subprocess
 import sys
 import tomllib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -14,15 +32,18 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 TOY_PLUGIN = REPO / "tests" / "engine_stages.py"
 TOY_STAGES = "toy.numbers,toy.sums,toy.total"
+CLI_MODULE = "homegrasp.pipeline.cli"  # `python -m CLI_MODULE` is `homegrasp`; CLI_MODULE.app its typer app
+UPSTREAM = ("objects.prepare", "objects.grasps", "furniture.annotate")
 
 
 def hg_command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "homegrasp.pipeline.cli", *args]
+    return [sys.executable, "-m", CLI_MODULE, *args]
 
 
 def hg_env(tmp_path: Path, **extra: str) -> dict[str, str]:
+    """The environment of a CLI subprocess: this process's (with the run's shared ``HOMEGRASP_CACHE``;
+    pass ``HOMEGRASP_CACHE=...`` for a cache of the test's own), loopback-only Ray, ``extra``."""
     env = dict(os.environ)
-    env["HOMEGRASP_CACHE"] = str(tmp_path / "cache")
     env["PYTHONPATH"] = str(REPO)
     env["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
     env.update(extra)
@@ -37,13 +58,91 @@ def hg(tmp_path: Path, *args: str, check: bool = True, timeout: float = 300, **e
     return proc
 
 
-def toy_run_args(root: Path, *more: str) -> list[str]:
+def cli_app():
+    """The ``homegrasp`` typer app (imported on first use: it pulls in every stage)."""
+    return importlib.import_module(CLI_MODULE).app
+
+
+def invoke_cli(*args: str, code: int = 0):
+    """``homegrasp ARGS`` in-process (typer's ``CliRunner``, this process's environment): asserts the exit
+    code; the result has ``stdout``, ``stderr`` and ``output`` (both, interleaved), like ``hg``'s."""
+    from typer.testing import CliRunner
+
+    res = CliRunner().invoke(cli_app(), [str(a) for a in args])
+    assert res.exit_code == code, f"homegrasp {' '.join(map(str, args))} -> {res.exit_code}\n{res.output}\n{res.exception!r}"
+    return res
+
+
+def toy_run_args(root: Path | str, *more: str) -> list[str]:
     return ["run", "--preset", "tiny", "--out", str(root), "--stages", TOY_STAGES, "--stage-plugin", str(TOY_PLUGIN),
             *more]
 
 
 def digest_of(tmp_path: Path, root: Path) -> str:
     return hg(tmp_path, "digest", str(root)).stdout.split()[0]
+
+
+def root_digest(root: Path | str) -> str:
+    """What ``homegrasp digest ROOT`` prints first, computed in this process."""
+    from homegrasp.pipeline.store import Store
+
+    return Store(root).dataset_digest()[0]
+
+
+def copy_root(src: Path, dst: Path) -> Path:
+    """A private, writable copy of the (local) dataset root ``src`` at ``dst``."""
+    shutil.copytree(src, dst, symlinks=True)
+    return dst
+
+
+# -- built once per test run, across xdist workers ---------------------------------------------------------------
+
+
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A directory of this test run that every xdist worker sees: the base temp directory, or under
+    xdist its parent (each worker's base temp directory is a child of it)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+@contextmanager
+def _file_lock(path: Path) -> Iterator[None]:
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def build_once(tmp_path_factory: pytest.TempPathFactory, name: str, build: Callable[[Path], None]) -> Path:
+    """``<run dir>/name``, filled by ``build(directory)`` once per test run: the first worker to get
+    here builds it under a file lock, the others wait for it and reuse it. A failed build leaves
+    nothing marked done (the next caller tries again and fails the same way)."""
+    top = run_dir(tmp_path_factory)
+    folder, done = top / name, top / f"{name}.done"
+    with _file_lock(top / f"{name}.lock"):
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+            build(folder)
+            done.touch()
+    return folder
+
+
+@pytest.fixture(scope="session", autouse=True)
+def shared_cache(tmp_path_factory) -> Path:
+    """The run's one content-addressed cache (CoACD decompositions, object-store unit copies): set as
+    ``HOMEGRASP_CACHE`` for this process, the CLI subprocesses and in-process engine runs."""
+    path = run_dir(tmp_path_factory) / "homegrasp-cache"
+    path.mkdir(parents=True, exist_ok=True)
+    saved = os.environ.get("HOMEGRASP_CACHE")
+    os.environ["HOMEGRASP_CACHE"] = str(path)
+    yield path
+    if saved is None:
+        os.environ.pop("HOMEGRASP_CACHE", None)
+    else:
+        os.environ["HOMEGRASP_CACHE"] = saved
 
 
 @pytest.fixture
@@ -54,14 +153,77 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="session")
-def tiny_dataset(tmp_path_factory) -> Path:
-    """A real dataset of the tiny preset (every stage, train split), built once per session
-    with 2 workers through the CLI. Tests must only read it."""
-    base = tmp_path_factory.mktemp("tiny_dataset")
-    root = base / "root"
-    out = hg(base, "run", "--preset", "tiny", "--out", str(root), "--workers", "2", timeout=900).stdout
-    assert "0 failed" in out.splitlines()[-1], out
-    return root
+def tiny_upstream(tmp_path_factory) -> Path:
+    """A root with the tiny preset's upstream stages committed (objects.prepare, objects.grasps,
+    furniture.annotate), built once per run in-process on 2 pool workers. Tests must only read
+    it: ``copy_root`` it (or use ``tiny_upstream_copy``) to run more stages on it."""
+    from homegrasp.pipeline.testing import run_stages_for_test
+    from homegrasp.schemas.config import load_config
+
+    def build(folder: Path) -> None:
+        report = run_stages_for_test(folder / "root", load_config("tiny"), stages=list(UPSTREAM), workers=2)
+        assert report.failed == 0 and report.ran > 0, report
+
+    return build_once(tmp_path_factory, "tiny_upstream", build) / "root"
+
+
+@pytest.fixture
+def tiny_upstream_copy(tiny_upstream, tmp_path) -> Path:
+    """A private copy of ``tiny_upstream`` (``tmp_path/upstream``) to run downstream stages on."""
+    return copy_root(tiny_upstream, tmp_path / "upstream")
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory, tiny_upstream) -> Path:
+    """A real dataset of the tiny preset (every stage, train split): the stages after the upstream
+    run with 2 workers through the CLI on a copy of ``tiny_upstream``, once per run. Tests must only
+    read it."""
+
+    def build(folder: Path) -> None:
+        root = copy_root(tiny_upstream, folder / "root")
+        out = hg(folder, "run", "--preset", "tiny", "--out", str(root), "--workers", "2", timeout=900).stdout
+        assert "0 failed" in out.splitlines()[-1], out
+
+    return build_once(tmp_path_factory, "tiny_dataset", build) / "root"
+
+
+@contextmanager
+def _environ(**values: str) -> Iterator[None]:
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@pytest.fixture(scope="session")
+def toy_digest(tmp_path_factory) -> Callable[[int], str]:
+    """``toy_digest(n)``: the digest of the toy stages (tests/engine_stages.py) with ``n`` units
+    (``HOMEGRASP_TOY_UNITS``) run from scratch into a local directory, in-process on one worker;
+    each ``n`` once per test run (the reference the Ray, kill and object-store runs must equal)."""
+    from homegrasp.pipeline.testing import run_stages_for_test
+    from homegrasp.schemas.config import load_config
+
+    def digest(units: int) -> str:
+        def build(folder: Path) -> None:
+            with _environ(HOMEGRASP_TOY_UNITS=str(units)):
+                report = run_stages_for_test(folder / "root", load_config("tiny"), stages=TOY_STAGES.split(","),
+                                             plugins=(str(TOY_PLUGIN),))
+            assert report.failed == 0 and report.ran == 2 * units + 1, report
+            (folder / "digest.json").write_text(json.dumps({"digest": root_digest(folder / "root")}))
+
+        folder = build_once(tmp_path_factory, f"toy_digest_{units}", build)
+        return json.loads((folder / "digest.json").read_text())["digest"]
+
+    return digest
+
+
+# -- the fast tier -------------------------------------------------------------------------------------------------
 
 
 def package_modules() -> list[str]:
@@ -78,12 +240,27 @@ def package_modules() -> list[str]:
     return sorted(set(out))
 
 
+def _imported_package_modules() -> set[str]:
+    return {m for m in sys.modules if m == "homegrasp" or m.startswith("homegrasp.")}
+
+
 def pytest_sessionfinish(session, exitstatus):
     """``make test-fast`` (HOMEGRASP_FAST_TIER=1): fail unless the tests it ran imported every module of
-    the package in this process, so the fast tier never silently stops covering one."""
-    if os.environ.get("HOMEGRASP_FAST_TIER") != "1" or exitstatus != 0:
+    the package, so the fast tier never silently stops covering one. Under xdist each worker writes
+    what it imported into the run directory and the controller checks the union."""
+    if os.environ.get("HOMEGRASP_FAST_TIER") != "1":
         return
-    missing = [m for m in package_modules() if m not in sys.modules]
+    factory = session.config._tmp_path_factory
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker:
+        (run_dir(factory) / f"imported-{worker}.json").write_text(json.dumps(sorted(_imported_package_modules())))
+        return
+    if exitstatus != 0:
+        return
+    imported = _imported_package_modules()
+    for path in factory.getbasetemp().glob("imported-*.json"):
+        imported |= set(json.loads(path.read_text()))
+    missing = [m for m in package_modules() if m not in imported]
     if missing:
         sys.stderr.write("\nthe fast tier imported none of these modules (add a non-slow test):\n  "
                          + "\n  ".join(missing) + "\n")

@@ -1,4 +1,5 @@
-"""Engine behaviour on small stages of its own (tests/engine_stages.py), through the real CLI."""
+"""Engine behaviour on small stages of its own (tests/engine_stages.py), through the real CLI: in-process
+(typer's CliRunner) where nothing is killed, in a subprocess where a run is killed."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import pytest
 from homegrasp.pipeline.seeding import unit_entropy, unit_rng
 from homegrasp.pipeline.store import LockHeld, RunLock, Store
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
+from conftest import REPO, TOY_PLUGIN, hg_command, hg_env, invoke_cli, root_digest, toy_run_args
 
 
 def test_seed_derivation_is_stable_and_distinct():
@@ -33,10 +34,10 @@ def test_seed_derivation_is_stable_and_distinct():
 @pytest.mark.slow
 def test_rerun_is_a_noop_and_says_so(tmp_path):
     root = tmp_path / "root"
-    first = hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    first = invoke_cli(*toy_run_args(root, "--workers", "1"))
     assert "13 units ran, 0 failed" in first.stdout
     t0 = time.perf_counter()
-    second = hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    second = invoke_cli(*toy_run_args(root, "--workers", "1"))
     assert "nothing to do" in second.stdout
     assert "0 units ran" in second.stdout
     assert time.perf_counter() - t0 < 20
@@ -45,33 +46,35 @@ def test_rerun_is_a_noop_and_says_so(tmp_path):
 @pytest.mark.slow
 def test_determinism_across_worker_counts(tmp_path):
     r1, r2 = tmp_path / "w1", tmp_path / "w2"
-    hg(tmp_path, *toy_run_args(r1, "--workers", "1"))
-    hg(tmp_path, *toy_run_args(r2, "--workers", "2"))
-    assert digest_of(tmp_path, r1) == digest_of(tmp_path, r2)
+    invoke_cli(*toy_run_args(r1, "--workers", "1"))
+    invoke_cli(*toy_run_args(r2, "--workers", "2"))
+    assert root_digest(r1) == root_digest(r2)
     r3 = tmp_path / "seed1"
-    hg(tmp_path, *toy_run_args(r3, "--workers", "1", "--seed", "1"))
-    assert digest_of(tmp_path, r3) != digest_of(tmp_path, r1)
+    invoke_cli(*toy_run_args(r3, "--workers", "1", "--seed", "1"))
+    assert root_digest(r3) != root_digest(r1)
 
 
 @pytest.mark.slow
 def test_config_change_invalidates_exactly_dependent_stages(tmp_path):
     root = tmp_path / "root"
-    hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    invoke_cli(*toy_run_args(root, "--workers", "1"))
     # toy.sums depends on the `objects` section; toy.numbers does not.
-    out = hg(tmp_path, *toy_run_args(root, "--workers", "1", "--set", "objects.max_extent_m=2.0")).stdout
+    out = invoke_cli(*toy_run_args(root, "--workers", "1", "--set", "objects.max_extent_m=2.0")).stdout
     assert "toy.numbers" in out and "6 already done, 0 ran" in out.split("toy.numbers")[-1].splitlines()[0]
     assert "0 already done, 6 ran" in out.split("toy.sums")[-1].splitlines()[0]
     assert "0 already done, 1 ran" in out.split("toy.total")[-1].splitlines()[0]
     # toy.numbers depends on `grasps`: everything downstream follows.
-    out = hg(tmp_path, *toy_run_args(root, "--workers", "1", "--set", "grasps.target_count=7")).stdout
+    out = invoke_cli(*toy_run_args(root, "--workers", "1", "--set", "grasps.target_count=7")).stdout
     assert "0 already done, 6 ran" in out.split("toy.numbers")[-1].splitlines()[0]
 
 
 @pytest.mark.slow
-def test_failures_are_recorded_and_the_run_goes_on(tmp_path):
+def test_failures_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
     root = tmp_path / "root"
-    proc = hg(tmp_path, *toy_run_args(root, "--workers", "1"), check=False, HOMEGRASP_TOY_FAIL="u001", HOMEGRASP_TOY_REJECT="u002")
-    assert proc.returncode == 1, proc.stdout + proc.stderr
+    with monkeypatch.context() as env:
+        env.setenv("HOMEGRASP_TOY_FAIL", "u001")
+        env.setenv("HOMEGRASP_TOY_REJECT", "u002")
+        invoke_cli(*toy_run_args(root, "--workers", "1"), code=1)
     store = Store(root)
     assert store.committed_keys("toy.numbers") == ["u000", "u003", "u004", "u005"]
     fails = store.failures("toy.numbers")
@@ -79,23 +82,21 @@ def test_failures_are_recorded_and_the_run_goes_on(tmp_path):
     assert fails["u001"].exception_type == "RuntimeError" and "on purpose" in fails["u001"].message
     assert fails["u001"].traceback_digest
     assert fails["u002"].kind == "rejected" and fails["u002"].attempts == 1
-    status = hg(tmp_path, "status", str(root), "--stage-plugin", str(REPO / "tests" / "engine_stages.py"), check=False)
-    assert status.returncode == 1
+    status = invoke_cli("status", str(root), "--stage-plugin", str(TOY_PLUGIN), code=1)
     assert "u002: [rejected] UnitRejected: toy unit u002 rejected on purpose" in status.stdout
     # Fixed input: the next run completes the failed units and clears their records.
-    hg(tmp_path, *toy_run_args(root, "--workers", "1"))
+    invoke_cli(*toy_run_args(root, "--workers", "1"))
     assert store.failures("toy.numbers") == {}
     assert len(store.committed_keys("toy.numbers")) == 6
 
 
 @pytest.mark.slow
 def test_invalid_config_names_the_field(tmp_path):
-    proc = hg(tmp_path, "run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--set", "scenes.render.renderer=vulkan",
-              check=False)
-    assert proc.returncode == 2
+    proc = invoke_cli("run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--set", "scenes.render.renderer=vulkan",
+                      code=2)
     assert "scenes.render.renderer" in proc.stderr and "'tiny'" in proc.stderr and "'egl'" in proc.stderr
-    proc = hg(tmp_path, "run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--set", "scenes.renderr=1", check=False)
-    assert proc.returncode == 2 and "scenes.renderr" in proc.stderr
+    proc = invoke_cli("run", "--preset", "tiny", "--out", str(tmp_path / "r"), "--set", "scenes.renderr=1", code=2)
+    assert "scenes.renderr" in proc.stderr
     assert not (tmp_path / "r").exists()
 
 
@@ -130,17 +131,18 @@ def _kill_run_after(tmp_path: Path, root: Path, seconds: float) -> None:
 
 
 @pytest.mark.slow
-def test_sigkill_and_resume_gives_the_same_digest(tmp_path):
-    reference = tmp_path / "reference"
-    hg(tmp_path, *toy_run_args(reference, "--workers", "2"), HOMEGRASP_TOY_UNITS="10")
-    expected = digest_of(tmp_path, reference)
+def test_sigkill_and_resume_gives_the_same_digest(tmp_path, toy_digest, monkeypatch):
+    expected = toy_digest(10)
     interrupted = 0
     for i, delay in enumerate((1.2, 2.5, 4.0)):
         root = tmp_path / f"killed{i}"
         _kill_run_after(tmp_path, root, delay)
         interrupted += len(Store(root).committed_keys("toy.numbers")) < 10
-        hg(tmp_path, *toy_run_args(root, "--workers", "2"), HOMEGRASP_TOY_DELAY_S="0.3", HOMEGRASP_TOY_UNITS="10")
-        assert digest_of(tmp_path, root) == expected
+        with monkeypatch.context() as env:  # the resumed run (in-process) sees what the killed one saw
+            env.setenv("HOMEGRASP_TOY_DELAY_S", "0.3")
+            env.setenv("HOMEGRASP_TOY_UNITS", "10")
+            invoke_cli(*toy_run_args(root, "--workers", "2"))
+        assert root_digest(root) == expected
         assert not any((root / "toy.numbers" / ".tmp").glob("*"))
     assert interrupted >= 1, "no kill landed before the run finished: the test would prove nothing"
 
@@ -157,7 +159,7 @@ def test_a_stage_must_not_use_the_global_numpy_rng(monkeypatch, tmp_path):
                  "seed", "poisson"):
         monkeypatch.setattr(np.random, name, trap)
     report = run_stages_for_test(tmp_path / "root", load_config("tiny"), stages=["toy.numbers", "toy.sums"],
-                                 plugins=(str(REPO / "tests" / "engine_stages.py"),))
+                                 plugins=(str(TOY_PLUGIN),))
     assert report.failed == 0 and report.ran == 12
 
 
@@ -181,17 +183,17 @@ def test_no_global_rng_calls_in_the_code():
 
 
 @pytest.mark.slow
-def test_a_killed_pool_worker_is_replaced_and_its_units_rerun(tmp_path):
-    reference = tmp_path / "reference"
-    hg(tmp_path, *toy_run_args(reference, "--workers", "2"))
+def test_a_killed_pool_worker_is_replaced_and_its_units_rerun(tmp_path, toy_digest, monkeypatch):
     markers = tmp_path / "markers"
     markers.mkdir()
     root = tmp_path / "crashy"
-    out = hg(tmp_path, *toy_run_args(root, "--workers", "2"), HOMEGRASP_TOY_CRASH="u002,u004",
-             HOMEGRASP_TOY_CRASH_ONCE_DIR=str(markers)).stdout
+    # The driver runs in this process; the pool workers it spawns SIGKILL themselves once.
+    monkeypatch.setenv("HOMEGRASP_TOY_CRASH", "u002,u004")
+    monkeypatch.setenv("HOMEGRASP_TOY_CRASH_ONCE_DIR", str(markers))
+    out = invoke_cli(*toy_run_args(root, "--workers", "2")).stdout
     assert sorted(p.name for p in markers.iterdir()) == ["u002.crashed", "u004.crashed"]
     assert "13 units ran, 0 failed" in out
-    assert digest_of(tmp_path, root) == digest_of(tmp_path, reference)
+    assert root_digest(root) == toy_digest(6)
 
 
 def test_unit_listing_fields_do_not_invalidate_existing_units(tmp_path):
