@@ -19,6 +19,7 @@ import signal
 import subprocess
 import time
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,9 +27,9 @@ import pytest
 from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import LocalS3Server
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
+from conftest import REPO, TOY_PLUGIN, hg_command, hg_env, invoke_cli, root_digest, toy_run_args
 
-pytestmark = [pytest.mark.slow]
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("s3")]  # one server for the module
 moto_server = pytest.importorskip("moto.server", reason="moto[server] is not installed (pip install -e '.[test]')")
 SHARD_PLUGIN = REPO / "tests" / "object_store_stages.py"
 UNITS = "8"
@@ -52,11 +53,9 @@ def s3(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
+def reference(toy_digest):
     """Digest of the toy stages (8 units) written to a local directory, in-process."""
-    base = tmp_path_factory.mktemp("ref")
-    hg(base, *toy_run_args(base / "root", "--workers", "1"), HOMEGRASP_TOY_UNITS=UNITS)
-    return digest_of(base, base / "root")
+    return toy_digest(int(UNITS))
 
 
 def _url(s3, name: str) -> str:
@@ -84,21 +83,22 @@ def _orphans(url: str, stage: str) -> list[str]:
     return out
 
 
-def test_same_digest_on_the_bucket_as_locally_with_1_and_2_workers(tmp_path, s3, reference):
-    """(A Ray cluster writing to a bucket, with the same digest: tests/test_ray_s3_netns.py.)"""
+def test_same_digest_on_the_bucket_as_locally_with_1_and_2_workers(tmp_path, s3, reference, monkeypatch):
+    """In-process CLI runs (the s3 fixture put the server's endpoint into this environment).
+    (A Ray cluster writing to a bucket, with the same digest: tests/test_ray_s3_netns.py.)"""
+    monkeypatch.setenv("HOMEGRASP_TOY_UNITS", UNITS)
     for args in (("--workers", "1"), ("--workers", "2")):
         url = _url(s3, "w" + args[1])
-        out = hg(tmp_path, *toy_run_args(url, *args), HOMEGRASP_TOY_UNITS=UNITS, **s3.env()).stdout
+        out = invoke_cli(*toy_run_args(url, *args)).stdout
         assert "17 units ran, 0 failed" in out, out
         assert digest_of_url(url) == reference, args
-    assert hg(tmp_path, "digest", url, **s3.env()).stdout.split()[0] == reference
+    assert invoke_cli("digest", url).stdout.split()[0] == reference
     assert _orphans(url, "toy.numbers") == []
-    status = hg(tmp_path, "status", url, "--stage-plugin", str(REPO / "tests" / "engine_stages.py"),
-                HOMEGRASP_TOY_UNITS=UNITS, **s3.env()).stdout
+    status = invoke_cli("status", url, "--stage-plugin", str(TOY_PLUGIN)).stdout
     assert "toy.numbers          done     8   failed    0   pending     0" in status, status
-    assert not (REPO / "s3:").exists() and not (tmp_path / "s3:").exists()
-    missing = hg(tmp_path, *toy_run_args("s3://no-such-bucket/x"), check=False, **s3.env())
-    assert missing.returncode == 2 and "no-such-bucket/x: cannot write there" in missing.stderr, missing.stderr
+    assert not (REPO / "s3:").exists() and not (tmp_path / "s3:").exists() and not (Path.cwd() / "s3:").exists()
+    missing = invoke_cli(*toy_run_args("s3://no-such-bucket/x"), code=2)
+    assert "no-such-bucket/x: cannot write there" in missing.stderr, missing.stderr
 
 
 def digest_of_url(url: str) -> str:
@@ -106,7 +106,7 @@ def digest_of_url(url: str) -> str:
     return Store(url).dataset_digest()[0]
 
 
-def test_sigkill_mid_run_then_resume_gives_the_same_digest_and_no_orphans(tmp_path, s3, reference):
+def test_sigkill_mid_run_then_resume_gives_the_same_digest_and_no_orphans(tmp_path, s3, reference, monkeypatch):
     fs = _fs()
     for _attempt in range(3):
         url = _url(s3, "killed")
@@ -128,7 +128,9 @@ def test_sigkill_mid_run_then_resume_gives_the_same_digest_and_no_orphans(tmp_pa
             continue  # the kill did not land mid-stage (machine too slow or too fast): try again
         # The killed run's lock stays behind; its owner is dead (same host), so it is taken over
         # by creating the next lock generation (a conditional create on the server).
-        out = hg(tmp_path, *toy_run_args(url, "--workers", "2"), HOMEGRASP_TOY_UNITS=UNITS, **s3.env()).stdout
+        with monkeypatch.context() as env:
+            env.setenv("HOMEGRASP_TOY_UNITS", UNITS)
+            out = invoke_cli(*toy_run_args(url, "--workers", "2")).stdout
         assert "took over a stale lock of run" in out, out
         assert f"{17 - committed} units ran, 0 failed" in out, out
         assert digest_of_url(url) == reference
@@ -147,9 +149,9 @@ def test_shards_read_back_with_plain_zarr_and_tensorstore(tmp_path, s3):
 
     url, local = _url(s3, "shards"), tmp_path / "local"
     for root, workers in ((url, "2"), (str(local), "1")):
-        hg(tmp_path, "run", "--preset", "tiny", "--out", root, "--stages", "scenes.simulate", "--stage-plugin",
-           str(SHARD_PLUGIN), "--workers", workers, "--set", "store.images_per_zarr_shard=2", **s3.env())
-    assert digest_of_url(url) == digest_of(tmp_path, local)
+        invoke_cli("run", "--preset", "tiny", "--out", root, "--stages", "scenes.simulate", "--stage-plugin",
+                   str(SHARD_PLUGIN), "--workers", workers, "--set", "store.images_per_zarr_shard=2")
+    assert digest_of_url(url) == root_digest(local)
     # Plain zarr-python + s3fs: the done record names the unit's attempt prefix.
     fs = s3fs.S3FileSystem()
     bucket, prefix = url.removeprefix("s3://").split("/", 1)
@@ -210,5 +212,5 @@ def test_check_on_the_bucket_reports_what_it_reports_locally(tmp_path, s3):
     store = Store(url)
     rel = store.unit_relpath("scenes.simulate", "train-00000")
     s3fs.S3FileSystem().pipe_file(f"{url.removeprefix('s3://')}/{rel}/images/depth_noisy/c/0/0/0", b"garbage")
-    proc = hg(tmp_path, "check", url, check=False, **s3.env())
-    assert proc.returncode == 1 and f"VIOLATION {url}/{rel}: digest mismatch" in proc.stdout, proc.stdout
+    proc = invoke_cli("check", url, code=1)
+    assert f"VIOLATION {url}/{rel}: digest mismatch" in proc.stdout, proc.stdout

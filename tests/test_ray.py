@@ -24,9 +24,9 @@ import pytest
 
 from homegrasp.pipeline.store import Store
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
+from conftest import REPO, hg_command, hg_env, root_digest, toy_run_args
 
-pytestmark = [pytest.mark.ray, pytest.mark.slow]
+pytestmark = [pytest.mark.ray, pytest.mark.slow, pytest.mark.xdist_group("cluster")]
 
 
 def _free_port() -> int:
@@ -95,10 +95,8 @@ def _listening_addresses(procs: list[psutil.Process]) -> set[str]:
     return out
 
 
-def test_ray_cluster_run_survives_a_killed_worker(tmp_path, ray_cluster):
-    reference = tmp_path / "reference"
-    hg(tmp_path, *toy_run_args(reference, "--workers", "2"), HOMEGRASP_TOY_UNITS="8")
-    expected = digest_of(tmp_path, reference)
+def test_ray_cluster_run_survives_a_killed_worker(tmp_path, ray_cluster, toy_digest):
+    expected = toy_digest(8)
 
     # The cluster listens on loopback only.
     addrs = _listening_addresses(_cluster_processes(ray_cluster["marker"]))
@@ -126,5 +124,5 @@ def test_ray_cluster_run_survives_a_killed_worker(tmp_path, ray_cluster):
     assert killed is not None, "no Ray worker running a unit was found to kill\n" + out
     assert proc.returncode == 0, out
     assert "17 units ran, 0 failed" in out, out
-    assert digest_of(tmp_path, root) == expected
+    assert root_digest(root) == expected
     assert len(Store(root).committed_keys("toy.numbers")) == 8

@@ -23,9 +23,9 @@ import pytest
 
 from homegrasp.pipeline.store import Store
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
+from conftest import REPO, hg_command, hg_env, root_digest, toy_run_args
 
-pytestmark = [pytest.mark.ray, pytest.mark.slow]
+pytestmark = [pytest.mark.ray, pytest.mark.slow, pytest.mark.xdist_group("cluster")]
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -79,11 +79,9 @@ def two_hosts():
         shutil.rmtree(base, ignore_errors=True)
 
 
-def test_losing_a_ray_node_mid_run_loses_nothing(tmp_path, two_hosts):
+def test_losing_a_ray_node_mid_run_loses_nothing(tmp_path, two_hosts, toy_digest):
     h = two_hosts
-    reference = tmp_path / "reference"
-    hg(tmp_path, *toy_run_args(reference, "--workers", "2"), HOMEGRASP_TOY_UNITS="8")
-    expected = digest_of(tmp_path, reference)
+    expected = toy_digest(8)
 
     token = h["base"] / "auth_token"
     token.write_text(secrets.token_hex(32))
@@ -122,5 +120,5 @@ def test_losing_a_ray_node_mid_run_loses_nothing(tmp_path, two_hosts):
     assert killed, "host B never ran a unit\n" + out
     assert proc.returncode == 0, out
     assert "17 units ran, 0 failed" in out, out
-    assert digest_of(tmp_path, root) == expected
+    assert root_digest(root) == expected
     assert len(Store(root).committed_keys("toy.numbers")) == 8

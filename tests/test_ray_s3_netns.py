@@ -22,18 +22,17 @@ import pytest
 
 from homegrasp.pipeline.testing import LocalS3Server
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env, toy_run_args
+from conftest import REPO, hg_command, hg_env, toy_run_args
 from test_ray_multinode import _pids, two_hosts  # noqa: F401 - the two-namespace fixture
 
-pytestmark = [pytest.mark.ray, pytest.mark.slow]
+pytestmark = [pytest.mark.ray, pytest.mark.slow, pytest.mark.xdist_group("cluster")]
 pytest.importorskip("moto.server", reason="moto[server] is not installed (pip install -e '.[test]')")
 
 
-def test_a_worker_node_without_the_drivers_filesystem_writes_its_units_to_the_bucket(tmp_path, two_hosts):  # noqa: F811
+def test_a_worker_node_without_the_drivers_filesystem_writes_its_units_to_the_bucket(tmp_path, two_hosts,  # noqa: F811
+                                                                                         toy_digest):
     h = two_hosts
-    reference = tmp_path / "reference"
-    hg(tmp_path, *toy_run_args(reference, "--workers", "1"), HOMEGRASP_TOY_UNITS="8")
-    expected = digest_of(tmp_path, reference)
+    expected = toy_digest(8)
     (tmp_path / "driver-only").write_text("host B must not see this file")
 
     server = LocalS3Server(host=h["ip_a"], port=9000, prefix=["ip", "netns", "exec", h["a"]],
@@ -60,7 +59,9 @@ def test_a_worker_node_without_the_drivers_filesystem_writes_its_units_to_the_bu
                              timeout=180)
         assert res.returncode == 0, res.stdout + res.stderr
 
-        run_env = hg_env(tmp_path, HOMEGRASP_TOY_UNITS="8", HOMEGRASP_TOY_DELAY_S="1.0")
+        # The driver's cache (the units' cache_dir) lies in the directory host B cannot see.
+        run_env = hg_env(tmp_path, HOMEGRASP_TOY_UNITS="8", HOMEGRASP_TOY_DELAY_S="1.0",
+                         HOMEGRASP_CACHE=str(tmp_path / "cache"))
         run_env.update(env, TMPDIR=str(h["base"] / "a"))
         proc = subprocess.Popen(["ip", "netns", "exec", h["a"],
                                  *hg_command(*toy_run_args(url, "--executor", "ray", "--ray-address",
