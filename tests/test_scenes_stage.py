@@ -172,12 +172,14 @@ def test_unit_keys():
 @pytest.mark.skipif(importlib.util.find_spec("homegrasp.stages.objects.grasp_sampling") is None,
                     reason="objects.grasps stage not available yet")
 @pytest.mark.slow
-def test_tiny_preset_through_the_engine(tmp_path):
+def test_tiny_preset_through_the_engine(tiny_upstream_copy):
+    """The scene stage on the tiny upstream (objects, grasps, furniture committed by the engine)."""
     from homegrasp.pipeline.testing import run_stages_for_test
 
     config = load_config("tiny")
-    root = tmp_path / "root"
-    run_stages_for_test(root, config, stages=["objects.prepare", "objects.grasps", "furniture.annotate", NAME])
+    root = tiny_upstream_copy
+    report = run_stages_for_test(root, config, stages=["objects.prepare", "objects.grasps", "furniture.annotate", NAME])
+    assert report.failed == 0
     keys = list_units(config)
     done = [k for k in keys if (root / NAME / k / "zarr.json").is_file()]
     assert done, "no scenes.simulate unit committed"

@@ -30,7 +30,7 @@ from homegrasp.stages.scenes.scene_simulation import (
     input_cache_info,
 )
 
-from conftest import hg
+from conftest import copy_root, invoke_cli
 
 
 def test_memory_counters_follow_the_process():
@@ -65,22 +65,19 @@ def test_a_unit_is_read_once_and_again_after_a_new_commit(tmp_path):
 
 
 @pytest.mark.slow
-def test_digest_does_not_depend_on_which_worker_ran_which_unit(tmp_path):
+def test_digest_does_not_depend_on_which_worker_ran_which_unit(tmp_path, tiny_upstream):
     over = ["--set", "scenes.scenes_per_split.train=3", "--set", "scenes.scenes_per_split.val=0",
             "--set", "scenes.scenes_per_split.test=0"]
     config = load_config("tiny", overrides={"scenes": {"scenes_per_split": {"train": 3, "val": 0, "test": 0}}})
-    a = tmp_path / "a"
-    run_stages_for_test(a, config, stages=["objects.prepare", "objects.grasps", "furniture.annotate"], workers=1,
-                        cache_dir=tmp_path / "cache")
-    b = tmp_path / "b"
-    shutil.copytree(a, b)
+    # Two copies of the tiny upstream (the scene counts are unit-listing fields: its units stay valid).
+    a, b = copy_root(tiny_upstream, tmp_path / "a"), copy_root(tiny_upstream, tmp_path / "b")
     # a: every scene unit in this one process, one after the other (the cache is warm after the first).
     clear_input_cache()
-    report = run_stages_for_test(a, config, stages=[NAME], workers=1, cache_dir=tmp_path / "cache")
+    report = run_stages_for_test(a, config, stages=[NAME], workers=1)
     assert report.failed == 0 and report.ran == 3
     assert input_cache_info()["hits"] > 0
     # b: the same units on 2 pool workers through the CLI.
-    hg(tmp_path, "run", "--preset", "tiny", "--out", str(b), "--stages", NAME, "--workers", "2", *over)
+    invoke_cli("run", "--preset", "tiny", "--out", str(b), "--stages", NAME, "--workers", "2", *over)
     recs_a, recs_b = Store(a).done_records(NAME), Store(b).done_records(NAME)
     assert len({r.pid for r in recs_b.values()}) == 2, "both pool workers ran units"
     assert Store(a).dataset_digest([NAME]) == Store(b).dataset_digest([NAME])
