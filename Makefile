@@ -49,13 +49,17 @@ evaluate: $(STAMP)
 	  $(if $(strip $(WORKERS)),--workers $(WORKERS)) $(if $(strip $(RAY_ADDRESS)),--ray-address $(RAY_ADDRESS)) \
 	  $(if $(strip $(SEED)),--seed $(SEED))
 
+# The whole suite on 2 xdist workers (PYTEST_WORKERS=0: in this process); tests that must not overlap
+# share an xdist_group (pyproject.toml, [tool.pytest.ini_options]).
+PYTEST_WORKERS ?= 2
+PYTEST_XDIST := $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadgroup)
 test: $(STAMP)
-	$(PY) -m pytest -q -ra --durations=25 tests
+	$(PY) -m pytest $(PYTEST_XDIST) -q -ra --durations=25 tests
 
 # The fast tier: everything but the tests marked slow (README "Running"); it also checks that
-# every module of the package was imported by the tests it ran.
+# every module of the package was imported by the tests it ran (on any worker).
 test-fast: $(STAMP)
-	HOMEGRASP_FAST_TIER=1 $(PY) -m pytest -q -ra -m "not slow" tests
+	HOMEGRASP_FAST_TIER=1 $(PY) -m pytest $(PYTEST_XDIST) -q -ra -m "not slow" tests
 
 # ruff (rules in pyproject.toml) on the code, tests and benchmarks; mypy on the installed package
 # names: a tree of links homegrasp/<folder> -> <folder> (the package-dir mapping) in the venv.

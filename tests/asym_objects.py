@@ -63,7 +63,7 @@ def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] 
         data[key] = {**data.get(key, {}), **value}
     config = load_config("tiny", overrides=data)
     root = Path(tmp) / "root"
-    report = run_stages_for_test(root, config, stages=list(stages), cache_dir=Path(tmp) / "cache")
+    report = run_stages_for_test(root, config, stages=list(stages))  # the test run's shared CoACD cache
     assert report.failed == 0, report
     return root, config
 

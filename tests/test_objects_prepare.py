@@ -26,7 +26,7 @@ def _cfg(sets, n=3, grasps=20, **objects):
 @pytest.mark.parametrize("set_name", BUILTIN_SETS)
 def test_builtin_set_prepares_end_to_end(set_name, tmp_path):
     cfg = _cfg([set_name])
-    run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES, cache_dir=tmp_path / "cache")
+    run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES)
     store = Store(tmp_path / "ds")
     keys = [e.id for e in resolve_set(set_name, 3)]
     assert store.committed_keys("objects.prepare") == sorted(keys)
@@ -46,7 +46,7 @@ def test_builtin_set_prepares_end_to_end(set_name, tmp_path):
 
 def test_urdf_loads_in_pybullet_with_com_at_origin_and_friction(tmp_path):
     cfg = _cfg(["procedural-household"], n=5)
-    run_stages_for_test(tmp_path / "ds", cfg, stages=["objects.prepare"], cache_dir=tmp_path / "cache")
+    run_stages_for_test(tmp_path / "ds", cfg, stages=["objects.prepare"])
     unit = Store(tmp_path / "ds").unit_dir("objects.prepare", "procedural-household--004-mug")
     rec = read_object(unit)
     mesh = trimesh.load(unit / "visual.obj", force="mesh", process=False)
@@ -95,7 +95,7 @@ def test_coacd_cache_second_run_decomposes_nothing(tmp_path, monkeypatch):
 def test_outputs_byte_identical_for_same_seed(tmp_path):
     cfg = _cfg(["blocks"], n=2)
     for name in ("a", "b"):
-        run_stages_for_test(tmp_path / name, cfg, stages=STAGES, cache_dir=tmp_path / "cache")
+        run_stages_for_test(tmp_path / name, cfg, stages=STAGES)
     for stage in STAGES:
         for key in Store(tmp_path / "a").committed_keys(stage):
             assert digest_dir(Store(tmp_path / "a").unit_dir(stage, key)) == digest_dir(Store(tmp_path / "b").unit_dir(stage, key))
@@ -109,7 +109,7 @@ def test_ocrtoc_meshes_prepare(tmp_path):
                         "source: {kind: dir, glob: '*/model.urdf', name_from: parent}\n")
     names = [e.name for e in resolve_set(str(manifest))][:3]
     cfg = _cfg([str(manifest)], n=3)
-    run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES, cache_dir=tmp_path / "cache")
+    run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES)
     store = Store(tmp_path / "ds")
     assert store.committed_keys("objects.prepare") == sorted(f"ocrtoc--{n}" for n in names)
     for key in store.committed_keys("objects.prepare"):
