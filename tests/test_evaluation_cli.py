@@ -1,6 +1,6 @@
-"""``homegrasp evaluate`` / ``evaluate-report`` end to end (subprocess): a small real evaluation per
-setup, the same results with 1 or 2 workers, and a killed evaluation that resumes to the same
-results."""
+"""``homegrasp evaluate`` / ``evaluate-report`` end to end: a small real evaluation per setup, the
+same results with 1 or 2 workers (in-process CLI), and a killed evaluation (a subprocess) that resumes
+to the same results."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import pytest
 from homegrasp.pipeline.io.evaluation import read_eval_reports
 from homegrasp.stages.evaluation.proposers.base import proposer_slug
 
-from conftest import REPO, digest_of, hg, hg_command, hg_env
+from conftest import REPO, hg_command, hg_env, invoke_cli, root_digest
 
 pytestmark = pytest.mark.slow
 PLUGIN = REPO / "tests" / "eval_proposers.py"
@@ -42,18 +42,18 @@ def _untimed(node):
 
 def test_tabletop_evaluation_report_and_worker_count(tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
-    out = hg(tmp_path, "evaluate", "--out", str(two), *TABLETOP, "--proposer", "oracle", "--workers", "2").stdout
+    out = invoke_cli("evaluate", "--out", str(two), *TABLETOP, "--proposer", "oracle", "--workers", "2").stdout
     assert "oracle (tabletop, 2 scenes" in out and "GSR" in out
-    hg(tmp_path, "evaluate", "--out", str(one), *TABLETOP, "--proposer", "oracle", "--workers", "1")
-    assert digest_of(tmp_path, one) == digest_of(tmp_path, two)
+    invoke_cli("evaluate", "--out", str(one), *TABLETOP, "--proposer", "oracle", "--workers", "1")
+    assert root_digest(one) == root_digest(two)
     assert _trial_files(one) == _trial_files(two) and len(_trial_files(one)) == 2
     # the same report, apart from the measured CPU seconds
     assert _untimed(json.loads((one / "report" / "report.json").read_text())) == \
         _untimed(json.loads((two / "report" / "report.json").read_text()))
     # a second proposer (a plugin file) on the same scenes; the report then compares both
-    hg(tmp_path, "evaluate", "--out", str(one), *TABLETOP, "--proposer", f"{PLUGIN}:nothing", "--workers", "2")
+    invoke_cli("evaluate", "--out", str(one), *TABLETOP, "--proposer", f"{PLUGIN}:nothing", "--workers", "2")
     rep_dir = tmp_path / "rep"
-    out = hg(tmp_path, "evaluate-report", str(one), "-o", str(rep_dir)).stdout
+    out = invoke_cli("evaluate-report", str(one), "-o", str(rep_dir)).stdout
     reports = read_eval_reports(rep_dir)
     other = proposer_slug(f"{PLUGIN}:nothing")
     assert set(reports) == {"oracle", other}
@@ -74,7 +74,7 @@ def test_tabletop_evaluation_report_and_worker_count(tmp_path):
 
 def test_domestic_evaluation_resumes_after_sigkill_with_the_same_results(tmp_path):
     reference = tmp_path / "reference"
-    hg(tmp_path, "evaluate", "--out", str(reference), *DOMESTIC, "--proposer", "oracle", "--workers", "2")
+    invoke_cli("evaluate", "--out", str(reference), *DOMESTIC, "--proposer", "oracle", "--workers", "2")
     ref = _trial_files(reference)
     assert len(ref) == 3
     logs = [json.loads(t) for t in ref.values()]
@@ -92,7 +92,7 @@ def test_domestic_evaluation_resumes_after_sigkill_with_the_same_results(tmp_pat
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     interrupted = len(list(done.glob("*.json"))) < 3
-    hg(tmp_path, *args)
+    invoke_cli(*args)  # the resumed run, in-process
     assert _trial_files(killed) == ref
-    assert digest_of(tmp_path, killed) == digest_of(tmp_path, reference)
+    assert root_digest(killed) == root_digest(reference)
     assert interrupted, "the kill landed after the evaluation had finished: the test would prove nothing"
