@@ -20,15 +20,15 @@ from homegrasp.schemas.config import HomegraspConfig
 from .engine import Planner, RunReport, run_pipeline
 from .inputs import StageInputs
 from .stage import StageRegistry
-from .store import open_store
+from .store import default_cache_dir, open_store
 
 
 def run_stages_for_test(root: str | Path, config: HomegraspConfig, stages: list[str] | None = None,
                         workers: int = 1, plugins: tuple[str, ...] = (), cache_dir: Path | None = None, *,
                         registry: StageRegistry) -> RunReport:
     """Run ``stages`` of ``registry`` (default: all, with their inputs already committed) on ``root``,
-    in-process, quietly; the cache defaults to ``<root's parent>/.homegrasp-cache``."""
-    cache = Path(cache_dir) if cache_dir else Path(root).parent / ".homegrasp-cache"
+    in-process, quietly; the cache defaults to the engine's (``HOMEGRASP_CACHE``: the test run's shared cache)."""
+    cache = Path(cache_dir) if cache_dir else default_cache_dir()
     return run_pipeline(config, root, registry, stages=stages, executor="local", workers=workers, plugins=plugins,
                         cache_dir=cache, show_progress=False, echo=lambda s: None)
 
