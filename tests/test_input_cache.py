@@ -167,8 +167,9 @@ def test_units_with_inputs_above_the_limit_run_on_s3_and_the_cache_ends_under_it
     assert limit < one_numbers_unit and limit < inputs_of_total  # every unit reading inputs exceeds the limit
     with LocalS3Server(log=tmp_path / "moto.log") as server:
         url = f"{server.make_bucket('homegrasp-cache')}/run"
+        # a cache of the test's own (not the test run's shared one): its contents are what is checked
         out = hg(tmp_path, *toy_run_args(url, "--workers", "2", "--set", f"engine.worker_cache_bytes={limit}"),
-                 HOMEGRASP_TOY_UNITS=units, **server.env()).stdout
+                 HOMEGRASP_TOY_UNITS=units, HOMEGRASP_CACHE=str(tmp_path / "cache"), **server.env()).stdout
         assert f"{2 * int(units) + 1} units ran, 0 failed" in out, out
         assert hg(tmp_path, "digest", url, **server.env()).stdout.split()[0] == expected
     cache = InputCache(tmp_path / "cache" / "units", limit_bytes=limit)
