@@ -176,6 +176,20 @@ class ObjectFiles(_Model):
     hulls: str = "hulls.npz"
 
 
+class HullDeviation(_Model):
+    """How far the union of the collision hulls stands out of the visual mesh
+    (``stages/objects/hull_deviation.py``): outward distance (m) of points sampled on the
+    union's surface; 0 where a point lies inside the visual mesh."""
+
+    p99_m: float = Field(ge=0.0, description="99th percentile of the outward deviation (m).")
+    max_m: float = Field(ge=0.0, description="Largest outward deviation of the sampled points (m).")
+    share_above: float = Field(ge=0.0, le=1.0, description="Share of the union's surface farther out than above_m.")
+    above_m: float = Field(gt=0.0, description="The threshold of share_above (m).")
+    n_hulls: int = Field(ge=1)
+    n_points: int = Field(ge=0, description="Sampled points on the union's surface (inside no other hull).")
+    signed: bool = Field(description="False: the visual mesh is open, the unsigned distance was used (an upper bound).")
+
+
 class ObjectRecord(_Model):
     """Per-object record (``record.json`` of an ``objects.prepare`` unit).
 
@@ -213,6 +227,8 @@ class ObjectRecord(_Model):
     spinning_friction: float
     files: ObjectFiles = ObjectFiles()
     notes: list[str] = []
+    hull_deviation: HullDeviation | None = Field(None, description="Outward deviation of the hulls from the visual mesh "
+                                                                   "(None in datasets written before it was measured).")
 
 
 class GraspSummary(_Model):

@@ -24,9 +24,15 @@ class CoacdParams(Section):
 
 COACD_PROFILES: dict[str, CoacdParams] = {
     "fast": CoacdParams(),
+    # the refinement steps (``objects.coacd_refine``), measured on pybullet's duck / bunny / mug
+    "fine": CoacdParams(threshold=0.05, max_convex_hull=32, preprocess_resolution=50),
+    "finer": CoacdParams(threshold=0.03, max_convex_hull=64, preprocess_resolution=50, resolution=2000),
     "quality": CoacdParams(threshold=0.05, mcts_iterations=150, mcts_nodes=20, resolution=2000,
                            preprocess_resolution=50, max_convex_hull=-1, decimate=False, max_ch_vertex=256),
 }
+
+
+CoacdProfile = Literal["fast", "fine", "finer", "quality"]
 
 
 class ObjectSelectConfig(Section):
@@ -62,7 +68,19 @@ class ObjectsConfig(Section):
     sets: tuple[str, ...] = Field(("procedural-household", "blocks", "pybullet-household"),
                                   description="Built-in set names or paths to set manifests (YAML).")
     max_per_set: int | None = Field(None, ge=1, description="Keep at most this many objects of each set (deterministic).")
-    coacd_profile: Literal["fast", "quality"] = "fast"
+    coacd_profile: CoacdProfile = "fast"
+    coacd_refine: tuple[CoacdProfile, ...] = Field(
+        ("fine", "finer"), description="CoACD profiles tried in turn while the hulls stand out of the visual surface by "
+                                       "more than the hull bound (hull_p99_bound_m / hull_max_bound_m).")
+    hull_p99_bound_m: float = Field(0.002, gt=0.0, description="Bound on the 99th percentile of the hulls' outward "
+                                                               "deviation from the visual mesh (m).")
+    hull_max_bound_m: float = Field(0.004, gt=0.0, description="Bound on the largest outward deviation (m).")
+    max_hull_deviation_m: float | None = Field(
+        None, gt=0.0, description="Reject an object whose hulls still deviate by more than this (max, m) after refinement "
+                                  "(None: prepare it with a 'hull deviation' note).")
+    surface_wall_thickness_m: float = Field(
+        0.003, gt=0.0, le=0.02, description="An open single-sided surface is made a solid wall this thick, grown "
+                                            "against its face normals (m); the rendered mesh is unchanged.")
     lateral_friction: float = Field(1.0, ge=0.0)
     rolling_friction: float = Field(0.001, ge=0.0)
     spinning_friction: float = Field(0.001, ge=0.0)

@@ -205,15 +205,61 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
                        f"{'; '.join(tried)}, limit {100 * max_voxel_volume_change:g} %)")
 
 
-def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel_volume_change: float = 0.02
-               ) -> tuple[trimesh.Trimesh, list[str]]:
+def _to_manifold(m: trimesh.Trimesh):
+    import manifold3d
+
+    return manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, dtype=np.float32),
+                                               tri_verts=np.asarray(m.faces, dtype=np.uint32)))
+
+
+def solid_wall(m: trimesh.Trimesh, thickness_m: float) -> tuple[trimesh.Trimesh, str]:
+    """A closed solid for a surface with open parts (metres, the surface's frame).
+
+    Watertight components stay as they are; each open component (a single-sided surface:
+    a cup wall, a box of sheets) becomes a wall ``thickness_m`` thick with the surface as
+    its mid-surface: per face, the convex hull of the face moved by ± thickness/2 along
+    the vertex normals (``manifold3d.Manifold.hull_points``); all united with manifold3d.
+    Returns (solid, repair note with the open edges and the volume).
+    Raises UnitRejected (``not watertight``) if no closed solid results."""
+    import manifold3d
+
+    _, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
+    n_open = int((counts == 1).sum())
+    parts, n_walled = [], 0
+    half = 0.5 * thickness_m
+    for comp in m.split(only_watertight=False):
+        if comp.is_watertight and comp.volume > 0:
+            parts.append(_to_manifold(comp))
+            continue
+        n_walled += 1
+        v = np.asarray(comp.vertices, dtype=np.float64)
+        vn = np.asarray(comp.vertex_normals, dtype=np.float64)
+        outer, inner = v + half * vn, v - half * vn
+        for f in np.asarray(comp.faces):
+            parts.append(manifold3d.Manifold.hull_points(np.concatenate([outer[f], inner[f]])))
+    solid = manifold3d.Manifold.batch_boolean(parts, manifold3d.OpType.Add) if parts else None
+    out = None
+    if solid is not None and not solid.is_empty():
+        mm = solid.to_mesh()
+        out = trimesh.Trimesh(np.asarray(mm.vert_properties, dtype=np.float64)[:, :3],
+                              np.asarray(mm.tri_verts, dtype=np.int64), process=False)
+    if out is None or not out.is_watertight or out.volume <= 0:
+        raise UnitRejected(f"not watertight: {n_open} open boundary edges; a {1000 * thickness_m:g} mm wall "
+                           "gave no closed solid")
+    return out, (f"{REPAIR_PREFIX}open surface ({n_open} open boundary edges, {n_walled} open part(s)) made a solid "
+                 f"wall {1000 * thickness_m:g} mm thick, volume {float(out.volume):.6g} m^3 (rendered mesh unchanged)")
+
+
+def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel_volume_change: float = 0.02,
+               allow_open: bool = False) -> tuple[trimesh.Trimesh, list[str]]:
     """Clean and repair a raw triangle mesh.
 
     Steps: reject NaN/inf; merge duplicate vertices (ignoring UV/normal seams); drop
     degenerate, duplicate and unreferenced elements; repair non-manifold edges
     (``repair_nonmanifold``); fill holes; make winding and normals consistent (outward).
     With ``require_watertight=False`` (the source supplies collision pieces) non-manifold
-    and open meshes pass with a note. Returns (clean mesh, notes). Raises UnitRejected
+    and open meshes pass with a note; with ``allow_open`` non-manifold edges are repaired
+    but a surface left open passes (preparation gives it a wall, ``solid_wall``). Returns (clean mesh, notes). Raises UnitRejected
     (see module docstring).
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -251,7 +297,7 @@ def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel
         flipped = int((np.asarray(m.faces) != before).any(axis=1).sum())
         if flipped:
             notes.append(f"{REPAIR_PREFIX}winding made consistent and outward ({flipped} of {len(before)} faces flipped)")
-    if require_watertight and not m.is_watertight:
+    if require_watertight and not allow_open and not m.is_watertight:
         _, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
         n_open = int((counts == 1).sum())
         raise UnitRejected(f"not watertight: {n_open} open boundary edges remain after hole filling")

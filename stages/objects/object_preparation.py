@@ -24,14 +24,15 @@ from homegrasp.pipeline.io.objects import write_hulls, write_object, write_objec
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.objects import COACD_PROFILES
-from homegrasp.schemas.objects import ObjectRecord, StablePose
+from homegrasp.schemas.objects import HullDeviation, ObjectRecord, StablePose
 
 from .convex_decomposition import decompose, is_convex, mesh_hash, pieces_if_convex
-from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, validate_extent
+from .hull_deviation import hull_deviation
+from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, solid_wall, validate_extent
 from .object_metrics import angular_deficit_entropy, complexity_value, stable_poses
 from .procedural_objects import id_rng, make_builtin
 
-__all__ = ["STAGE", "entries_by_id", "prepare_object", "mass_properties"]
+__all__ = ["STAGE", "entries_by_id", "prepare_object", "mass_properties", "bounded_hulls"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -81,6 +82,58 @@ def mass_properties(mesh: trimesh.Trimesh, hulls: list[np.ndarray]) -> tuple[flo
     if volume <= 0:
         raise UnitRejected("zero volume: enclosed volume is not positive")
     return volume, np.asarray(props.center_mass, dtype=np.float64), np.asarray(props.moment_inertia), source
+
+
+def _within_bound(d: HullDeviation, cfg) -> bool:
+    return d.p99_m <= cfg.hull_p99_bound_m and d.max_m <= cfg.hull_max_bound_m
+
+
+def bounded_hulls(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray], decomposition: str, cfg,
+                  cache_dir: Path, count, notes: list[str]) -> tuple[list[np.ndarray], str, HullDeviation]:
+    """Hulls whose union stays within the hull bound of ``mesh`` (the object's solid, m).
+
+    Measures ``hulls`` (``hull_deviation``, the object's own generator); while the bound
+    fails, decomposes ``mesh`` with CoACD at ``coacd_profile`` (when the hulls were not
+    CoACD's: source pieces, a single hull) and then each of ``coacd_refine`` in turn (cached).
+    The first candidate within the bound wins, else the one with the smallest max deviation,
+    with a ``hull deviation`` note -- or UnitRejected where the config sets
+    ``max_hull_deviation_m`` and it is exceeded. Returns (hulls, decomposition, deviation)."""
+    def measure(h: list[np.ndarray]) -> HullDeviation:
+        return hull_deviation(mesh.vertices, mesh.faces, h, id_rng(object_id + "/hull_deviation"))
+
+    tried = [(hulls, decomposition, measure(hulls))]
+    if decomposition == "procedural_parts" or _within_bound(tried[0][2], cfg):
+        return tried[0]
+    if not mesh.is_watertight:  # source pieces of an open visual mesh: CoACD cuts its wall solid
+        try:
+            mesh, wall_note = solid_wall(mesh, cfg.surface_wall_thickness_m)
+        except UnitRejected:
+            pass
+        else:
+            notes.append(wall_note.replace("(rendered mesh unchanged)", "for the hulls (rendered mesh unchanged)"))
+            tried = [(hulls, decomposition, measure(hulls))]
+    if mesh.is_watertight:  # CoACD needs a solid to cut
+        first = (cfg.coacd_profile,) if decomposition != "coacd" else ()
+        for profile in first + tuple(p for p in cfg.coacd_refine if p != cfg.coacd_profile):
+            h = decompose(mesh, COACD_PROFILES[profile], cache_dir, count)
+            if not h:
+                continue
+            tried.append((h, "coacd", measure(h)))
+            if _within_bound(tried[-1][2], cfg):
+                break
+    best = tried[-1] if _within_bound(tried[-1][2], cfg) else min(tried, key=lambda t: t[2].max_m)
+    if best is not tried[0]:
+        d0 = tried[0][2]
+        notes.append(f"hulls refined: {tried[0][1]} ({d0.n_hulls} hulls) stood out by p99 {1000 * d0.p99_m:.2f} mm / "
+                     f"max {1000 * d0.max_m:.2f} mm; {len(tried) - 1} CoACD decomposition(s) tried")
+    d = best[2]
+    if not _within_bound(d, cfg):
+        text = (f"hull deviation: p99 {1000 * d.p99_m:.2f} mm, max {1000 * d.max_m:.2f} mm above the bound "
+                f"({1000 * cfg.hull_p99_bound_m:g} / {1000 * cfg.hull_max_bound_m:g} mm) after {len(tried)} candidate(s)")
+        if cfg.max_hull_deviation_m is not None and d.max_m > cfg.max_hull_deviation_m:
+            raise UnitRejected(f"{text}; objects.max_hull_deviation_m is {1000 * cfg.max_hull_deviation_m:g} mm")
+        notes.append(text)
+    return best
 
 
 def _collision_hulls(path: Path, scale: np.ndarray, T: np.ndarray, visual_path: Path, cfg, cache_dir: Path,
@@ -150,18 +203,23 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
         hulls = [h * s for h in hulls] if hulls is not None else None
     if not is_clean:
         mesh, clean_notes = clean_mesh(mesh, require_watertight=hulls is None,
-                                       max_voxel_volume_change=cfg.repair_max_volume_change)
+                                       max_voxel_volume_change=cfg.repair_max_volume_change, allow_open=hulls is None)
         notes += clean_notes
     validate_extent(mesh, cfg.min_extent_m, cfg.max_extent_m)
+    solid = mesh  # the physics solid: the visual mesh, or a wall grown from its open surface
+    if hulls is None and not mesh.is_watertight:
+        solid, wall_note = solid_wall(mesh, cfg.surface_wall_thickness_m)
+        notes.append(wall_note)
     if hulls is None:
-        if is_convex(mesh, cfg.convex_volume_ratio):
-            hulls, decomposition = [np.asarray(mesh.convex_hull.vertices, dtype=np.float64)], "single_hull"
+        if is_convex(solid, cfg.convex_volume_ratio):
+            hulls, decomposition = [np.asarray(solid.convex_hull.vertices, dtype=np.float64)], "single_hull"
         else:
-            hulls, decomposition = decompose(mesh, COACD_PROFILES[cfg.coacd_profile], cache_dir, count), "coacd"
+            hulls, decomposition = decompose(solid, COACD_PROFILES[cfg.coacd_profile], cache_dir, count), "coacd"
             if not hulls:
                 raise UnitRejected("convex decomposition returned no hulls")
+    hulls, decomposition, deviation = bounded_hulls(entry.id, solid, hulls, decomposition, cfg, cache_dir, count, notes)
 
-    volume, com, inertia_unit, mass_source = mass_properties(mesh, hulls)
+    volume, com, inertia_unit, mass_source = mass_properties(solid, hulls)
     if mass_source == "hulls":
         notes.append("mass properties from hulls (visual mesh not watertight)")
     rule = entry.manifest.mass
@@ -191,7 +249,7 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
         stable_poses=[StablePose(T_plane_obj=T.tolist(), probability=float(p)) for T, p in zip(T_poses, probs)],
         complexity_entropy=entropy, complexity=complexity_value(entropy, cfg.complexity_bits_per_level),
         difficulty=None, lateral_friction=cfg.lateral_friction, rolling_friction=cfg.rolling_friction,
-        spinning_friction=cfg.spinning_friction, notes=notes)
+        spinning_friction=cfg.spinning_friction, notes=notes, hull_deviation=deviation)
     files = {"visual": (mesh.vertices, mesh.faces),
              "collision": [(m.vertices, m.faces) for m in hull_meshes],
              "hulls": [np.asarray(m.vertices, dtype=np.float64) for m in hull_meshes]}
@@ -233,7 +291,7 @@ STAGE = Stage(
     inputs=(),
     # Which sets and how many objects decide which units exist, not what a unit holds.
     config_sections=("objects", "!objects.sets", "!objects.max_per_set", "!objects.select", "gripper"),
-    version="1",
+    version="2",
     list_units=list_units,
     run_unit=run_unit,
     unit_salts=unit_salts,

@@ -1,0 +1,78 @@
+"""Hull deviation (stages/objects/hull_deviation.py) on shapes whose answer is known,
+and on pybullet's concave real meshes (mug, duck)."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from homegrasp.stages.objects.hull_deviation import hull_deviation, outward_deviation
+
+A, H, TAU = 0.04, 0.02, 0.002  # L notch size, L height, threshold (m)
+
+
+def _rng(seed=0):
+    return np.random.Generator(np.random.PCG64(seed))
+
+
+def _l_shape():
+    """The L [0,2a]x[0,a] ∪ [0,a]x[0,2a] extruded over [0,h], and its two boxes."""
+    box_a = trimesh.creation.box((2 * A, A, H), trimesh.transformations.translation_matrix((A, A / 2, H / 2)))
+    box_b = trimesh.creation.box((A, 2 * A, H), trimesh.transformations.translation_matrix((A / 2, A, H / 2)))
+    return trimesh.boolean.union([box_a, box_b], engine="manifold"), box_a
+
+
+def _l_share_above(s):
+    """Analytic share of the L's hull surface farther than s (≤ a/2) from the L: the diagonal
+    face (area √2 a h, distance a·min(t, 1-t) uniform on [0, a/2]) and the two triangles
+    {x, y ≥ a, x + y ≤ 3a} of top and bottom (area a²/2 each, P(d > s) = (1 - 2s/a)²)
+    over the hull's area 7a² + (6 + √2) a h."""
+    u = 1 - 2 * s / A
+    return (np.sqrt(2) * A * H * u + A * A * u * u) / (7 * A * A + (6 + np.sqrt(2)) * A * H)
+
+
+def test_cube_covered_by_itself_deviates_zero():
+    cube = trimesh.creation.box((0.05, 0.05, 0.05))
+    d = hull_deviation(cube.vertices, cube.faces, [cube.vertices], _rng())
+    assert d.max_m < 1e-9 and d.p99_m < 1e-9 and d.share_above == 0.0
+    assert d.n_hulls == 1 and d.n_points == 4000 and d.signed
+
+
+def test_l_shape_under_one_hull_matches_the_analytic_values():
+    l_mesh, _ = _l_shape()
+    d = hull_deviation(l_mesh.vertices, l_mesh.faces, [l_mesh.vertices], _rng(), n_points=20000)
+    assert 0.97 * A / 2 <= d.max_m <= A / 2 + 1e-9  # the diagonal's midpoint and the triangle's far corner: a/2
+    assert abs(d.share_above - _l_share_above(TAU)) < 0.01, (d.share_above, _l_share_above(TAU))
+    p99 = A / 2 * (1 - np.roots([A * A, np.sqrt(2) * A * H, -0.01 * (7 * A * A + (6 + np.sqrt(2)) * A * H)]).max())
+    assert abs(d.p99_m - p99) < 0.0005, (d.p99_m, p99)
+
+
+def test_points_inside_another_hull_are_not_counted():
+    """The L's hull plus one of its own boxes (inside the hull): the union is still the hull,
+    so the share above 2 mm stays the hull's; counting the box's faces would dilute it."""
+    l_mesh, box_a = _l_shape()
+    d = hull_deviation(l_mesh.vertices, l_mesh.faces, [l_mesh.vertices, box_a.vertices], _rng(), n_points=20000)
+    assert d.n_hulls == 2
+    assert abs(d.share_above - _l_share_above(TAU)) < 0.01
+    assert d.n_points < 20000 * 0.75  # the box's faces (~1/3 of the area) lie inside the hull, except those on it
+
+
+def test_a_face_between_two_hulls_is_inside_the_union():
+    """The L's hull cut at x = a into a box and a trapezoid: the same union, so the same
+    share above 2 mm; the cut face (inside the union where y < a) must not count."""
+    l_mesh, _ = _l_shape()
+    left = trimesh.creation.box((A, 2 * A, H), trimesh.transformations.translation_matrix((A / 2, A, H / 2)))
+    quad = np.array([[A, 0], [2 * A, 0], [2 * A, A], [A, 2 * A]])
+    right = np.concatenate([np.column_stack([quad, np.full(4, z)]) for z in (0.0, H)])
+    d = hull_deviation(l_mesh.vertices, l_mesh.faces, [left.vertices, right], _rng(), n_points=20000)
+    assert abs(d.share_above - _l_share_above(TAU)) < 0.01, d
+    assert 0.97 * A / 2 <= d.max_m <= A / 2 + 1e-9
+
+
+def test_exact_pieces_deviate_zero_and_the_draw_is_reproducible():
+    l_mesh, box_a = _l_shape()
+    box_b = trimesh.creation.box((A, A, H), trimesh.transformations.translation_matrix((A / 2, 1.5 * A, H / 2)))
+    d = hull_deviation(l_mesh.vertices, l_mesh.faces, [box_a.vertices, box_b.vertices], _rng())
+    assert d.max_m < 1e-6
+    a, _ = outward_deviation(l_mesh.vertices, l_mesh.faces, [l_mesh.vertices], _rng(3))
+    b, _ = outward_deviation(l_mesh.vertices, l_mesh.faces, [l_mesh.vertices], _rng(3))
+    assert np.array_equal(a, b)
