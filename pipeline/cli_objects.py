@@ -82,7 +82,8 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper, out: Pa
     centre = (lim_pts.min(0) + lim_pts.max(0)) / 2
     half = float(np.ptp(lim_pts, axis=0).max()) / 2
     cmap = matplotlib.colormaps["tab20"]
-    for i, title in enumerate((f"{rec.id}: visual mesh + {len(chosen)} grasps", f"{rec.n_hulls} convex hulls ({rec.decomposition})")):
+    for i, title in enumerate((f"{rec.id}: visual mesh + {len(chosen)} grasps", f"{rec.n_hulls} convex hulls ({rec.decomposition})"
+                                 + (f"\n{rec.hull_deviation.summary()}" if rec.hull_deviation else ""))):
         ax = fig.add_subplot(1, 2, i + 1, projection="3d")
         if i == 0:
             ax.add_collection3d(Poly3DCollection(v[f[::step]], facecolor="steelblue", edgecolor="none", alpha=0.85))

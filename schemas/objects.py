@@ -189,6 +189,11 @@ class HullDeviation(_Model):
     n_points: int = Field(ge=0, description="Sampled points on the union's surface (inside no other hull).")
     signed: bool = Field(description="False: the visual mesh is open, the unsigned distance was used (an upper bound).")
 
+    def summary(self) -> str:
+        """One line for reports and previews, in mm."""
+        return (f"hulls stand out p99 {1000 * self.p99_m:.2f} mm, max {1000 * self.max_m:.2f} mm, "
+                f"{100 * self.share_above:.1f} % > {1000 * self.above_m:g} mm")
+
 
 class ObjectRecord(_Model):
     """Per-object record (``record.json`` of an ``objects.prepare`` unit).

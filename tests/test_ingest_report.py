@@ -55,6 +55,8 @@ def test_object_report_rows(root):
     assert rows["mine--good"]["outcome"] == "prepared" and rows["mine--good"]["detail"] == ""
     assert rows["mine--good"]["extents_mm"] == "50.0 x 30.0 x 70.0" and rows["mine--good"]["n_hulls"] == 1
     assert isinstance(rows["mine--good"]["grasps"], int) and rows["mine--good"]["grasps"] > 0
+    assert rows["mine--good"]["hull_p99_mm"] == rows["mine--good"]["hull_max_mm"] == 0.0  # a box under its own hull
+    assert rows["mine--good"]["hull_above_2mm"] == 0.0
     assert rows["mine--pair"]["outcome"] == "repaired"
     assert rows["mine--pair"]["detail"].startswith("repaired: non-manifold (1 edges shared by more than two faces)")
     assert abs(rows["mine--pair"]["volume_cm3"] - (105.0 + 84.0)) < 1.0

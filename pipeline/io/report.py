@@ -8,7 +8,7 @@ and return one row (a flat dict of str/float/int) per input of the root's config
   to make a valid solid), ``rejected`` (bad input), ``failed`` (an error in our code or
   the machine) or ``pending`` (not run yet);
 - ``detail``: the rejection/failure reason, or the repairs and notes;
-- objects: scale, extents, hull count and decomposition, mass, grasps found;
+- objects: scale, extents, hull count and decomposition, hull deviation (p99, max, share > 2 mm), mass, grasps found;
 - furniture: units and scale applied, extents, workspace count and heights, lambda_o.
 
 ``write_report(rows, path)`` writes ``.csv`` or ``.json``; ``format_table(rows, cols)``
@@ -36,7 +36,7 @@ __all__ = ["OBJECT_COLUMNS", "FURNITURE_COLUMNS", "object_report", "furniture_re
            "write_report", "format_table", "show_report"]
 
 OBJECT_COLUMNS = ("id", "outcome", "detail", "scale", "extents_mm", "volume_cm3", "mass_kg", "n_hulls",
-                  "decomposition", "grasps")
+                  "decomposition", "hull_p99_mm", "hull_max_mm", "hull_above_2mm", "grasps")
 FURNITURE_COLUMNS = ("id", "outcome", "detail", "category", "units", "extents_m", "n_workspaces",
                      "workspace_heights_m", "lambda_o")
 PREPARE, GRASPS, FURNITURE = "objects.prepare", "objects.grasps", "furniture.annotate"
@@ -129,6 +129,10 @@ def object_report(root: Path, registry: Mapping) -> list[dict]:
         row.update(scale=round(rec.scale, 6), extents_mm=" x ".join(f"{1000 * e:.1f}" for e in rec.extents_m),
                    volume_cm3=round(rec.volume_m3 * 1e6, 3), mass_kg=round(rec.mass_kg, 4), n_hulls=rec.n_hulls,
                    decomposition=rec.decomposition)
+        d = rec.hull_deviation
+        if d is not None:  # datasets written before the measure have none
+            row.update(hull_p99_mm=round(1000 * d.p99_m, 2), hull_max_mm=round(1000 * d.max_m, 2),
+                       hull_above_2mm=round(d.share_above, 4))
         if key in g_done:
             row["grasps"] = len(read_grasps(store.unit_dir(GRASPS, key)))
         elif key in g_fails:

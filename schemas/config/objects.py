@@ -71,7 +71,9 @@ class ObjectsConfig(Section):
     coacd_profile: CoacdProfile = "fast"
     coacd_refine: tuple[CoacdProfile, ...] = Field(
         ("fine", "finer"), description="CoACD profiles tried in turn while the hulls stand out of the visual surface by "
-                                       "more than the hull bound (hull_p99_bound_m / hull_max_bound_m).")
+                                       "more than the hull bound (hull_p99_bound_m / hull_max_bound_m); hulls "
+                                       "that are not CoACD's (source pieces, one hull) get coacd_profile first. Empty: "
+                                       "measure only.")
     hull_p99_bound_m: float = Field(0.002, gt=0.0, description="Bound on the 99th percentile of the hulls' outward "
                                                                "deviation from the visual mesh (m).")
     hull_max_bound_m: float = Field(0.004, gt=0.0, description="Bound on the largest outward deviation (m).")

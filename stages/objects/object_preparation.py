@@ -94,7 +94,8 @@ def bounded_hulls(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray]
 
     Measures ``hulls`` (``hull_deviation``, the object's own generator); while the bound
     fails, decomposes ``mesh`` with CoACD at ``coacd_profile`` (when the hulls were not
-    CoACD's: source pieces, a single hull) and then each of ``coacd_refine`` in turn (cached).
+    CoACD's: source pieces, a single hull) and then each of ``coacd_refine`` in turn (cached);
+    an empty ``coacd_refine`` only measures.
     The first candidate within the bound wins, else the one with the smallest max deviation,
     with a ``hull deviation`` note -- or UnitRejected where the config sets
     ``max_hull_deviation_m`` and it is exceeded. Returns (hulls, decomposition, deviation)."""
@@ -104,7 +105,7 @@ def bounded_hulls(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray]
     tried = [(hulls, decomposition, measure(hulls))]
     if decomposition == "procedural_parts" or _within_bound(tried[0][2], cfg):
         return tried[0]
-    if not mesh.is_watertight:  # source pieces of an open visual mesh: CoACD cuts its wall solid
+    if not mesh.is_watertight and cfg.coacd_refine:  # source pieces of an open visual mesh: CoACD cuts its wall
         try:
             mesh, wall_note = solid_wall(mesh, cfg.surface_wall_thickness_m)
         except UnitRejected:
@@ -112,7 +113,7 @@ def bounded_hulls(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray]
         else:
             notes.append(wall_note.replace("(rendered mesh unchanged)", "for the hulls (rendered mesh unchanged)"))
             tried = [(hulls, decomposition, measure(hulls))]
-    if mesh.is_watertight:  # CoACD needs a solid to cut
+    if mesh.is_watertight and cfg.coacd_refine:  # CoACD needs a solid to cut
         first = (cfg.coacd_profile,) if decomposition != "coacd" else ()
         for profile in first + tuple(p for p in cfg.coacd_refine if p != cfg.coacd_profile):
             h = decompose(mesh, COACD_PROFILES[profile], cache_dir, count)
