@@ -119,14 +119,26 @@ class ScaleRule(_Model):
 
 
 class MassRule(_Model):
-    """table: ``table[name]`` kg (names missing from it fall back to density);
+    """table:   ``table[name]`` kg (names missing from it fall back to density);
     density: volume × ``density`` kg/m³ (None: the config's default density);
-    range: uniform in ``range_kg`` from the object's id-derived generator."""
+    range:   uniform in ``range_kg`` from the object's id-derived generator;
+    source:  the mass the source URDF / SDF states (``<inertial><mass>``; a source without
+             one is rejected with ``mass:``).
+    ``jitter: [a, b]`` multiplies the rule's mass by U(a, b), drawn from the object's own
+    generator (the thesis: ShapeNet table masses × U(0.8, 1.2)). Every mass and draw is
+    recorded in the object record's ``mass_origin``."""
 
-    rule: Literal["table", "density", "range"] = "density"
+    rule: Literal["table", "density", "range", "source"] = "density"
     table: dict[str, float] = Field(default_factory=dict)
     density: float | None = Field(None, gt=0.0)
     range_kg: tuple[float, float] = (0.05, 0.5)
+    jitter: tuple[float, float] | None = Field(None, description="Multiply the mass by U(a, b) (a <= b, a > 0).")
+
+    @model_validator(mode="after")
+    def _jitter(self) -> MassRule:
+        if self.jitter is not None and not 0 < self.jitter[0] <= self.jitter[1]:
+            raise ValueError(f"mass jitter must satisfy 0 < a <= b, got {self.jitter}")
+        return self
 
 
 class SplitRule(_Model):
@@ -232,6 +244,8 @@ class ObjectRecord(_Model):
     spinning_friction: float
     files: ObjectFiles = ObjectFiles()
     notes: list[str] = []
+    mass_origin: str | None = Field(None, description="How mass_kg came about: the rule, its inputs and any draw "
+                                                      "(None in datasets written before it was recorded).")
     hull_deviation: HullDeviation | None = Field(None, description="Outward deviation of the hulls from the visual mesh "
                                                                    "(None in datasets written before it was measured).")
 

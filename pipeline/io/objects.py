@@ -21,10 +21,33 @@ from homegrasp.pipeline.io.meshes import read_obj
 from homegrasp.pipeline.io.zarr_groups import read_arrays, read_group, write_group
 from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary, ObjectRecord
 
-__all__ = ["write_object", "read_object", "read_visual_mesh", "write_hulls", "read_hulls", "write_object_urdf",
+__all__ = ["read_source_mass", "write_object", "read_object", "read_visual_mesh", "write_hulls", "read_hulls", "write_object_urdf",
            "GraspTable", "write_grasps", "read_grasps", "GRASPS_GROUP"]
 
 GRASPS_GROUP = "grasps"
+
+
+def read_source_mass(path: Path) -> float | None:
+    """The mass (kg) a URDF (``link/inertial/mass@value``, first link) or an SDF
+    (``model/link/inertial/mass`` text, first link) states; None if it states none or
+    the file is neither. Raises ValueError for an unparsable file or a non-positive mass."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    if root.tag == "robot":
+        elem = root.find("link/inertial/mass")
+        text = elem.get("value") if elem is not None else None
+    elif root.tag == "sdf":
+        elem = root.find("model/link/inertial/mass")
+        text = elem.text if elem is not None else None
+    else:
+        return None
+    if text is None or not text.strip():
+        return None
+    mass = float(text)
+    if not mass > 0:
+        raise ValueError(f"{path.name}: mass {mass} is not positive")
+    return mass
 
 
 def write_object(unit_dir: Path, record: ObjectRecord) -> Path:

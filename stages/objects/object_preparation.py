@@ -13,6 +13,7 @@ EGAD shape complexity. Writes record.json, object.urdf, visual.obj, collision.ob
 from __future__ import annotations
 
 import functools
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ import trimesh
 
 from homegrasp.object_sets import ObjectEntry, resolve_sets
 from homegrasp.pipeline.io.meshes import files_sha256, read_obj_pieces, read_urdf_meshes, write_obj
-from homegrasp.pipeline.io.objects import write_hulls, write_object, write_object_urdf
+from homegrasp.pipeline.io.objects import read_source_mass, write_hulls, write_object, write_object_urdf
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.objects import COACD_PROFILES
@@ -32,7 +33,7 @@ from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, solid_wall, 
 from .object_metrics import angular_deficit_entropy, complexity_value, stable_poses
 from .procedural_objects import id_rng, make_builtin
 
-__all__ = ["STAGE", "entries_by_id", "prepare_object", "mass_properties", "bounded_hulls"]
+__all__ = ["STAGE", "entries_by_id", "prepare_object", "mass_properties", "bounded_hulls", "object_mass"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -66,6 +67,40 @@ def _scale_factor(entry: ObjectEntry, mesh: trimesh.Trimesh, max_opening_m: floa
         return rule.egad_width_fraction * max_opening_m / width
     lo, hi = rule.width_range_m  # random_width: the object's own generator, not the run's
     return float(id_rng(entry.id + "/scale").uniform(lo, hi)) / width
+
+
+def object_mass(entry: ObjectEntry, volume_m3: float, default_density: float) -> tuple[float, str]:
+    """(mass kg, how it came about) by the set's mass rule (``schemas.objects.MassRule``).
+    Draws (range, jitter) come from the object's own generator ``id_rng(id + "/mass")``,
+    range first. Raises UnitRejected (``mass: …``) where rule ``source`` finds no mass."""
+    rule = entry.manifest.mass
+    rng = id_rng(entry.id + "/mass")
+    density = rule.density or default_density
+    if rule.rule == "table" and entry.name in rule.table:
+        mass, origin = float(rule.table[entry.name]), f"table {float(rule.table[entry.name]):.6g} kg"
+    elif rule.rule == "range":
+        mass = float(rng.uniform(*rule.range_kg))
+        origin = f"range U({rule.range_kg[0]:g}, {rule.range_kg[1]:g}) kg drew {mass:.6g} kg"
+    elif rule.rule == "source":
+        where = entry.path if entry.path is not None and entry.path.suffix.lower() in (".urdf", ".sdf") else None
+        try:
+            stated = read_source_mass(where) if where is not None else None
+        except (OSError, ValueError, ET.ParseError) as exc:
+            raise UnitRejected(f"mass: rule 'source' cannot read a mass from {where.name}: {exc}") from None
+        if stated is None:
+            what = f"{where.name} states no <inertial><mass>" if where is not None else \
+                f"the source {entry.source!r} is not a URDF or SDF"
+            raise UnitRejected(f"mass: rule 'source' needs a mass in the source file; {what}")
+        mass, origin = stated, f"source {where.name} {stated:.6g} kg"
+    else:
+        mass = density * volume_m3
+        origin = (f"{'table has no entry, ' if rule.rule == 'table' else ''}density {density:g} kg/m^3 x "
+                  f"volume {volume_m3:.6g} m^3")
+    if rule.jitter is not None:
+        factor = float(rng.uniform(*rule.jitter))
+        mass *= factor
+        origin += f", x jitter U({rule.jitter[0]:g}, {rule.jitter[1]:g}) drew {factor:.6g}"
+    return mass, origin
 
 
 def mass_properties(mesh: trimesh.Trimesh, hulls: list[np.ndarray]) -> tuple[float, np.ndarray, np.ndarray, str]:
@@ -223,14 +258,7 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
     volume, com, inertia_unit, mass_source = mass_properties(solid, hulls)
     if mass_source == "hulls":
         notes.append("mass properties from hulls (visual mesh not watertight)")
-    rule = entry.manifest.mass
-    density = rule.density or cfg.default_density
-    if rule.rule == "table" and entry.name in rule.table:
-        mass = float(rule.table[entry.name])
-    elif rule.rule == "range":
-        mass = float(id_rng(entry.id + "/mass").uniform(*rule.range_kg))
-    else:
-        mass = density * volume
+    mass, mass_origin = object_mass(entry, volume, cfg.default_density)
     inertia = inertia_unit * (mass / volume)
 
     # recentre: the object frame origin IS the centre of mass
@@ -250,7 +278,7 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
         stable_poses=[StablePose(T_plane_obj=T.tolist(), probability=float(p)) for T, p in zip(T_poses, probs)],
         complexity_entropy=entropy, complexity=complexity_value(entropy, cfg.complexity_bits_per_level),
         difficulty=None, lateral_friction=cfg.lateral_friction, rolling_friction=cfg.rolling_friction,
-        spinning_friction=cfg.spinning_friction, notes=notes, hull_deviation=deviation)
+        spinning_friction=cfg.spinning_friction, notes=notes, mass_origin=mass_origin, hull_deviation=deviation)
     files = {"visual": (mesh.vertices, mesh.faces),
              "collision": [(m.vertices, m.faces) for m in hull_meshes],
              "hulls": [np.asarray(m.vertices, dtype=np.float64) for m in hull_meshes]}
