@@ -5,6 +5,8 @@ keeps the volume within its bound; what cannot be a solid is still rejected."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -16,6 +18,8 @@ from homegrasp.pipeline.store import Store
 from homegrasp.pipeline.testing import run_stages_for_test
 from homegrasp.schemas.config import load_config
 from homegrasp.stages.objects.mesh_cleaning import clean_mesh, nonmanifold_edges, repair_nonmanifold
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def _box(lo, hi) -> trimesh.Trimesh:
@@ -157,3 +161,26 @@ def test_inconsistent_winding_and_a_small_hole_are_repaired_and_noted():
     mesh, notes = clean_mesh(trimesh.Trimesh(box.vertices, f[:-1], process=False))  # and one face missing
     assert mesh.is_watertight and abs(mesh.volume / (0.06 * 0.04 * 0.03) - 1) < 1e-9
     assert "filled holes" in notes and any(n.startswith("repaired: winding made consistent") for n in notes), notes
+
+
+def test_smallest_feature_of_a_plate_is_its_thickness():
+    from homegrasp.stages.objects.mesh_cleaning import VOXEL_MAX_CELLS, smallest_feature_m, voxel_cells_for
+
+    plate = trimesh.creation.box((0.1, 0.1, 0.004))
+    assert smallest_feature_m(plate) == pytest.approx(0.004, abs=1e-5)  # rays start 1 µm inside
+    assert voxel_cells_for(plate) == (64, 128)  # 2 voxels across 4 mm need only 50 cells across 100 mm
+    foil = trimesh.creation.box((0.2, 0.1, 0.001))
+    assert voxel_cells_for(foil) == (64, 128, min(400, VOXEL_MAX_CELLS))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (DATA / "objects" / "ocrtoc" / "book_1").is_dir(), reason="shared dev meshes not present")
+def test_book_voxel_resolution_from_its_smallest_feature():
+    """OCRTOC book_1: 20 non-manifold edges, no closed shells; 128 voxels change the volume
+    by -6 %, the 2.5 mm cover asks for ~220 voxels across, within 2 %."""
+    from homegrasp.stages.objects.mesh_cleaning import load_mesh_file
+
+    mesh, notes = clean_mesh(load_mesh_file(DATA / "objects" / "ocrtoc" / "book_1" / "textured.obj"))
+    assert mesh.is_watertight
+    voxel = [n for n in notes if "voxel re-meshed" in n]
+    assert voxel and int(voxel[0].split(" at ")[1].split()[0]) > 128, notes

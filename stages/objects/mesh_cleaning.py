@@ -39,6 +39,31 @@ from homegrasp.schemas.objects import REPAIR_PREFIX, is_repair_note  # noqa: F40
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".dae", ".off")
 VOXEL_CELLS = (64, 128)  # voxels along the longest extent, tried in order (last resort only)
+VOXEL_MAX_CELLS = 256  # bound of the resolution picked from the smallest feature (grid of at most 256^3)
+VOXELS_PER_FEATURE = 2  # voxels across the smallest feature
+THICKNESS_PROBES = 1000  # faces whose inward thickness is probed (every k-th face)
+
+
+def smallest_feature_m(m: trimesh.Trimesh) -> float:
+    """The mesh's smallest feature (m): the 5th percentile of its local thickness, measured
+    by a ray from the centres of up to ``THICKNESS_PROBES`` faces (every k-th, no draw)
+    inward along the face normal to the first surface it meets; the thinnest extent of the
+    oriented bounding box where no ray hits."""
+    idx = np.arange(0, len(m.faces), max(1, len(m.faces) // THICKNESS_PROBES))
+    n = np.asarray(m.face_normals, dtype=np.float64)[idx]
+    origin = np.asarray(m.triangles_center, dtype=np.float64)[idx] - 1e-6 * n
+    loc, ray, _ = m.ray.intersects_location(origin, -n, multiple_hits=False)
+    d = np.linalg.norm(loc - origin[ray], axis=1) if len(ray) else np.zeros(0)
+    d = d[d > 1e-6]
+    return float(np.percentile(d, 5)) if len(d) else float(np.min(m.bounding_box_oriented.primitive.extents))
+
+
+def voxel_cells_for(m: trimesh.Trimesh, voxel_cells: tuple[int, ...] = VOXEL_CELLS) -> tuple[int, ...]:
+    """``voxel_cells``, then (when finer) the resolution that puts ``VOXELS_PER_FEATURE``
+    voxels across the smallest feature, bounded by ``VOXEL_MAX_CELLS``."""
+    need = int(np.ceil(VOXELS_PER_FEATURE * float(m.extents.max()) / max(smallest_feature_m(m), 1e-9)))
+    need = min(need, VOXEL_MAX_CELLS)
+    return tuple(voxel_cells) + ((need,) if need > max(voxel_cells) else ())
 
 
 def load_mesh_file(path: Path) -> trimesh.Trimesh:
@@ -141,7 +166,7 @@ def _voxel_remesh(m: trimesh.Trimesh, cells: int) -> trimesh.Trimesh | None:
 
 
 def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02,
-                       voxel_cells: tuple[int, ...] = VOXEL_CELLS) -> tuple[trimesh.Trimesh, list[str]]:
+                       voxel_cells: tuple[int, ...] | None = None) -> tuple[trimesh.Trimesh, list[str]]:
     """Make a surface with edges shared by more than two faces a closed 2-manifold solid.
 
     m: merged, degenerate-free triangle mesh (metres, source frame). 1) split it into
@@ -150,7 +175,8 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
     fins/sheets and dropped; 2) unite the closed shells with manifold3d (touching or
     overlapping shells become one solid). 3) Last resort: voxel re-meshing, accepted
     only if the enclosed volume changes by at most ``max_voxel_volume_change`` (fraction),
-    at each of ``voxel_cells`` resolutions (voxels along the longest extent) in turn.
+    at each of ``voxel_cells`` resolutions (voxels along the longest extent) in turn
+    (None: ``voxel_cells_for`` -- 64, 128, then one picked from the smallest feature).
     Returns (repaired mesh, notes); raises UnitRejected (``non-manifold: …``) if no
     repair gives a solid.
     """
@@ -191,7 +217,7 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
         raise UnitRejected(f"non-manifold: {what}; no closed shell after separating at them and no enclosed "
                            "volume to re-mesh")
     tried = []
-    for cells in voxel_cells:
+    for cells in voxel_cells if voxel_cells is not None else voxel_cells_for(m):
         vox = _voxel_remesh(m, cells)
         if vox is None or not vox.is_watertight:
             tried.append(f"{cells} voxels: no closed surface")
