@@ -125,7 +125,7 @@ class MassRule(_Model):
     source:  the mass the source URDF / SDF states (``<inertial><mass>``; a source without
              one is rejected with ``mass:``).
     ``jitter: [a, b]`` multiplies the rule's mass by U(a, b), drawn from the object's own
-    generator (the thesis: ShapeNet table masses × U(0.8, 1.2)). Every mass and draw is
+    generator (as the thesis does for ShapeNet's table masses). Every mass and draw is
     recorded in the object record's ``mass_origin``."""
 
     rule: Literal["table", "density", "range", "source"] = "density"
