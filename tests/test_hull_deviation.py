@@ -1,11 +1,17 @@
 """Hull deviation (stages/objects/hull_deviation.py) on shapes whose answer is known,
 and on pybullet's concave real meshes (mug, duck)."""
 
+from pathlib import Path
+
 import numpy as np
-import pytest
+import pybullet_data
 import trimesh
 
+from homegrasp.pipeline.io.meshes import read_obj_pieces
 from homegrasp.stages.objects.hull_deviation import hull_deviation, outward_deviation
+from homegrasp.stages.objects.mesh_cleaning import clean_mesh, load_mesh_file
+
+PB = Path(pybullet_data.getDataPath())
 
 A, H, TAU = 0.04, 0.02, 0.002  # L notch size, L height, threshold (m)
 
@@ -76,3 +82,23 @@ def test_exact_pieces_deviate_zero_and_the_draw_is_reproducible():
     a, _ = outward_deviation(l_mesh.vertices, l_mesh.faces, [l_mesh.vertices], _rng(3))
     b, _ = outward_deviation(l_mesh.vertices, l_mesh.faces, [l_mesh.vertices], _rng(3))
     assert np.array_equal(a, b)
+
+
+def _pybullet(visual: str, pieces: str, scale: float):
+    mesh, _ = clean_mesh(load_mesh_file(PB / visual), require_watertight=False)
+    return trimesh.Trimesh(mesh.vertices * scale, mesh.faces, process=False), \
+        [p * scale for p in read_obj_pieces(PB / pieces)]
+
+
+def test_pybullet_vhacd_pieces_stand_out_of_the_duck_and_fill_the_mug():
+    """The V-HACD pieces pybullet ships: the duck's 5 round its concavities by a few mm
+    (the visual mesh is a closed solid: signed), the mug's fill most of the cup (its
+    handle is open: unsigned, an upper bound) -- the cavity is 65 mm wide."""
+    duck, duck_pieces = _pybullet("duck.obj", "duck_vhacd.obj", 0.05)
+    d = hull_deviation(duck.vertices, duck.faces, duck_pieces, _rng())
+    assert d.signed and d.n_hulls == 5
+    assert 0.003 < d.p99_m < 0.006 and d.share_above > 0.02, d
+    mug, mug_pieces = _pybullet("objects/mug.obj", "objects/mug_col.obj", 1.0)
+    m = hull_deviation(mug.vertices, mug.faces, mug_pieces, _rng())
+    assert not m.signed and m.n_hulls == len(mug_pieces)
+    assert m.max_m > 0.02 and m.p99_m > 0.01, m
