@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,8 +32,6 @@ def read_source_mass(path: Path) -> float | None:
     """The mass (kg) a URDF (``link/inertial/mass@value``, first link) or an SDF
     (``model/link/inertial/mass`` text, first link) states; None if it states none or
     the file is neither. Raises ValueError for an unparsable file or a non-positive mass."""
-    import xml.etree.ElementTree as ET
-
     root = ET.parse(path).getroot()
     if root.tag == "robot":
         elem = root.find("link/inertial/mass")
