@@ -53,12 +53,15 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
 def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] = ("objects.prepare",),
             overrides: dict | None = None, ocrtoc_names: list[str] | None = None, builtin: bool = True):
     """Run ``stages`` of the real engine on ``tmp/root`` for the asymmetric objects (tiny
-    preset otherwise); returns (root, config). Fails when any unit failed."""
+    preset otherwise, no hull refinement unless ``overrides`` ask for it); returns (root,
+    config). Fails when any unit failed."""
     from homegrasp.pipeline.testing import run_stages_for_test
     from homegrasp.schemas.config import load_config
 
     sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names, builtin)
-    data = {"objects": {"sets": sets, "max_per_set": None}}
+    # hulls as the sources give them (measured, not refined: CoACD on 20 scans would cost
+    # minutes; tests/test_objects_hull_bound.py covers the refinement)
+    data = {"objects": {"sets": sets, "max_per_set": None, "coacd_refine": []}}
     for key, value in (overrides or {}).items():
         data[key] = {**data.get(key, {}), **value}
     config = load_config("tiny", overrides=data)

@@ -58,7 +58,7 @@ def test_pybullet_mug_hulls_meet_the_bound_and_leave_the_cup_open(pybullet_mug):
     assert poses_collide(g, rim, 0.006, hulls).tolist() == [True]
 
 
-def _open_cup(radius=0.035, height=0.09, sections=48) -> trimesh.Trimesh:
+def _open_cup(radius=0.035, height=0.09, sections=24) -> trimesh.Trimesh:
     """A cylinder without its lid: single faces, open at the top."""
     c = trimesh.creation.cylinder(radius, height, sections=sections,
                                   transform=trimesh.transformations.translation_matrix((0, 0, height / 2)))
