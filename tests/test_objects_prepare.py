@@ -108,11 +108,13 @@ def test_ocrtoc_meshes_prepare(tmp_path):
     manifest.write_text(f"name: ocrtoc\nroot: {DATA / 'objects' / 'ocrtoc'}\n"
                         "source: {kind: dir, glob: '*/model.urdf', name_from: parent}\n")
     names = [e.name for e in resolve_set(str(manifest))][:3]
-    cfg = _cfg([str(manifest)], n=3)
+    cfg = _cfg([str(manifest)], n=3, coacd_refine=[])  # the shipped pieces, measured but not refined
     run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES, cache_dir=tmp_path / "cache")
     store = Store(tmp_path / "ds")
     assert store.committed_keys("objects.prepare") == sorted(f"ocrtoc--{n}" for n in names)
     for key in store.committed_keys("objects.prepare"):
         rec = read_object(store.unit_dir("objects.prepare", key))
         assert rec.decomposition == "source_pieces"
+        d = rec.hull_deviation  # within the bound, or the note says by how much it is not
+        assert (d.p99_m <= 0.002 and d.max_m <= 0.004) or any(n.startswith("hull deviation: p99") for n in rec.notes)
     assert len(store.committed_keys("objects.grasps")) == 3
