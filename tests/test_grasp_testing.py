@@ -33,7 +33,8 @@ def _rng(seed: int = 0) -> np.random.Generator:
 # A small real dataset (objects.prepare, objects.grasps with eps_FC, furniture.annotate),
 # built once for this module by the engine: the first 5 household objects and blocks, the
 # pybullet duck (an asymmetric mesh of V-HACD pieces), one procedural table and one shelf.
-STAGE_OVERRIDES = {"objects": {"sets": ["procedural-household", "blocks"], "max_per_set": 5},
+STAGE_OVERRIDES = {"objects": {"sets": ["procedural-household", "blocks"], "max_per_set": 5,
+                               "coacd_refine": []},  # the duck keeps its V-HACD pieces
                    "grasps": {"target_count": 20, "max_attempts": 400},
                    "furniture": {"n_tables": 1, "n_shelves": 1}}
 DUCK_SET = ("name: test-duck\nsource: {kind: pybullet_data, files: {duck: duck_vhacd.urdf}}\n"
