@@ -120,14 +120,26 @@ class ScaleRule(_Model):
 
 
 class MassRule(_Model):
-    """table: ``table[name]`` kg (names missing from it fall back to density);
+    """table:   ``table[name]`` kg (names missing from it fall back to density);
     density: volume × ``density`` kg/m³ (None: the config's default density);
-    range: uniform in ``range_kg`` from the object's id-derived generator."""
+    range:   uniform in ``range_kg`` from the object's id-derived generator;
+    source:  the mass the source URDF / SDF states (``<inertial><mass>``; a source without
+             one is rejected with ``mass:``).
+    ``jitter: [a, b]`` multiplies the rule's mass by U(a, b), drawn from the object's own
+    generator (as the thesis does for ShapeNet's table masses). Every mass and draw is
+    recorded in the object record's ``mass_origin``."""
 
-    rule: Literal["table", "density", "range"] = "density"
+    rule: Literal["table", "density", "range", "source"] = "density"
     table: dict[str, float] = Field(default_factory=dict)
     density: float | None = Field(None, gt=0.0)
     range_kg: tuple[float, float] = (0.05, 0.5)
+    jitter: tuple[float, float] | None = Field(None, description="Multiply the mass by U(a, b) (a <= b, a > 0).")
+
+    @model_validator(mode="after")
+    def _jitter(self) -> MassRule:
+        if self.jitter is not None and not 0 < self.jitter[0] <= self.jitter[1]:
+            raise ValueError(f"mass jitter must satisfy 0 < a <= b, got {self.jitter}")
+        return self
 
 
 class SplitRule(_Model):
@@ -177,6 +189,25 @@ class ObjectFiles(_Model):
     hulls: str = "hulls.npz"
 
 
+class HullDeviation(_Model):
+    """How far the union of the collision hulls stands out of the visual mesh
+    (``stages/objects/hull_deviation.py``): outward distance (m) of points sampled on the
+    union's surface; 0 where a point lies inside the visual mesh."""
+
+    p99_m: float = Field(ge=0.0, description="99th percentile of the outward deviation (m).")
+    max_m: float = Field(ge=0.0, description="Largest outward deviation of the sampled points (m).")
+    share_above: float = Field(ge=0.0, le=1.0, description="Share of the union's surface farther out than above_m.")
+    above_m: float = Field(gt=0.0, description="The threshold of share_above (m).")
+    n_hulls: int = Field(ge=1)
+    n_points: int = Field(ge=0, description="Sampled points on the union's surface (inside no other hull).")
+    signed: bool = Field(description="False: the visual mesh is open, the unsigned distance was used (an upper bound).")
+
+    def summary(self) -> str:
+        """One line for reports and previews, in mm."""
+        return (f"hulls stand out p99 {1000 * self.p99_m:.2f} mm, max {1000 * self.max_m:.2f} mm, "
+                f"{100 * self.share_above:.1f} % > {1000 * self.above_m:g} mm")
+
+
 class ObjectRecord(_Model):
     """Per-object record (``record.json`` of an ``objects.prepare`` unit).
 
@@ -214,6 +245,10 @@ class ObjectRecord(_Model):
     spinning_friction: float
     files: ObjectFiles = ObjectFiles()
     notes: list[str] = []
+    mass_origin: str | None = Field(None, description="How mass_kg came about: the rule, its inputs and any draw "
+                                                      "(None in datasets written before it was recorded).")
+    hull_deviation: HullDeviation | None = Field(None, description="Outward deviation of the hulls from the visual mesh "
+                                                                   "(None in datasets written before it was measured).")
 
 
 class GraspSummary(_Model):

@@ -154,3 +154,7 @@ LIMIT_SLACK_M = 1e-6
 # Jaws that open less than this over their joint range "do not close" (m): 1 mm, below any real
 # parallel-jaw stroke.
 MIN_OPENING_RANGE_M = 1e-3
+
+# A thickness probe starts this far inside its face and ignores hits closer than this (m): 1 µm,
+# clear of the face's own triangle in float64, far below any wall a scanned mesh has.
+RAY_START_INSET_M = 1e-6

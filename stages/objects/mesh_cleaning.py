@@ -37,14 +37,41 @@ from homegrasp.pipeline.io.meshes import MESH_SUFFIXES, read_mesh
 from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.schemas.objects import REPAIR_PREFIX, is_repair_note  # noqa: F401  (the notes' vocabulary)
 from homegrasp.schemas.tolerances import (
+    COINCIDENT_M,
     DEGENERATE_FACE_HEIGHT_M,
     FLAT_EXTENT_RATIO,
     MIN_SHELL_VOLUME_M3,
     NORM_FLOOR,
+    RAY_START_INSET_M,
     ZERO_VOLUME_M3,
 )
 
 VOXEL_CELLS = (64, 128)  # voxels along the longest extent, tried in order (last resort only)
+VOXEL_MAX_CELLS = 256  # bound of the resolution picked from the smallest feature (grid of at most 256^3)
+VOXELS_PER_FEATURE = 2  # voxels across the smallest feature
+THICKNESS_PROBES = 1000  # faces whose inward thickness is probed (every k-th face)
+
+
+def smallest_feature_m(m: trimesh.Trimesh) -> float:
+    """The mesh's smallest feature (m): the 5th percentile of its local thickness, measured
+    by a ray from the centres of up to ``THICKNESS_PROBES`` faces (every k-th, no draw)
+    inward along the face normal to the first surface it meets; the thinnest extent of the
+    oriented bounding box where no ray hits."""
+    idx = np.arange(0, len(m.faces), max(1, len(m.faces) // THICKNESS_PROBES))
+    n = np.asarray(m.face_normals, dtype=np.float64)[idx]
+    origin = np.asarray(m.triangles_center, dtype=np.float64)[idx] - RAY_START_INSET_M * n
+    loc, ray, _ = m.ray.intersects_location(origin, -n, multiple_hits=False)
+    d = np.linalg.norm(loc - origin[ray], axis=1) if len(ray) else np.zeros(0)
+    d = d[d > RAY_START_INSET_M]
+    return float(np.percentile(d, 5)) if len(d) else float(np.min(m.bounding_box_oriented.primitive.extents))
+
+
+def voxel_cells_for(m: trimesh.Trimesh, voxel_cells: tuple[int, ...] = VOXEL_CELLS) -> tuple[int, ...]:
+    """``voxel_cells``, then (when finer) the resolution that puts ``VOXELS_PER_FEATURE``
+    voxels across the smallest feature, bounded by ``VOXEL_MAX_CELLS``."""
+    need = int(np.ceil(VOXELS_PER_FEATURE * float(m.extents.max()) / max(smallest_feature_m(m), COINCIDENT_M)))
+    need = min(need, VOXEL_MAX_CELLS)
+    return tuple(voxel_cells) + ((need,) if need > max(voxel_cells) else ())
 
 
 def load_mesh_file(path: Path) -> trimesh.Trimesh:
@@ -147,7 +174,7 @@ def _voxel_remesh(m: trimesh.Trimesh, cells: int) -> trimesh.Trimesh | None:
 
 
 def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02,
-                       voxel_cells: tuple[int, ...] = VOXEL_CELLS) -> tuple[trimesh.Trimesh, list[str]]:
+                       voxel_cells: tuple[int, ...] | None = None) -> tuple[trimesh.Trimesh, list[str]]:
     """Make a surface with edges shared by more than two faces a closed 2-manifold solid.
 
     m: merged, degenerate-free triangle mesh (metres, source frame). 1) split it into
@@ -156,7 +183,8 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
     fins/sheets and dropped; 2) unite the closed shells with manifold3d (touching or
     overlapping shells become one solid). 3) Last resort: voxel re-meshing, accepted
     only if the enclosed volume changes by at most ``max_voxel_volume_change`` (fraction),
-    at each of ``voxel_cells`` resolutions (voxels along the longest extent) in turn.
+    at each of ``voxel_cells`` resolutions (voxels along the longest extent) in turn
+    (None: ``voxel_cells_for`` -- 64, 128, then one picked from the smallest feature).
     Returns (repaired mesh, notes); raises UnitRejected (``non-manifold: …``) if no
     repair gives a solid.
     """
@@ -199,7 +227,7 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
         raise UnitRejected(f"non-manifold: {what}; no closed shell after separating at them and no enclosed "
                            f"volume to re-mesh{union_error}")
     tried = []
-    for cells in voxel_cells:
+    for cells in voxel_cells if voxel_cells is not None else voxel_cells_for(m):
         vox = _voxel_remesh(m, cells)
         if vox is None or not vox.is_watertight:
             tried.append(f"{cells} voxels: no closed surface")
@@ -213,15 +241,61 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
                        f"{'; '.join(tried)}, limit {100 * max_voxel_volume_change:g} %)")
 
 
-def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel_volume_change: float = 0.02
-               ) -> tuple[trimesh.Trimesh, list[str]]:
+def _to_manifold(m: trimesh.Trimesh):
+    import manifold3d
+
+    return manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, dtype=np.float32),
+                                               tri_verts=np.asarray(m.faces, dtype=np.uint32)))
+
+
+def solid_wall(m: trimesh.Trimesh, thickness_m: float) -> tuple[trimesh.Trimesh, str]:
+    """A closed solid for a surface with open parts (metres, the surface's frame).
+
+    Watertight components stay as they are; each open component (a single-sided surface:
+    a cup wall, a box of sheets) becomes a wall ``thickness_m`` thick with the surface as
+    its mid-surface: per face, the convex hull of the face moved by ± thickness/2 along
+    the vertex normals (``manifold3d.Manifold.hull_points``); all united with manifold3d.
+    Returns (solid, repair note with the open edges and the volume).
+    Raises UnitRejected (``not watertight``) if no closed solid results."""
+    import manifold3d
+
+    _, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
+    n_open = int((counts == 1).sum())
+    parts, n_walled = [], 0
+    half = 0.5 * thickness_m
+    for comp in m.split(only_watertight=False):
+        if comp.is_watertight and comp.volume > 0:
+            parts.append(_to_manifold(comp))
+            continue
+        n_walled += 1
+        v = np.asarray(comp.vertices, dtype=np.float64)
+        vn = np.asarray(comp.vertex_normals, dtype=np.float64)
+        outer, inner = v + half * vn, v - half * vn
+        for f in np.asarray(comp.faces):
+            parts.append(manifold3d.Manifold.hull_points(np.concatenate([outer[f], inner[f]])))
+    solid = manifold3d.Manifold.batch_boolean(parts, manifold3d.OpType.Add) if parts else None
+    out = None
+    if solid is not None and not solid.is_empty():
+        mm = solid.to_mesh()
+        out = trimesh.Trimesh(np.asarray(mm.vert_properties, dtype=np.float64)[:, :3],
+                              np.asarray(mm.tri_verts, dtype=np.int64), process=False)
+    if out is None or not out.is_watertight or out.volume <= 0:
+        raise UnitRejected(f"not watertight: {n_open} open boundary edges; a {1000 * thickness_m:g} mm wall "
+                           "gave no closed solid")
+    return out, (f"{REPAIR_PREFIX}open surface ({n_open} open boundary edges, {n_walled} open part(s)) made a solid "
+                 f"wall {1000 * thickness_m:g} mm thick, volume {float(out.volume):.6g} m^3 (rendered mesh unchanged)")
+
+
+def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel_volume_change: float = 0.02,
+               allow_open: bool = False) -> tuple[trimesh.Trimesh, list[str]]:
     """Clean and repair a raw triangle mesh.
 
     Steps: reject NaN/inf; merge duplicate vertices (ignoring UV/normal seams); drop
     degenerate, duplicate and unreferenced elements; repair non-manifold edges
     (``repair_nonmanifold``); fill holes; make winding and normals consistent (outward).
     With ``require_watertight=False`` (the source supplies collision pieces) non-manifold
-    and open meshes pass with a note. Returns (clean mesh, notes). Raises UnitRejected
+    and open meshes pass with a note; with ``allow_open`` non-manifold edges are repaired
+    but a surface left open passes (preparation gives it a wall, ``solid_wall``). Returns (clean mesh, notes). Raises UnitRejected
     (see module docstring).
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -259,7 +333,7 @@ def clean_mesh(mesh: trimesh.Trimesh, require_watertight: bool = True, max_voxel
         flipped = int((np.asarray(m.faces) != before).any(axis=1).sum())
         if flipped:
             notes.append(f"{REPAIR_PREFIX}winding made consistent and outward ({flipped} of {len(before)} faces flipped)")
-    if require_watertight and not m.is_watertight:
+    if require_watertight and not allow_open and not m.is_watertight:
         _, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
         n_open = int((counts == 1).sum())
         raise UnitRejected(f"not watertight: {n_open} open boundary edges remain after hole filling")
