@@ -188,7 +188,8 @@ def tiny_dataset(tmp_path_factory, tiny_upstream) -> Path:
 
 
 @contextmanager
-def _environ(**values: str) -> Iterator[None]:
+def environ_set(**values: str) -> Iterator[None]:
+    """Set environment variables of this process for the ``with`` block, then restore them."""
     saved = {k: os.environ.get(k) for k in values}
     os.environ.update(values)
     try:
@@ -212,7 +213,7 @@ def toy_digest(tmp_path_factory) -> Callable[[int], str]:
 
     def digest(units: int) -> str:
         def build(folder: Path) -> None:
-            with _environ(HOMEGRASP_TOY_UNITS=str(units)):
+            with environ_set(HOMEGRASP_TOY_UNITS=str(units)):
                 report = run_stages_for_test(folder / "root", load_config("tiny"), stages=TOY_STAGES.split(","),
                                              plugins=(str(TOY_PLUGIN),))
             assert report.failed == 0 and report.ran == 2 * units + 1, report

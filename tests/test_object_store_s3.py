@@ -27,7 +27,7 @@ import pytest
 from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import LocalS3Server
 
-from conftest import REPO, TOY_PLUGIN, hg_command, hg_env, invoke_cli, root_digest, toy_run_args
+from conftest import REPO, TOY_PLUGIN, environ_set, hg_command, hg_env, invoke_cli, root_digest, toy_run_args
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("s3")]  # one server for the module
 moto_server = pytest.importorskip("moto.server", reason="moto[server] is not installed (pip install -e '.[test]')")
@@ -40,20 +40,15 @@ def s3(tmp_path_factory):
     log = tmp_path_factory.mktemp("s3") / "moto.log"
     with LocalS3Server(log=log) as server:
         server.bucket = server.make_bucket("homegrasp-test")
-        saved = {k: os.environ.get(k) for k in server.env()}
-        os.environ.update(server.env())  # in-process readers (zarr, s3fs) find the server like the CLI does
-        # fsspec reuses an S3FileSystem made for an earlier module's server (it caches instances
-        # by their arguments, not the environment): start and end without one.
-        _fs_class().clear_instance_cache()
-        try:
-            yield server
-        finally:
+        # in-process readers (zarr, s3fs) find the server like the CLI does; fsspec reuses an
+        # S3FileSystem made for an earlier module's server (it caches instances by their
+        # arguments, not the environment): start and end without one.
+        with environ_set(**server.env()):
             _fs_class().clear_instance_cache()
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+            try:
+                yield server
+            finally:
+                _fs_class().clear_instance_cache()
 
 
 @pytest.fixture(scope="module")
