@@ -158,3 +158,13 @@ MIN_OPENING_RANGE_M = 1e-3
 # A thickness probe starts this far inside its face and ignores hits closer than this (m): 1 µm,
 # clear of the face's own triangle in float64, far below any wall a scanned mesh has.
 RAY_START_INSET_M = 1e-6
+
+# ---------------------------------------------------------------- hull deviation
+
+# A surface point this far inside another hull's planes counts as inside that hull (m): 1 µm,
+# above the rounding of CoACD's float32 vertices, far below the 2 mm bound the measure checks.
+HULL_INSIDE_TOL_M = 1e-6
+
+# Probe distance along a hull face's outward normal (m): 10 µm; a face between two hulls (a cut)
+# has its probe inside the neighbour, a face of the union's outside does not.
+HULL_PROBE_OFFSET_M = 1e-5

@@ -24,15 +24,14 @@ import numpy as np
 import trimesh
 
 from homegrasp.schemas.objects import HullDeviation
+from homegrasp.schemas.tolerances import HULL_INSIDE_TOL_M, HULL_PROBE_OFFSET_M
 
 from ..sampling import sample_triangles
 
-__all__ = ["DEVIATION_POINTS", "ABOVE_M", "INSIDE_TOL_M", "outward_deviation", "hull_deviation"]
+__all__ = ["DEVIATION_POINTS", "ABOVE_M", "outward_deviation", "hull_deviation"]
 
 DEVIATION_POINTS = 4000  # points sampled on the hull faces per object
 ABOVE_M = 0.002  # the share of the union's surface farther out than this is reported
-INSIDE_TOL_M = 1e-6  # a point this far inside another hull's planes counts as inside it
-OFFSET_M = 1e-5  # probe distance along the face normal: a face between two hulls is inside the union
 
 
 def _hull_planes(hull: trimesh.Trimesh) -> np.ndarray:
@@ -57,16 +56,16 @@ def outward_deviation(vertices: np.ndarray, faces: np.ndarray, hulls: Sequence[n
     pts, face = sample_triangles(tris, areas, n_points, rng)
     own = owner[face]
     normal = np.concatenate([m.face_normals for m in meshes])[face]
-    probe = pts + OFFSET_M * normal  # just outside the point's own hull
+    probe = pts + HULL_PROBE_OFFSET_M * normal  # just outside the point's own hull
     keep = np.ones(len(pts), dtype=bool)
     for j, m in enumerate(meshes):
         planes = _hull_planes(m)
         other = own != j
         depth = (pts @ planes[:, :3].T + planes[:, 3]).max(axis=1)  # > 0 outside hull j
         probe_depth = (probe @ planes[:, :3].T + planes[:, 3]).max(axis=1)
-        keep &= ~(other & (depth < -INSIDE_TOL_M))  # inside another hull
-        keep &= ~(other & (probe_depth < -INSIDE_TOL_M))  # on a face shared with the hull beyond it (a cut)
-        keep &= ~((own > j) & (depth <= INSIDE_TOL_M))  # on a face coinciding with an earlier hull's: count once
+        keep &= ~(other & (depth < -HULL_INSIDE_TOL_M))  # inside another hull
+        keep &= ~(other & (probe_depth < -HULL_INSIDE_TOL_M))  # on a face shared with the hull beyond it (a cut)
+        keep &= ~((own > j) & (depth <= HULL_INSIDE_TOL_M))  # on a face coinciding with an earlier hull's: count once
     pts = pts[keep]
     visual = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64), process=False)
     if visual.is_watertight:
