@@ -53,7 +53,8 @@ def duck_scenes(tmp_path_factory) -> dict[str, SettledScene]:
     sets = write_set_manifests(tmp / "sets", {"duck": {
         "name": "duck", "source": {"kind": "pybullet_data", "files": {"duck": "duck_vhacd.urdf"}},
         "mass": {"rule": "density", "density": 400.0}, "split": {"rule": "explicit", "train": ["duck"]}}})
-    config = load_config("tiny", overrides={"objects": {"sets": sets, "max_per_set": None}})
+    # the duck's shipped V-HACD pieces, as the phases were designed on (hull refinement has tests of its own)
+    config = load_config("tiny", overrides={"objects": {"sets": sets, "max_per_set": None, "coacd_refine": []}})
     report = run_stages_for_test(tmp / "root", config, stages=["objects.prepare"], cache_dir=tmp / "cache")
     assert report.failed == 0, report
     cand = candidates(tmp / "root")["duck--duck"]

@@ -69,7 +69,8 @@ def test_fill_from_must_name_configured_sets():
 
 
 def test_select_stage_records_the_draw_and_scenes_see_only_the_selection(tmp_path):
-    over = {"objects": {"sets": ["blocks", "tabletop-household"], "max_per_set": 3,
+    # hulls as the decomposition profile gives them (the bound's refinement has tests of its own)
+    over = {"objects": {"sets": ["blocks", "tabletop-household"], "max_per_set": 3, "coacd_refine": [],
                         "select": {"per_complexity": 1, "fill_from": ["blocks", "tabletop-household"]}},
             "grasps": {"target_count": 20},
             "scenes": {"render": {"width": 160, "height": 120, "fx": 155.1, "fy": 155.2, "cx": 82.8, "cy": 58.8}},
