@@ -2,8 +2,9 @@
 heartbeat, taken over when stale. Two algorithms behind one interface (``RunLock``):
 
 - ``FileLock`` (local root, ``_homegrasp/lock.json``): an ``O_EXCL`` lock file; takeover
-  renames the stale file away first (only one contender's rename can succeed), then
-  creates a fresh lock.
+  renames the stale file away first, under an ``O_EXCL`` takeover guard and only if the file
+  still holds the record judged stale (so a slower contender never moves the fresh lock of
+  the faster one), then creates a fresh lock (only one create can succeed).
 - ``GenerationLock`` (object-store root; no rename there): locks are generations
   ``_homegrasp/lock/<n>.json``, each created with a conditional create. The newest
   generation is the lock; taking over a stale generation n means creating n+1, which only
@@ -30,6 +31,9 @@ from homegrasp.schemas.records import LockRecord
 
 from .errors import LockHeld, RootError, StoreError
 from .roots import META
+
+TAKE_TRIES = 50  # looks at the lock before giving up (each a create, a read, perhaps a takeover)
+GUARD_WAIT_S = 0.01  # wait of a contender that finds another one taking over (s)
 
 
 class LockFiles(Protocol):
@@ -95,7 +99,9 @@ class RunLock(ABC):
                           heartbeat=time.time())
 
     def _read(self) -> LockRecord | None:
-        text = self.files.read_text(self.rel)
+        return self._parse(self.files.read_text(self.rel))
+
+    def _parse(self, text: str | None) -> LockRecord | None:
         if text is None:
             return None
         try:
@@ -161,23 +167,45 @@ class FileLock(RunLock):
         return time.time() - self.path.stat().st_mtime
 
     def _take(self) -> None:
-        for _ in range(10):
-            if not self._create():
-                rec = self._read()
-                if rec is None:
-                    continue
-                if not self._is_stale(rec):
-                    raise self._held(rec)
-                try:
-                    os.rename(self.path, self.path.with_name(f"lock.stale.{uuid.uuid4().hex[:8]}.json"))
-                    self.took_over_from = rec
-                except FileNotFoundError:
-                    pass
-                continue
-            for stale in self.path.parent.glob("lock.stale.*.json"):
-                stale.unlink(missing_ok=True)
-            return
+        for _ in range(TAKE_TRIES):
+            if self._create():
+                for stale in self.path.parent.glob("lock.stale.*.json"):
+                    stale.unlink(missing_ok=True)
+                return
+            text = self.files.read_text(self.rel)
+            rec = self._parse(text)
+            if rec is None or text is None:
+                continue  # released meanwhile
+            if not self._is_stale(rec):
+                raise self._held(rec)
+            self._move_aside(text, rec)
         raise self._held(None)
+
+    def _move_aside(self, judged: str, rec: LockRecord) -> None:
+        """Rename the lock file judged stale (its text ``judged``) out of the way, under a
+        takeover guard (``lock.takeover``, created with ``O_EXCL``) and only if the file still
+        holds that text: a contender that judged the same lock stale must not move the fresh
+        lock the winner of the takeover created meanwhile. A guard older than
+        ``stale_after_s`` was left by a contender that died during its takeover."""
+        guard = self.path.with_name("lock.takeover")
+        try:
+            os.close(os.open(guard, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            try:
+                if time.time() - guard.stat().st_mtime > self.stale_after_s:
+                    guard.unlink(missing_ok=True)
+            except FileNotFoundError:
+                pass
+            time.sleep(GUARD_WAIT_S)  # another contender is taking over: look again
+            return
+        try:
+            if self.files.read_text(self.rel) == judged:
+                os.rename(self.path, self.path.with_name(f"lock.stale.{uuid.uuid4().hex[:8]}.json"))
+                self.took_over_from = rec
+        except FileNotFoundError:
+            pass
+        finally:
+            guard.unlink(missing_ok=True)
 
 
 class GenerationLock(RunLock):
