@@ -101,14 +101,14 @@ def test_box_presets_give_their_boxes_vertex_for_vertex(preset):
     assert model.max_opening_m == spec.max_opening_m and model.min_opening_m == 0.0
     for w in (None, 0.0, 0.0123, 0.5 * spec.max_opening_m, spec.max_opening_m):
         got = model.pieces(w)
-        want = [box_corners(b) for b in spec.boxes(w)]
+        want = [box_corners(b.size, b.center) for b in spec.boxes(w)]
         assert len(got) == 3 and all(np.array_equal(g, e) for g, e in zip(got, want))
     # the kinematic path of the same model agrees: q = w / 2, TCP from the pads = the spec's TCP
     assert model.driving_value(0.05) == pytest.approx(0.025, abs=1e-9)
     assert model.joint_positions(0.05) == pytest.approx({"finger_1_joint": 0.025, "finger_2_joint": 0.025}, abs=1e-9)
     fk = model.link_poses(0.025)
     for piece, box in zip(model.pieces_local, spec.boxes(0.05)):
-        assert np.allclose(piece.vertices @ fk[piece.link][:3, :3].T + fk[piece.link][:3, 3], box_corners(box), atol=1e-12)
+        assert np.allclose(piece.vertices @ fk[piece.link][:3, :3].T + fk[piece.link][:3, 3], box_corners(box.size, box.center), atol=1e-12)
     pads_rule = GripperModel(spec.name, model.description, model.pieces_local, model.pad_links, model.opening_joints,
                              (1, 0, 0), (0, 0, 1), tcp_from_tip_m=spec.tip_beyond_tcp_m)
     for w in (0.0, 0.03, spec.max_opening_m):
@@ -133,7 +133,7 @@ def test_the_pybullet_gripper_urdf_is_the_same_hand(tmp_path):
     for w in (0.0, 0.031, spec.max_opening_m):
         assert model.driving_value(w) == pytest.approx(0.5 * (spec.max_opening_m - w), abs=1e-6)  # GripperBody.teleport
         for got, box in zip(model.pieces(w), spec.boxes(w)):
-            assert np.allclose(np.sort(got, axis=0), np.sort(box_corners(box), axis=0), atol=2e-6)
+            assert np.allclose(np.sort(got, axis=0), np.sort(box_corners(box.size, box.center), axis=0), atol=2e-6)
 
 
 # ---------------------------------------------------------------- a self-made description
@@ -376,7 +376,7 @@ def test_pal_urdf_matches_the_pal_box_preset():
         assert lo[2] == pytest.approx(box.pad_z_min, abs=1e-4) and hi[2] == pytest.approx(box.pad_z_max, abs=1e-4)
     pieces = dict(zip(model.piece_links, model.pieces(box.max_opening_m)))
     for pad, want in zip(model.pad_links, spec_boxes := box.finger_boxes(box.max_opening_m)):
-        assert np.allclose(np.sort(pieces[pad], axis=0), np.sort(box_corners(want), axis=0), atol=2e-4)
+        assert np.allclose(np.sort(pieces[pad], axis=0), np.sort(box_corners(want.size, want.center), axis=0), atol=2e-4)
     assert len(spec_boxes) == 2
     palm = pieces["gripper_link"]
     # the real palm is a rounded 10.3 x 7.8 cm hull whose face is 11.2 cm behind the TCP (box: 11 x 6, 12 cm)

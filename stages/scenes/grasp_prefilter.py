@@ -46,6 +46,7 @@ from homegrasp.stages.sim.gripper_collision import (
     obstacle_from_mesh,
     poses_collide,
 )
+from homegrasp.stages.sim.gripper_model import box_corners
 from homegrasp.stages.sim.scene_model import SettledScene
 
 # Code of an orientation the prefilter could not decide (physics must run it).
@@ -71,12 +72,6 @@ class SceneObstacles:
     rounding: np.ndarray
 
 
-def _box_corners(size: np.ndarray) -> np.ndarray:
-    """(8, 3) corners of a box of full extents ``size`` centred at the origin."""
-    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    return 0.5 * signs * np.asarray(size, dtype=np.float64)
-
-
 def scene_obstacles(scene: SettledScene, T_world_obj: dict[int, np.ndarray] | None = None,
                     object_margin: dict[int, float] | None = None, box_margin_m: float = 0.0) -> SceneObstacles:
     """fcl obstacles of a settled scene.
@@ -91,11 +86,11 @@ def scene_obstacles(scene: SettledScene, T_world_obj: dict[int, np.ndarray] | No
     rows: list[tuple[Obstacle, int, float, float]] = []  # obstacle, owner, margin, gripper rounding
     floor = np.eye(4)
     floor[2, 3] = scene.floor_z - 0.5
-    rows.append((obstacle_from_hulls([_box_corners((2 * _FLOOR_HALF, 2 * _FLOOR_HALF, 1.0))], floor),
+    rows.append((obstacle_from_hulls([box_corners((2 * _FLOOR_HALF, 2 * _FLOOR_HALF, 1.0))], floor),
                  FLOOR_OWNER, 0.0, box_margin_m))  # the plane is exact, the gripper's boxes are rounded
     furn = scene.furniture
     for size, T in zip(np.asarray(furn.box_sizes, dtype=np.float64), np.asarray(furn.T_world_box)):
-        rows.append((obstacle_from_hulls([_box_corners(size)], T), FURNITURE_OWNER, 0.0, 0.0))  # box-box: exact
+        rows.append((obstacle_from_hulls([box_corners(size)], T), FURNITURE_OWNER, 0.0, 0.0))  # box-box: exact
     if furn.mesh_vertices is not None and furn.mesh_faces is not None and len(furn.mesh_faces):
         rows.append((obstacle_from_mesh(furn.mesh_vertices, furn.mesh_faces), FURNITURE_OWNER,
                      margins.get(FURNITURE_OWNER, box_margin_m), box_margin_m))

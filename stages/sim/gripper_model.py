@@ -51,7 +51,7 @@ from homegrasp.pipeline.io.robot_description import (
 from homegrasp.pipeline.io.ros_packages import package_search_path
 from homegrasp.pipeline.store import default_cache_dir
 from homegrasp.schemas.config.objects import COACD_PROFILES, CoacdParams
-from homegrasp.schemas.gripper import BoxSpec, GripperSpec, RobotGripperSpec
+from homegrasp.schemas.gripper import GripperSpec, RobotGripperSpec
 from homegrasp.schemas.tolerances import (
     DIFFERENCE_STEP_SHARE,
     LIMIT_SLACK_M,
@@ -82,10 +82,14 @@ class Piece:
     vertices: np.ndarray
 
 
-def box_corners(box: BoxSpec) -> np.ndarray:
-    """(8, 3) corners of a ``BoxSpec`` (its centre plus ± half extents), in the box's frame."""
-    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    return np.asarray(box.center, dtype=np.float64) + 0.5 * signs * np.asarray(box.size, dtype=np.float64)
+_CORNER_SIGNS = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+
+
+def box_corners(size, center=None) -> np.ndarray:
+    """(8, 3) corners of a box of full extents ``size`` (3,) centred at ``center`` (3,; default
+    the origin), in the frame those are given in (m)."""
+    corners = 0.5 * _CORNER_SIGNS * np.asarray(size, dtype=np.float64)
+    return corners if center is None else np.asarray(center, dtype=np.float64) + corners
 
 
 def _transform(T: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -113,7 +117,7 @@ def _primitive_vertices(geom: CollisionGeometry) -> np.ndarray:
     """Vertices (geometry frame) of a box / cylinder / sphere."""
     if geom.kind == "box":
         assert geom.size is not None
-        return box_corners(BoxSpec(size=tuple(geom.size), center=(0.0, 0.0, 0.0)))
+        return box_corners(geom.size, (0.0, 0.0, 0.0))
     if geom.kind == "cylinder":
         a = np.linspace(0.0, 2 * np.pi, CYLINDER_SEGMENTS, endpoint=False)
         ring = np.stack([geom.radius * np.cos(a), geom.radius * np.sin(a)], axis=1)
@@ -194,7 +198,7 @@ class GripperModel:
         for name, (box, sign) in links.items():
             geom = CollisionGeometry("box", np.eye(4), size=np.asarray(box.size, dtype=np.float64))
             lks[name] = Link(name, (geom,))
-            pieces.append(Piece(name, box_corners(box)))
+            pieces.append(Piece(name, box_corners(box.size, box.center)))
             if sign is not None:
                 joints[f"{name}_joint"] = Joint(name=f"{name}_joint", type="prismatic", parent="palm", child=name,
                                                 T_parent_joint=np.eye(4), axis=np.array([sign, 0.0, 0.0]),
@@ -476,7 +480,7 @@ class GripperModel:
         w = self.max_opening_m if opening_m is None else float(opening_m)
         self.driving_value(w)  # the range check, for both sources
         if self._boxes is not None:
-            return [box_corners(b) for b in self._boxes.boxes(opening_m=w)]
+            return [box_corners(b.size, b.center) for b in self._boxes.boxes(opening_m=w)]
         frame = w if frame_opening_m is None else float(frame_opening_m)
         T_tcp_base = np.linalg.inv(self.T_base_tcp(frame))
         poses = self.link_poses(self.driving_value(w))
