@@ -54,6 +54,7 @@ from homegrasp.schemas.records import RootAttrs
 from homegrasp.schemas.tolerances import DEPROJECTION_SLACK_M, PIXEL_SLACK_PX
 
 from .label_consistency import (
+    convex_pieces,
     deprojection_error,
     hull_signed_distance,
     instance_agreement,
@@ -119,7 +120,7 @@ class _Objects:
 
     def hulls(self, oid: str):
         if oid not in self._hulls:
-            self._hulls[oid] = read_hulls(self.store.unit_dir("objects.prepare", oid))
+            self._hulls[oid] = convex_pieces(read_hulls(self.store.unit_dir("objects.prepare", oid)))
         return self._hulls[oid]
 
     def table(self, oid: str):

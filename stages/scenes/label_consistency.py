@@ -179,22 +179,32 @@ def surface_distance(mesh: trimesh.Trimesh, points_obj: np.ndarray) -> np.ndarra
     return np.asarray(dist, dtype=np.float64)
 
 
-def hull_signed_distance(hulls: list[np.ndarray], points: np.ndarray) -> np.ndarray:
+def convex_pieces(hulls: list[np.ndarray]) -> list[trimesh.Trimesh]:
+    """Convex hull meshes of (k_i, 3) vertex arrays, built once per object so that
+    ``hull_signed_distance`` does not rebuild them (and their face trees) at every call."""
+    return [trimesh.convex.convex_hull(np.asarray(verts, dtype=np.float64)) for verts in hulls]
+
+
+def hull_signed_distance(hulls: list[np.ndarray] | list[trimesh.Trimesh], points: np.ndarray) -> np.ndarray:
     """(n,) signed distance (m, negative inside) from (n, 3) points to the union of convex
-    hulls (each (k_i, 3) vertices, same frame as the points): the collision geometry the
-    physics sees. Exact outside the union; inside, minus the largest depth inside any one
-    hull (a lower bound of the depth below the union's surface)."""
+    hulls (each (k_i, 3) vertices, or a ``convex_pieces`` mesh; same frame as the points):
+    the collision geometry the physics sees. Exact outside the union; inside, minus the
+    largest depth inside any one hull (a lower bound of the depth below the union's surface)."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    out = np.full(len(p), np.inf)
-    for verts in hulls:
-        hull = trimesh.convex.convex_hull(np.asarray(verts, dtype=np.float64))
-        n = hull.face_normals
-        d = np.einsum("ij,ij->i", n, hull.triangles[:, 0])
-        excess = (p @ n.T - d).max(axis=1)          # <= 0 inside: minus the depth
-        sd = excess.copy()
-        outside = excess > 0
-        if outside.any():
-            _, dist, _ = trimesh.proximity.closest_point(hull, p[outside])
-            sd[outside] = dist
-        out = np.minimum(out, sd)
+    pieces = [h if isinstance(h, trimesh.Trimesh) else convex_pieces([h])[0] for h in hulls]
+    if not pieces or len(p) == 0:
+        return np.full(len(p), np.inf)
+    # (pieces, n) largest plane excess: <= 0 inside (minus the depth), a lower bound of the
+    # distance outside -- so a piece is measured exactly only where it can still be nearest.
+    excess = np.stack([(p @ h.face_normals.T - np.einsum("ij,ij->i", h.face_normals, h.triangles[:, 0])).max(axis=1)
+                       for h in pieces])
+    out = excess.min(axis=0)
+    outside = np.flatnonzero(out > 0)
+    best = np.full(len(outside), np.inf)
+    for k in np.argsort(excess[:, outside].mean(axis=1)) if len(outside) else []:
+        todo = excess[k, outside] < best
+        if todo.any():
+            _, dist, _ = trimesh.proximity.closest_point(pieces[k], p[outside[todo]])
+            best[todo] = np.minimum(best[todo], dist)
+    out[outside] = best
     return out
