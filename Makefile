@@ -28,7 +28,7 @@ PROPOSER ?= oracle
 EVAL_PRESET ?= sim-domestic
 EVAL_OUT ?= eval
 
-.PHONY: dataset evaluate test test-fast lint check bench clean venv
+.PHONY: dataset evaluate test test-durations test-fast lint check bench clean venv
 
 venv: $(STAMP)
 
@@ -52,9 +52,14 @@ evaluate: $(STAMP)
 # The whole suite on 2 xdist workers (PYTEST_WORKERS=0: in this process); tests that must not overlap
 # share an xdist_group (pyproject.toml, [tool.pytest.ini_options]).
 PYTEST_WORKERS ?= 2
-PYTEST_XDIST := $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadgroup)
+PYTEST_XDIST := $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadgroup --no-loadscope-reorder)
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_XDIST) -q -ra --durations=25 tests
+
+# tests/durations.json: what each test took in this run (merged into the file), for the longest-first
+# order of the work on the xdist workers (tests/conftest.py). Run it on a quiet machine and commit it.
+test-durations: $(STAMP)
+	HOMEGRASP_RECORD_DURATIONS=1 $(PY) -m pytest $(PYTEST_XDIST) -q -ra tests
 
 # The fast tier: everything but the tests marked slow (README "Running"); it also checks that
 # every module of the package was imported by the tests it ran (on any worker).

@@ -10,6 +10,10 @@
   upstream root (objects, grasps, furniture of the tiny preset), the tiny dataset built on it, and
   the digests of the toy stages. Tests only read them; a test that writes copies the root first
   (``copy_root``).
+- Scheduling on xdist workers (``pytest_collection_modifyitems``): the tests of a module that share
+  a module-scoped fixture run on one worker (the fixture is built once, not once per worker), and
+  the costliest work goes out first (slow tests, and groups by their size in slow tests), so no
+  long test starts last and leaves one core idle at the end.
 """
 
 from __future__ import annotations
@@ -241,11 +245,63 @@ def package_modules() -> list[str]:
     return sorted(out)
 
 
+DURATIONS = REPO / "tests" / "durations.json"  # nodeid -> seconds (setup + call + teardown), `make test-durations`
+UNTIMED_S = {"slow": 10.0, "fast": 0.5}           # the weight of a test durations.json does not know yet
+
+
+def _xdist_group(item: pytest.Item) -> str | None:
+    mark = item.get_closest_marker("xdist_group")
+    return None if mark is None else str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Group the tests of a module that use one of its module-scoped fixtures (``xdist_group`` =
+    the module's path) unless they have a group already; then order the work longest first
+    (the LPT rule): a group or a lone test weighs the seconds ``durations.json`` recorded for its
+    tests (``UNTIMED_S`` for a test it does not know), ties keep the collection order.
+    ``make test`` passes ``--no-loadscope-reorder`` so that xdist keeps this order."""
+    for item in items:
+        if _xdist_group(item) is not None:
+            continue
+        # pytest's per-item fixture closure (``_fixtureinfo``) is the one place that knows each
+        # fixture's scope and where it is defined.
+        info = getattr(item, "_fixtureinfo", None)
+        module = item.nodeid.split("::")[0]
+        scopes = {d.scope for fds in (info.name2fixturedefs.values() if info else ()) for d in fds if d.baseid == module}
+        if "module" in scopes:
+            item.add_marker(pytest.mark.xdist_group(module))
+    known = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+    weight: dict[str, float] = {}
+    scope = [_xdist_group(item) or item.nodeid for item in items]
+    for item, key in zip(items, scope):
+        untimed = UNTIMED_S["slow" if item.get_closest_marker("slow") else "fast"]
+        weight[key] = weight.get(key, 0.0) + float(known.get(item.nodeid, untimed))
+    order = sorted(range(len(items)), key=lambda i: -weight[scope[i]])
+    items[:] = [items[i] for i in order]
+
+
+_measured: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    """Sum each test's phases (on the xdist controller too) for ``make test-durations``."""
+    if os.environ.get("HOMEGRASP_RECORD_DURATIONS") == "1":
+        _measured[report.nodeid] = _measured.get(report.nodeid, 0.0) + report.duration
+
+
 def _imported_package_modules() -> set[str]:
     return {m for m in sys.modules if m == "homegrasp" or m.startswith("homegrasp.")}
 
 
 def pytest_sessionfinish(session, exitstatus):
+    if _measured and not os.environ.get("PYTEST_XDIST_WORKER"):
+        known = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+        known.update({k: round(v, 1) for k, v in _measured.items()})
+        DURATIONS.write_text(json.dumps(dict(sorted(known.items())), indent=0) + "\n")
+    _check_fast_tier(session, exitstatus)
+
+
+def _check_fast_tier(session, exitstatus):
     """``make test-fast`` (HOMEGRASP_FAST_TIER=1): fail unless the tests it ran imported every module of
     the package, so the fast tier never silently stops covering one. Under xdist each worker writes
     what it imported into the run directory and the controller checks the union."""

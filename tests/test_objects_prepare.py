@@ -24,7 +24,10 @@ def _cfg(sets, n=3, grasps=20, **objects):
                                           "grasps": {"target_count": grasps, "max_attempts": 300}})
 
 
-@pytest.mark.parametrize("set_name", BUILTIN_SETS)
+# tabletop-household: its randomly scaled duck and teddy go through the CoACD hull refinement
+# (about a CPU-minute), so it runs in `make test`, not in the fast tier.
+@pytest.mark.parametrize("set_name", [pytest.param(s, marks=pytest.mark.slow) if s == "tabletop-household" else s
+                                      for s in BUILTIN_SETS])
 def test_builtin_set_prepares_end_to_end(set_name, tmp_path):
     cfg = _cfg([set_name])
     run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES)
