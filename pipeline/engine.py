@@ -27,7 +27,9 @@ from pathlib import Path
 import zarr
 
 from homegrasp import schemas
+from homegrasp.pipeline.io.robot_description import gripper_identity
 from homegrasp.schemas.config import HomegraspConfig, section_fingerprint
+from homegrasp.schemas.gripper import RobotGripperSpec
 from homegrasp.schemas.records import RootAttrs
 
 from . import __version__
@@ -73,8 +75,11 @@ def _sha(payload: object) -> str:
 
 
 def stage_fingerprint(stage: Stage, config: HomegraspConfig) -> str:
+    # a gripper from a robot description counts by its content, not by where it was found
+    replace = {"gripper": gripper_identity(config.gripper)} \
+        if isinstance(config.gripper, RobotGripperSpec) and "gripper" in stage.config_sections else None
     return _sha({"stage": stage.name, "version": stage.version, "schema": schemas.SCHEMA_VERSION,
-                 "seed": config.run.seed, "config": section_fingerprint(config, stage.config_sections)})
+                 "seed": config.run.seed, "config": section_fingerprint(config, stage.config_sections, replace)})
 
 
 @dataclass

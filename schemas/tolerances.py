@@ -155,6 +155,11 @@ LIMIT_SLACK_M = 1e-6
 # parallel-jaw stroke.
 MIN_OPENING_RANGE_M = 1e-3
 
+# The opening rate (m of opening per rad or m of the driving joint) below which a simulated hand's
+# closing speed is not converted through it (m/rad): 1 µm per rad, far below any hand's rate
+# (the Robotiq 2F-85 ~0.1 m/rad), it only keeps a joint at its limit from dividing by zero.
+MIN_OPENING_RATE = 1e-6
+
 # A thickness probe starts this far inside its face and ignores hits closer than this (m): 1 µm,
 # clear of the face's own triangle in float64, far below any wall a scanned mesh has.
 RAY_START_INSET_M = 1e-6

@@ -11,7 +11,7 @@ from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import make_transform, orientation_angles, rotation_about_x
 from homegrasp.stages.objects.grasp_sampling import APPROACH_RULE, approach_angles, grasp_table, reference_frames
 from homegrasp.stages.objects.procedural_objects import make_builtin
-from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
+from homegrasp.stages.sim.gripper_collision import box_gripper, obstacle_from_hulls, poses_collide
 
 CFG = load_config("tiny", overrides={"grasps": {"target_count": 400, "max_attempts": 4000}})
 
@@ -71,7 +71,7 @@ def test_collision_mask_relative_to_the_drawn_approach(mug, mug_grasps):
     mixed = np.flatnonzero((g.collision_free != 0) & (g.collision_free != 4095))
     assert len(mixed) >= 10  # grasps that collide at some orientations and not at others (handle, rim)
     rows = mixed[:: max(1, len(mixed) // 12)][:12]
-    model = gripper_model(CFG.gripper)
+    model = box_gripper(CFG.gripper)
     obstacle = obstacle_from_hulls(hulls)
     omegas = orientation_angles(CFG.grasps.orientations)
     for k in (0, 1, 4, 7, 11):

@@ -33,8 +33,8 @@ from homegrasp.schemas.gripper import (
 )
 from homegrasp.stages.sim.gripper_collision import (
     Obstacle,
+    box_gripper,
     convex_gripper,
-    gripper_model,
     obstacle_from_hulls,
     pieces_collide,
     poses_collide,
@@ -351,10 +351,32 @@ def test_gripper_config_values():
     assert isinstance(gripper_from_config(GRIPPER_PRESETS["franka"].model_dump()), GripperSpec)
     with pytest.raises(ValueError, match="unknown gripper preset 'robotiq'"):
         gripper_from_config("robotiq")
-    # the pipeline stages still take box grippers only: a clear error, not a crash in a stage
-    with pytest.raises(ConfigError, match="not yet used by the pipeline stages"):
-        load_config("default", overrides={"gripper": "robotiq-2f85"})
+    # a run's configuration takes every kind
+    assert load_config("default", overrides={"gripper": "robotiq-2f85"}).gripper == ROBOT_GRIPPER_PRESETS["robotiq-2f85"]
     assert load_config("default").gripper == GRIPPER_PRESETS["pal"]
+    with pytest.raises(ConfigError, match="unknown gripper preset 'robotiq'"):
+        load_config("default", overrides={"gripper": "robotiq"})
+
+
+def test_fingerprint_follows_the_description_not_its_folder(tmp_path):
+    """The stage fingerprint of a robot gripper hashes what the description says: the same
+    package in another folder gives the same fingerprint, an edited joint limit another."""
+    from homegrasp.pipeline.engine import stage_fingerprint
+    from homegrasp.stages.objects.grasp_sampling import STAGE
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    for root in (a, b):
+        root.mkdir()
+        toy_package(root)
+    fp = [stage_fingerprint(STAGE, load_config("tiny", overrides={"gripper": toy_spec(root).model_dump()}))
+          for root in (a, b)]
+    assert fp[0] == fp[1]
+    urdf = b / "toy" / "urdf" / "toy.urdf"
+    urdf.write_text(urdf.read_text().replace('upper="0.04"', 'upper="0.039"', 1))
+    edited = stage_fingerprint(STAGE, load_config("tiny", overrides={"gripper": toy_spec(b).model_dump()}))
+    assert edited != fp[0]
+    box = stage_fingerprint(STAGE, load_config("tiny"))
+    assert box not in fp
 
 
 # ---------------------------------------------------------------- real descriptions
@@ -442,7 +464,7 @@ def test_convex_pieces_collide_like_the_boxes(preset):
     """The box presets' pieces through the convex-piece path give the box path's answers on a
     concave object, pose for pose (random TCP poses about the duck, several openings)."""
     spec = GRIPPER_PRESETS[preset]
-    model, boxes, duck = GripperModel.from_spec(spec), gripper_model(spec), _duck()
+    model, boxes, duck = GripperModel.from_spec(spec), box_gripper(spec), _duck()
     rng = np.random.default_rng(23)
     for w in (spec.max_opening_m, 0.5 * spec.max_opening_m, 0.01):
         T = _random_poses(rng, 600, 0.12)

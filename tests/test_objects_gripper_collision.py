@@ -6,7 +6,7 @@ import trimesh
 from homegrasp.schemas.conventions import make_transform, rotation_about_x
 from homegrasp.schemas.gripper import GRIPPER_PRESETS
 from homegrasp.stages.sim.gripper_collision import (
-    gripper_model,
+    box_gripper,
     merge_obstacles,
     obstacle_from_hulls,
     obstacle_from_mesh,
@@ -21,7 +21,7 @@ def _poses(xs):
 
 
 def test_open_gripper_around_cube_is_free_and_shifted_collides():
-    g = gripper_model(GRIPPER_PRESETS["pal"])
+    g = box_gripper(GRIPPER_PRESETS["pal"])
     obs = obstacle_from_hulls([CUBE.vertices])
     # centred: pads at |x| >= 0.04 clear the 2.5 cm half-width; shifted by 2 cm a pad enters the cube
     hit = poses_collide(g, _poses([0.0, 0.02, -0.02, 0.5]), 0.08, obs)
@@ -31,7 +31,7 @@ def test_open_gripper_around_cube_is_free_and_shifted_collides():
 
 
 def test_all_orientations_about_x_around_cube_free_but_palm_hits_when_too_deep():
-    g = gripper_model(GRIPPER_PRESETS["pal"])
+    g = box_gripper(GRIPPER_PRESETS["pal"])
     obs = obstacle_from_hulls([CUBE.vertices])
     R = rotation_about_x(np.arange(12) * np.pi / 6)
     T = make_transform(R, np.zeros((12, 3)))
@@ -42,7 +42,7 @@ def test_all_orientations_about_x_around_cube_free_but_palm_hits_when_too_deep()
 
 
 def test_mesh_obstacle_and_merge():
-    g = gripper_model(GRIPPER_PRESETS["pal"])
+    g = box_gripper(GRIPPER_PRESETS["pal"])
     plane = trimesh.creation.box((1.0, 1.0, 0.02))
     floor = obstacle_from_mesh(plane.vertices, plane.faces, make_transform(np.eye(3), [0, 0, -0.2]))
     both = merge_obstacles(floor, obstacle_from_hulls([CUBE.vertices]))

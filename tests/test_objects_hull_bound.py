@@ -12,7 +12,7 @@ from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import make_transform, rotation_about_x
 from homegrasp.stages.objects.object_preparation import prepare_object
-from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
+from homegrasp.stages.sim.gripper_collision import box_gripper, obstacle_from_hulls, poses_collide
 
 CFG = load_config("tiny")
 DOWN = rotation_about_x(np.pi)  # approach (TCP z) pointing down, closing axis x
@@ -47,7 +47,7 @@ def test_pybullet_mug_hulls_meet_the_bound_and_leave_the_cup_open(pybullet_mug):
     d = rec.hull_deviation
     assert d.p99_m <= CFG.objects.hull_p99_bound_m and d.max_m <= CFG.objects.hull_max_bound_m, d
     assert rec.decomposition == "coacd" and any(n.startswith("hulls refined: source_pieces") for n in rec.notes)
-    g = gripper_model(CFG.gripper)
+    g = box_gripper(CFG.gripper)
     rim = _rim_poses(make_transform(DOWN, [0.0368, 0.0, 0.09])[None], rec.com_source)
     hulls = obstacle_from_hulls(files["hulls"])
     assert poses_collide(g, rim, 0.08, hulls).tolist() == [False]  # the pad inside the cup meets nothing
@@ -86,7 +86,7 @@ def test_open_single_sided_cup_prepares_as_a_wall(tmp_path):
     d = rec.hull_deviation
     assert d.p99_m <= CFG.objects.hull_p99_bound_m and d.max_m <= CFG.objects.hull_max_bound_m, d
     # a rim grasp: one pad inside the cup is free, closed onto the wall it collides
-    g = gripper_model(CFG.gripper)
+    g = box_gripper(CFG.gripper)
     rim = _rim_poses(make_transform(DOWN, [0.035, 0.0, 0.08])[None], rec.com_source)
     hulls = obstacle_from_hulls(files["hulls"])
     assert poses_collide(g, rim, 0.08, hulls).tolist() == [False]

@@ -16,7 +16,7 @@ from homegrasp.schemas.conventions import camera_inclination, rotation_about_x
 from homegrasp.schemas.gripper import GRIPPER_PRESETS
 from homegrasp.schemas.outcomes import Outcome
 from homegrasp.stages.scenes.deep_check import check_deep
-from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
+from homegrasp.stages.sim.gripper_collision import box_gripper, obstacle_from_hulls, poses_collide
 from homegrasp.stages.tabletop.tabletop_scenes import (
     SUPPORT_ID,
     camera_sphere_pose,
@@ -75,7 +75,7 @@ def test_camera_sphere_ranges_and_upright_view_of_the_origin():
 
 
 def test_plane_and_swept_gripper_collisions():
-    g = gripper_model(GRIPPER_PRESETS["pal"])
+    g = box_gripper(GRIPPER_PRESETS["pal"])
     cube = np.array([[x, y, z] for x in (-0.02, 0.02) for y in (-0.02, 0.02) for z in (0.0, 0.04)])
     top = _pose([0.0, 0.0, -1.0])
     top[:3, 3] = [0.0, 0.0, 0.02]                       # top grasp at the cube's centre

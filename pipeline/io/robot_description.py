@@ -13,6 +13,8 @@ errors, unparsable XML, a joint naming an unknown link, a missing mesh file, ...
 
 from __future__ import annotations
 
+import hashlib
+import json
 import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -24,11 +26,14 @@ import xacro
 from xacro import substitution_args
 
 from homegrasp.pipeline.io.furniture import resolve_uri
-from homegrasp.pipeline.io.ros_packages import PackageNotFound, find_ros_package
+from homegrasp.pipeline.io.meshes import files_sha256
+from homegrasp.pipeline.io.ros_packages import PackageNotFound, find_ros_package, package_search_path
+from homegrasp.schemas.gripper import RobotGripperSpec
 from homegrasp.schemas.tolerances import AXIS_NORM_MIN
 
 __all__ = ["RobotDescriptionError", "CollisionGeometry", "Link", "Joint", "Mimic", "RobotDescription",
-           "JOINT_TYPES", "expand_xacro", "parse_urdf", "read_robot_description", "resolve_description_path"]
+           "JOINT_TYPES", "expand_xacro", "parse_urdf", "read_robot_description", "resolve_description_path",
+           "description_digest", "gripper_identity"]
 
 JOINT_TYPES = ("fixed", "revolute", "continuous", "prismatic")
 GEOMETRY_KINDS = ("mesh", "box", "cylinder", "sphere")
@@ -320,3 +325,35 @@ def read_robot_description(path: Path, search: tuple[Path, ...] = (), xacro_args
         except OSError as exc:
             raise RobotDescriptionError(f"robot description {path}: {exc}") from None
     return parse_urdf(text, path, search)
+
+
+def description_digest(desc: RobotDescription) -> str:
+    """sha256 (hex) of what a description says, independent of where it lies: every link's
+    collision geometry (kind, pose, sizes, each mesh file's bytes and scale) and every joint
+    (type, parent, child, origin, axis, limits, mimic), in name order. Moving the packages to
+    another folder keeps it; editing a mesh or a joint changes it."""
+    def floats(a) -> list[float] | None:
+        return None if a is None else np.round(np.asarray(a, dtype=np.float64), 12).ravel().tolist()
+
+    links = {name: [{"kind": g.kind, "T": floats(g.T_link_geom), "size": floats(g.size), "scale": floats(g.scale),
+                     "radius": g.radius, "length": g.length,
+                     "mesh": files_sha256([g.path]) if g.path is not None else None} for g in link.collisions]
+             for name, link in sorted(desc.links.items())}
+    joints = {name: {"type": j.type, "parent": j.parent, "child": j.child, "T": floats(j.T_parent_joint),
+                     "axis": floats(j.axis), "lower": j.lower, "upper": j.upper,
+                     "mimic": None if j.mimic is None else [j.mimic.joint, j.mimic.multiplier, j.mimic.offset]}
+              for name, j in sorted(desc.joints.items())}
+    payload = json.dumps({"root": desc.root, "links": links, "joints": joints}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()
+
+
+def gripper_identity(spec: RobotGripperSpec, environ: dict[str, str] | None = None) -> dict:
+    """What a configured robot gripper *is*, for fingerprints: the spec's fields without the
+    file's location (``urdf``, ``search_path``) plus ``description_digest`` of the expanded
+    description (read each time: an edited file counts at once). Raises RobotDescriptionError
+    when the description cannot be read."""
+    search = package_search_path(spec.search_path, environ)
+    desc = read_robot_description(resolve_description_path(spec.urdf, search), search, spec.xacro_args)
+    out = spec.model_dump(mode="json", exclude={"urdf", "search_path"})
+    out["description_sha256"] = description_digest(desc)
+    return out

@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError, field_validator
 
-from ..gripper import GRIPPER_PRESETS, ROBOT_GRIPPER_PRESETS, GripperSpec, RobotGripperSpec
+from ..gripper import GRIPPER_PRESETS, GripperSpec, RobotGripperSpec, gripper_from_config
 from .balance import BalanceConfig
 from .base import Section
 from .engine import EngineConfig, StoreConfig
@@ -39,7 +39,7 @@ class HomegraspConfig(Section):
     run: RunConfig = RunConfig()
     engine: EngineConfig = EngineConfig()
     store: StoreConfig = StoreConfig()
-    gripper: GripperSpec = GRIPPER_PRESETS["pal"]
+    gripper: GripperSpec | RobotGripperSpec = GRIPPER_PRESETS["pal"]
     objects: ObjectsConfig = ObjectsConfig()
     grasps: GraspSamplingConfig = GraspSamplingConfig()
     furniture: FurnitureConfig = FurnitureConfig()
@@ -51,23 +51,10 @@ class HomegraspConfig(Section):
     @field_validator("gripper", mode="before")
     @classmethod
     def _gripper_preset(cls, value: Any) -> Any:
-        named = value if isinstance(value, str) else value.get("preset") if isinstance(value, dict) else None
-        if named in ROBOT_GRIPPER_PRESETS or (isinstance(value, dict) and "urdf" in value) \
-                or isinstance(value, RobotGripperSpec):
-            raise ValueError("a gripper from a robot description (schemas.gripper.RobotGripperSpec, e.g. "
-                             f"{sorted(ROBOT_GRIPPER_PRESETS)}) is read by stages.sim.gripper_model but not yet "
-                             f"used by the pipeline stages; allowed here: {sorted(GRIPPER_PRESETS)}")
-        if isinstance(value, str):
-            if value not in GRIPPER_PRESETS:
-                raise ValueError(f"unknown gripper preset {value!r}; allowed: {sorted(GRIPPER_PRESETS)}")
-            return GRIPPER_PRESETS[value]
-        if isinstance(value, dict) and "preset" in value:
-            base = GRIPPER_PRESETS.get(value["preset"])
-            if base is None:
-                raise ValueError(f"unknown gripper preset {value['preset']!r}; allowed: {sorted(GRIPPER_PRESETS)}")
-            rest = {k: v for k, v in value.items() if k != "preset"}
-            return base.model_copy(update=rest) if rest else base
-        return value
+        """A box preset name, a robot-description preset (``pal-urdf``, ``robotiq-2f85``),
+        ``{preset: NAME, field: value}``, ``{urdf: ..., ...}`` or a box gripper's fields
+        (``schemas.gripper.gripper_from_config``)."""
+        return gripper_from_config(value)
 
     def section(self, dotted: str) -> Any:
         node: Any = self
@@ -79,8 +66,12 @@ class HomegraspConfig(Section):
         return json.dumps(self.model_dump(mode="json"), sort_keys=True)
 
 
-def section_fingerprint(config: HomegraspConfig, sections: tuple[str, ...]) -> str:
+def section_fingerprint(config: HomegraspConfig, sections: tuple[str, ...],
+                        replace: dict[str, Any] | None = None) -> str:
     """Stable sha256 of the named config sections (dotted paths).
+
+    ``replace``: {section: JSON value} hashed instead of a section's fields (the engine passes
+    a robot gripper's identity: its description's content, not the folder it was found in).
 
     An entry ``"!a.b"`` removes field ``b`` of section ``a`` from what is hashed: a
     field that only decides *which* units exist (e.g. ``scenes.scenes_per_split``)
@@ -89,7 +80,11 @@ def section_fingerprint(config: HomegraspConfig, sections: tuple[str, ...]) -> s
     payload: dict[str, Any] = {}
     for name in sorted(s for s in sections if not s.startswith("!")):
         value = config.section(name)
-        payload[name] = value.model_dump(mode="json") if isinstance(value, Section | GripperSpec) else value
+        if replace is not None and name in replace:
+            payload[name] = replace[name]
+        else:
+            payload[name] = value.model_dump(mode="json") if isinstance(value, Section | GripperSpec | RobotGripperSpec) \
+                else value
     for excluded in (s[1:] for s in sections if s.startswith("!")):
         for name, value in payload.items():
             if excluded.startswith(name + ".") and isinstance(value, dict):

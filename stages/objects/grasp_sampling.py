@@ -37,11 +37,17 @@ from homegrasp.pipeline.io.objects import GraspTable, read_hulls, read_object, w
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitLayout, UnitRejected
 from homegrasp.schemas.config.grasps import GraspSamplingConfig
 from homegrasp.schemas.conventions import make_transform, orientation_angles, rotation_about_x
-from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.objects import GRASP_TABLE_LAYOUT, GraspSummary
 from homegrasp.schemas.tolerances import MIN_GRASP_WIDTH_M, UNIT_Z_SLACK
 from homegrasp.stages.sampling import sample_triangles
-from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
+from homegrasp.stages.sim.gripper_collision import (
+    box_gripper,
+    convex_gripper,
+    obstacle_from_hulls,
+    pieces_collide,
+    poses_collide,
+)
+from homegrasp.stages.sim.gripper_model import GripperModel, load_gripper
 
 from .force_closure import robust_force_closure
 from .object_metrics import grasp_difficulty
@@ -123,15 +129,29 @@ def approach_angles(T_obj_tcp: np.ndarray) -> np.ndarray:
     return np.mod(np.arctan2(sin_a, cos_a), 2.0 * np.pi)
 
 
-def collision_free_mask(T_obj_tcp: np.ndarray, gripper: GripperSpec, hulls: list[np.ndarray], n_orientations: int = 12
-                        ) -> np.ndarray:
-    """(N,) uint16: bit k set iff the fully open gripper at T_obj_tcp · Rx(ω_k) does not touch the hulls."""
+def collision_free_mask(T_obj_tcp: np.ndarray, gripper: GripperModel, hulls: list[np.ndarray], n_orientations: int = 12,
+                        widths: np.ndarray | None = None) -> np.ndarray:
+    """(N,) uint16: bit k set iff the fully open gripper at T_obj_tcp · Rx(ω_k) does not touch the hulls.
+
+    A box preset is tested as its fcl boxes; a hand from its description as its convex
+    pieces at ``max_opening_m``, placed where the open hand stands for a grasp of width
+    ``widths`` (N,) (m; needed when the TCP moves with the opening: ``T_tcp_open``), so the
+    pads' width, the palm and the curled links decide how deep the hand reaches."""
     N = len(T_obj_tcp)
     if N == 0:
         return np.zeros(0, dtype=np.uint16)
     Rx = make_transform(rotation_about_x(orientation_angles(n_orientations)), np.zeros((n_orientations, 3)))
-    T = np.einsum("nij,kjl->nkil", T_obj_tcp, Rx).reshape(-1, 4, 4)
-    hit = poses_collide(gripper_model(gripper), T, gripper.max_opening_m, obstacle_from_hulls(hulls)).reshape(N, n_orientations)
+    obstacle = obstacle_from_hulls(hulls)
+    if gripper.spec is not None:
+        T = np.einsum("nij,kjl->nkil", T_obj_tcp, Rx).reshape(-1, 4, 4)
+        hit = poses_collide(box_gripper(gripper.spec), T, gripper.max_opening_m, obstacle).reshape(N, n_orientations)
+    else:
+        if widths is None:
+            raise ValueError(f"{gripper.name}: the grasp widths are needed to place the open hand")
+        T_open = gripper.T_tcp_open(widths)
+        T = np.einsum("nij,kjl,nlm->nkim", T_obj_tcp, Rx, T_open).reshape(-1, 4, 4)
+        hand = convex_gripper(gripper.pieces(gripper.max_opening_m), gripper.max_opening_m)
+        hit = pieces_collide(hand, T, obstacle).reshape(N, n_orientations)
     bits = (1 << np.arange(n_orientations)).astype(np.uint16)
     return ((~hit) * bits).sum(axis=1).astype(np.uint16)
 
@@ -186,16 +206,16 @@ def sample_antipodal_grasps(mesh: trimesh.Trimesh, cfg: GraspSamplingConfig, max
             "n_eps_evaluations": evals}
 
 
-def grasp_table(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray], config, rng: np.random.Generator
-                ) -> GraspTable:
+def grasp_table(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray], config, rng: np.random.Generator,
+                cache_dir: Path | None = None) -> GraspTable:
     """Sample, frame and collision-check the grasps of one object (pure computation)."""
     cfg = config.grasps
-    gripper = config.gripper
+    gripper = load_gripper(config.gripper, cache_dir)
     s = sample_antipodal_grasps(mesh, cfg, gripper.max_opening_m, rng)
     # One approach angle per kept grasp, drawn after sampling (contacts and ε_FC do not depend on it).
     alpha = draw_approach_angles(len(s["width"]), rng)
     T = grasp_frames(s["contacts"], alpha) if len(s["width"]) else np.zeros((0, 4, 4))
-    mask = collision_free_mask(T, gripper, hulls, cfg.orientations)
+    mask = collision_free_mask(T, gripper, hulls, cfg.orientations, np.asarray(s["width"]))
     summary = GraspSummary(object_id=object_id, n_grasps=len(s["width"]), n_attempts=int(s["n_attempts"]),
                            n_eps_evaluations=int(s["n_eps_evaluations"]), difficulty=grasp_difficulty(s["eps_fc"]),
                            fc_threshold=cfg.fc_threshold, gripper=gripper.name, max_opening_m=gripper.max_opening_m,
@@ -221,7 +241,7 @@ def run_unit(ctx: UnitContext) -> None:
     unit_dir = ctx.inputs.unit_dir("objects.prepare", ctx.key)
     mesh = load_prepared_mesh(unit_dir)
     hulls = read_hulls(unit_dir)
-    table = grasp_table(ctx.key, mesh, hulls, ctx.config, ctx.rng)
+    table = grasp_table(ctx.key, mesh, hulls, ctx.config, ctx.rng, ctx.cache_dir)
     write_grasps(ctx.out_dir, table)
     ctx.count("grasps", len(table))
     ctx.count("eps_fc_evaluations", table.summary.n_eps_evaluations)

@@ -26,6 +26,7 @@ from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import config_from_json
 from homegrasp.schemas.config.objects import COACD_PROFILES
 from homegrasp.schemas.objects import HullDeviation, ObjectRecord, StablePose
+from homegrasp.stages.sim.gripper_model import load_gripper
 
 from .convex_decomposition import decompose, is_convex, mesh_hash, pieces_if_convex
 from .hull_deviation import hull_deviation
@@ -233,7 +234,7 @@ def prepare_object(entry: ObjectEntry, config, cache_dir: Path, count=None) -> t
     mesh, hulls, decomposition, sha, is_clean = _load(entry, cfg, cache_dir, count, notes)
     if not np.isfinite(np.asarray(mesh.vertices)).all():
         raise UnitRejected("non-finite vertices: NaN/inf coordinates")
-    s = _scale_factor(entry, mesh, config.gripper.max_opening_m)
+    s = _scale_factor(entry, mesh, load_gripper(config.gripper, cache_dir).max_opening_m)
     if s != 1.0:
         mesh = apply_scale(mesh, s)
         hulls = [h * s for h in hulls] if hulls is not None else None

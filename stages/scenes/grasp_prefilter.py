@@ -14,8 +14,15 @@ palm copies along the lift, which lies inside the true swept volume, so a hit
 is a certain ``retreat_collides`` (given the pose and approach are clear). What
 the fingers meet during the lift is left to physics.
 
-Frames: everything in the world frame (z up, m). Gripper boxes come from
-``schemas.gripper.GripperSpec`` via ``stages.gripper_collision``.
+Frames: everything in the world frame (z up, m); TCP poses are those of the *open* hand
+(for a hand whose TCP moves with the opening, ``GripperModel.T_tcp_open`` turns a grasp
+pose at width w into it; the box presets' TCP does not move). Gripper shapes come from
+``stages.sim.gripper_model.GripperModel``: a box preset's boxes via
+``stages.sim.gripper_collision.box_gripper``, a description's convex pieces via
+``convex_gripper``. What follows about exactness holds for the boxes; a hand's convex pieces
+meet every obstacle through GJK in pybullet too, and the tester treats them as unrounded
+(``box_margin_m`` = 0: pybullet's own 1 mm margin on the hand's hulls is not modelled, so a
+contact shallower than that may be judged differently by the prefilter and by physics).
 
 Exactness with respect to pybullet (measured, pybullet 3.2.7): box against box
 (gripper against furniture boxes or box-primitive objects) is exact, with sharp
@@ -39,14 +46,16 @@ from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.outcomes import Outcome
 from homegrasp.schemas.tolerances import MIN_BOX_EDGE_M
 from homegrasp.stages.sim.gripper_collision import (
-    GripperModel,
+    BoxGripper,
+    ConvexGripper,
     Obstacle,
-    box_poses,
+    convex_gripper,
     obstacle_from_hulls,
     obstacle_from_mesh,
-    poses_collide,
+    shape_poses,
+    shapes_collide,
 )
-from homegrasp.stages.sim.gripper_model import box_corners
+from homegrasp.stages.sim.gripper_model import GripperModel, box_corners
 from homegrasp.stages.sim.scene_model import SettledScene
 
 # Code of an orientation the prefilter could not decide (physics must run it).
@@ -104,7 +113,7 @@ def scene_obstacles(scene: SettledScene, T_world_obj: dict[int, np.ndarray] | No
                           np.array([r[3] for r in rows], dtype=np.float64))
 
 
-def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> GripperModel:
+def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> BoxGripper:
     """A rigid set of three boxes in the TCP frame in the form ``poses_collide`` takes.
 
     sizes, centers: (3, 3) full extents and centres (m, TCP frame). Used with
@@ -113,37 +122,80 @@ def box_model(spec: GripperSpec, sizes: np.ndarray, centers: np.ndarray) -> Grip
     sizes = np.maximum(np.asarray(sizes, dtype=np.float64), MIN_BOX_EDGE_M)
     centers = np.asarray(centers, dtype=np.float64)
     objects = tuple(fcl.CollisionObject(fcl.Box(*s), fcl.Transform()) for s in sizes)
-    return GripperModel(spec=spec, half_extents=0.5 * sizes, centers=centers.copy(), objects=objects)
+    return BoxGripper(spec=spec, half_extents=0.5 * sizes, centers=centers.copy(), objects=objects)
 
 
 class PrefilterModels:
     """The fcl gripper shapes of the prefilter, built on demand per obstacle margin.
 
-    Kinds (all in the TCP frame; ``get(kind, grow)`` grows the nominal boxes by ``grow``
-    per side, negative = shrink):
+    Kinds (all in the TCP frame of the *open* hand; ``get(kind, grow)`` grows the nominal
+    shapes by ``grow`` per side, negative = shrink):
     "pose":     palm + open fingers (pre-placed at max opening, used with opening 0);
-    "approach": the same boxes extended backwards along -z by the pre-grasp distance;
+    "approach": the same shapes extended backwards along -z by the pre-grasp distance;
     "palm":     the palm alone (other slots: specks at its centre, inside it);
     "closed":   palm + fingers at opening 0 (jaws shut on nothing);
     "closing":  the region the pads sweep when closing (between them, at max opening).
+
+    A box preset (``model.spec``) gives its boxes (``BoxGripper``, exact against pybullet,
+    module docstring). A hand from its description gives its convex pieces
+    (``ConvexGripper``): "palm" are the pieces of the links that do not move with the
+    opening, "closed" the pieces at the narrowest opening, "approach" each piece's hull with
+    its copy ``pregrasp_distance_m`` back, "closing" the hull of the pads' contact patches at
+    the widest, middle and narrowest opening (the curl of a linkage hand included). A piece
+    grows by the Minkowski sum with a cube of half-edge ``grow`` (a superset of the rounded
+    piece: candidates only) and shrinks towards its centre.
     """
 
     KINDS = ("pose", "approach", "palm", "closed", "closing")
 
-    def __init__(self, spec: GripperSpec, pregrasp_distance_m: float, tolerance_m: float):
-        self.spec = spec
+    def __init__(self, model: GripperModel, pregrasp_distance_m: float, tolerance_m: float):
+        self.model = model
+        self.spec = model.spec
         self.pregrasp_distance_m = float(pregrasp_distance_m)
         self.tolerance_m = float(tolerance_m)
-        self._cache: dict[tuple[str, float], GripperModel] = {}
+        self._cache: dict[tuple[str, float], BoxGripper | ConvexGripper] = {}
+        self._pieces: dict[str, list[np.ndarray]] = {}
 
-    def get(self, kind: str, grow: float = 0.0) -> GripperModel:
+    def get(self, kind: str, grow: float = 0.0) -> BoxGripper | ConvexGripper:
         key = (kind, round(float(grow), 9))
         if key not in self._cache:
-            self._cache[key] = self._build(kind, float(grow))
+            if kind not in self.KINDS:
+                raise ValueError(f"unknown prefilter shape {kind!r}; allowed: {self.KINDS}")
+            self._cache[key] = self._build(kind, float(grow)) if self.spec is not None \
+                else convex_gripper([grown(v, float(grow)) for v in self.pieces(kind)], self.model.max_opening_m)
         return self._cache[key]
 
-    def _build(self, kind: str, grow: float) -> GripperModel:
+    def pieces(self, kind: str) -> list[np.ndarray]:
+        """The nominal convex pieces of ``kind`` (a hand from its description), (k, 3) each in the
+        open hand's TCP frame."""
+        if kind not in self._pieces:
+            m, w = self.model, self.model.max_opening_m
+            if kind == "pose":
+                out = m.open_pieces()
+            elif kind == "approach":
+                out = m.open_pieces(self.pregrasp_distance_m)
+            elif kind == "palm":
+                fixed = set(m.fixed_links())
+                out = [v for v, ln in zip(m.pieces(w), m.piece_links) if ln in fixed]
+                if not out:
+                    raise ValueError(f"{m.name}: every link moves with the opening; no palm to pre-test the lift")
+            elif kind == "closed":
+                out = m.pieces(m.min_opening_m, frame_opening_m=w)
+            else:  # closing
+                corners = []
+                for wi in (w, 0.5 * (w + m.min_opening_m), m.min_opening_m):
+                    bounds, _ = m.contact_patches(wi)
+                    lo, hi = bounds[:, 0].min(axis=0), bounds[:, 1].max(axis=0)
+                    lo[0], hi[0] = bounds[0, :, 0].max(), bounds[1, :, 0].min()  # between the pads' surfaces
+                    box = box_corners(np.maximum(hi - lo, MIN_BOX_EDGE_M), 0.5 * (lo + hi))
+                    corners.append(box - m.T_tcp_open(np.array([wi]))[0, :3, 3])
+                out = [np.concatenate(corners)]
+            self._pieces[kind] = out
+        return self._pieces[kind]
+
+    def _build(self, kind: str, grow: float) -> BoxGripper:
         spec = self.spec
+        assert spec is not None
         speck = np.full(3, MIN_BOX_EDGE_M)
         if kind == "closing":
             pad = spec.finger_boxes()[0]
@@ -159,18 +211,34 @@ class PrefilterModels:
         elif kind == "palm":
             sizes = np.stack([sizes[0], speck, speck])
             centers = np.stack([centers[0]] * 3)
-        elif kind not in ("pose", "closed"):
-            raise ValueError(f"unknown prefilter shape {kind!r}; allowed: {self.KINDS}")
         return box_model(spec, sizes, centers)
 
 
-def prefilter_models(spec: GripperSpec, pregrasp_distance_m: float, tolerance_m: float) -> PrefilterModels:
-    return PrefilterModels(spec, pregrasp_distance_m, tolerance_m)
+def grown(vertices: np.ndarray, grow: float) -> np.ndarray:
+    """(k', 3) vertices of a convex piece grown by ``grow`` (m) per side: the Minkowski sum with
+    a cube of half-edge ``grow`` (contains the piece rounded by ``grow``); ``grow`` < 0 moves
+    every vertex ``|grow|`` towards the piece's centre (inside the piece); 0 returns it."""
+    v = np.asarray(vertices, dtype=np.float64)
+    if grow > 0.0:
+        return (v[:, None, :] + grow * _CUBE[None]).reshape(-1, 3)
+    if grow < 0.0:
+        c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        d = v - c
+        r = np.linalg.norm(d, axis=1, keepdims=True)
+        return c + d * np.maximum(0.0, 1.0 + grow / np.maximum(r, MIN_BOX_EDGE_M))
+    return v
 
 
-def _min_distance(model: GripperModel, T: np.ndarray, obstacle: Obstacle) -> np.ndarray:
-    """(m,) smallest fcl distance (m) between the model's boxes at poses T (m, 4, 4) and the obstacle."""
-    poses = box_poses(model, T, 0.0)
+_CUBE = box_corners((2.0, 2.0, 2.0))
+
+
+def prefilter_models(gripper: GripperModel, pregrasp_distance_m: float, tolerance_m: float) -> PrefilterModels:
+    return PrefilterModels(gripper, pregrasp_distance_m, tolerance_m)
+
+
+def _min_distance(model: BoxGripper | ConvexGripper, T: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """(m,) smallest fcl distance (m) between the model's shapes at poses T (m, 4, 4) and the obstacle."""
+    poses = shape_poses(model, T)
     out = np.full(len(T), np.inf)
     request = fcl.DistanceRequest()
     for i in range(len(T)):
@@ -197,12 +265,12 @@ def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, s
         if len(todo) == 0:
             break
         threshold = r_grip + margin - tol  # collision iff distance(gripper cores, obstacle) < threshold
-        cand = todo[poses_collide(models.get(kind, margin - tol), T[todo], 0.0, obstacle)]
+        cand = todo[shapes_collide(models.get(kind, margin - tol), T[todo], obstacle)]
         if len(cand) == 0 or threshold <= 0.0:
             hit[cand] = True
             continue
         core = models.get(kind, -r_grip)
-        certain = poses_collide(core, T[cand], 0.0, obstacle)
+        certain = shapes_collide(core, T[cand], obstacle)
         hit[cand[certain]] = True
         band = cand[~certain]
         if len(band):
@@ -274,6 +342,6 @@ def closing_volume_owners(models: PrefilterModels, T_world_tcp: np.ndarray, scen
     for obstacle, who, margin in zip(scene.obstacles, scene.owner, scene.margin):
         if who < 0:
             continue
-        for i in np.flatnonzero(poses_collide(models.get("closing", margin), T, 0.0, obstacle)):
+        for i in np.flatnonzero(shapes_collide(models.get("closing", margin), T, obstacle)):
             out[i].add(int(who))
     return out

@@ -51,7 +51,7 @@ import numpy as np
 
 from homegrasp.schemas.config.grasp_test import GraspTestConfig
 from homegrasp.schemas.conventions import orientation_angles, rotation_about_x
-from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.gripper import GripperSpec, RobotGripperSpec
 from homegrasp.schemas.outcomes import Outcome
 from homegrasp.stages.scenes.grasp_prefilter import (
     UNDECIDED,
@@ -61,6 +61,7 @@ from homegrasp.stages.scenes.grasp_prefilter import (
     prefilter_outcomes,
     scene_obstacles,
 )
+from homegrasp.stages.sim.gripper_model import GripperModel, load_gripper
 from homegrasp.stages.sim.scene_model import SettledScene
 
 from .grasp_trial import TrialWorld, load_trial_world, run_trial
@@ -126,15 +127,21 @@ class GraspTester:
     """Grasp testing in one settled scene. Use as a context manager (owns a pybullet world).
 
     scene:   the settled scene (objects at their settled poses, hulls scaled).
-    gripper: the gripper description (boxes in the TCP frame).
+    gripper: the gripper (a box preset or a hand from its robot description, the
+             ``gripper:`` config value or its ``GripperModel``).
     cfg:     ``GraspTestConfig`` (``reference_mode`` selects the straightforward design).
+
+    A hand whose TCP moves with the opening (a linkage) is tested where its open TCP stands
+    for the grasp's width (``GripperModel.T_tcp_open``): the trials, the prefilter and the lift
+    all see that pose, and the hand closes to the grasp with its base still.
     """
 
-    def __init__(self, scene: SettledScene, gripper: GripperSpec, cfg: GraspTestConfig):
+    def __init__(self, scene: SettledScene, gripper: GripperSpec | RobotGripperSpec | GripperModel,
+                 cfg: GraspTestConfig):
         self.scene = scene
-        self.spec = gripper
+        self.hand = gripper if isinstance(gripper, GripperModel) else load_gripper(gripper)
         self.cfg = cfg
-        self._main = load_trial_world(scene, gripper, cfg, frozenset(), None)  # every object dynamic
+        self._main = load_trial_world(scene, self.hand, cfg, frozenset(), None)  # every object dynamic
         try:
             self._activate(self._main)
             self._analyse()
@@ -160,8 +167,9 @@ class GraspTester:
             self.touching[i] = {self.instance_of[x] for x in near if x in self.instance_of}
         # Box-primitive objects meet the gripper's boxes exactly (box-box); meshes with margins.
         margin = {i: cfg.mesh_collision_margin_m if w.has_mesh_shape(b) else 0.0 for i, b in self.bodies.items()}
-        self.obstacles = scene_obstacles(self.scene, self.T_world_obj, margin, cfg.box_collision_margin_m)
-        self.models = prefilter_models(self.spec, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
+        rounding = cfg.box_collision_margin_m if self.hand.is_boxes else 0.0  # grasp_prefilter's docstring
+        self.obstacles = scene_obstacles(self.scene, self.T_world_obj, margin, rounding)
+        self.models = prefilter_models(self.hand, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
 
     def close(self) -> None:
         if self.trial_world is not self._main:
@@ -205,9 +213,11 @@ class GraspTester:
         widths = np.asarray(widths, dtype=np.float64).reshape(-1)
         n, k = len(T), cfg.orientations
         outcomes = np.full((n, k), UNDECIDED, dtype=np.uint8)
-        too_wide = widths > self.spec.max_opening_m
+        too_wide = widths > self.hand.max_opening_m
         outcomes[too_wide] = Outcome.TOO_WIDE
         poses = orientation_poses(T, k)
+        if not self.hand.is_boxes:  # the open hand's TCP for each grasp's width
+            poses = poses @ self.hand.T_tcp_open(np.minimum(widths, self.hand.max_opening_m))[:, None]
         todo = np.argwhere(~too_wide[:, None].repeat(k, axis=1))  # (m, 2) grasp, orientation
         counters = {"too_wide": int(too_wide.sum()) * k, "prefiltered": 0, "physics_trials": 0, "physics_steps": 0}
         cpu = {"prefilter": 0.0, "physics": 0.0, "world_build": 0.0}
@@ -232,13 +242,13 @@ class GraspTester:
                 static = frozenset(self.bodies) - dynamic
                 if static:  # a world of this target where the other bodies are static
                     t_build = time.process_time()
-                    self._activate(load_trial_world(self.scene, self.spec, cfg, static, self.T_world_obj))
+                    self._activate(load_trial_world(self.scene, self.hand, cfg, static, self.T_world_obj))
                     counters["worlds_built"] = 1
                     cpu["world_build"] = time.process_time() - t_build
         todo = todo[run[todo[:, 0]]] if len(todo) else todo
         try:
             for g, o in todo:
-                code, steps = self.trial(instance, poses[g, o])
+                code, steps = self.trial(instance, poses[g, o], float(widths[g]))
                 outcomes[g, o] = code
                 counters["physics_trials"] += 1
                 counters["physics_steps"] += steps
@@ -265,11 +275,12 @@ class GraspTester:
             stack.extend(self.touching[i] - out)
         return out
 
-    def trial(self, instance: int, T_world_tcp: np.ndarray) -> tuple[int, int]:
-        """One orientation of object ``instance`` at the grasp pose ``T_world_tcp`` (4, 4) in the
-        active world (``grasp_trial.run_trial``: approach, close, lift, hold, judge); returns
+    def trial(self, instance: int, T_world_tcp: np.ndarray, width_m: float | None = None) -> tuple[int, int]:
+        """One orientation of object ``instance`` with the open hand's TCP at ``T_world_tcp`` (4, 4)
+        in the active world (``grasp_trial.run_trial``: approach, close, lift, hold, judge), the
+        grip force set for a grasp of ``width_m`` (default: the widest opening); returns
         (outcome code, physics steps taken)."""
-        return run_trial(self.trial_world, self.bodies[instance], T_world_tcp, self._lift_path_collides)
+        return run_trial(self.trial_world, self.bodies[instance], T_world_tcp, self._lift_path_collides, width_m)
 
     def _lift_path_collides(self, T_world_tcp: np.ndarray) -> bool:
         """Does the closed gripper's lift from the (4, 4) pose collide (fcl, the prefilter's rule 3)?"""

@@ -20,7 +20,10 @@ The reference design simulates every phase in full and keeps the first rule hit;
 fast design ends a trial as soon as its outcome is known. Both start from the world's
 saved start state, so a trial does not depend on the trials before it.
 
-Frames: world z up (m); grasp poses are T_world_tcp (x closing axis, z approach).
+Frames: world z up (m); grasp poses are T_world_tcp (x closing axis, z approach) of the
+open gripper (the tester moves a linkage hand's TCP to where it stands open for the grasp's
+width). The pybullet calls are in ``stages.sim.gripper_sim`` (the box gripper or a hand from
+its description, one interface).
 """
 
 from __future__ import annotations
@@ -31,9 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from homegrasp.schemas.config.grasp_test import GraspTestConfig
-from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.gripper import GripperSpec, RobotGripperSpec
 from homegrasp.schemas.outcomes import Outcome
-from homegrasp.stages.sim.gripper_sim import GripperBody, pad_bodies
+from homegrasp.stages.sim.gripper_model import GripperModel, load_gripper
+from homegrasp.stages.sim.gripper_sim import GripperBody, RobotGripperBody, gripper_body
 from homegrasp.stages.sim.physics import PhysicsWorld
 from homegrasp.stages.sim.scene_model import SettledScene
 
@@ -73,7 +77,7 @@ class TrialWorld:
     floor: int
     furniture: int
     bodies: dict[int, int]
-    gripper: GripperBody
+    gripper: GripperBody | RobotGripperBody
     start_state: int
     cfg: GraspTestConfig
     steps: PhaseSteps
@@ -84,7 +88,7 @@ class TrialWorld:
 
     def pad_contacts(self) -> set[tuple[int, int]]:
         """(pad link 0/1, other body) the gripper's pads touch (after the last step)."""
-        return pad_bodies(self.world.calls.contacts(self.gripper.body), self.cfg.touch_distance_m)
+        return self.gripper.pad_bodies(self.world.calls.contacts(self.gripper.body), self.cfg.touch_distance_m)
 
     def close(self) -> None:
         if self.world.is_open:
@@ -92,8 +96,8 @@ class TrialWorld:
             self.world.close()
 
 
-def load_trial_world(scene: SettledScene, spec: GripperSpec, cfg: GraspTestConfig, static: frozenset[int],
-                     T_world_obj: dict[int, np.ndarray] | None) -> TrialWorld:
+def load_trial_world(scene: SettledScene, gripper: GripperSpec | RobotGripperSpec | GripperModel, cfg: GraspTestConfig,
+                     static: frozenset[int], T_world_obj: dict[int, np.ndarray] | None) -> TrialWorld:
     """A loaded world: floor, furniture, the scene's objects (at ``T_world_obj[instance]``, default
     their settled poses; those in ``static`` with a fixed base), the gripper; settled for
     ``SETTLE_BEFORE_TRIALS_S`` and saved as the trials' start state."""
@@ -102,6 +106,7 @@ def load_trial_world(scene: SettledScene, spec: GripperSpec, cfg: GraspTestConfi
     # Contact pairs solved in a sorted order: measured, without it a restored trial of a
     # compound (multi-hull) object depends on the trials run before it (another final pose,
     # and for marginal grips another label).
+    hand = gripper if isinstance(gripper, GripperModel) else load_gripper(gripper)
     w = PhysicsWorld(time_step_s=cfg.time_step_s, solver_iterations=cfg.solver_iterations,
                      constraint_erp=cfg.constraint_erp, sorted_pairs=True)
     try:
@@ -118,8 +123,8 @@ def load_trial_world(scene: SettledScene, spec: GripperSpec, cfg: GraspTestConfi
             else:
                 body = w.load_object(obj.urdf_path, T, obj.scale)
             bodies[obj.instance] = body
-        gripper = GripperBody(w, spec, cfg.gripper_friction, min(cfg.max_force_n, spec.max_force_n),
-                              cfg.constraint_max_force_n)
+        gripper = gripper_body(w, hand, cfg.gripper_friction, min(cfg.max_force_n, hand.max_force_n),
+                               cfg.constraint_max_force_n)
         w.step(w.steps_for(SETTLE_BEFORE_TRIALS_S))
         return TrialWorld(world=w, floor=floor, furniture=furniture, bodies=bodies, gripper=gripper,
                           start_state=w.save_state(), cfg=cfg, steps=PhaseSteps.of(w, cfg))
@@ -179,7 +184,7 @@ def close(tw: TrialWorld, target: int, T_world_tcp: np.ndarray,
         for _ in range(n):
             calls.step()
         return None, n
-    open_m, closed_m, stall_v, stall_n = grip.spec.max_opening_m, cfg.closed_opening_m, cfg.stall_speed_m_s, \
+    open_m, closed_m, stall_v, stall_n = grip.max_opening_m, cfg.closed_opening_m, cfg.stall_speed_m_s, \
         tw.steps.stall
     stalled = 0
     for s in range(n):
@@ -208,10 +213,10 @@ class RetreatWatch:
 
     def __init__(self, tw: TrialWorld, target: int):
         calls, cfg = tw.world.calls, tw.cfg
-        self._calls, self._target, self._gbody = calls, target, tw.gripper.body
+        self._calls, self._target, self._gbody, self._grip = calls, target, tw.gripper.body, tw.gripper
         self._touch, self._deep = cfg.touch_distance_m, -cfg.contact_tolerance_m
         calls.detect_collisions()
-        self._excused_pads = pad_bodies(calls.contacts(self._gbody), self._touch) - {(0, target), (1, target)}
+        self._excused_pads = self._grip.pad_bodies(calls.contacts(self._gbody), self._touch) - {(0, target), (1, target)}
         self._excused_target = calls.contacts(target).bodies_within(self._touch) - {self._gbody}
         self._freed = False
 
@@ -219,8 +224,8 @@ class RetreatWatch:
         """A retreat collision after the last step."""
         target, gbody = self._target, self._gbody
         g = self._calls.contacts(gbody)
-        self._excused_pads &= pad_bodies(g, self._touch)
-        hit = {(link, b) for link, b in g.links_within(self._deep) if b != target} - self._excused_pads
+        self._excused_pads &= self._grip.pad_bodies(g, self._touch)
+        hit = {(part, b) for part, b in self._grip.link_contacts(g, self._deep) if b != target} - self._excused_pads
         t = self._calls.contacts(target)
         if not (t.bodies_within(self._touch) - {gbody}):
             self._freed = True
@@ -279,10 +284,13 @@ def judge(tw: TrialWorld, target: int, z_lift_start: float) -> int:
 
 
 def run_trial(tw: TrialWorld, target: int, T_world_tcp: np.ndarray,
-              lift_path_collides: LiftPathCollides) -> tuple[int, int]:
-    """One orientation on body ``target`` at the grasp pose ``T_world_tcp`` (4, 4), from the
-    world's start state; returns (outcome code, physics steps taken)."""
+              lift_path_collides: LiftPathCollides, width_m: float | None = None) -> tuple[int, int]:
+    """One orientation on body ``target`` with the open gripper's TCP at ``T_world_tcp`` (4, 4),
+    from the world's start state, the grip force set for a grasp of ``width_m`` (m; default the
+    widest opening: it matters only for a hand whose linkage changes the force it transmits);
+    returns (outcome code, physics steps taken)."""
     tw.world.restore_state(tw.start_state)
+    tw.gripper.grip_for(width_m)
     reference = tw.cfg.reference_mode
     if reference:
         label, steps = approach(tw, T_world_tcp)

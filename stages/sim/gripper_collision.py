@@ -10,7 +10,7 @@ for solids).
 
 Public API (stable; used by object grasp sampling and by scene grasp testing):
 
-- ``gripper_model(spec) -> GripperModel``
+- ``box_gripper(spec) -> BoxGripper``
 - ``obstacle_from_hulls(hulls, T_obs_part=None) -> Obstacle``
 - ``obstacle_from_mesh(vertices, faces, T_obs_part=None) -> Obstacle``
 - ``merge_obstacles(*obstacles) -> Obstacle``
@@ -36,12 +36,13 @@ from scipy.spatial import ConvexHull
 
 from homegrasp.schemas.gripper import GripperSpec
 
-__all__ = ["GripperModel", "Obstacle", "gripper_model", "obstacle_from_hulls", "obstacle_from_mesh",
-           "merge_obstacles", "poses_collide", "ConvexGripper", "convex_gripper", "pieces_collide"]
+__all__ = ["BoxGripper", "Obstacle", "box_gripper", "obstacle_from_hulls", "obstacle_from_mesh",
+           "merge_obstacles", "poses_collide", "ConvexGripper", "convex_gripper", "pieces_collide",
+           "piece_poses", "shape_poses", "shapes_collide"]
 
 
 @dataclass(frozen=True)
-class GripperModel:
+class BoxGripper:
     """fcl boxes of one gripper. ``half_extents`` (3, 3) and ``centers`` (3, 3) are in the
     TCP frame for (palm, finger_1, finger_2); the finger centres are those at zero opening
     (their x is shifted by ±opening/2 per pose)."""
@@ -64,14 +65,14 @@ class Obstacle:
     part_hi: np.ndarray | None = None
 
 
-def gripper_model(spec: GripperSpec) -> GripperModel:
+def box_gripper(spec: GripperSpec) -> BoxGripper:
     """Build the fcl boxes (palm, finger_1, finger_2) of ``spec``."""
     palm, f1, f2 = spec.boxes(opening_m=0.0)
     boxes = (palm, f1, f2)
     half = np.array([b.size for b in boxes], dtype=np.float64) * 0.5
     centers = np.array([b.center for b in boxes], dtype=np.float64)
     objects = tuple(fcl.CollisionObject(fcl.Box(*b.size), fcl.Transform()) for b in boxes)
-    return GripperModel(spec=spec, half_extents=half, centers=centers, objects=objects)
+    return BoxGripper(spec=spec, half_extents=half, centers=centers, objects=objects)
 
 
 def _pose(T: np.ndarray | None) -> fcl.Transform:
@@ -154,7 +155,7 @@ def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
     return Obstacle(objects=objects, lo=lo, hi=hi, part_lo=part_lo, part_hi=part_hi)
 
 
-def box_poses(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
+def box_poses(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
     """Poses of the three gripper boxes in the obstacle frame.
 
     T_obs_tcp: (n, 4, 4) float64 TCP poses in the obstacle frame; opening_m: (n,) float (m).
@@ -173,11 +174,11 @@ def box_poses(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarra
     return out
 
 
-def poses_collide(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarray | float,
+def poses_collide(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndarray | float,
                   obstacle: Obstacle) -> np.ndarray:
     """Does the gripper at each pose intersect the obstacle?
 
-    gripper:   ``gripper_model(spec)``.
+    gripper:   ``box_gripper(spec)``.
     T_obs_tcp: (n, 4, 4) float64 TCP poses in the obstacle frame (m).
     opening_m: (n,) float or scalar: distance between the finger pads (m); use
                ``spec.max_opening_m`` for the open gripper arriving at a grasp.
@@ -245,14 +246,36 @@ def convex_gripper(pieces: Sequence[np.ndarray], opening_m: float) -> ConvexGrip
                          objects=tuple(objects))
 
 
-def pieces_collide(gripper: ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obstacle) -> np.ndarray:
-    """``poses_collide`` for convex pieces: (n,) bool, True where any piece of ``gripper``
-    (``convex_gripper``) at the TCP poses ``T_obs_tcp`` (n, 4, 4, obstacle frame, m)
-    touches or penetrates any part of ``obstacle``."""
+def piece_poses(gripper: ConvexGripper, T_obs_tcp: np.ndarray) -> np.ndarray:
+    """(n, S, 4, 4) poses (obstacle frame) of the fcl objects of ``gripper`` for the TCP poses
+    ``T_obs_tcp`` (n, 4, 4)."""
     T = np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4)
     n, S = len(T), len(gripper.objects)
     poses = np.zeros((n, S, 4, 4))
     poses[:, :, :3, :3] = T[:, None, :3, :3]
     poses[:, :, :3, 3] = np.einsum("nij,sj->nsi", T[:, :3, :3], gripper.centers) + T[:, None, :3, 3]
     poses[:, :, 3, 3] = 1.0
-    return _shapes_collide(gripper.objects, gripper.radius, poses, obstacle)
+    return poses
+
+
+def pieces_collide(gripper: ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """``poses_collide`` for convex pieces: (n,) bool, True where any piece of ``gripper``
+    (``convex_gripper``) at the TCP poses ``T_obs_tcp`` (n, 4, 4, obstacle frame, m)
+    touches or penetrates any part of ``obstacle``."""
+    return _shapes_collide(gripper.objects, gripper.radius, piece_poses(gripper, T_obs_tcp), obstacle)
+
+
+def shape_poses(gripper: BoxGripper | ConvexGripper, T_obs_tcp: np.ndarray) -> np.ndarray:
+    """(n, S, 4, 4) poses of a gripper's fcl shapes as built (a BoxGripper at opening 0, its
+    boxes where they were placed; a ConvexGripper at its opening) for TCP poses (n, 4, 4)."""
+    if isinstance(gripper, BoxGripper):
+        return box_poses(gripper, np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4), 0.0)
+    return piece_poses(gripper, T_obs_tcp)
+
+
+def shapes_collide(gripper: BoxGripper | ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """(n,) bool: does the gripper's fcl shapes as built (``shape_poses``) at the TCP poses
+    ``T_obs_tcp`` (n, 4, 4) touch ``obstacle``? (``poses_collide`` at opening 0 for boxes.)"""
+    if isinstance(gripper, BoxGripper):
+        return poses_collide(gripper, T_obs_tcp, 0.0, obstacle)
+    return pieces_collide(gripper, T_obs_tcp, obstacle)

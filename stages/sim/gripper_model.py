@@ -62,12 +62,13 @@ from homegrasp.schemas.tolerances import (
 )
 from homegrasp.stages.objects.convex_decomposition import decompose, is_convex
 
-__all__ = ["GripperModel", "GripperModelError", "Piece", "box_corners", "PAD_SURFACE_TOL_M"]
+__all__ = ["GripperModel", "GripperModelError", "Piece", "box_corners", "load_gripper", "PAD_SURFACE_TOL_M"]
 
 OPENING_SAMPLES = 65          # driving values sampled to prove the opening monotonic
 AXIS_TOLERANCE_DEG = 10.0     # pad separation vs. the closing axis at the widest opening
 CYLINDER_SEGMENTS = 32
 SPHERE_SUBDIVISIONS = 2
+TCP_TABLE_SAMPLES = 513       # driving values tabulated for the TCP offset and the opening of a measured q
 
 
 class GripperModelError(ValueError):
@@ -165,6 +166,8 @@ class GripperModel:
         self._fixed_tcp = fixed_tcp
         self._q_cache: dict[float, float] = {}
         self._boxes = boxes
+        self._table: tuple[np.ndarray, np.ndarray] | None = None
+        self._q_table: tuple[np.ndarray, np.ndarray] | None = None
         for ln in (self.base_link, *self.pad_links):
             if ln not in desc.links:
                 raise GripperModelError(f"{name}: no such link {ln!r} in {desc.source.name} "
@@ -204,9 +207,11 @@ class GripperModel:
                                                 T_parent_joint=np.eye(4), axis=np.array([sign, 0.0, 0.0]),
                                                 lower=0.0, upper=0.5 * spec.max_opening_m)
         desc = RobotDescription(name=spec.name, links=lks, joints=joints, root="palm", source=Path(f"{spec.name}.boxes"))
-        return cls(spec.name, desc, pieces, ("finger_1", "finger_2"), ("finger_1_joint", "finger_2_joint"),
-                   (1.0, 0.0, 0.0), (0.0, 0.0, 1.0), tcp_from_tip_m=spec.tip_beyond_tcp_m,
-                   max_force_n=spec.max_force_n, fixed_tcp=True, boxes=spec)
+        model = cls(spec.name, desc, pieces, ("finger_1", "finger_2"), ("finger_1_joint", "finger_2_joint"),
+                    (1.0, 0.0, 0.0), (0.0, 0.0, 1.0), tcp_from_tip_m=spec.tip_beyond_tcp_m,
+                    max_force_n=spec.max_force_n, fixed_tcp=True, boxes=spec)
+        model.max_opening_m = spec.max_opening_m  # the spec's number itself (the gap computed from the boxes rounds)
+        return model
 
     @classmethod
     def from_description(cls, spec: RobotGripperSpec, cache_dir: Path | None = None,
@@ -438,13 +443,16 @@ class GripperModel:
         T[:3, :3] = self.R_base_tcp
         if self._fixed_tcp:
             return T
-        v0, v1 = self._pad_vertices(self.driving_value(opening_m))
-        c0, c1 = self._patch(v0, 0)[0], self._patch(v1, 1)[0]
-        origin = 0.5 * (c0 + c1)
+        T[:3, 3] = self._tcp_origin(self.driving_value(opening_m))
+        return T
+
+    def _tcp_origin(self, q: float) -> np.ndarray:
+        """(3,) the TCP origin in the base frame at driving value ``q``."""
+        v0, v1 = self._pad_vertices(q)
+        origin = 0.5 * (self._patch(v0, 0)[0] + self._patch(v1, 1)[0])
         if self.tcp_from_tip_m is not None:
             origin[2] = max(v0[:, 2].max(), v1[:, 2].max()) - self.tcp_from_tip_m
-        T[:3, 3] = self.R_base_tcp @ origin
-        return T
+        return self.R_base_tcp @ origin
 
     def tcp_depth_m(self, opening_m: float) -> float:
         """How far (m) the TCP at ``opening_m`` lies along the approach axis ahead of the TCP at
@@ -486,6 +494,80 @@ class GripperModel:
         poses = self.link_poses(self.driving_value(w))
         return [_transform(T_tcp_base @ poses[p.link], p.vertices) for p in self.pieces_local]
 
+    # ------------------------------------------------------------------ what the stages use
+    @property
+    def is_boxes(self) -> bool:
+        """True for a box preset (``from_spec``): the stages keep their exact box path for it."""
+        return self._boxes is not None
+
+    @property
+    def spec(self) -> GripperSpec | None:
+        """The box preset this model was made from (None for a robot description)."""
+        return self._boxes
+
+    def fixed_links(self) -> tuple[str, ...]:
+        """The links that do not move with the opening (palm, base, ...), in description order."""
+        moving: set[str] = set()
+        by_child = {j.child: j for j in self.description.joints.values()}
+        for ln in self.description.links:
+            link, chain = ln, []
+            while link in by_child:
+                chain.append(by_child[link])
+                link = by_child[link].parent
+            if any(j.type != "fixed" and self._affine[j.name][0] != 0 for j in chain):
+                moving.add(ln)
+        return tuple(ln for ln in self.description.links if ln not in moving)
+
+    def _tcp_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(openings (k,) increasing, TCP origins (k, 3) in the base frame): the TCP sampled
+        densely over the driving range, for ``T_tcp_open`` (linear interpolation)."""
+        if self._table is None:
+            qs = np.linspace(self.q_lower, self.q_upper, TCP_TABLE_SAMPLES)
+            w = self.opening_of(qs)
+            origins = np.array([self._tcp_origin(q) for q in qs])
+            order = np.argsort(w)
+            self._table = (w[order], origins[order])
+        return self._table
+
+    def T_tcp_open(self, widths_m: np.ndarray) -> np.ndarray:
+        """(n, 4, 4) the open hand's TCP frame (at ``max_opening_m``) in the TCP frame at each
+        grasp width (n,) (m): a grasp pose T_world_tcp labelled at width w puts the open hand's
+        TCP at ``T_world_tcp @ T_tcp_open(w)`` (the base does not move while the jaws close).
+        A pure translation, the identity for a fixed TCP (prismatic fingers, box presets)."""
+        w = np.clip(np.asarray(widths_m, dtype=np.float64).reshape(-1), self.min_opening_m, self.max_opening_m)
+        out = np.repeat(np.eye(4)[None], len(w), axis=0)
+        if self._fixed_tcp:
+            return out
+        ws, origins = self._tcp_table()
+        o_w = np.stack([np.interp(w, ws, origins[:, i]) for i in range(3)], axis=1)      # (n, 3) base frame
+        o_open = np.array([np.interp(self.max_opening_m, ws, origins[:, i]) for i in range(3)])
+        out[:, :3, 3] = (o_open - o_w) @ self.R_base_tcp                                  # in TCP axes
+        return out
+
+    def open_pieces(self, sweep_m: float = 0.0) -> list[np.ndarray]:
+        """The open hand's convex pieces (``pieces(max_opening_m)``, TCP frame), each joined with
+        its copy ``sweep_m`` back along -z: the volume a piece sweeps on a linear approach of
+        that length (the hull of a convex piece and its translate is that swept volume)."""
+        pieces = self.pieces(self.max_opening_m)
+        if sweep_m == 0.0:
+            return pieces
+        back = np.array([0.0, 0.0, float(sweep_m)])
+        return [np.concatenate([v, v - back]) for v in pieces]
+
+    def opening_of(self, q: np.ndarray | float) -> np.ndarray:
+        """The opening (m) at driving values ``q`` (array or scalar), from the dense table
+        (what a simulator's measured driving joint means, without solving the kinematics)."""
+        if self._q_table is None:
+            qs = np.linspace(self.q_lower, self.q_upper, TCP_TABLE_SAMPLES)
+            self._q_table = (qs, np.array([self.opening_at(q) for q in qs]))
+        qs, w = self._q_table
+        return np.interp(q, qs, w)
+
+    @property
+    def closes_with_increasing_q(self) -> bool:
+        """Whether the jaws close as the driving value grows."""
+        return not self._increasing
+
     @classmethod
     def load(cls, gripper: GripperSpec | RobotGripperSpec, cache_dir: Path | None = None) -> GripperModel:
         """The model of a ``gripper:`` config value (``schemas.gripper.gripper_from_config``)."""
@@ -495,3 +577,15 @@ class GripperModel:
             return cls.from_description(gripper, cache_dir)
         except RobotDescriptionError as exc:
             raise GripperModelError(f"{gripper.name}: {exc}") from None
+
+
+_LOADED: dict[str, GripperModel] = {}
+
+
+def load_gripper(gripper: GripperSpec | RobotGripperSpec, cache_dir: Path | None = None) -> GripperModel:
+    """``GripperModel.load`` kept per process (a worker reads a description once, whatever the
+    number of units it runs); keyed by the config value's fields."""
+    key = f"{type(gripper).__name__}:{gripper.model_dump_json()}"
+    if key not in _LOADED:
+        _LOADED[key] = GripperModel.load(gripper, cache_dir)
+    return _LOADED[key]

@@ -54,17 +54,20 @@ from homegrasp.stages.scenes.rendering import intrinsics, render
 from homegrasp.stages.scenes.scene_simulation import SceneOutput, shard_arrays
 from homegrasp.stages.scenes.sensor_noise import kinect_noise
 from homegrasp.stages.sim.gripper_collision import (
-    GripperModel,
+    BoxGripper,
     Obstacle,
-    gripper_model,
+    box_gripper,
+    convex_gripper,
     merge_obstacles,
     obstacle_from_hulls,
+    pieces_collide,
     poses_collide,
 )
+from homegrasp.stages.sim.gripper_model import GripperModel, load_gripper
 from homegrasp.stages.sim.physics import PhysicsWorld
 
 __all__ = ["SUPPORT_ID", "camera_sphere_pose", "resting_pose", "flip_from_below", "static_labels",
-           "plane_obstacle", "swept_gripper", "list_units", "unit_salts", "run_unit"]
+           "plane_obstacle", "swept_gripper", "hand_collides", "list_units", "unit_salts", "run_unit"]
 
 SUPPORT_ID = PLANE_SUPPORT_ID  # the SceneRecord.furniture_id of a tabletop scene: the plane z = 0
 OBJECTS_STAGE = scene_simulation.OBJECTS_STAGE
@@ -123,7 +126,7 @@ def plane_obstacle(half_size_m: float = 1.0, thickness_m: float = 0.05) -> Obsta
     return obstacle_from_hulls([corners])
 
 
-def swept_gripper(model: GripperModel, distance_m: float) -> GripperModel:
+def swept_gripper(model: BoxGripper, distance_m: float) -> BoxGripper:
     """The volume the open gripper sweeps on its linear approach: every box extended by
     ``distance_m`` towards −z of the TCP frame (the boxes translate along their own z, so the
     swept volume of each box is exactly the longer box). TCP-frame boxes, m."""
@@ -132,7 +135,26 @@ def swept_gripper(model: GripperModel, distance_m: float) -> GripperModel:
     half[:, 2] += 0.5 * distance_m
     centers[:, 2] -= 0.5 * distance_m
     objects = tuple(fcl.CollisionObject(fcl.Box(*(2.0 * h)), fcl.Transform()) for h in half)
-    return GripperModel(spec=model.spec, half_extents=half, centers=centers, objects=objects)
+    return BoxGripper(spec=model.spec, half_extents=half, centers=centers, objects=objects)
+
+
+def hand_collides(hand: GripperModel, poses: np.ndarray, widths: np.ndarray, obstacle: Obstacle,
+                  sweep_m: float = 0.0) -> np.ndarray:
+    """(n, k) bool: does the open gripper at the grasp poses ``poses`` (n, k, 4, 4, world, m) of
+    grasps of width ``widths`` (n,) (m) touch ``obstacle``, standing still (``sweep_m`` = 0) or
+    swept along its approach from ``sweep_m`` back? A box preset is its fcl boxes
+    (``swept_gripper``); a hand from its description its convex pieces, with its open TCP
+    where it stands for each width (``GripperModel.T_tcp_open``)."""
+    P = np.asarray(poses, dtype=np.float64)
+    n, k = P.shape[:2]
+    if hand.spec is not None:
+        boxes = box_gripper(hand.spec)
+        if sweep_m:
+            boxes = swept_gripper(boxes, sweep_m)
+        return poses_collide(boxes, P.reshape(-1, 4, 4), hand.max_opening_m, obstacle).reshape(n, k)
+    T = P @ hand.T_tcp_open(np.minimum(widths, hand.max_opening_m))[:, None]
+    shapes = convex_gripper(hand.open_pieces(sweep_m), hand.max_opening_m)
+    return pieces_collide(shapes, T.reshape(-1, 4, 4), obstacle).reshape(n, k)
 
 
 def _rotx4(omega: np.ndarray) -> np.ndarray:
@@ -195,7 +217,7 @@ def _load_object(ctx: UnitContext, object_id: str, tt: TabletopConfig) -> _Objec
         c = np.asarray(table.contacts, dtype=np.float64)
         axes = c[:, 1] - c[:, 0]
         axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), NORM_FLOOR)
-        quality = robust_ferrari_canny(mesh, c.mean(axis=1), axes, ctx.config.gripper.max_opening_m,
+        quality = robust_ferrari_canny(mesh, c.mean(axis=1), axes, load_gripper(ctx.config.gripper, ctx.cache_dir).max_opening_m,
                                        ctx.config.grasps.robustness, tt.ferrari_canny, ctx.child_rng("eps_q"))
         ok = quality >= tt.ferrari_canny.threshold
         ctx.count("eps_q_evaluations", n * ctx.config.grasps.robustness.samples)
@@ -268,13 +290,12 @@ def tabletop_scene(ctx: UnitContext, obj: _Object, pose_index: int, split: str) 
     contacts_w = np.asarray(obj.table.contacts, dtype=np.float64) @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
     n = len(T0)
     n_orient = ctx.config.grasps.orientations
-    gripper = gripper_model(ctx.config.gripper)
+    hand = load_gripper(ctx.config.gripper, ctx.cache_dir)
+    widths = np.asarray(obj.table.width, dtype=np.float64)
     obstacle = merge_obstacles(obstacle_from_hulls(obj.hulls, T_world_obj), plane_obstacle())
-    opening = ctx.config.gripper.max_opening_m
     if tt.label == "gpnet" and n:
-        poses = (T0[:, None] @ _rotx4(orientation_angles(n_orient))[None]).reshape(-1, 4, 4)
-        codes = static_labels(poses_collide(gripper, poses, opening, obstacle).reshape(n, n_orient), obj.quality_ok)
-    swept = swept_gripper(gripper, tt.approach_distance_m) if tt.label == "vgdset" else None
+        poses = T0[:, None] @ _rotx4(orientation_angles(n_orient))[None]
+        codes = static_labels(hand_collides(hand, poses, widths, obstacle), obj.quality_ok)
     K = intrinsics(cfg.render)
     out = SceneOutput(record=SceneRecord(scene_id="", split=split, furniture_id=SUPPORT_ID, seed_entropy=entropy,
                                          object_ids=[rec.id], n_objects_requested=1))
@@ -298,11 +319,10 @@ def tabletop_scene(ctx: UnitContext, obj: _Object, pose_index: int, split: str) 
                 records = _subset(records, _best_quality_per_pixel(records, T_world_cam, K, depth.shape,
                                                                    obj.quality))
             else:
-                assert swept is not None
                 T, flipped = flip_from_below(T0 @ _rotx4(rng.uniform(0.0, 2.0 * np.pi, size=n)))
                 n_flipped += int(flipped.sum())
-                poses = (T[:, None] @ _rotx4(orientation_angles(n_orient))[None]).reshape(-1, 4, 4)
-                vcodes = static_labels(poses_collide(swept, poses, opening, obstacle).reshape(n, n_orient),
+                poses = T[:, None] @ _rotx4(orientation_angles(n_orient))[None]
+                vcodes = static_labels(hand_collides(hand, poses, widths, obstacle, tt.approach_distance_m),
                                        obj.quality_ok)
                 vcodes = np.where(vcodes == Outcome.POSE_COLLIDES, Outcome.APPROACH_COLLIDES, vcodes).astype(np.uint8)
                 records = GraspRecords(contacts=contacts_w, T_world_tcp=T, width=np.asarray(obj.table.width),
