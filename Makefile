@@ -12,6 +12,7 @@ WORKERS  ?=
 EXECUTOR ?= local
 RAY_ADDRESS ?=
 SEED     ?=
+GRIPPER  ?=
 
 RUN_FLAGS := --preset $(PRESET) --split $(SPLIT) --out $(OUT) --executor $(EXECUTOR)
 ifneq ($(strip $(WORKERS)),)
@@ -22,6 +23,9 @@ RUN_FLAGS += --ray-address $(RAY_ADDRESS)
 endif
 ifneq ($(strip $(SEED)),)
 RUN_FLAGS += --seed $(SEED)
+endif
+ifneq ($(strip $(GRIPPER)),)
+RUN_FLAGS += --set gripper=$(GRIPPER)
 endif
 
 PROPOSER ?= oracle

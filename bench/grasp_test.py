@@ -23,6 +23,11 @@ Prints one summary line and writes JSON (``--out``, default bench/results/grasp_
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py [--scenes 6] [--objects 5] [--grasps 4] [--workers 2]
         [--object-set mesh|builtin] [--data DIR] [--step-scenes 0] [--memory-scenes 0]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py --grippers pal,pal-urdf,robotiq-2f85 [--scenes 6] ...
+
+4. Grippers (``--grippers``): the mode part's scenes and grasps tested (fast design) with each
+   named gripper preset; per gripper the outcome shares, positive rate (per orientation and per
+   grasp) and the per-orientation agreement with the first, with the outcome pairs that differ.
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ def _rng(*words: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(list(words))))
 
 
-def run_mode(scene, grasps: dict, reference: bool, seed: int) -> dict:
+def run_mode(scene, grasps: dict, reference: bool, seed: int, gripper=GRIPPER_PRESETS["pal"]) -> dict:
     from homegrasp.stages.scenes.grasp_testing import GraspTester
 
     cfg = GraspTestConfig(reference_mode=reference)
@@ -60,7 +65,7 @@ def run_mode(scene, grasps: dict, reference: bool, seed: int) -> dict:
     counters: dict[str, int] = {}
     outcomes = []
     t0 = time.process_time()
-    with GraspTester(scene, GRIPPER_PRESETS["pal"], cfg) as tester:
+    with GraspTester(scene, gripper, cfg) as tester:
         setup = time.process_time() - t0
         for inst, (T, w) in sorted(grasps.items()):
             r = tester.test(inst, T, w, _rng(seed, inst))
@@ -192,6 +197,71 @@ def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed:
     }
 
 
+def gripper_job(root: str, objects: str, index: int, n_objects: float, n_grasps: int, seed: int,
+                grippers: tuple[str, ...]) -> dict:
+    """Build scene ``index`` and test its grasps (fast design) with each gripper (one process)."""
+    from bench.grasp_scenes import build_scene, open_dataset
+    from homegrasp.schemas.gripper import gripper_from_config
+
+    key = (root, objects)
+    if key not in _OPEN:
+        _OPEN.clear()
+        _OPEN[key] = open_dataset(Path(root), _mode_config(Path(root), objects))
+    category = "table" if index % 2 == 0 else "shelf"
+    bs = build_scene(_OPEN[key], index, category, _rng(seed, index), n_objects, n_grasps)
+    res = {g: run_mode(bs.scene, bs.grasps, False, seed, gripper_from_config(g)) for g in grippers}
+    object_of = {o.instance: o.object_id for o in bs.scene.objects}
+    return {"category": category, "owners": [(int(inst), object_of[inst]) for inst, (T, _) in sorted(bs.grasps.items())
+                                             for _ in range(len(T))], "res": res}
+
+
+def bench_grippers(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed: int, workers: int,
+                   objects: str, data_root: Path | None, grippers: tuple[str, ...]) -> dict:
+    """The same scenes and grasps tested with each gripper (issue 23): outcome shares, positive
+    rate per orientation and per grasp, and the per-orientation agreement of every gripper with
+    the first (which outcome pairs make the differences, per object)."""
+    from bench.grasp_scenes import build_dataset
+
+    root = data_root if data_root is not None else tmp / "data" / "root"
+    build_dataset(root, _mode_config(root, objects), workers=workers)
+    outcomes: dict[str, list[np.ndarray]] = {g: [] for g in grippers}
+    owners: list[str] = []
+    cpu = {g: 0.0 for g in grippers}
+    for i in range(n_scenes):
+        job = gripper_job(str(root), objects, i, n_objects, n_grasps, seed, grippers)
+        owners += [o for _, o in job["owners"]]
+        for g in grippers:
+            outcomes[g].append(job["res"][g]["outcomes"])
+            cpu[g] += sum(job["res"][g]["cpu_s"].values())
+        print(f"  scene {i} ({job['category']}): {len(job['owners'])} grasps", file=sys.stderr, flush=True)
+    ref = grippers[0]
+    out: dict = {"grippers": list(grippers), "scenes": n_scenes, "per_gripper": {}}
+    a = np.concatenate(outcomes[ref])
+    owner = np.array(owners)
+    for g in grippers:
+        b = np.concatenate(outcomes[g])
+        tested = b != Outcome.TOO_WIDE
+        hist = np.bincount(b[tested].ravel(), minlength=len(Outcome))
+        row = {"grasps": int(len(b)), "tested_orientations": int(tested.sum()),
+               "positive_rate_orientation": float((b == Outcome.SUCCESS)[tested].mean()) if tested.any() else None,
+               "positive_rate_grasp": float((b == Outcome.SUCCESS).any(1).mean()) if len(b) else None,
+               "outcome_shares": {OUTCOME_NAMES[k]: round(float(v) / max(1, int(tested.sum())), 4)
+                                  for k, v in enumerate(hist) if v},
+               "cpu_s": round(cpu[g], 1)}
+        both = tested & (a != Outcome.TOO_WIDE)
+        row[f"agreement_with_{ref}"] = float((a == b)[both].mean()) if both.any() else None
+        pairs: dict[str, int] = {}
+        by_object: dict[str, int] = {}
+        for gi, o in np.argwhere((a != b) & both):
+            key = f"{OUTCOME_NAMES[int(a[gi, o])]} -> {OUTCOME_NAMES[int(b[gi, o])]}"
+            pairs[key] = pairs.get(key, 0) + 1
+            by_object[str(owner[gi])] = by_object.get(str(owner[gi]), 0) + 1
+        row["differences"] = dict(sorted(pairs.items(), key=lambda kv: -kv[1]))
+        row["differences_by_object"] = dict(sorted(by_object.items(), key=lambda kv: -kv[1]))
+        out["per_gripper"][g] = row
+    return out
+
+
 def bench_steps(tmp: Path, n_scenes: int) -> dict:
     """Run the real pipeline (tiny preset) and average the scenes stage's CPU counters per scene."""
     out = tmp / "run"
@@ -273,7 +343,24 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=None,
                     help="keep the benchmark dataset in this directory (re-runs skip its committed units)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "grasp_test.json")
+    ap.add_argument("--grippers", default="",
+                    help="comma-separated gripper presets (e.g. pal,pal-urdf,robotiq-2f85): test the same scenes and "
+                         "grasps with each (fast design) and compare them with the first, instead of the modes")
     args = ap.parse_args()
+    if args.grippers:
+        with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
+            data_root = args.data.resolve() / "root" if args.data is not None else None
+            res = bench_grippers(Path(tmp), args.scenes, args.objects, args.grasps, args.seed, args.workers,
+                                 args.object_set, data_root, tuple(args.grippers.split(",")))
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"config": vars(args) | {"out": args.out.name, "data": None}, "grippers": res},
+                                       indent=1, sort_keys=True, default=str) + "\n")
+        for g, row in res["per_gripper"].items():
+            print(f"{g}: {row['tested_orientations']} tested orientations, positive {row['positive_rate_orientation']:.4f} "
+                  f"per orientation / {row['positive_rate_grasp']:.4f} per grasp, agreement with {res['grippers'][0]} "
+                  f"{row['agreement_with_' + res['grippers'][0]]:.4f}; shares {row['outcome_shares']}; "
+                  f"differences {row['differences']}")
+        return
     with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
         tmp = Path(tmp)
         data_root = args.data.resolve() / "root" if args.data is not None else None

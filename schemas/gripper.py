@@ -150,7 +150,8 @@ ROBOT_GRIPPER_PRESETS: dict[str, RobotGripperSpec] = {
         search_path=(SHARED_GRIPPERS,), base_link="base_link",
         pad_links=("gripper_right_finger_link", "gripper_left_finger_link"),
         opening_joints=("gripper_right_finger_joint", "gripper_left_finger_joint"),
-        closing_axis=(1.0, 0.0, 0.0), approach_axis=(0.0, 0.0, 1.0), tcp_from_tip_m=0.01),
+        closing_axis=(1.0, 0.0, 0.0), approach_axis=(0.0, 0.0, 1.0), tcp_from_tip_m=0.01,
+        max_opening_m=0.08),  # SPEC §1's usable opening, as the `pal` box preset (the joints open 0.09)
     # Robotiq 2F-85 (PickNik robotiq_description): one driving knuckle joint (0 open ..
     # 0.8 rad closed), five mimic joints, a four-bar linkage that keeps the tips parallel
     # while they move along the approach axis. TCP between the fingertip pads.

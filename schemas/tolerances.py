@@ -160,6 +160,10 @@ MIN_OPENING_RANGE_M = 1e-3
 # (the Robotiq 2F-85 ~0.1 m/rad), it only keeps a joint at its limit from dividing by zero.
 MIN_OPENING_RATE = 1e-6
 
+# Two faces of a convex piece meeting at less than this angle (rad) are one facet in a drawing
+# (``objects preview`` draws its outline, not the triangulation's diagonals): 1 mrad.
+FACET_EDGE_ANGLE_RAD = 1e-3
+
 # A thickness probe starts this far inside its face and ignores hits closer than this (m): 1 µm,
 # clear of the face's own triangle in float64, far below any wall a scanned mesh has.
 RAY_START_INSET_M = 1e-6

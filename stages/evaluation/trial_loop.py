@@ -37,6 +37,7 @@ from homegrasp.stages.scenes.rendering import intrinsics, sample_views
 from homegrasp.stages.scenes.scene_drop import CandidateObject, DropWorld, settle, world_points
 from homegrasp.stages.scenes.scene_simulation import object_box_corners
 from homegrasp.stages.scenes.sensor_noise import kinect_noise
+from homegrasp.stages.sim.gripper_model import load_gripper
 from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 
 from .proposers.base import GraspProposal, Observation, validate_proposals
@@ -143,6 +144,7 @@ def run_trials(eval_scene: EvalScene, furniture: FurnitureModel, candidates: dic
     """
     ev, sc = config.evaluation, config.scenes
     K = intrinsics(sc.render)
+    hand_boxes = load_gripper(config.gripper).box_envelope()  # what a proposer sees of the hand
     objects = _placed(eval_scene, candidates)
     heights = {o.instance: o.workspace_height_m for o in eval_scene.objects}
     limit = ev.consecutive_failure_limit()
@@ -183,7 +185,7 @@ def run_trials(eval_scene: EvalScene, furniture: FurnitureModel, candidates: dic
                 visible_ever.update(visible)
                 sim = (SimulatorAccess(testers, view.T_world_cam, view.depth, view.segmentation, grasp_table)
                        if uses_sim else None)
-                obs = Observation(depth=depth, K=K, gripper=config.gripper,
+                obs = Observation(depth=depth, K=K, gripper=hand_boxes,
                                   segmentation=view.segmentation.copy() if uses_seg else None, simulator=sim)
                 t_render = time.process_time() - t0
                 t1 = time.process_time()

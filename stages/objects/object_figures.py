@@ -12,6 +12,9 @@ import trimesh
 
 from homegrasp.pipeline.io.meshes import read_obj
 from homegrasp.pipeline.io.objects import read_grasps, read_hulls, read_object
+from homegrasp.schemas.gripper import GripperSpec, RobotGripperSpec
+from homegrasp.schemas.tolerances import FACET_EDGE_ANGLE_RAD
+from homegrasp.stages.sim.gripper_model import GripperModel, load_gripper
 
 PREVIEW_SIZE_PX = (1400, 700)
 _DPI = 100
@@ -28,10 +31,22 @@ def _box_edges(size, center, T: np.ndarray) -> np.ndarray:
     return np.array([[p[a], p[b]] for a, b in idx])
 
 
-def gripper_segments(gripper, T_obj_tcp: np.ndarray, width: float) -> np.ndarray:
-    """(36, 2, 3) line segments (object frame, m) of the palm and both pads of ``gripper``
-    (a ``GripperSpec``) opened to ``width`` at the TCP pose ``T_obj_tcp`` (4, 4)."""
-    return np.concatenate([_box_edges(b.size, b.center, T_obj_tcp) for b in gripper.boxes(min(width, gripper.max_opening_m))])
+def gripper_segments(gripper: GripperSpec | GripperModel, T_obj_tcp: np.ndarray, width: float) -> np.ndarray:
+    """(s, 2, 3) line segments (object frame, m) of ``gripper`` closed to ``width`` on the grasp
+    whose TCP pose is ``T_obj_tcp`` (4, 4): a box preset's palm and pads (36 edges), a hand
+    from its description as the edges of its convex pieces (the real fingers, a linkage
+    curled to that width: ``GripperModel.pieces(width)`` in the TCP frame at that width)."""
+    spec = gripper if isinstance(gripper, GripperSpec) else gripper.spec
+    if spec is not None:
+        return np.concatenate([_box_edges(b.size, b.center, T_obj_tcp) for b in spec.boxes(min(width, spec.max_opening_m))])
+    w = min(max(width, gripper.min_opening_m), gripper.max_opening_m)
+    out = []
+    for piece in gripper.pieces(w):
+        hull = trimesh.convex.convex_hull(piece)
+        edges = hull.face_adjacency_edges[hull.face_adjacency_angles > FACET_EDGE_ANGLE_RAD]  # no facet diagonals
+        p = np.asarray(hull.vertices) @ T_obj_tcp[:3, :3].T + T_obj_tcp[:3, 3]
+        out.append(p[edges])
+    return np.concatenate(out)
 
 
 def pick_grasps(eps_fc: np.ndarray, n: int) -> np.ndarray:
@@ -42,7 +57,8 @@ def pick_grasps(eps_fc: np.ndarray, n: int) -> np.ndarray:
     return order[np.unique(np.linspace(0, len(order) - 1, n).round().astype(int))]
 
 
-def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper, out: Path, n_grasps: int = 6) -> dict:
+def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper: GripperSpec | RobotGripperSpec | GripperModel,
+                        out: Path, n_grasps: int = 6) -> dict:
     """Render the prepared object in ``unit_dir`` (visual mesh + grippers | hulls) to ``out`` (PNG,
     ``PREVIEW_SIZE_PX``). Returns what was drawn: {faces, hulls, grasps}."""
     import matplotlib
@@ -51,6 +67,7 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper, out: Pa
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
+    hand = gripper if isinstance(gripper, GripperModel) else load_gripper(gripper)
     rec = read_object(unit_dir)
     v, f = read_obj(Path(unit_dir) / rec.files.visual)
     step = max(1, int(np.ceil(len(f) / MAX_DRAWN_FACES)))
@@ -61,7 +78,7 @@ def draw_object_preview(unit_dir: Path, grasp_dir: Path | None, gripper, out: Pa
         table = read_grasps(grasp_dir)
         chosen = pick_grasps(table.eps_fc, n_grasps)
         if len(chosen):
-            segs = np.concatenate([gripper_segments(gripper, table.T_obj_tcp[i], float(table.width[i])) for i in chosen])
+            segs = np.concatenate([gripper_segments(hand, table.T_obj_tcp[i], float(table.width[i])) for i in chosen])
     fig = Figure(figsize=(PREVIEW_SIZE_PX[0] / _DPI, PREVIEW_SIZE_PX[1] / _DPI), dpi=_DPI)
     lim_pts = np.vstack([v, segs.reshape(-1, 3)]) if len(segs) else v
     centre = (lim_pts.min(0) + lim_pts.max(0)) / 2

@@ -554,6 +554,27 @@ class GripperModel:
         back = np.array([0.0, 0.0, float(sweep_m)])
         return [np.concatenate([v, v - back]) for v in pieces]
 
+    def box_envelope(self) -> GripperSpec:
+        """The box description that encloses this hand open: each pad the bounding box of its
+        pieces at ``max_opening_m`` (TCP frame), the palm that of the links that do not move
+        with the opening. For what reads a hand as boxes (a model-free proposer's finger
+        columns); a box preset returns its own spec. Lengths in metres."""
+        if self._boxes is not None:
+            return self._boxes
+        pieces, links = self.open_pieces(), self.piece_links
+        pad = np.concatenate([v for v, ln in zip(pieces, links) if ln == self.pad_links[0]])
+        fixed = set(self.fixed_links())
+        palm_v = [v for v, ln in zip(pieces, links) if ln in fixed]
+        palm = np.concatenate(palm_v) if palm_v else pad
+        pad_size, palm_size = np.ptp(pad, axis=0), np.ptp(palm, axis=0)
+        tip = float(pad[:, 2].max())
+        return GripperSpec(name=f"{self.name}-envelope", max_opening_m=self.max_opening_m,
+                           finger_thickness_m=float(pad_size[0]), finger_width_m=float(pad_size[1]),
+                           finger_length_m=float(pad_size[2]), finger_depth_m=max(float(-pad[:, 2].min()), LIMIT_SLACK_M),
+                           tip_beyond_tcp_m=max(tip, 0.0), tcp_offset_m=max(float(-palm[:, 2].max()), LIMIT_SLACK_M),
+                           palm_size_m=(float(palm_size[0]), float(palm_size[1]), float(palm_size[2])),
+                           max_force_n=self.max_force_n)
+
     def opening_of(self, q: np.ndarray | float) -> np.ndarray:
         """The opening (m) at driving values ``q`` (array or scalar), from the dense table
         (what a simulator's measured driving joint means, without solving the kinematics)."""

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from homegrasp.pipeline.io.meshes import write_obj
 from homegrasp.schemas.gripper import GripperSpec
@@ -183,6 +183,7 @@ class GripperBody:
 # A hand from its robot description
 ROBOT_LINK_MASS_KG = 0.05
 ROBOT_BASE_MASS_KG = 0.3
+HULL_MARGIN_M = 0.001         # pybullet rounds a URDF mesh hull by 1 mm outside it (measured: pads stop 1 mm short)
 MIMIC_MAX_FORCE_N = 1000.0      # gear constraints that enforce <mimic>: far above any grip effort
 MIMIC_ERP = 0.8                 # their position error corrected per step (pybullet: none by default, so they drift)
 PASSIVE_HOLD_FORCE = 100.0      # a movable joint that neither drives nor mimics is held at its rest value
@@ -195,10 +196,27 @@ def _origin_xml(T: np.ndarray) -> str:
     return f'<origin xyz="{x:.9g} {y:.9g} {z:.9g}" rpy="{rpy[0]:.9g} {rpy[1]:.9g} {rpy[2]:.9g}"/>'
 
 
+def inset_hull(vertices: np.ndarray, margin_m: float) -> np.ndarray:
+    """(k', 3) vertices of the convex piece ``vertices`` (k, 3) with every face moved ``margin_m``
+    inwards, so that pybullet's rounding by that margin gives the piece back (to its rounded
+    corners). A piece thinner than twice the margin is kept as it is."""
+    hull = ConvexHull(vertices)
+    eq = hull.equations.copy()                 # n . x + d <= 0 inside
+    eq[:, 3] += margin_m
+    centre = np.asarray(vertices, dtype=np.float64).mean(axis=0)
+    if np.any(eq[:, :3] @ centre + eq[:, 3] >= 0.0):
+        return np.asarray(vertices, dtype=np.float64)
+    try:
+        return HalfspaceIntersection(eq, centre).intersections
+    except QhullError:
+        return np.asarray(vertices, dtype=np.float64)
+
+
 def hand_urdf(model: GripperModel, folder: Path) -> str:
     """URDF text of a hand from its description with the model's convex pieces as collision
     geometry (one OBJ per link in ``folder``, one named block per piece: pybullet makes each
-    block a convex shape, so the simulated hand is the model's hand), the description's joints
+    block a convex shape, rounded by ``HULL_MARGIN_M``, so each piece is written inset by that
+    margin and the simulated hand is the model's hand), the description's joints
     (no ``<mimic>``: ``RobotGripperBody`` enforces it), inertia placeholders at the link origins
     (so pybullet's base frame is the root link's frame)."""
     desc = model.description
@@ -212,7 +230,8 @@ def hand_urdf(model: GripperModel, folder: Path) -> str:
                 f'<inertia ixx="{inertia}" iyy="{inertia}" izz="{inertia}" ixy="0" ixz="0" iyz="0"/></inertial>']
         if pieces:
             path = folder / f"link_{len(parts)}.obj"
-            write_obj(path, [(v, ConvexHull(v).simplices) for v in pieces], names=[f"piece_{i}" for i in range(len(pieces))])
+            inset = [inset_hull(v, HULL_MARGIN_M) for v in pieces]
+            write_obj(path, [(v, ConvexHull(v).simplices) for v in inset], names=[f"piece_{i}" for i in range(len(inset))])
             body.append(f'<collision><origin xyz="0 0 0"/><geometry><mesh filename="{path.name}"/></geometry></collision>')
         parts.append("".join(body) + "</link>")
     for j in desc.joints.values():

@@ -58,7 +58,7 @@ class GraspProposal:
 class Observation:
     depth: np.ndarray                  # (H, W) float32 noisy depth along the optical axis (m), 0 = invalid
     K: np.ndarray                      # (3, 3) float64 pinhole intrinsics (px)
-    gripper: GripperSpec
+    gripper: GripperSpec               # the hand as boxes (a description's hand: its box envelope)
     segmentation: np.ndarray | None = None  # (H, W) uint16 (0 nothing, 1 floor, 2 furniture, 3+i instance i)
     simulator: Any = None              # ``trial_loop.SimulatorAccess`` for proposers with uses_simulator
 
