@@ -160,7 +160,8 @@ ROBOT_GRIPPER_PRESETS: dict[str, RobotGripperSpec] = {
         search_path=(SHARED_GRIPPERS,), base_link="robotiq_85_base_link",
         pad_links=("robotiq_85_right_finger_tip_link", "robotiq_85_left_finger_tip_link"),
         opening_joints=("robotiq_85_left_knuckle_joint",),
-        closing_axis=(1.0, 0.0, 0.0), approach_axis=(0.0, 0.0, 1.0)),
+        closing_axis=(1.0, 0.0, 0.0), approach_axis=(0.0, 0.0, 1.0),
+        max_opening_m=0.085),  # the 85 mm stroke (the joint limits give 0.08499999): the loader's w_max
 }
 
 

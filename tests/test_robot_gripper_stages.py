@@ -19,19 +19,22 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ helpers
 
+from test_gripper_model import GRIPPERS, NO_ENV, needs_shared, toy_package, toy_spec
+
 from homegrasp.schemas.config.grasp_test import GraspTestConfig
 from homegrasp.schemas.gripper import GRIPPER_PRESETS, ROBOT_GRIPPER_PRESETS
 from homegrasp.schemas.outcomes import Outcome
 from homegrasp.stages.objects.grasp_sampling import collision_free_mask
+from homegrasp.stages.objects.object_figures import gripper_segments
 from homegrasp.stages.scenes import grasp_trial
 from homegrasp.stages.scenes.grasp_testing import GraspTester
+from homegrasp.stages.sim.gripper_collision import merge_obstacles, obstacle_from_hulls
 from homegrasp.stages.sim.gripper_model import GripperModel
 from homegrasp.stages.sim.gripper_sim import RobotGripperBody
 from homegrasp.stages.sim.scene_model import PlacedObject, SettledScene
 from homegrasp.stages.tabletop.tabletop_scenes import hand_collides, plane_obstacle
 
 from scenes_fixtures import cube_object, table
-from test_gripper_model import GRIPPERS, NO_ENV, needs_shared, toy_package, toy_spec
 
 TOP_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # x = world x, z = world -z
 EDGE = 0.04
@@ -131,11 +134,7 @@ def test_a_deep_grasp_the_box_model_accepts_is_out_of_the_robotiqs_reach():
     assert masks[0.08][0] & along == along and masks[0.08][1] & along == 0
     assert masks[0.03][0] & along == along and masks[0.03][1] & along == along
     # the tabletop label's test (plane + object, open hand placed for the width) says the same
-    poses = np.stack([T0 for T0 in [np.eye(4)]])[None].repeat(1, axis=0)
-    poses[0, 0, :3, :3] = TOP_DOWN
-    poses[0, 0, :3, 3] = (0.0, 0.0, 0.04)
-    from homegrasp.stages.sim.gripper_collision import merge_obstacles, obstacle_from_hulls
-
+    poses = _top_grasp(0.04)[None, None]  # (1 grasp, 1 orientation, 4, 4)
     obstacle = merge_obstacles(obstacle_from_hulls([plate]), plane_obstacle())
     assert not hand_collides(pal, poses, np.array([0.02]), obstacle)[0, 0]
     assert hand_collides(robotiq, poses, np.array([0.02]), obstacle)[0, 0]
@@ -152,3 +151,18 @@ def test_robotiq_open_hand_stands_back_for_a_thin_grasp_and_its_envelope():
     assert env.max_opening_m == hand.max_opening_m and 0.01 < env.finger_thickness_m < 0.04  # the fingertip link
     assert 0.015 < env.finger_width_m < 0.03 and env.tcp_offset_m > 0.03
     assert GripperModel.from_spec(GRIPPER_PRESETS["pal"]).box_envelope() is GRIPPER_PRESETS["pal"]
+
+
+def test_preview_draws_the_hands_pieces_closed_on_the_grasp(tmp_path):
+    """``objects preview`` draws a description's hand as the outline of its convex pieces at the
+    grasp's width (no triangulation diagonals), in the object frame."""
+    toy_package(tmp_path)
+    hand = GripperModel.from_description(toy_spec(tmp_path), cache_dir=tmp_path / "cache", environ=NO_ENV)
+    T = _top_grasp(0.1)
+    segs = gripper_segments(hand, T, 0.03)
+    assert segs.shape == (36, 2, 3)  # three boxes (a mesh palm, two box pads): 12 edges each
+    pads = [v @ T[:3, :3].T + T[:3, 3] for v, ln in zip(hand.pieces(0.03), hand.piece_links) if ln in hand.pad_links]
+    inner = sorted(abs(p[:, 0]).min() for p in pads)
+    assert inner == pytest.approx([0.015, 0.015], abs=1e-9)  # pads closed to 3 cm about the TCP
+    ends = segs.reshape(-1, 3)
+    assert np.isclose(np.abs(ends[:, 0]), 0.015).sum() >= 8 and np.all(ends[:, 2] <= 0.1 + 0.055 + 1e-9)

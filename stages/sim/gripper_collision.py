@@ -1,24 +1,29 @@
-"""Collision checks of the parallel-jaw gripper model against an obstacle (python-fcl).
+"""Collision checks of a parallel-jaw gripper's fcl shapes against an obstacle (python-fcl).
 
-The gripper is the data model of ``schemas.gripper.GripperSpec``: a palm box and
-two finger boxes, all given in the TCP frame (x closing axis, z approach). An
-*obstacle* is a rigid set of fcl geometries expressed in one frame ("obs"): any
+Two kinds of gripper shapes, both in the TCP frame (x closing axis, z approach), both made
+from the one hand model ``stages.sim.gripper_model.GripperModel``:
+
+- ``BoxGripper`` (``box_gripper(spec)``): the box presets' palm and two finger boxes
+  (``schemas.gripper.GripperSpec``), fingers shifted per pose by the opening;
+- ``ConvexGripper`` (``convex_gripper(pieces, opening_m)``): the convex pieces of any hand
+  at one opening (``GripperModel.pieces``: a hand from its robot description; for a box
+  preset they agree with the boxes).
+
+An *obstacle* is a rigid set of fcl geometries expressed in one frame ("obs"): any
 number of convex hulls (exact, solid: a gripper box entirely inside a hull
 collides) and/or one triangle mesh (a BVH: only surface intersections are found,
 so a box buried completely inside a closed mesh is *not* reported — use hulls
 for solids).
 
-Public API (stable; used by object grasp sampling and by scene grasp testing):
+Public API (stable; used by object grasp sampling, scene grasp testing and tabletop labels):
 
-- ``box_gripper(spec) -> BoxGripper``
+- ``box_gripper(spec) -> BoxGripper``, ``convex_gripper(pieces, opening_m) -> ConvexGripper``
 - ``obstacle_from_hulls(hulls, T_obs_part=None) -> Obstacle``
 - ``obstacle_from_mesh(vertices, faces, T_obs_part=None) -> Obstacle``
 - ``merge_obstacles(*obstacles) -> Obstacle``
-- ``poses_collide(gripper, T_obs_tcp, opening_m, obstacle) -> (n,) bool``
-- ``convex_gripper(pieces, opening_m) -> ConvexGripper`` and
-  ``pieces_collide(convex, T_obs_tcp, obstacle) -> (n,) bool``: the same test for the
-  convex pieces of any ``stages.sim.gripper_model.GripperModel`` at one opening (a hand
-  from its robot description; for a box preset they agree with the boxes)
+- ``poses_collide(boxes, T_obs_tcp, opening_m, obstacle) -> (n,) bool`` (boxes at an opening),
+  ``pieces_collide(convex, T_obs_tcp, obstacle) -> (n,) bool``, and ``shapes_collide(either,
+  T_obs_tcp, obstacle)`` / ``shape_poses(either, T_obs_tcp)`` for shapes as built
 
 Python-fcl's per-call overhead dominates (~20 µs per box-vs-geometry test), so
 ``poses_collide`` first rejects poses whose gripper bounding sphere misses the
