@@ -39,6 +39,7 @@ def gripper_segments(gripper: GripperSpec | GripperModel, T_obj_tcp: np.ndarray,
     spec = gripper if isinstance(gripper, GripperSpec) else gripper.spec
     if spec is not None:
         return np.concatenate([_box_edges(b.size, b.center, T_obj_tcp) for b in spec.boxes(min(width, spec.max_opening_m))])
+    assert isinstance(gripper, GripperModel)
     w = min(max(width, gripper.min_opening_m), gripper.max_opening_m)
     out = []
     for piece in gripper.pieces(w):

@@ -123,10 +123,10 @@ def load_trial_world(scene: SettledScene, gripper: GripperSpec | RobotGripperSpe
             else:
                 body = w.load_object(obj.urdf_path, T, obj.scale)
             bodies[obj.instance] = body
-        gripper = gripper_body(w, hand, cfg.gripper_friction, min(cfg.max_force_n, hand.max_force_n),
-                               cfg.constraint_max_force_n)
+        hand_body = gripper_body(w, hand, cfg.gripper_friction, min(cfg.max_force_n, hand.max_force_n),
+                                 cfg.constraint_max_force_n)
         w.step(w.steps_for(SETTLE_BEFORE_TRIALS_S))
-        return TrialWorld(world=w, floor=floor, furniture=furniture, bodies=bodies, gripper=gripper,
+        return TrialWorld(world=w, floor=floor, furniture=furniture, bodies=bodies, gripper=hand_body,
                           start_state=w.save_state(), cfg=cfg, steps=PhaseSteps.of(w, cfg))
     except Exception:
         w.close()

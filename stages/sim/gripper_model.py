@@ -298,6 +298,12 @@ class GripperModel:
                                     f"(q in [{lo:.6g}, {hi:.6g}])")
         return float(lo), float(hi)
 
+    @property
+    def joint_affine(self) -> dict[str, tuple[float, float]]:
+        """{joint: (a, b)}: every movable joint's value is a * q + b in the driving value q
+        (a = 0: a passive joint resting at b; the opening joints (1, 0); mimics followed)."""
+        return dict(self._affine)
+
     def joint_values(self, q: float) -> dict[str, float]:
         """{joint: value} of every movable joint at driving value ``q`` (rad or m), mimics followed."""
         return {name: a * q + b for name, (a, b) in self._affine.items()}

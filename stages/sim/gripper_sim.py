@@ -289,9 +289,8 @@ class RobotGripperBody:
         movable = [i for i in self._joint_index.values() if i not in self._drive]
         client.setJointMotorControlArray(self.body, movable, client.VELOCITY_CONTROL, forces=[0.0] * len(movable))
         self._mimics: list[int] = []
-        affine = model._affine
         source = model.opening_joints[0]
-        for name, (a, b) in affine.items():
+        for name, (a, b) in model.joint_affine.items():
             if name in model.opening_joints or name not in index:
                 continue
             if a == 0.0:  # passive: held where the model keeps it
