@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
-from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.gripper import GripperSpec, RobotGripperSpec
 from homegrasp.schemas.outcomes import Outcome
 from homegrasp.schemas.tolerances import MIN_BOX_EDGE_M
 from homegrasp.stages.sim.gripper_collision import (
@@ -55,7 +55,7 @@ from homegrasp.stages.sim.gripper_collision import (
     shape_poses,
     shapes_collide,
 )
-from homegrasp.stages.sim.gripper_model import GripperModel, box_corners
+from homegrasp.stages.sim.gripper_model import GripperModel, box_corners, load_gripper
 from homegrasp.stages.sim.scene_model import SettledScene
 
 # Code of an orientation the prefilter could not decide (physics must run it).
@@ -232,8 +232,11 @@ def grown(vertices: np.ndarray, grow: float) -> np.ndarray:
 _CUBE = box_corners((2.0, 2.0, 2.0))
 
 
-def prefilter_models(gripper: GripperModel, pregrasp_distance_m: float, tolerance_m: float) -> PrefilterModels:
-    return PrefilterModels(gripper, pregrasp_distance_m, tolerance_m)
+def prefilter_models(gripper: GripperSpec | RobotGripperSpec | GripperModel, pregrasp_distance_m: float,
+                     tolerance_m: float) -> PrefilterModels:
+    """The prefilter's shapes of a hand (its model, or a ``gripper:`` config value)."""
+    hand = gripper if isinstance(gripper, GripperModel) else load_gripper(gripper)
+    return PrefilterModels(hand, pregrasp_distance_m, tolerance_m)
 
 
 def _min_distance(model: BoxGripper | ConvexGripper, T: np.ndarray, obstacle: Obstacle) -> np.ndarray:

@@ -183,6 +183,7 @@ class GripperBody:
 # A hand from its robot description
 ROBOT_LINK_MASS_KG = 0.05
 ROBOT_BASE_MASS_KG = 0.3
+INERTIA_CUBE_EDGE_M = 0.04      # each link's inertia: that of a solid cube of this edge (the hand is carried by a constraint)
 HULL_MARGIN_M = 0.001         # pybullet rounds a URDF mesh hull by 1 mm outside it (measured: pads stop 1 mm short)
 MIMIC_MAX_FORCE_N = 1000.0      # gear constraints that enforce <mimic>: far above any grip effort
 MIMIC_ERP = 0.8                 # their position error corrected per step (pybullet: none by default, so they drift)
@@ -220,12 +221,11 @@ def hand_urdf(model: GripperModel, folder: Path) -> str:
     (no ``<mimic>``: ``RobotGripperBody`` enforces it), inertia placeholders at the link origins
     (so pybullet's base frame is the root link's frame)."""
     desc = model.description
-    fixed = set(model.fixed_links())
     parts = [f'<?xml version="1.0"?><robot name="{desc.name}">']
     for name in desc.links:
         pieces = [p.vertices for p in model.pieces_local if p.link == name]
         mass = ROBOT_BASE_MASS_KG if name == desc.root else ROBOT_LINK_MASS_KG
-        inertia = 1e-4 if name in fixed else 1e-5
+        inertia = mass * INERTIA_CUBE_EDGE_M**2 / 6.0  # a solid cube of that mass about its centre
         body = [f'<link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="{mass}"/>'
                 f'<inertia ixx="{inertia}" iyy="{inertia}" izz="{inertia}" ixy="0" ixz="0" iyz="0"/></inertial>']
         if pieces:
