@@ -167,7 +167,7 @@ class GraspTester:
             self.touching[i] = {self.instance_of[x] for x in near if x in self.instance_of}
         # Box-primitive objects meet the gripper's boxes exactly (box-box); meshes with margins.
         margin = {i: cfg.mesh_collision_margin_m if w.has_mesh_shape(b) else 0.0 for i, b in self.bodies.items()}
-        rounding = cfg.box_collision_margin_m if self.hand.is_boxes else 0.0  # grasp_prefilter's docstring
+        rounding = cfg.box_collision_margin_m if self.hand.spec is not None else 0.0  # grasp_prefilter's docstring
         self.obstacles = scene_obstacles(self.scene, self.T_world_obj, margin, rounding)
         self.models = prefilter_models(self.hand, cfg.pregrasp_distance_m, cfg.contact_tolerance_m)
 
@@ -216,7 +216,7 @@ class GraspTester:
         too_wide = widths > self.hand.max_opening_m
         outcomes[too_wide] = Outcome.TOO_WIDE
         poses = orientation_poses(T, k)
-        if not self.hand.is_boxes:  # the open hand's TCP for each grasp's width
+        if self.hand.spec is None:  # the open hand's TCP for each grasp's width
             poses = poses @ self.hand.T_tcp_open(np.minimum(widths, self.hand.max_opening_m))[:, None]
         todo = np.argwhere(~too_wide[:, None].repeat(k, axis=1))  # (m, 2) grasp, orientation
         counters = {"too_wide": int(too_wide.sum()) * k, "prefiltered": 0, "physics_trials": 0, "physics_steps": 0}

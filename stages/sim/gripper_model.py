@@ -502,13 +502,9 @@ class GripperModel:
 
     # ------------------------------------------------------------------ what the stages use
     @property
-    def is_boxes(self) -> bool:
-        """True for a box preset (``from_spec``): the stages keep their exact box path for it."""
-        return self._boxes is not None
-
-    @property
     def spec(self) -> GripperSpec | None:
-        """The box preset this model was made from (None for a robot description)."""
+        """The box preset this model was made from (None for a robot description): a stage keeps
+        its exact box path for it."""
         return self._boxes
 
     def fixed_links(self) -> tuple[str, ...]:
