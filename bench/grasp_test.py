@@ -78,11 +78,14 @@ def run_mode(scene, grasps: dict, reference: bool, seed: int, gripper=GRIPPER_PR
     return {"outcomes": out, "cpu_s": cpu, "setup_cpu_s": setup, "counters": counters}
 
 
-def _mode_config(root: Path, objects: str):
+def _mode_config(root: Path, objects: str, max_per_set: int | None = None):
     from bench.grasp_scenes import bench_config, mesh_manifests, mesh_overrides
 
     if objects == "mesh":
-        return bench_config(mesh_overrides(mesh_manifests(root.parent / "object_sets")))
+        overrides = mesh_overrides(mesh_manifests(root.parent / "object_sets"))
+        if max_per_set is not None:  # fewer scans per set (prepared ones are kept: the key leaves it out)
+            overrides["objects"] = overrides["objects"] | {"max_per_set": max_per_set}
+        return bench_config(overrides)
     return bench_config()
 
 
@@ -198,7 +201,7 @@ def bench_modes(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed:
 
 
 def gripper_job(root: str, objects: str, index: int, n_objects: float, n_grasps: int, seed: int,
-                grippers: tuple[str, ...]) -> dict:
+                grippers: tuple[str, ...], max_per_set: int | None = None) -> dict:
     """Build scene ``index`` and test its grasps (fast design) with each gripper (one process)."""
     from bench.grasp_scenes import build_scene, open_dataset
     from homegrasp.schemas.gripper import gripper_from_config
@@ -206,7 +209,7 @@ def gripper_job(root: str, objects: str, index: int, n_objects: float, n_grasps:
     key = (root, objects)
     if key not in _OPEN:
         _OPEN.clear()
-        _OPEN[key] = open_dataset(Path(root), _mode_config(Path(root), objects))
+        _OPEN[key] = open_dataset(Path(root), _mode_config(Path(root), objects, max_per_set))
     category = "table" if index % 2 == 0 else "shelf"
     bs = build_scene(_OPEN[key], index, category, _rng(seed, index), n_objects, n_grasps)
     res = {g: run_mode(bs.scene, bs.grasps, False, seed, gripper_from_config(g)) for g in grippers}
@@ -216,19 +219,20 @@ def gripper_job(root: str, objects: str, index: int, n_objects: float, n_grasps:
 
 
 def bench_grippers(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed: int, workers: int,
-                   objects: str, data_root: Path | None, grippers: tuple[str, ...]) -> dict:
+                   objects: str, data_root: Path | None, grippers: tuple[str, ...],
+                   max_per_set: int | None = None) -> dict:
     """The same scenes and grasps tested with each gripper (issue 23): outcome shares, positive
     rate per orientation and per grasp, and the per-orientation agreement of every gripper with
     the first (which outcome pairs make the differences, per object)."""
     from bench.grasp_scenes import build_dataset
 
     root = data_root if data_root is not None else tmp / "data" / "root"
-    build_dataset(root, _mode_config(root, objects), workers=workers)
+    build_dataset(root, _mode_config(root, objects, max_per_set), workers=workers)
     outcomes: dict[str, list[np.ndarray]] = {g: [] for g in grippers}
     owners: list[str] = []
     cpu = {g: 0.0 for g in grippers}
     for i in range(n_scenes):
-        job = gripper_job(str(root), objects, i, n_objects, n_grasps, seed, grippers)
+        job = gripper_job(str(root), objects, i, n_objects, n_grasps, seed, grippers, max_per_set)
         owners += [o for _, o in job["owners"]]
         for g in grippers:
             outcomes[g].append(job["res"][g]["outcomes"])
@@ -346,12 +350,14 @@ def main() -> None:
     ap.add_argument("--grippers", default="",
                     help="comma-separated gripper presets (e.g. pal,pal-urdf,robotiq-2f85): test the same scenes and "
                          "grasps with each (fast design) and compare them with the first, instead of the modes")
+    ap.add_argument("--max-per-set", type=int, default=None,
+                    help="with --grippers: at most this many objects of each mesh set (default: the bench's 40)")
     args = ap.parse_args()
     if args.grippers:
         with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
             data_root = args.data.resolve() / "root" if args.data is not None else None
             res = bench_grippers(Path(tmp), args.scenes, args.objects, args.grasps, args.seed, args.workers,
-                                 args.object_set, data_root, tuple(args.grippers.split(",")))
+                                 args.object_set, data_root, tuple(args.grippers.split(",")), args.max_per_set)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"config": vars(args) | {"out": args.out.name, "data": None}, "grippers": res},
                                        indent=1, sort_keys=True, default=str) + "\n")
