@@ -119,9 +119,9 @@ def test_real_hands_grasp_the_cube(tmp_path, name):
 def test_a_deep_grasp_the_box_model_accepts_is_out_of_the_robotiqs_reach():
     """A 2 cm plate standing 12 cm tall, grasped across its thickness 8 cm below its top edge,
     from above: the PAL pads are 11 cm long (palm face 12 cm behind the TCP), so the box model
-    straddles the plate collision-free; the Robotiq's fingers reach ~6 cm in front of its base,
-    whose pieces then sit inside the plate at every orientation the plate is straddled. 3 cm
-    below the edge both reach it."""
+    straddles the plate collision-free; the Robotiq's base face is 4 cm behind its open TCP,
+    which stands a further ~13 mm back for a 2 cm grasp (the linkage), so its base sits in the
+    plate. 3 cm below the edge both reach it."""
     plate = np.array([[x, y, z] for x in (-0.01, 0.01) for y in (-0.1, 0.1) for z in (0.0, 0.12)])
     pal, robotiq = GripperModel.from_spec(GRIPPER_PRESETS["pal"]), _real("robotiq-2f85")
     masks = {}
