@@ -11,12 +11,15 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from homegrasp.cli.app import app
+from homegrasp.cli.options import root_config
 from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, export_dataset, read_gpnetplus_image
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.config import load_config
+from homegrasp.schemas.gripper import GRIPPER_PRESETS
 from homegrasp.stages.dataset.dataset_stats import STATS_SIZE_PX, compute_stats
-from homegrasp.stages.dataset.inspection import INSPECT_SIZE_PX, approach_segments, render_inspection
+from homegrasp.stages.dataset.inspection import INSPECT_SIZE_PX, approach_segments, hand_segments, render_inspection
+from homegrasp.stages.sim.gripper_model import load_gripper
 
 from stage_runs import run_stages_for_test
 
@@ -45,9 +48,25 @@ def test_inspect_writes_png_of_expected_size(root, tmp_path):
     with Image.open(out) as im:
         px = np.asarray(im.convert("RGB"))
     assert px.std() > 10                                                   # not a blank canvas
-    assert render_inspection(root, "train-00001", 2) == out.read_bytes()   # deterministic
+    gripper = load_gripper(root_config(root).gripper)
+    assert render_inspection(root, "train-00001", 2, gripper=gripper) == out.read_bytes()   # deterministic
     bad = CliRunner().invoke(app, ["inspect", str(root), "--image", "99", "-o", str(tmp_path / "x.png")])
     assert bad.exit_code == 2 and "out of range" in bad.output
+
+
+def test_hand_segments_enclose_the_contacts_along_the_closing_axis():
+    """The hand drawn by ``inspect``: PAL closed to 4 cm on a grasp 0.5 m in front of the camera
+    encloses both contacts along the grasp's closing axis (camera x, then camera y when the grasp
+    turns 90° about its approach axis), and reaches back towards the camera along the approach."""
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    pal = GRIPPER_PRESETS["pal"]
+    for q, axis in ((np.array([1.0, 0, 0, 0]), 0), (np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]), 1)):
+        seg = hand_segments(K, pal, np.array([[0.0, 0.0, 0.5]]), q[None], np.array([0.04])).reshape(-1, 2)
+        c = 100 * 0.02 / 0.5                                   # the contacts, 2 cm either side of the TCP
+        centre = (50, 40)[axis]
+        assert seg[:, axis].min() < centre - c and seg[:, axis].max() > centre + c
+        other = 1 - axis
+        assert np.ptp(seg[:, axis]) > np.ptp(seg[:, other]) * 0.5
 
 
 def test_approach_segments_point_back_along_approach():

@@ -10,19 +10,23 @@ from typing import Annotated
 import typer
 
 from homegrasp.pipeline.io.export_gpnetplus import export_dataset
+from homegrasp.pipeline.store import default_cache_dir
 from homegrasp.stages.dataset.dataset_stats import write_stats
 from homegrasp.stages.dataset.inspection import render_inspection
+from homegrasp.stages.sim.gripper_model import load_gripper
 
-from .options import ROOT_HELP, fail, root_arg
+from .options import ROOT_HELP, fail, root_arg, root_config
 
 
 def inspect(root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_arg)],
             out: Annotated[Path, typer.Option("--out", "-o", help="Output PNG.")] = Path("inspect.png"),
             shard: Annotated[str | None, typer.Option(help="Shard (scenes.simulate unit key); default: first.")] = None,
             image: Annotated[int | None, typer.Option(help="Image row within the shard; default 0.")] = None) -> None:
-    """Noisy depth (jet), segmentation and visible grasp contacts of one image."""
+    """Noisy depth (jet), segmentation and visible grasp contacts of one image, with the dataset's
+    gripper drawn closed on a few of its successful grasps."""
+    gripper = load_gripper(root_config(root).gripper, default_cache_dir())
     try:
-        png = render_inspection(root, shard, image)
+        png = render_inspection(root, shard, image, gripper=gripper)
     except (FileNotFoundError, KeyError, IndexError) as exc:
         raise fail(exc) from None
     out.parent.mkdir(parents=True, exist_ok=True)

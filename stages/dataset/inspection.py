@@ -1,5 +1,6 @@
 """A look at one image of a dataset root (``homegrasp inspect``): noisy depth, segmentation and
-the visible grasp contacts with their approach directions, as a PNG of ``INSPECT_SIZE_PX``."""
+the visible grasp contacts with their approach directions, and the dataset's own gripper drawn
+closed on a few of the successful grasps, as a PNG of ``INSPECT_SIZE_PX``."""
 
 from __future__ import annotations
 
@@ -11,9 +12,12 @@ from homegrasp.pipeline.io.dataset_root import SCENES_STAGE
 from homegrasp.pipeline.io.figures import figure, png_bytes
 from homegrasp.pipeline.io.shards import open_shard, read_grasp_offsets, read_grasps_of_image, read_image
 from homegrasp.pipeline.store import open_store
-from homegrasp.schemas.conventions import deproject, project, quat_to_matrix
+from homegrasp.schemas.conventions import deproject, make_transform, project, quat_to_matrix
+from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 from homegrasp.schemas.tolerances import IN_FRONT_M
+from homegrasp.stages.objects.object_figures import gripper_segments, pick_grasps
+from homegrasp.stages.sim.gripper_model import GripperModel
 from homegrasp.training.colormap import depth_to_jet
 
 INSPECT_SIZE_PX = (1500, 450)   # (width, height)
@@ -37,10 +41,28 @@ def approach_segments(K: np.ndarray, uv: np.ndarray, contact_depth: np.ndarray, 
     return np.stack([uv, end_uv], 1)
 
 
+def hand_segments(K: np.ndarray, gripper: GripperSpec | GripperModel, tcp_cam: np.ndarray, quat_cam: np.ndarray,
+                  width: np.ndarray) -> np.ndarray:
+    """Image segments of ``gripper`` closed on each grasp record: its pieces' edges
+    (``object_figures.gripper_segments``) at T_cam_tcp = (R(quat_cam), tcp_cam), projected with
+    K (3, 3). tcp_cam (N, 3) m, quat_cam (N, 4) wxyz R_cam_grasp, width (N,) m.
+    Returns (S, 2, 2) pixel (u, v) segments; those with an end behind the camera are left out."""
+    out = []
+    for t, q, w in zip(np.asarray(tcp_cam, dtype=np.float64).reshape(-1, 3),
+                       np.asarray(quat_cam, dtype=np.float64).reshape(-1, 4), np.asarray(width, dtype=np.float64)):
+        seg = gripper_segments(gripper, make_transform(quat_to_matrix(q), t), float(w))    # (s, 2, 3) camera frame
+        front = (seg[:, :, 2] > IN_FRONT_M).all(axis=1)
+        out.append(project(seg[front].reshape(-1, 3), K).reshape(-1, 2, 2))
+    return np.concatenate(out) if out else np.zeros((0, 2, 2))
+
+
 def render_inspection(root: str | Path, shard: str | None = None, image: int | None = None,
-                      depth_range: tuple[float, float] = (0.2, 1.5)) -> bytes:
+                      depth_range: tuple[float, float] = (0.2, 1.5),
+                      gripper: GripperSpec | GripperModel | None = None, hands: int = 3) -> bytes:
     """PNG (INSPECT_SIZE_PX) of one image: noisy depth (jet), segmentation, and the visible contacts
-    (green = successful, red = failed) with a short line towards where the gripper comes from."""
+    (green = successful, red = failed) with a short line towards where the gripper comes from;
+    with ``gripper`` (the dataset's: a box preset or a hand from its description), the hand
+    closed on ``hands`` of the successful grasps (spread over the image's records), in blue."""
     from matplotlib.collections import LineCollection
 
     store = open_store(root)
@@ -78,6 +100,11 @@ def render_inspection(root: str | Path, shard: str | None = None, image: int | N
         m = mask & ok
         axes[2].add_collection(LineCollection(segs[m], colors=colour, linewidths=0.8))
         axes[2].scatter(g["uv"][mask, 0], g["uv"][mask, 1], s=6, c=colour, label=f"{label} ({int(mask.sum())})")
+    if gripper is not None and succ.any():
+        rows = np.flatnonzero(succ)[pick_grasps(np.zeros(int(succ.sum())), hands)]  # spread over the records
+        drawn = hand_segments(img["intrinsics"], gripper, g["tcp_cam"][rows], g["quat_cam"][rows], g["width"][rows])
+        axes[2].add_collection(LineCollection(drawn, colors="#377eb8", linewidths=0.5,
+                                              label=f"gripper on {len(rows)} successful grasps"))
     axes[2].set_xlim(-0.5, seg.shape[1] - 0.5)
     axes[2].set_ylim(seg.shape[0] - 0.5, -0.5)
     axes[2].legend(loc="lower right", fontsize=7)
