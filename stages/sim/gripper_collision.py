@@ -1,24 +1,29 @@
-"""Collision checks of the parallel-jaw gripper model against an obstacle (python-fcl).
+"""Collision checks of a parallel-jaw gripper's fcl shapes against an obstacle (python-fcl).
 
-The gripper is the data model of ``schemas.gripper.GripperSpec``: a palm box and
-two finger boxes, all given in the TCP frame (x closing axis, z approach). An
-*obstacle* is a rigid set of fcl geometries expressed in one frame ("obs"): any
+Two kinds of gripper shapes, both in the TCP frame (x closing axis, z approach), both made
+from the one hand model ``stages.sim.gripper_model.GripperModel``:
+
+- ``BoxGripper`` (``box_gripper(spec)``): the box presets' palm and two finger boxes
+  (``schemas.gripper.GripperSpec``), fingers shifted per pose by the opening;
+- ``ConvexGripper`` (``convex_gripper(pieces, opening_m)``): the convex pieces of any hand
+  at one opening (``GripperModel.pieces``: a hand from its robot description; for a box
+  preset they agree with the boxes).
+
+An *obstacle* is a rigid set of fcl geometries expressed in one frame ("obs"): any
 number of convex hulls (exact, solid: a gripper box entirely inside a hull
 collides) and/or one triangle mesh (a BVH: only surface intersections are found,
 so a box buried completely inside a closed mesh is *not* reported — use hulls
 for solids).
 
-Public API (stable; used by object grasp sampling and by scene grasp testing):
+Public API (stable; used by object grasp sampling, scene grasp testing and tabletop labels):
 
-- ``gripper_model(spec) -> GripperModel``
+- ``box_gripper(spec) -> BoxGripper``, ``convex_gripper(pieces, opening_m) -> ConvexGripper``
 - ``obstacle_from_hulls(hulls, T_obs_part=None) -> Obstacle``
 - ``obstacle_from_mesh(vertices, faces, T_obs_part=None) -> Obstacle``
 - ``merge_obstacles(*obstacles) -> Obstacle``
-- ``poses_collide(gripper, T_obs_tcp, opening_m, obstacle) -> (n,) bool``
-- ``convex_gripper(pieces, opening_m) -> ConvexGripper`` and
-  ``pieces_collide(convex, T_obs_tcp, obstacle) -> (n,) bool``: the same test for the
-  convex pieces of any ``stages.sim.gripper_model.GripperModel`` at one opening (a hand
-  from its robot description; for a box preset they agree with the boxes)
+- ``poses_collide(boxes, T_obs_tcp, opening_m, obstacle) -> (n,) bool`` (boxes at an opening),
+  ``pieces_collide(convex, T_obs_tcp, obstacle) -> (n,) bool``, and ``shapes_collide(either,
+  T_obs_tcp, obstacle)`` / ``shape_poses(either, T_obs_tcp)`` for shapes as built
 
 Python-fcl's per-call overhead dominates (~20 µs per box-vs-geometry test), so
 ``poses_collide`` first rejects poses whose gripper bounding sphere misses the
@@ -36,12 +41,13 @@ from scipy.spatial import ConvexHull
 
 from homegrasp.schemas.gripper import GripperSpec
 
-__all__ = ["GripperModel", "Obstacle", "gripper_model", "obstacle_from_hulls", "obstacle_from_mesh",
-           "merge_obstacles", "poses_collide", "ConvexGripper", "convex_gripper", "pieces_collide"]
+__all__ = ["BoxGripper", "Obstacle", "box_gripper", "obstacle_from_hulls", "obstacle_from_mesh",
+           "merge_obstacles", "poses_collide", "ConvexGripper", "convex_gripper", "pieces_collide",
+           "piece_poses", "shape_poses", "shapes_collide"]
 
 
 @dataclass(frozen=True)
-class GripperModel:
+class BoxGripper:
     """fcl boxes of one gripper. ``half_extents`` (3, 3) and ``centers`` (3, 3) are in the
     TCP frame for (palm, finger_1, finger_2); the finger centres are those at zero opening
     (their x is shifted by ±opening/2 per pose)."""
@@ -64,14 +70,14 @@ class Obstacle:
     part_hi: np.ndarray | None = None
 
 
-def gripper_model(spec: GripperSpec) -> GripperModel:
+def box_gripper(spec: GripperSpec) -> BoxGripper:
     """Build the fcl boxes (palm, finger_1, finger_2) of ``spec``."""
     palm, f1, f2 = spec.boxes(opening_m=0.0)
     boxes = (palm, f1, f2)
     half = np.array([b.size for b in boxes], dtype=np.float64) * 0.5
     centers = np.array([b.center for b in boxes], dtype=np.float64)
     objects = tuple(fcl.CollisionObject(fcl.Box(*b.size), fcl.Transform()) for b in boxes)
-    return GripperModel(spec=spec, half_extents=half, centers=centers, objects=objects)
+    return BoxGripper(spec=spec, half_extents=half, centers=centers, objects=objects)
 
 
 def _pose(T: np.ndarray | None) -> fcl.Transform:
@@ -154,7 +160,7 @@ def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
     return Obstacle(objects=objects, lo=lo, hi=hi, part_lo=part_lo, part_hi=part_hi)
 
 
-def box_poses(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
+def box_poses(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
     """Poses of the three gripper boxes in the obstacle frame.
 
     T_obs_tcp: (n, 4, 4) float64 TCP poses in the obstacle frame; opening_m: (n,) float (m).
@@ -173,11 +179,11 @@ def box_poses(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarra
     return out
 
 
-def poses_collide(gripper: GripperModel, T_obs_tcp: np.ndarray, opening_m: np.ndarray | float,
+def poses_collide(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndarray | float,
                   obstacle: Obstacle) -> np.ndarray:
     """Does the gripper at each pose intersect the obstacle?
 
-    gripper:   ``gripper_model(spec)``.
+    gripper:   ``box_gripper(spec)``.
     T_obs_tcp: (n, 4, 4) float64 TCP poses in the obstacle frame (m).
     opening_m: (n,) float or scalar: distance between the finger pads (m); use
                ``spec.max_opening_m`` for the open gripper arriving at a grasp.
@@ -245,14 +251,36 @@ def convex_gripper(pieces: Sequence[np.ndarray], opening_m: float) -> ConvexGrip
                          objects=tuple(objects))
 
 
-def pieces_collide(gripper: ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obstacle) -> np.ndarray:
-    """``poses_collide`` for convex pieces: (n,) bool, True where any piece of ``gripper``
-    (``convex_gripper``) at the TCP poses ``T_obs_tcp`` (n, 4, 4, obstacle frame, m)
-    touches or penetrates any part of ``obstacle``."""
+def piece_poses(gripper: ConvexGripper, T_obs_tcp: np.ndarray) -> np.ndarray:
+    """(n, S, 4, 4) poses (obstacle frame) of the fcl objects of ``gripper`` for the TCP poses
+    ``T_obs_tcp`` (n, 4, 4)."""
     T = np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4)
     n, S = len(T), len(gripper.objects)
     poses = np.zeros((n, S, 4, 4))
     poses[:, :, :3, :3] = T[:, None, :3, :3]
     poses[:, :, :3, 3] = np.einsum("nij,sj->nsi", T[:, :3, :3], gripper.centers) + T[:, None, :3, 3]
     poses[:, :, 3, 3] = 1.0
-    return _shapes_collide(gripper.objects, gripper.radius, poses, obstacle)
+    return poses
+
+
+def pieces_collide(gripper: ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """``poses_collide`` for convex pieces: (n,) bool, True where any piece of ``gripper``
+    (``convex_gripper``) at the TCP poses ``T_obs_tcp`` (n, 4, 4, obstacle frame, m)
+    touches or penetrates any part of ``obstacle``."""
+    return _shapes_collide(gripper.objects, gripper.radius, piece_poses(gripper, T_obs_tcp), obstacle)
+
+
+def shape_poses(gripper: BoxGripper | ConvexGripper, T_obs_tcp: np.ndarray) -> np.ndarray:
+    """(n, S, 4, 4) poses of a gripper's fcl shapes as built (a BoxGripper at opening 0, its
+    boxes where they were placed; a ConvexGripper at its opening) for TCP poses (n, 4, 4)."""
+    if isinstance(gripper, BoxGripper):
+        return box_poses(gripper, np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4), 0.0)
+    return piece_poses(gripper, T_obs_tcp)
+
+
+def shapes_collide(gripper: BoxGripper | ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """(n,) bool: does the gripper's fcl shapes as built (``shape_poses``) at the TCP poses
+    ``T_obs_tcp`` (n, 4, 4) touch ``obstacle``? (``poses_collide`` at opening 0 for boxes.)"""
+    if isinstance(gripper, BoxGripper):
+        return poses_collide(gripper, T_obs_tcp, 0.0, obstacle)
+    return pieces_collide(gripper, T_obs_tcp, obstacle)
