@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import canonical_quat, deproject, intrinsic_matrix, matrix_to_quat
 from homegrasp.stages.evaluation.proposers.base import load_proposer
 from homegrasp.stages.evaluation.proposers.gpnetplus import proposals_from_maps
@@ -44,41 +43,45 @@ def test_checkpoint_or_model_is_required():
 
 
 @pytest.mark.slow
-def test_train_then_evaluate_recipe(tiny_dataset, tmp_path):
-    """training/README.md: ``homegrasp train-gpnetplus`` then ``evaluate --proposer gpnetplus``."""
+def test_bench_trains_and_evaluates_on_its_code_path(tiny_dataset, tmp_path):
+    """bench/learnability.py's steps on the tiny dataset: ``homegrasp train-gpnetplus`` (crops, flips,
+    depth noise, training log and its plot), the untrained network, the re-run that skips, then
+    ``homegrasp evaluate --proposer gpnetplus`` of the checkpoint on one scene, end to end."""
     pytest.importorskip("torch")
-    from typer.testing import CliRunner
-
-    from homegrasp.cli.app import app
-    from homegrasp.pipeline.io.evaluation import read_trials
-    from homegrasp.pipeline.store import open_store
+    from bench.learnability import Budget, evaluate, proposers, train
     from homegrasp.training import GraspDataset
-    from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps
+    from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps, read_train_log
 
-    from stage_runs import run_stages_for_test
-
-    ckpt = tmp_path / "fcn.npz"
-    res = CliRunner().invoke(app, ["train-gpnetplus", str(tiny_dataset), "-o", str(ckpt), "--images", "6",
-                                   "--steps", "30"])
-    assert res.exit_code == 0, res.output
-    first, last = (float(x) for x in res.output.split("loss ")[1].split(";")[0].split(" -> "))
-    assert last < first
+    log = tmp_path / "bench.log"
+    budget = Budget(steps=30, batch=2, crop=64, widths="8,8", val_images=2)
+    meta = train(tmp_path, "tiny", tiny_dataset, 6, budget, "cpu", log)
+    ckpt = tmp_path / "train-tiny" / "n6" / "checkpoint.npz"
+    assert meta["checkpoint"] == str(ckpt) and meta["images"] == 6 and meta["cpu_s_train_loop"] > 0
     with np.load(ckpt, allow_pickle=False) as data:      # a plain NPZ: no pickled objects
         assert "__arch__" in data.files
+    tl = read_train_log(tmp_path / "train-tiny" / "n6" / "log.json")
+    assert tl["images"] == 6 and len(tl["step_loss"]) == 30 and len(tl["step_config"]) == 30
+    assert np.mean(tl["step_loss"][-5:]) < np.mean(tl["step_loss"][:5])     # it learns
+    assert tl["epochs"][-1]["steps"] == 30 and tl["epochs"][-1]["val"] is not None   # validation after the last epoch
+    assert set(tl["epochs"][-1]["val"]) == {"loss", "success", "negative", "config"}
+    assert (tmp_path / "train-tiny" / "n6" / "log.png").stat().st_size > 0
+    mtime = ckpt.stat().st_mtime_ns
+    assert train(tmp_path, "tiny", tiny_dataset, 6, budget, "cpu", log) == meta        # finished: skipped
+    assert ckpt.stat().st_mtime_ns == mtime
+    untrained = train(tmp_path, "tiny", tiny_dataset, None, budget, "cpu", log)
+    assert load_checkpoint(untrained["checkpoint"]).arch == {"kind": "unet", "widths": [8, 8]}
+
     item = GraspDataset(str(tiny_dataset), "train")[0]
     a, b = predict_maps(load_checkpoint(ckpt), item["input"]), predict_maps(load_checkpoint(ckpt), item["input"])
     assert all(np.array_equal(x, y) for x, y in zip(a, b)) and a[0].shape == item["depth"].shape
 
-    cfg = load_config("tiny", overrides={
-        "objects": {"sets": ["pybullet-household"], "max_per_set": 3}, "grasps": {"target_count": 30},
-        "furniture": {"n_tables": 0, "n_shelves": 0},
-        "evaluation": {"setup": "tabletop", "n_scenes": 1, "object_split": "all", "objects_per_scene": [3],
-                       "proposer": "gpnetplus", "proposer_options": {"checkpoint": str(ckpt), "threshold": 0.0}}})
-    rep = run_stages_for_test(tmp_path / "eval", cfg, stages=["objects.prepare", "objects.grasps", "furniture.annotate",
-                                                              "evaluation.scenes", "evaluation.trials"])
-    assert rep.failed == 0
-    store = open_store(tmp_path / "eval")
-    (key,) = store.committed_keys("evaluation.trials")
-    log = read_trials(store.unit_dir("evaluation.trials", key))
-    assert key.startswith("gpnetplus-") and log.proposer == "gpnetplus"
-    assert log.attempts and log.attempts[0].n_proposals > 0 and log.attempts[0].outcome is not None
+    props = proposers({6: meta}, untrained)
+    assert set(props) == {"oracle", "antipodal-depth", "untrained", "n6"}
+    one = {"n6": ("gpnetplus", {**props["n6"][1], "threshold": 0.0})}   # 30 steps: accept any confidence
+    small = ["objects.sets=[pybullet-household]", "objects.max_per_set=3", "grasps.target_count=30",
+             "evaluation.object_split=all", "evaluation.objects_per_scene=[3]"]
+    ev = evaluate(tmp_path, "tabletop", 1, 1, one, log, small)
+    r = ev["n6"]
+    assert r["slug"].startswith("gpnetplus-") and r["scenes"] == 1 and r["attempts"] >= 1
+    assert r["proposals_per_view"] > 0 and sum(r["attempt_shares"].values()) == pytest.approx(1.0)
+    assert r["gsr"]["value"] is not None

@@ -7,7 +7,8 @@ restricted to a balanced view (``<root>/dataset.balance/<name>.<split>/``), and 
 - ``view="gpnetplus"``: one item per image (see ``training.views.gpnetplus_targets``):
   ``input`` (3, H, W) uint8 RGB jet (channel-first, ``training.colormap``) of the noisy depth over ``depth_range``, ``depth``
   (H, W) float32, ``success``/``negative`` (H, W) bool, ``quat`` (4, H, W) float32,
-  ``width`` (H, W) float32 ν = w / w_max, plus ``shard``/``image_row`` ids. A balanced
+  ``width`` (H, W) float32 ν = w / w_max, ``K`` (3, 3) the image's intrinsics, plus
+  ``shard``/``image_row`` ids. A balanced
   view keeps the images with at least one selected grasp and only their selected
   grasps (background negatives stay).
 - ``view="vgqcnn"``: one item per grasp: ``image`` (32, 32) float32 noisy-depth crop
@@ -190,8 +191,7 @@ class GraspDataset:
         if cols is None:
             sh = self._shard(s)
             cols = {n: sh.column(n) for n in names}
-            if self.view == "vgqcnn":
-                cols["images/intrinsics"] = sh.column("images/intrinsics")
+            cols["images/intrinsics"] = sh.column("images/intrinsics")
             self._columns[key] = cols
             if len(self._columns) > self._cache_size:
                 self._columns.popitem(last=False)
@@ -233,6 +233,7 @@ class GraspDataset:
                                     self.max_opening_m, self.depth_range)
         return {"input": depth_to_jet(depth, self.depth_range, channels_first=True),
                 "depth": depth.astype(np.float32, copy=False), **targets,
+                "K": np.asarray(cols["images/intrinsics"][m], dtype=np.float64),
                 "shard": self.shard_keys[s], "image_row": int(m)}
 
     def _vgqcnn(self, s: int, m: int, g: int) -> dict[str, Any]:

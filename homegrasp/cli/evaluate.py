@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from homegrasp.pipeline.engine import IncompleteInputs, run_pipeline, topo_order
@@ -20,8 +21,15 @@ from homegrasp.pipeline.store import LockHeld
 from homegrasp.registry import EVALUATION, REGISTRY
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.stages.evaluation.report_figures import summary_lines, write_report
-from homegrasp.training.gpnetplus_model import save_checkpoint, train_fcn
-from homegrasp.training.loader import GraspDataset
+from homegrasp.training.augment import AugmentConfig
+from homegrasp.training.gpnetplus_model import (
+    TrainConfig,
+    load_training_images,
+    load_validation_items,
+    save_checkpoint,
+    write_train_log,
+)
+from homegrasp.training.gpnetplus_model import train_gpnetplus as train_network
 
 from .options import fail, parse_set, resolve_config, root_config
 
@@ -82,21 +90,44 @@ def train_gpnetplus(
     output: Annotated[Path, typer.Option("--output", "-o", help="NPZ checkpoint to write.")],
     split: Annotated[str, typer.Option(help="Split to train on.")] = "train",
     balanced: Annotated[str | None, typer.Option(help="Only the images of this balanced view.")] = None,
-    images: Annotated[int, typer.Option(help="Use the first N images (one full batch).", min=1)] = 32,
-    steps: Annotated[int, typer.Option(help="Adam steps.", min=1)] = 200,
-    seed: Annotated[int, typer.Option(help="Torch seed of the initial weights.")] = 0,
+    images: Annotated[int | None, typer.Option(help="Train on the first N images of the split (default all).",
+                                               min=1)] = None,
+    steps: Annotated[int, typer.Option(help="Adam steps (0: the untrained network of --seed).", min=0)] = 600,
+    batch: Annotated[int, typer.Option(help="Crops per step.", min=1)] = 8,
+    crop: Annotated[int, typer.Option(help="Crop side (px, full resolution).", min=16)] = 160,
+    lr: Annotated[float, typer.Option(help="Initial learning rate (cosine decay to lr/10).")] = 1e-3,
+    widths: Annotated[str, typer.Option(help="U-Net features per level, comma-separated.")] = "16,32,64,64",
+    flip: Annotated[float, typer.Option(help="Probability of a mirror flip per crop.")] = 0.5,
+    noise: Annotated[float, typer.Option(help="Disparity noise sigma (px) added per crop (0: none).")] = 0.125,
+    val_split: Annotated[str, typer.Option(help="Split of the validation loss.")] = "val",
+    val_images: Annotated[int, typer.Option(help="Validation images (evenly spread over the split).",
+                                            min=0)] = 16,
+    log: Annotated[Path | None, typer.Option(help="Training log (JSON) to write.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the initial weights and of the crops.")] = 0,
+    threads: Annotated[int, typer.Option(help="Torch threads.", min=1)] = 1,
+    device: Annotated[str, typer.Option(help="cpu | cuda")] = "cpu",
 ) -> None:
-    """Train the small GP-net+ FCN (training/gpnetplus_model.py) on ROOT and write an NPZ checkpoint
+    """Train the GP-net+ U-Net (training/gpnetplus_model.py) on ROOT and write an NPZ checkpoint
     for ``homegrasp evaluate --proposer gpnetplus --option checkpoint=FILE`` (needs PyTorch)."""
-    ds = GraspDataset(str(root), split, balanced=balanced)
-    if not len(ds):
+    try:
+        train_images = load_training_images(str(root), split, images, balanced)
+    except FileNotFoundError as exc:
+        raise fail(exc) from None
+    if not train_images:
         typer.echo(f"error: no {split} images in {root}", err=True)
         raise typer.Exit(2)
-    items = [ds[i] for i in range(min(images, len(ds)))]
-    net, losses = train_fcn(items, steps=steps, seed=seed)
+    val_items = load_validation_items(str(root), val_split, val_images) if val_images else []
+    cfg = TrainConfig(steps=steps, batch=batch, lr=lr, lr_final=lr / 10, seed=seed, threads=threads, device=device,
+                      arch={"kind": "unet", "widths": [int(w) for w in widths.split(",")]},
+                      augment=AugmentConfig(crop_px=crop, flip_probability=flip, noise_sigma_px=noise))
+    net, train_log = train_network(train_images, val_items, cfg, echo=typer.echo)
     save_checkpoint(net, output)
-    typer.echo(f"trained on {len(items)} images, {steps} steps: loss {losses[0]:.2f} -> {losses[-1]:.2f}; "
-               f"wrote {output}")
+    if log is not None:
+        write_train_log(train_log, log)
+    first = train_log.step_loss[0] if train_log.step_loss else float("nan")
+    last = float(np.mean(train_log.step_loss[-10:])) if train_log.step_loss else float("nan")
+    typer.echo(f"trained on {len(train_images)} images, {steps} steps of {batch} crops: loss {first:.2f} -> "
+               f"{last:.2f}; {train_log.cpu_s:.0f} CPU-s; wrote {output}")
 
 def evaluate_report(
     root: Annotated[Path, typer.Argument(help="Evaluation root.")],

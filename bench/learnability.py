@@ -1,0 +1,333 @@
+"""Does the data teach? A GP-net+ learning curve on homegrasp data against the model-free baseline.
+
+One command, resumable (every step is skipped when its output is there for the same arguments;
+the dataset and the evaluations are engine roots, so their committed units are skipped too):
+
+1. **data**: ``homegrasp run --preset P --split all`` into ``ROOT/data-P`` with as many train scenes
+   as it takes to hold the largest N images (``scenes.scenes_per_split`` is not fingerprinted:
+   growing it adds scenes, re-runs nothing) and ``--val-scenes`` validation scenes;
+2. **train**: per N, ``homegrasp train-gpnetplus`` on the first N train images (nested sets, sorted
+   shard order) for the same fixed budget (``--steps`` Adam steps of ``--batch`` crops), writing
+   ``ROOT/train-P/n<N>/`` (checkpoint.npz, log.json, log.png: loss per head per step, validation loss
+   per epoch); and ``--steps 0`` for ``untrained/`` (random weights of the same architecture);
+3. **evaluate**: ``homegrasp evaluate --preset sim-<setup>`` into ``ROOT/eval-<setup>`` for
+   ``oracle``, ``antipodal-depth``, every checkpoint and the untrained network, on the same
+   held-out scenes (test-split objects; domestic: test-split furniture);
+4. **report**: one JSON line and one summary line: GSR, CR, VCR, Γ with 95 % bootstrap CIs per N
+   and per baseline, outcome shares, proposals per attempt, stop reasons, training CPU-s per N,
+   and ``bar_met``: at the largest N on sim-tabletop the trained network's GSR CI lies entirely
+   above antipodal-depth's. ``ROOT/learnability.json`` and ``ROOT/learning_curve.png`` keep them.
+
+Defaults fit a 2-core machine (the smallest N's bench in well under 90 minutes of CPU):
+
+    OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/learnability.py --root bench/results/learnability
+
+The thesis-scale recipe for a GPU machine is in training/README.md ("Learning curve").
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import resource
+from dataclasses import dataclass
+from pathlib import Path
+
+from homegrasp.pipeline.io.evaluation import read_eval_reports, read_trials
+from homegrasp.pipeline.store import open_store
+from homegrasp.stages.evaluation.proposers.base import proposer_slug
+from homegrasp.training.gpnetplus_model import read_train_log
+from homegrasp.training.loader import GraspDataset
+
+BASELINES = ("oracle", "antipodal-depth")
+TRIALS_STAGE = "evaluation.trials"
+
+
+@dataclass(frozen=True)
+class Budget:
+    """The training budget every N gets (``homegrasp train-gpnetplus`` options)."""
+
+    steps: int = 500
+    batch: int = 8
+    crop: int = 160
+    widths: str = "16,32,64,64"
+    lr: float = 1e-3
+    val_images: int = 16
+    seed: int = 0
+
+    def options(self) -> list[str]:
+        return ["--steps", str(self.steps), "--batch", str(self.batch), "--crop", str(self.crop), "--widths",
+                self.widths, "--lr", str(self.lr), "--val-images", str(self.val_images), "--seed", str(self.seed)]
+
+
+def _cpu_s() -> float:
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def hg(*args: str, log: Path) -> float:
+    """Run ``homegrasp ARGS`` in this process (the command's own function, through its typer app) with
+    its output appended to ``log``; returns the CPU seconds it took (this process and its workers).
+    A failed command raises with the log's tail."""
+    import typer
+
+    from homegrasp.cli.app import app
+
+    cpu0 = _cpu_s()
+    with log.open("a") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        print("$ homegrasp " + " ".join(args), flush=True)
+        try:
+            code = typer.main.get_command(app).main(list(args), prog_name="homegrasp", standalone_mode=False)
+        except SystemExit as exc:  # pragma: no cover - typer/click exit paths
+            code = exc.code
+        code = int(code or 0)
+    if code != 0:
+        tail = log.read_text().splitlines()[-15:]
+        raise RuntimeError(f"homegrasp {args[0]} failed ({code}):\n" + "\n".join(tail))
+    return _cpu_s() - cpu0
+
+
+def train_images(data: Path) -> int:
+    try:
+        return len(GraspDataset(str(data), "train"))
+    except (FileNotFoundError, ValueError):
+        return 0
+
+
+def make_data(root: Path, preset: str, images: int, val_scenes: int, workers: int, extra_sets: list[str],
+              log: Path) -> dict:
+    """Grow ``ROOT/data-<preset>`` until its train split holds ``images`` images; returns its summary."""
+    data = root / f"data-{preset}"
+    scenes, cpu = max(1, math.ceil(images / 50)), 0.0
+    while True:
+        sets = [f"scenes.scenes_per_split={{train: {scenes}, val: {val_scenes}, test: 0}}", *extra_sets]
+        cpu += hg("run", "--preset", preset, "--out", str(data), "--split", "all", "--workers", str(workers),
+                  *[a for s in sets for a in ("--set", s)], log=log)
+        have = train_images(data)
+        if have >= images or scenes >= 10 * max(1, math.ceil(images / 10)):
+            break
+        per_scene = max(1.0, have / scenes)
+        scenes += max(1, math.ceil((images - have) / per_scene))
+    return {"root": str(data), "train_scenes": scenes, "train_images": have,
+            "val_images": len(GraspDataset(str(data), "val")), "cpu_s_this_run": round(cpu, 1)}
+
+
+def train(root: Path, preset: str, data: Path, n: int | None, budget: Budget, device: str, log: Path) -> dict:
+    """Train (``n`` images; None: the untrained network) unless ``train.json`` already holds these arguments."""
+    out = root / f"train-{preset}" / (f"n{n}" if n else "untrained")
+    out.mkdir(parents=True, exist_ok=True)
+    args = ["train-gpnetplus", str(data), "-o", str(out / "checkpoint.npz"), "--device", device]
+    if n:
+        args += ["--images", str(n), "--log", str(out / "log.json"), *budget.options()]
+    else:
+        args += ["--images", "1", "--steps", "0", "--val-images", "0", "--widths", budget.widths,
+                 "--seed", str(budget.seed)]
+    meta_path = out / "train.json"
+    if meta_path.exists():
+        meta = json.loads(meta_path.read_text())
+        if meta.get("args") == args and (out / "checkpoint.npz").exists():
+            return meta
+    cpu = hg(*args, log=log)
+    meta = {"args": args, "images": n or 0, "checkpoint": str(out / "checkpoint.npz"), "cpu_s_process": round(cpu, 1)}
+    if n:
+        tl = read_train_log(out / "log.json")
+        meta.update(cpu_s_train_loop=round(tl["cpu_s"], 1), epochs=len(tl["epochs"]),
+                    final_train=tl["epochs"][-1]["train"], final_val=tl["epochs"][-1]["val"])
+        plot_train_log(tl, out / "log.png", f"N = {n}")
+    meta_path.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    return meta
+
+
+def plot_train_log(tl: dict, path: Path, title: str) -> None:
+    """Loss per head per step (running mean over 20 steps) and the validation loss per epoch."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    lam = tl["config"]
+    del lam
+    for key, name, weight in (("step_success", "λ_succ·L_succ", 100.0), ("step_negative", "λ_neg·L_neg", 1.0),
+                              ("step_config", "λ_config·L_config", 2.0), ("step_loss", "total", 1.0)):
+        y = weight * np.asarray(tl[key], dtype=float)
+        k = min(20, len(y))
+        if k:
+            axes[0].plot(np.convolve(y, np.ones(k) / k, mode="valid"), label=name)
+    axes[0].set_xlabel("step")
+    axes[0].set_ylabel("training loss (per crop)")
+    axes[0].set_yscale("log")
+    axes[0].legend(fontsize=7)
+    ep = [e for e in tl["epochs"] if e["val"]]
+    x = [e["epoch"] + 1 for e in ep]
+    for key, name, weight in (("success", "λ_succ·L_succ", 100.0), ("negative", "λ_neg·L_neg", 1.0),
+                              ("config", "λ_config·L_config", 2.0), ("loss", "total", 1.0)):
+        axes[1].plot(x, [weight * e["val"][key] for e in ep], marker="o", label=name)
+    axes[1].set_xlabel("epoch")
+    axes[1].set_ylabel("validation loss (per full image)")
+    axes[1].set_yscale("log")
+    axes[1].legend(fontsize=7)
+    fig.suptitle(f"GP-net+ training, {title}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def proposers(trained: dict[int, dict], untrained: dict) -> dict[str, tuple[str, dict]]:
+    """label -> (proposer spec, options) of everything the bench evaluates."""
+    out: dict[str, tuple[str, dict]] = {b: (b, {}) for b in BASELINES}
+    out["untrained"] = ("gpnetplus", {"checkpoint": untrained["checkpoint"]})
+    for n, meta in sorted(trained.items()):
+        out[f"n{n}"] = ("gpnetplus", {"checkpoint": meta["checkpoint"]})
+    return out
+
+
+def evaluate(root: Path, setup: str, scenes: int, workers: int, props: dict[str, tuple[str, dict]], log: Path,
+             extra_sets: list[str]) -> dict:
+    ev = root / f"eval-{setup}"
+    cpu = 0.0
+    for spec, options in props.values():
+        opts = [a for k, v in options.items() for a in ("--option", f"{k}={v}")]
+        cpu += hg("evaluate", "--preset", f"sim-{setup}", "--proposer", spec, *opts, "--scenes", str(scenes),
+                  "--workers", str(workers), "--out", str(ev), *[a for s in extra_sets for a in ("--set", s)], log=log)
+    reports = read_eval_reports(ev / "report")
+    store = open_store(ev)
+    keys = store.committed_keys(TRIALS_STAGE)
+    out: dict = {"root": str(ev), "cpu_s_this_run": round(cpu, 1)}
+    for label, (spec, options) in props.items():
+        slug = proposer_slug(spec, options)
+        if slug not in reports:
+            out[label] = None
+            continue
+        m = reports[slug].overall
+        logs = [read_trials(store.unit_dir(TRIALS_STAGE, k)) for k in keys if k.startswith(slug + ".")]
+        attempts = [a for lg in logs for a in lg.attempts]
+        out[label] = {
+            "slug": slug, "scenes": m.scenes, "objects": m.objects, "visible_objects": m.visible_objects,
+            "attempts": m.attempts, "successes": m.successes, "cleared": m.cleared,
+            **{k: {"value": getattr(m, k).value, "ci": [getattr(m, k).ci_low, getattr(m, k).ci_high]}
+               for k in ("gsr", "cr", "vcr", "fitness")},
+            "attempt_shares": m.attempt_shares, "failure_shares": m.failure_shares, "stop_reasons": m.stop_reasons,
+            "proposals_per_view": (sum(a.n_proposals for a in attempts) / len(attempts)) if attempts else None,
+            "attempts_per_scene": m.attempts / m.scenes if m.scenes else None,
+            "cpu_s_per_attempt": m.cpu_s_per_attempt,
+            "by_group": {g: {"attempts": gm.attempts, "gsr": gm.gsr.value, "cr": gm.cr.value, "fitness": gm.fitness.value}
+                         for g, gm in reports[slug].by_group.items()}}
+    return out
+
+
+def bar(tabletop: dict, largest: str) -> bool | None:
+    """GSR CI of the largest N entirely above antipodal-depth's (None when either is undefined)."""
+    net, base = tabletop.get(largest), tabletop.get("antipodal-depth")
+    if not net or not base or None in (net["gsr"]["ci"][0], base["gsr"]["ci"][1]):
+        return None
+    return bool(net["gsr"]["ci"][0] > base["gsr"]["ci"][1])
+
+
+def plot_curve(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    setups = [s for s in ("tabletop", "domestic") if s in result["evaluation"]]
+    fig, axes = plt.subplots(1, len(setups) * 2, figsize=(5 * len(setups) * 2, 3.6), squeeze=False)
+    ns = result["images"]
+    for j, setup in enumerate(setups):
+        ev = result["evaluation"][setup]
+        for k, metric in enumerate(("gsr", "fitness")):
+            ax = axes[0, 2 * j + k]
+            pts = [(n, ev[f"n{n}"][metric]) for n in ns if ev.get(f"n{n}") and ev[f"n{n}"][metric]["value"] is not None]
+            if pts:
+                x = [p[0] for p in pts]
+                y = [p[1]["value"] for p in pts]
+                lo = [p[1]["value"] - p[1]["ci"][0] for p in pts]
+                hi = [p[1]["ci"][1] - p[1]["value"] for p in pts]
+                ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label="GP-net+ (trained)")
+            for label, colour in (("antipodal-depth", "tab:red"), ("oracle", "tab:green"), ("untrained", "tab:grey")):
+                e = ev.get(label)
+                if e and e[metric]["value"] is not None:
+                    ax.axhline(e[metric]["value"], color=colour, label=label)
+                    if None not in e[metric]["ci"]:
+                        ax.axhspan(*e[metric]["ci"], color=colour, alpha=0.15)
+            ax.set_xscale("log")
+            ax.set_xlabel("training images N")
+            ax.set_ylabel({"gsr": "GSR", "fitness": "Γ"}[metric])
+            ax.set_ylim(0, 1)
+            ax.set_title(f"sim-{setup}")
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _fmt(e: dict | None, metric: str) -> str:
+    if not e or e[metric]["value"] is None:
+        return "-"
+    lo, hi = e[metric]["ci"]
+    return f"{e[metric]['value']:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--root", type=Path, default=Path("bench/results/learnability"))
+    ap.add_argument("--preset", default="default", help="Training data preset (default, domestic, gpnet-tabletop).")
+    ap.add_argument("--images", default="120,240,480", help="Training set sizes N (nested), comma-separated.")
+    ap.add_argument("--val-scenes", type=int, default=2)
+    ap.add_argument("--data-set", action="append", default=[], help="Extra --set of the dataset run.")
+    ap.add_argument("--setups", default="tabletop", help="tabletop[,domestic]")
+    ap.add_argument("--scenes", type=int, default=40, help="sim-tabletop scenes.")
+    ap.add_argument("--domestic-scenes", type=int, default=10)
+    ap.add_argument("--domestic-set", action="append", default=["scenes.drop.max_objects=8"],
+                    help="Extra --set of the sim-domestic evaluation (default caps the drop at 8 objects).")
+    ap.add_argument("--steps", type=int, default=Budget.steps)
+    ap.add_argument("--batch", type=int, default=Budget.batch)
+    ap.add_argument("--crop", type=int, default=Budget.crop)
+    ap.add_argument("--widths", default=Budget.widths)
+    ap.add_argument("--lr", type=float, default=Budget.lr)
+    ap.add_argument("--val-images", type=int, default=Budget.val_images)
+    ap.add_argument("--seed", type=int, default=Budget.seed)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="Where the network trains.")
+    args = ap.parse_args(argv)
+    root = args.root.resolve()
+    root.mkdir(parents=True, exist_ok=True)
+    log = root / "bench.log"
+    ns = sorted({int(x) for x in args.images.split(",") if x.strip()})
+    budget = Budget(args.steps, args.batch, args.crop, args.widths, args.lr, args.val_images, args.seed)
+    data = make_data(root, args.preset, ns[-1], args.val_scenes, args.workers, args.data_set, log)
+    have = data["train_images"]
+    ns = [n for n in ns if n <= have] or [have]
+    trained = {n: train(root, args.preset, Path(data["root"]), n, budget, args.device, log) for n in ns}
+    untrained = train(root, args.preset, Path(data["root"]), None, budget, args.device, log)
+    props = proposers(trained, untrained)
+    result: dict = {"preset": args.preset, "images": ns, "budget": budget.__dict__, "device": args.device,
+                    "data": data, "evaluation": {},
+                    "training": {f"n{n}": {k: m.get(k) for k in ("cpu_s_train_loop", "cpu_s_process", "epochs",
+                                                                   "final_train", "final_val")}
+                                 for n, m in trained.items()},
+                    "bootstrap": "percentile, 95 %, 1000 resamples over scenes"}
+    for setup in [s.strip() for s in args.setups.split(",") if s.strip()]:
+        n_scenes = args.scenes if setup == "tabletop" else args.domestic_scenes
+        extra = [] if setup == "tabletop" else args.domestic_set
+        result["evaluation"][setup] = evaluate(root, setup, n_scenes, args.workers, props, log, extra)
+    tt = result["evaluation"].get("tabletop", {})
+    result["bar_met"] = bar(tt, f"n{ns[-1]}") if tt else None
+    (root / "learnability.json").write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    plot_curve(result, root / "learning_curve.png")
+    print(json.dumps(result, sort_keys=True))
+    parts = []
+    for setup, ev in result["evaluation"].items():
+        cols = [f"{label} GSR {_fmt(ev.get(label), 'gsr')} CR {_fmt(ev.get(label), 'cr')} "
+                f"Γ {_fmt(ev.get(label), 'fitness')}" for label in [*BASELINES, "untrained", *[f"n{n}" for n in ns]]]
+        parts.append(f"sim-{setup}: " + "; ".join(cols))
+    cpu = ", ".join(f"N={n}: {m.get('cpu_s_train_loop')} CPU-s" for n, m in trained.items())
+    print("learnability: " + " | ".join(parts) + f" | training {cpu} | bar_met {result['bar_met']}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
