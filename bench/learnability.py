@@ -38,7 +38,7 @@ from pathlib import Path
 from homegrasp.pipeline.io.evaluation import read_eval_reports, read_trials
 from homegrasp.pipeline.store import open_store
 from homegrasp.stages.evaluation.proposers.base import proposer_slug
-from homegrasp.training.gpnetplus_model import read_train_log
+from homegrasp.training.gpnetplus_model import load_validation_items, read_train_log
 from homegrasp.training.loader import GraspDataset
 
 BASELINES = ("oracle", "antipodal-depth")
@@ -49,17 +49,19 @@ TRIALS_STAGE = "evaluation.trials"
 class Budget:
     """The training budget every N gets (``homegrasp train-gpnetplus`` options)."""
 
-    steps: int = 500
+    steps: int = 400
     batch: int = 8
-    crop: int = 160
+    crop: int = 128
     widths: str = "16,32,64,64"
     lr: float = 1e-3
-    val_images: int = 16
+    val_images: int = 8
     seed: int = 0
+    val_split: str = "val"
 
     def options(self) -> list[str]:
         return ["--steps", str(self.steps), "--batch", str(self.batch), "--crop", str(self.crop), "--widths",
-                self.widths, "--lr", str(self.lr), "--val-images", str(self.val_images), "--seed", str(self.seed)]
+                self.widths, "--lr", str(self.lr), "--val-images", str(self.val_images), "--seed", str(self.seed),
+                "--val-split", self.val_split]
 
 
 def _cpu_s() -> float:
@@ -100,7 +102,7 @@ def make_data(root: Path, preset: str, images: int, val_scenes: int, workers: in
               log: Path) -> dict:
     """Grow ``ROOT/data-<preset>`` until its train split holds ``images`` images; returns its summary."""
     data = root / f"data-{preset}"
-    scenes, cpu = max(1, math.ceil(images / 50)), 0.0
+    scenes, cpu = max(1, math.ceil(images / 60)), 0.0
     while True:
         sets = [f"scenes.scenes_per_split={{train: {scenes}, val: {val_scenes}, test: 0}}", *extra_sets]
         cpu += hg("run", "--preset", preset, "--out", str(data), "--split", "all", "--workers", str(workers),
@@ -174,6 +176,54 @@ def plot_train_log(tl: dict, path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def label_diagnostics(checkpoint: str, items: list[dict], threshold: float = 0.29, nms_px: int = 11,
+                      top: int = 5) -> dict:
+    """What the network predicts on full validation images, against their labels: per image its ``top``
+    best NMS peaks with ĝc >= ``threshold`` (the proposer's selection) sorted by where they fall (a
+    successful grasp pixel within 2 px, a tested failure, background, an object pixel without a label);
+    the mean ĝc on success / failure / background pixels; and at success pixels the angular distance
+    a(r, r̂) (eq. 5.3, 0 = same rotation, 1 = 90°) and |ν - ν̂|."""
+    import numpy as np
+    from scipy.ndimage import binary_dilation, maximum_filter
+
+    from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps
+
+    net = load_checkpoint(checkpoint)
+    where = {"success": 0, "failure": 0, "background": 0, "unlabelled": 0}
+    gc_at: dict[str, list[float]] = {"success": [], "failure": [], "background": []}
+    ang, dw, peaks_per_image = [], [], []
+    for it in items:
+        gc, q, nu = predict_maps(net, it["input"])
+        succ, neg = it["success"], it["negative"]
+        labelled = np.any(it["quat"] != 0, axis=0)
+        fail = neg & labelled
+        bg = neg & ~labelled
+        gc_at["success"] += gc[succ].tolist()
+        gc_at["failure"] += gc[fail].tolist()
+        gc_at["background"] += gc[bg][:: max(1, int(bg.sum()) // 2000 or 1)].tolist()
+        g = np.where(it["depth"] > 0, gc, 0.0)
+        pk = (g >= threshold) & (g == maximum_filter(g, size=nms_px, mode="constant"))
+        v, u = np.nonzero(pk)
+        peaks_per_image.append(len(v))
+        order = np.argsort(-g[v, u], kind="stable")[:top]
+        near_s = binary_dilation(succ, iterations=2)
+        near_f = binary_dilation(fail, iterations=2)
+        for y, x in zip(v[order], u[order]):
+            key = ("success" if near_s[y, x] else "failure" if near_f[y, x] else "background" if bg[y, x]
+                   else "unlabelled")
+            where[key] += 1
+        if succ.any():
+            dot = np.abs(np.sum(it["quat"][:, succ] * q[:, succ], axis=0))
+            ang += ((2 / np.pi) * np.arccos(np.clip(dot, 0, 1))).tolist()
+            dw += np.abs(it["width"][succ] - nu[succ]).tolist()
+    total = max(1, sum(where.values()))
+    return {"top_peaks_at": {k: v / total for k, v in where.items()}, "top_peaks": sum(where.values()),
+            "peaks_per_image": float(np.mean(peaks_per_image)) if peaks_per_image else None,
+            "mean_gc": {k: (float(np.mean(v)) if v else None) for k, v in gc_at.items()},
+            "success_pixels": len(ang), "mean_angular_distance": float(np.mean(ang)) if ang else None,
+            "mean_width_error": float(np.mean(dw)) if dw else None, "images": len(items)}
 
 
 def proposers(trained: dict[int, dict], untrained: dict) -> dict[str, tuple[str, dict]]:
@@ -276,7 +326,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--root", type=Path, default=Path("bench/results/learnability"))
     ap.add_argument("--preset", default="default", help="Training data preset (default, domestic, gpnet-tabletop).")
     ap.add_argument("--images", default="120,240,480", help="Training set sizes N (nested), comma-separated.")
-    ap.add_argument("--val-scenes", type=int, default=2)
+    ap.add_argument("--val-scenes", type=int, default=1)
     ap.add_argument("--data-set", action="append", default=[], help="Extra --set of the dataset run.")
     ap.add_argument("--setups", default="tabletop", help="tabletop[,domestic]")
     ap.add_argument("--scenes", type=int, default=40, help="sim-tabletop scenes.")
@@ -304,8 +354,11 @@ def main(argv: list[str] | None = None) -> dict:
     trained = {n: train(root, args.preset, Path(data["root"]), n, budget, args.device, log) for n in ns}
     untrained = train(root, args.preset, Path(data["root"]), None, budget, args.device, log)
     props = proposers(trained, untrained)
+    val_items = load_validation_items(data["root"], budget.val_split, 16)
+    diagnostics = {label: label_diagnostics(opts["checkpoint"], val_items)
+                   for label, (spec, opts) in props.items() if spec == "gpnetplus"}
     result: dict = {"preset": args.preset, "images": ns, "budget": budget.__dict__, "device": args.device,
-                    "data": data, "evaluation": {},
+                    "data": data, "evaluation": {}, "val_diagnostics": diagnostics,
                     "training": {f"n{n}": {k: m.get(k) for k in ("cpu_s_train_loop", "cpu_s_process", "epochs",
                                                                    "final_train", "final_val")}
                                  for n, m in trained.items()},
@@ -325,7 +378,10 @@ def main(argv: list[str] | None = None) -> dict:
                 f"Γ {_fmt(ev.get(label), 'fitness')}" for label in [*BASELINES, "untrained", *[f"n{n}" for n in ns]]]
         parts.append(f"sim-{setup}: " + "; ".join(cols))
     cpu = ", ".join(f"N={n}: {m.get('cpu_s_train_loop')} CPU-s" for n, m in trained.items())
-    print("learnability: " + " | ".join(parts) + f" | training {cpu} | bar_met {result['bar_met']}")
+    diag = ", ".join(f"{k}: {v['top_peaks_at']['success']:.2f} of top peaks on successes, a = "
+                     f"{v['mean_angular_distance'] if v['mean_angular_distance'] is None else round(v['mean_angular_distance'], 2)}"
+                     for k, v in diagnostics.items())
+    print("learnability: " + " | ".join(parts) + f" | training {cpu} | val {diag} | bar_met {result['bar_met']}")
     return result
 
 

@@ -48,12 +48,12 @@ def test_bench_trains_and_evaluates_on_its_code_path(tiny_dataset, tmp_path):
     depth noise, training log and its plot), the untrained network, the re-run that skips, then
     ``homegrasp evaluate --proposer gpnetplus`` of the checkpoint on one scene, end to end."""
     pytest.importorskip("torch")
-    from bench.learnability import Budget, evaluate, proposers, train
+    from bench.learnability import Budget, evaluate, label_diagnostics, proposers, train
     from homegrasp.training import GraspDataset
     from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps, read_train_log
 
     log = tmp_path / "bench.log"
-    budget = Budget(steps=30, batch=2, crop=64, widths="8,8", val_images=2)
+    budget = Budget(steps=30, batch=2, crop=64, widths="8,8", val_images=2, val_split="train")   # tiny: no val
     meta = train(tmp_path, "tiny", tiny_dataset, 6, budget, "cpu", log)
     ckpt = tmp_path / "train-tiny" / "n6" / "checkpoint.npz"
     assert meta["checkpoint"] == str(ckpt) and meta["images"] == 6 and meta["cpu_s_train_loop"] > 0
@@ -74,6 +74,9 @@ def test_bench_trains_and_evaluates_on_its_code_path(tiny_dataset, tmp_path):
     item = GraspDataset(str(tiny_dataset), "train")[0]
     a, b = predict_maps(load_checkpoint(ckpt), item["input"]), predict_maps(load_checkpoint(ckpt), item["input"])
     assert all(np.array_equal(x, y) for x, y in zip(a, b)) and a[0].shape == item["depth"].shape
+    diag = label_diagnostics(str(ckpt), [item], threshold=0.0)
+    assert diag["images"] == 1 and diag["top_peaks"] == 5 and sum(diag["top_peaks_at"].values()) == pytest.approx(1.0)
+    assert diag["success_pixels"] == int(item["success"].sum())
 
     props = proposers({6: meta}, untrained)
     assert set(props) == {"oracle", "antipodal-depth", "untrained", "n6"}
