@@ -53,7 +53,7 @@ class Budget:
     batch: int = 8
     crop: int = 128
     widths: str = "16,32,64,64"
-    lr: float = 1e-3
+    lr: float = 0.001
     val_images: int = 8
     seed: int = 0
     val_split: str = "val"
@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--root", type=Path, default=Path("bench/results/learnability"))
     ap.add_argument("--preset", default="default", help="Training data preset (default, domestic, gpnet-tabletop).")
-    ap.add_argument("--images", default="120,240,480", help="Training set sizes N (nested), comma-separated.")
+    ap.add_argument("--images", default="115,230,460", help="Training set sizes N (nested), comma-separated.")
     ap.add_argument("--val-scenes", type=int, default=1)
     ap.add_argument("--data-set", action="append", default=[], help="Extra --set of the dataset run.")
     ap.add_argument("--setups", default="tabletop", help="tabletop[,domestic]")

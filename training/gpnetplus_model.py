@@ -153,8 +153,8 @@ class TrainConfig:
 
     steps: int = 600
     batch: int = 8
-    lr: float = 1e-3
-    lr_final: float = 1e-4
+    lr: float = 0.001
+    lr_final: float = 0.0001
     seed: int = 0
     arch: dict = field(default_factory=lambda: {"kind": "unet", "widths": [16, 32, 64, 64]})
     augment: AugmentConfig = AugmentConfig()

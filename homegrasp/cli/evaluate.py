@@ -95,7 +95,7 @@ def train_gpnetplus(
     steps: Annotated[int, typer.Option(help="Adam steps (0: the untrained network of --seed).", min=0)] = 600,
     batch: Annotated[int, typer.Option(help="Crops per step.", min=1)] = 8,
     crop: Annotated[int, typer.Option(help="Crop side (px, full resolution).", min=16)] = 160,
-    lr: Annotated[float, typer.Option(help="Initial learning rate (cosine decay to lr/10).")] = 1e-3,
+    lr: Annotated[float, typer.Option(help="Initial learning rate (cosine decay to lr/10).")] = 0.001,
     widths: Annotated[str, typer.Option(help="U-Net features per level, comma-separated.")] = "16,32,64,64",
     flip: Annotated[float, typer.Option(help="Probability of a mirror flip per crop.")] = 0.5,
     noise: Annotated[float, typer.Option(help="Disparity noise sigma (px) added per crop (0: none).")] = 0.125,
