@@ -43,6 +43,7 @@ from homegrasp.training.loader import GraspDataset
 
 BASELINES = ("oracle", "antipodal-depth")
 TRIALS_STAGE = "evaluation.trials"
+DATA_STAGES = "objects.prepare,objects.grasps,furniture.annotate,objects.select,scenes.simulate"  # no balanced views
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ def make_data(root: Path, preset: str, images: int, val_scenes: int, workers: in
     while True:
         sets = [f"scenes.scenes_per_split={{train: {scenes}, val: {val_scenes}, test: 0}}", *extra_sets]
         cpu += hg("run", "--preset", preset, "--out", str(data), "--split", "all", "--workers", str(workers),
-                  *[a for s in sets for a in ("--set", s)], log=log)
+                  "--stages", DATA_STAGES, *[a for s in sets for a in ("--set", s)], log=log)
         have = train_images(data)
         if have >= images or scenes >= 10 * max(1, math.ceil(images / 10)):
             break
@@ -227,11 +228,17 @@ def label_diagnostics(checkpoint: str, items: list[dict], threshold: float = 0.2
 
 
 def proposers(trained: dict[int, dict], untrained: dict) -> dict[str, tuple[str, dict]]:
-    """label -> (proposer spec, options) of everything the bench evaluates."""
-    out: dict[str, tuple[str, dict]] = {b: (b, {}) for b in BASELINES}
+    """label -> (proposer spec, options) of everything the bench evaluates, in the order it evaluates them
+    (what the bar needs first: antipodal-depth and the largest N, then the untrained net, the oracle and
+    the smaller N)."""
+    nets = {f"n{n}": ("gpnetplus", {"checkpoint": meta["checkpoint"]}) for n, meta in sorted(trained.items())}
+    labels = sorted(nets, key=lambda k: -int(k[1:]))
+    out: dict[str, tuple[str, dict]] = {"antipodal-depth": ("antipodal-depth", {})}
+    if labels:
+        out[labels[0]] = nets[labels[0]]
     out["untrained"] = ("gpnetplus", {"checkpoint": untrained["checkpoint"]})
-    for n, meta in sorted(trained.items()):
-        out[f"n{n}"] = ("gpnetplus", {"checkpoint": meta["checkpoint"]})
+    out["oracle"] = ("oracle", {})
+    out.update({k: nets[k] for k in labels[1:]})
     return out
 
 
