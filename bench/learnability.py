@@ -35,14 +35,16 @@ import resource
 from dataclasses import dataclass
 from pathlib import Path
 
-from homegrasp.pipeline.io.evaluation import read_eval_reports, read_trials
+from homegrasp.pipeline.io.evaluation import read_eval_scene, read_trials
 from homegrasp.pipeline.store import open_store
+from homegrasp.stages.evaluation.metrics import metrics
 from homegrasp.stages.evaluation.proposers.base import proposer_slug
 from homegrasp.training.gpnetplus_model import load_validation_items, read_train_log
 from homegrasp.training.loader import GraspDataset
 
 BASELINES = ("oracle", "antipodal-depth")
 TRIALS_STAGE = "evaluation.trials"
+SCENES_STAGE = "evaluation.scenes"
 DATA_STAGES = "objects.prepare,objects.grasps,furniture.annotate,objects.select,scenes.simulate"  # no balanced views
 
 
@@ -250,17 +252,21 @@ def evaluate(root: Path, setup: str, scenes: int, workers: int, props: dict[str,
         opts = [a for k, v in options.items() for a in ("--option", f"{k}={v}")]
         cpu += hg("evaluate", "--preset", f"sim-{setup}", "--proposer", spec, *opts, "--scenes", str(scenes),
                   "--workers", str(workers), "--out", str(ev), *[a for s in extra_sets for a in ("--set", s)], log=log)
-    reports = read_eval_reports(ev / "report")
+    # every proposer on exactly the scenes of this bench (a root may hold more of some proposers)
     store = open_store(ev)
-    keys = store.committed_keys(TRIALS_STAGE)
-    out: dict = {"root": str(ev), "cpu_s_this_run": round(cpu, 1)}
+    scene_ids = [f"scene-{i:05d}" for i in range(scenes)]
+    groups = {k: f"n={read_eval_scene(store.unit_dir(SCENES_STAGE, k)).n_objects_requested}"
+              for k in scene_ids if k in set(store.committed_keys(SCENES_STAGE))}
+    committed = set(store.committed_keys(TRIALS_STAGE))
+    out: dict = {"root": str(ev), "cpu_s_this_run": round(cpu, 1), "scenes": scenes}
     for label, (spec, options) in props.items():
         slug = proposer_slug(spec, options)
-        if slug not in reports:
+        logs = [read_trials(store.unit_dir(TRIALS_STAGE, f"{slug}.{k}")) for k in scene_ids
+                if f"{slug}.{k}" in committed]
+        if not logs:
             out[label] = None
             continue
-        m = reports[slug].overall
-        logs = [read_trials(store.unit_dir(TRIALS_STAGE, k)) for k in keys if k.startswith(slug + ".")]
+        m = metrics(logs)
         attempts = [a for lg in logs for a in lg.attempts]
         out[label] = {
             "slug": slug, "scenes": m.scenes, "objects": m.objects, "visible_objects": m.visible_objects,
@@ -270,9 +276,11 @@ def evaluate(root: Path, setup: str, scenes: int, workers: int, props: dict[str,
             "attempt_shares": m.attempt_shares, "failure_shares": m.failure_shares, "stop_reasons": m.stop_reasons,
             "proposals_per_view": (sum(a.n_proposals for a in attempts) / len(attempts)) if attempts else None,
             "attempts_per_scene": m.attempts / m.scenes if m.scenes else None,
-            "cpu_s_per_attempt": m.cpu_s_per_attempt,
-            "by_group": {g: {"attempts": gm.attempts, "gsr": gm.gsr.value, "cr": gm.cr.value, "fitness": gm.fitness.value}
-                         for g, gm in reports[slug].by_group.items()}}
+            "by_group": {}}
+        for g in sorted(set(groups.values())):
+            gm = metrics([lg for lg in logs if groups.get(lg.scene_id) == g])
+            out[label]["by_group"][g] = {"scenes": gm.scenes, "attempts": gm.attempts, "gsr": gm.gsr.value,
+                                         "cr": gm.cr.value, "fitness": gm.fitness.value}
     return out
 
 
