@@ -154,8 +154,6 @@ def plot_train_log(tl: dict, path: Path, title: str) -> None:
     import numpy as np
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    lam = tl["config"]
-    del lam
     for key, name, weight in (("step_success", "λ_succ·L_succ", 100.0), ("step_negative", "λ_neg·L_neg", 1.0),
                               ("step_config", "λ_config·L_config", 2.0), ("step_loss", "total", 1.0)):
         y = weight * np.asarray(tl[key], dtype=float)
