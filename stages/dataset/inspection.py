@@ -103,7 +103,7 @@ def render_inspection(root: str | Path, shard: str | None = None, image: int | N
     if gripper is not None and succ.any():
         rows = np.flatnonzero(succ)[pick_grasps(np.zeros(int(succ.sum())), hands)]  # spread over the records
         drawn = hand_segments(img["intrinsics"], gripper, g["tcp_cam"][rows], g["quat_cam"][rows], g["width"][rows])
-        axes[2].add_collection(LineCollection(drawn, colors="#377eb8", linewidths=0.5,
+        axes[2].add_collection(LineCollection(list(drawn), colors="#377eb8", linewidths=0.5,
                                               label=f"gripper on {len(rows)} successful grasps"))
     axes[2].set_xlim(-0.5, seg.shape[1] - 0.5)
     axes[2].set_ylim(seg.shape[0] - 0.5, -0.5)
