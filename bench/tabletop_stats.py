@@ -43,7 +43,8 @@ def collect(root: Path, split: str, view: str) -> dict:
     from homegrasp.stages.tabletop.tabletop_scenes import SUPPORT_ID
 
     store = open_store(root)
-    poses, cols = [], {k: [] for k in ("psi", "beta", "phi", "success", "shard", "row")}
+    poses: dict[str, dict] = {}
+    cols: dict[str, list] = {k: [] for k in ("psi", "beta", "phi", "success", "shard", "row")}
     shard_keys = []
     for key in store.committed_keys(SCENES):
         shard = open_shard(store.unit_dir(SCENES, key))
@@ -60,8 +61,11 @@ def collect(root: Path, split: str, view: str) -> dict:
         for k, rec in enumerate(attrs.scenes):
             imgs = np.flatnonzero(scene_of_image == k)
             m = np.isin(image_of_grasp, imgs)
-            poses.append({"scene": rec.scene_id, "images": int(len(imgs)), "visible_grasps": int(m.sum()),
-                          "positives": int(g["success"][m].sum())})
+            row = poses.setdefault(rec.scene_id, {"scene": rec.scene_id, "images": 0, "visible_grasps": 0,
+                                                  "positives": 0})  # a pose may span units (images_per_unit)
+            row["images"] += int(len(imgs))
+            row["visible_grasps"] += int(m.sum())
+            row["positives"] += int(g["success"][m].sum())
         cols["psi"].append(np.degrees(g["psi"].astype(np.float64)))
         cols["beta"].append(np.degrees(g["beta"].astype(np.float64)))
         cols["phi"].append(np.degrees(phi_img[image_of_grasp]))
@@ -72,14 +76,14 @@ def collect(root: Path, split: str, view: str) -> dict:
         return {"skipped": f"no tabletop shard of split {split!r} under {root}"}
     c = {k: np.concatenate(v) for k, v in cols.items()}
     out = {"root": str(root), "split": split, "stable_poses": len(poses), "shards": len(shard_keys),
-           "images": int(sum(p["images"] for p in poses)), "visible_grasps": int(len(c["success"])),
+           "images": int(sum(p["images"] for p in poses.values())), "visible_grasps": int(len(c["success"])),
            "positives": int(c["success"].sum())}
     out["positive_rate"] = round(out["positives"] / max(out["visible_grasps"], 1), 4)
     out["images_per_pose"] = round(out["images"] / len(poses), 2)
     out["grasps_per_image"] = round(out["visible_grasps"] / max(out["images"], 1), 2)
     out["grasps_per_pose"] = round(out["visible_grasps"] / len(poses), 1)
     out["positives_per_image"] = round(out["positives"] / max(out["images"], 1), 2)
-    out["per_pose"] = poses
+    out["per_pose"] = list(poses.values())
 
     def dists(mask: np.ndarray) -> dict:
         return {"n": int(mask.sum()), "pr": round(float(c["success"][mask].mean()), 4) if mask.any() else None,

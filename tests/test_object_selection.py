@@ -89,7 +89,7 @@ def test_select_stage_records_the_draw_and_scenes_see_only_the_selection(tmp_pat
         assert (c.difficulty is None) == (c.n_grasps == 0)
     # tabletop units exist for the selected objects only; the others are rejected with the reason
     shards = store.committed_keys("scenes.simulate")
-    assert {k.partition("-")[2] for k in shards} == chosen
+    assert {k.partition("-")[2].removesuffix("-p00") for k in shards} == chosen   # one unit per object: 1 pose
     fails = list((root / "_homegrasp" / "failures" / "scenes.simulate").glob("*.json"))
     assert len(fails) == 6 - len(chosen) and all("not drawn by objects.select" in f.read_text() for f in fails)
     # Fig. 5.4: complexity x difficulty of the root, from the selection record

@@ -75,7 +75,10 @@ class TabletopConfig(Section):
     max_stable_poses: int = Field(25, ge=1, description="Use at most this many of the object's stable poses.")
     min_pose_probability: float = Field(0.01, ge=0.0, le=1.0)
     max_grasps_per_object: int = Field(100, ge=1, description="Grasps of the object's table used (the first rows).")
-    objects_per_shard: int = Field(1, ge=1, description="Objects (all their stable poses) per unit.")
+    images_per_unit: int = Field(
+        100, ge=1, description="Images per scenes.simulate unit at most (its disk and memory bound): a unit holds "
+                               "max(1, images_per_unit // images_per_pose) stable poses of one object, or, when a "
+                               "pose has more images, one batch of images_per_unit images of one pose.")
     camera: CameraSphereConfig = CameraSphereConfig()
     ferrari_canny: FerrariCannyConfig = FerrariCannyConfig()
     approach_distance_m: float = Field(0.05, ge=0.0, description="Pre-grasp distance of the linear approach (VG-dset).")

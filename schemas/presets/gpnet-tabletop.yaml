@@ -3,9 +3,12 @@
 # phi 0-70 deg), objects scaled to a random width in [0.06, 0.10] m, up to 100 grasps per
 # object, static label eps_FC >= 0.5 and collision-free open gripper (eq. 4.2).
 # Default size: 4 objects of the train split, at most 5 stable poses each (<= 400 images),
-# minutes on 2 cores. Thesis scale (1492 KIT/3DNet meshes, not bundled): point objects.sets
-# at their manifests (scale rule random_width), drop max_per_set, set
-# tabletop.max_stable_poses: 25 and run every split (make dataset SPLIT=all).
+# minutes on 2 cores. Units: 5 stable poses of one object each (tabletop.images_per_unit: 100
+# images), so a unit stays the same size at any scale.
+# Thesis scale per object (25 stable poses x 20 images): --set tabletop.max_stable_poses=25
+# (about 47 MB per unit on disk). The thesis's 1492 KIT/3DNet meshes are not bundled: add
+# --set 'objects.sets=[<your manifests>]' --set objects.max_per_set=null --split all (the
+# manifests' scale rule random_width).
 objects:
   sets: [tabletop-procedural, tabletop-household]
   max_per_set: 2

@@ -4,9 +4,11 @@
 # static label: robust Ferrari-Canny eps_Q >= 0.002 and a collision-free linear approach;
 # the (Psi, beta, phi) sub-sampling of §3.3.2 is the balancing stage (view "vgdset").
 # Default size: 2 built-in objects (a box and the duck) of the train split, at most 2 stable
-# poses each (<= 400 images), minutes on 2 cores. Thesis scale (1492 meshes with Dex-Net's
-# grasps, not bundled): point objects.sets at their manifests, tabletop.max_stable_poses: 25,
-# drop max_per_set, run every split (make dataset SPLIT=all).
+# poses each (<= 400 images), minutes on 2 cores. Units: one stable pose of one object each
+# (tabletop.images_per_unit: 100 images), so a unit stays the same size at any scale.
+# Thesis scale per object (25 stable poses x 100 images): --set tabletop.max_stable_poses=25
+# (about 47 MB per unit on disk). The thesis's 1492 meshes with Dex-Net's grasps are not
+# bundled: add --set 'objects.sets=[<your manifests>]' --set objects.max_per_set=null --split all.
 objects:
   sets: [procedural-household, pybullet-household]
   max_per_set: 1

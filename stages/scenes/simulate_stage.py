@@ -2,8 +2,9 @@
 
 - ``config.tabletop`` unset: domestic scenes, a batch of scenes per unit (keys
   ``<split>-<batch>``), Algorithms 5.1-5.3 in ``scene_simulation``;
-- ``config.tabletop`` set: one object of the split in its stable poses on a plane per unit
-  (keys ``<split>-<object id>``), SPEC §9, in ``stages.tabletop.tabletop_scenes``.
+- ``config.tabletop`` set: one object of the split in its stable poses on a plane, in units of
+  at most ``tabletop.images_per_unit`` images (keys ``<split>-<object id>-p<pose slot>[-<batch>]``),
+  SPEC §9, in ``stages.tabletop.tabletop_scenes``.
 
 Both write the same shard layout, so the checks, ``check --deep``, the balancing stage and
 the loader views read either. With ``objects.select`` configured both use only the selected

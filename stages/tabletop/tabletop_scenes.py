@@ -3,9 +3,14 @@
 With ``config.tabletop`` set, the ``scenes.simulate`` stage (``stages.scenes.simulate_stage``)
 runs its units here instead of in the domestic ``scene_simulation``: same name, layout, shard
 writer and checks, so the balancing stage, the loader views, ``inspect``, ``stats`` and
-``check --deep`` read tabletop shards as they are. One unit per object of the split (key
-``<split>-<object id>``); one *scene* per stable pose (probability >= ``min_pose_probability``,
-at most ``max_stable_poses``):
+``check --deep`` read tabletop shards as they are. One *scene* per used stable pose of an
+object (probability >= ``min_pose_probability``, at most ``max_stable_poses``); the units are
+bounded by ``images_per_unit`` (``unit_slices``): a unit holds m = images_per_unit //
+images_per_pose consecutive pose slots of one object (key ``<split>-<object id>-p<first slot>``),
+or, when a pose has more images than that, one batch of ``images_per_unit`` images of one pose
+(key ``<split>-<object id>-p<slot>-<batch>``). The keys come from the configuration alone, so
+an object with fewer used poses than ``max_stable_poses`` has units whose slots hold no pose:
+they are committed as empty shards (no scene, no image), never as failures.
 
 1. the object rests in the pose on the plane z = 0 (world frame), its centre of mass above
    the workspace origin (0, 0, 0): T_world_obj = T_plane_obj with x = y = 0;
@@ -15,7 +20,11 @@ at most ``max_stable_poses``):
    of each image (Alg. 5.3 projection, ``contact_projection.visible_grasps``).
 
 Frames: world z up, plane z = 0; grasp and camera frames as in ``schemas.conventions``.
-Randomness: scene k uses ``ctx.child_rng(k)`` only.
+Randomness: everything of an object derives from the entropy of (master seed, stage,
+``<split>-<object id>``) (``object_entropy``), never from the unit key, so the bytes of an image
+do not depend on how the object's images are cut into units: the ε_Q noise of the grasp table
+from its child ``"eps_q"``, the scene of stable pose k from its child k (the scene record's
+``seed_entropy``) and image i of that pose from the scene's child i (camera pose, noise, ω).
 """
 
 from __future__ import annotations
@@ -29,8 +38,9 @@ import numpy as np
 
 from homegrasp.object_sets import resolve_sets
 from homegrasp.pipeline.io.objects import GraspTable, read_grasps, read_hulls, read_object
-from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, write_shard
-from homegrasp.pipeline.seeding import derive_entropy
+from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, shard_writer, write_shard
+from homegrasp.pipeline.io.zarr_groups import GroupWriter
+from homegrasp.pipeline.seeding import derive_entropy, unit_entropy
 from homegrasp.pipeline.stage import UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.tabletop import CameraSphereConfig, TabletopConfig
@@ -51,7 +61,7 @@ from homegrasp.stages.scenes import scene_simulation
 from homegrasp.stages.scenes.contact_projection import GraspRecords, nearer_contact, visible_grasps
 from homegrasp.stages.scenes.grasp_testing import circular_success_runs
 from homegrasp.stages.scenes.rendering import intrinsics, render
-from homegrasp.stages.scenes.scene_simulation import SceneOutput, shard_arrays
+from homegrasp.stages.scenes.scene_simulation import CLEAN, NOISY, SEGMENTATION, SceneOutput, shard_arrays
 from homegrasp.stages.scenes.sensor_noise import kinect_noise
 from homegrasp.stages.sim.gripper_collision import (
     GripperModel,
@@ -64,7 +74,8 @@ from homegrasp.stages.sim.gripper_collision import (
 from homegrasp.stages.sim.physics import PhysicsWorld
 
 __all__ = ["SUPPORT_ID", "camera_sphere_pose", "resting_pose", "flip_from_below", "static_labels",
-           "plane_obstacle", "swept_gripper", "list_units", "unit_salts", "run_unit"]
+           "plane_obstacle", "swept_gripper", "UnitSlice", "unit_slices", "list_units", "parse_unit_key",
+           "object_entropy", "unit_salts", "run_unit"]
 
 SUPPORT_ID = PLANE_SUPPORT_ID  # the SceneRecord.furniture_id of a tabletop scene: the plane z = 0
 OBJECTS_STAGE = scene_simulation.OBJECTS_STAGE
@@ -156,13 +167,62 @@ def static_labels(collides: np.ndarray, quality_ok: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- unit keys
+@dataclass(frozen=True)
+class UnitSlice:
+    """What one unit of an object holds: the used stable poses ``slots`` (indices into
+    ``pose_indices``, the k-th used pose) and, of each, the images ``first`` … ``stop - 1``."""
+
+    suffix: str                # the key's last part: p<first slot> or p<slot>-<batch>
+    slots: tuple[int, ...]
+    first: int
+    stop: int
+
+
+def unit_slices(tt: TabletopConfig) -> list[UnitSlice]:
+    """The units of one object, from the configuration alone (the object's poses are not known
+    when units are listed): with p = ``images_per_pose`` <= n = ``images_per_unit``, units of
+    m = n // p consecutive slots of all p images; otherwise ceil(p / n) batches of at most n
+    images per slot. Every slot < ``max_stable_poses`` and image < p is in exactly one unit."""
+    p, n, slots = tt.images_per_pose, tt.images_per_unit, tt.max_stable_poses
+    if p <= n:
+        m = n // p
+        return [UnitSlice(f"p{s:02d}", tuple(range(s, min(s + m, slots))), 0, p) for s in range(0, slots, m)]
+    return [UnitSlice(f"p{s:02d}-{b:02d}", (s,), i, min(i + n, p))
+            for s in range(slots) for b, i in enumerate(range(0, p, n))]
+
+
 def objects_of_split(config: HomegraspConfig, split: str) -> list[str]:
     return sorted(e.id for e in resolve_sets(config) if e.split() == split)
 
 
 def list_units(config: HomegraspConfig) -> list[str]:
-    """``<split>-<object id>`` for every configured object of the selected splits."""
-    return [f"{split}-{oid}" for split in config.run.splits() for oid in objects_of_split(config, split)]
+    """``<split>-<object id>-<slice suffix>`` for every configured object of the selected splits."""
+    assert config.tabletop is not None
+    slices = unit_slices(config.tabletop)
+    return [f"{split}-{oid}-{sl.suffix}" for split in config.run.splits() for oid in objects_of_split(config, split)
+            for sl in slices]
+
+
+def parse_unit_key(config: HomegraspConfig, key: str) -> tuple[str, str, UnitSlice]:
+    """(split, object id, slice) of a unit key; ``UnitRejected`` for a key this configuration does not list."""
+    assert config.tabletop is not None
+    split, _, rest = key.partition("-")
+    for sl in unit_slices(config.tabletop):
+        object_id = rest.removesuffix(f"-{sl.suffix}")
+        if object_id != rest and object_id and split in config.run.splits():
+            return split, object_id, sl
+    raise UnitRejected(f"unit key {key!r} is not <split>-<object id>-<slice> of this configuration "
+                       f"(e.g. {list_units(config)[:1]})")
+
+
+def object_entropy(config: HomegraspConfig, stage: str, split: str, object_id: str) -> tuple[int, ...]:
+    """The entropy all randomness of one object's tabletop scenes derives from: (master seed,
+    stage, ``<split>-<object id>``), the same in every unit of the object."""
+    return unit_entropy(config.run.seed, stage, f"{split}-{object_id}")
+
+
+def _generator(entropy: tuple[int, ...], *words: int | str) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(derive_entropy(entropy, *words))))
 
 
 # ---------------------------------------------------------------- one object
@@ -176,7 +236,8 @@ class _Object:
     quality_ok: np.ndarray     # (n,) bool
 
 
-def _load_object(ctx: UnitContext, object_id: str, tt: TabletopConfig) -> _Object:
+def _load_object(ctx: UnitContext, object_id: str, tt: TabletopConfig, entropy: tuple[int, ...]) -> _Object:
+    """The object's record, grasp rows and label quality; ``entropy``: ``object_entropy``."""
     if object_id not in ctx.inputs.keys(OBJECTS_STAGE):
         raise UnitRejected(f"object {object_id} was not prepared (rejected or failed upstream)")
     if object_id not in ctx.inputs.keys(GRASPS_STAGE):
@@ -196,7 +257,7 @@ def _load_object(ctx: UnitContext, object_id: str, tt: TabletopConfig) -> _Objec
         axes = c[:, 1] - c[:, 0]
         axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), NORM_FLOOR)
         quality = robust_ferrari_canny(mesh, c.mean(axis=1), axes, ctx.config.gripper.max_opening_m,
-                                       ctx.config.grasps.robustness, tt.ferrari_canny, ctx.child_rng("eps_q"))
+                                       ctx.config.grasps.robustness, tt.ferrari_canny, _generator(entropy, "eps_q"))
         ok = quality >= tt.ferrari_canny.threshold
         ctx.count("eps_q_evaluations", n * ctx.config.grasps.robustness.samples)
     return _Object(record=rec, unit=unit, table=table, hulls=read_hulls(unit), quality=quality, quality_ok=ok)
@@ -255,12 +316,15 @@ def _subset(records: GraspRecords, keep: np.ndarray) -> GraspRecords:
     return GraspRecords(**{f.name: getattr(records, f.name)[keep] for f in dataclasses.fields(GraspRecords)})
 
 
-def tabletop_scene(ctx: UnitContext, obj: _Object, pose_index: int, split: str) -> SceneOutput:
-    """One stable pose of ``obj``: render ``images_per_pose`` views and label them."""
+def tabletop_scene(ctx: UnitContext, obj: _Object, pose_index: int, split: str, object_seed: tuple[int, ...],
+                   images: range, writer: GroupWriter) -> SceneOutput:
+    """Stable pose ``pose_index`` of ``obj``: render its views ``images`` (of ``images_per_pose``)
+    and label them. The image stacks go to the unit's shard ``writer`` image by image (the
+    output's image lists stay empty); image i draws from its own generator (module docstring)."""
     cfg, tt = ctx.config.scenes, ctx.config.tabletop
     assert tt is not None
-    rng = ctx.child_rng(pose_index)
-    entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, pose_index)]
+    scene_seed = derive_entropy(object_seed, pose_index)
+    entropy = [int(w) for w in scene_seed]
     rec = obj.record
     T_world_obj = resting_pose(np.asarray(rec.stable_poses[pose_index].T_plane_obj))
     T_obj_tcp = np.asarray(obj.table.T_obj_tcp, dtype=np.float64)
@@ -283,7 +347,8 @@ def tabletop_scene(ctx: UnitContext, obj: _Object, pose_index: int, split: str) 
         floor = world.load_floor()
         body = world.load_urdf(obj.unit / rec.files.urdf, T_world_obj, fixed=True)
         seg_of_body = {floor: SEG_FLOOR, body: SEG_FIRST_OBJECT}
-        for _ in range(tt.images_per_pose):
+        for i in images:
+            rng = _generator(scene_seed, i)
             T_world_cam, _ = camera_sphere_pose(tt.camera, rng)
             depth, seg = render(world, T_world_cam, cfg.render, seg_of_body)
             noisy = kinect_noise(depth, cfg.noise, rng)
@@ -312,21 +377,23 @@ def tabletop_scene(ctx: UnitContext, obj: _Object, pose_index: int, split: str) 
                                        run_index=np.zeros(n, np.int64), orientation_index=np.zeros(n, np.int64),
                                        outcomes=vcodes)
             vis = visible_grasps(records, T_world_cam, K, depth, noisy, np.array([body]), world, cfg.projection)
-            out.depth_clean.append(depth)
-            out.depth_noisy.append(noisy)
-            out.segmentation.append(seg)
+            writer.add_image(CLEAN, depth)
+            writer.add_image(NOISY, noisy)
+            writer.add_image(SEGMENTATION, seg)
             out.T_world_cam.append(T_world_cam)
             out.grasps.append(vis)
     notes = [f"stable pose {pose_index} (probability {rec.stable_poses[pose_index].probability:.4f})",
              f"label {tt.label}: {int(obj.quality_ok.sum())} of {n} grasps pass the quality threshold"]
+    if len(images) != tt.images_per_pose:
+        notes.append(f"images {images.start}-{images.stop - 1} of the pose's {tt.images_per_pose}")
     if tt.label == "vgdset":
-        notes.append(f"flipped from below: {n_flipped} of {n * tt.images_per_pose} grasp orientations")
+        notes.append(f"flipped from below: {n_flipped} of {n * len(images)} grasp orientations")
     out.record = SceneRecord(scene_id=f"{rec.id}-pose{pose_index:02d}", split=split, furniture_id=SUPPORT_ID,
                              seed_entropy=entropy, object_ids=[rec.id], n_objects_requested=1, notes=notes)
     out.object_pose = T_world_obj[None]
     out.object_scale = np.ones(1)
     ctx.count("scenes", 1)
-    ctx.count("images", tt.images_per_pose)
+    ctx.count("images", len(images))
     ctx.count("visible_grasps", sum(len(g["uv"]) for g in out.grasps))
     ctx.count("flipped", n_flipped)
     return out
@@ -348,26 +415,30 @@ def unit_salts(config: HomegraspConfig) -> dict[str, str]:
 
 
 def run_unit(ctx: UnitContext, selected: set[str] | None) -> None:
-    """One tabletop unit ``<split>-<object id>``: every used stable pose of the object, one shard.
+    """One tabletop unit ``<split>-<object id>-<slice>``: the object's used stable poses in the
+    slice's slots (``unit_slices``), the slice's images of each, one shard. A unit whose slots
+    hold no used pose of the object writes an empty shard (no scene, no image).
 
     selected: the object ids drawn by ``objects.select`` (None: it is not configured).
     """
     tt = ctx.config.tabletop
     assert tt is not None
-    split, _, object_id = ctx.key.partition("-")
-    if split not in ctx.config.run.splits() or not object_id:
-        raise UnitRejected(f"unit key {ctx.key!r} is not <split>-<object id>")
+    split, object_id, sl = parse_unit_key(ctx.config, ctx.key)
     if selected is not None and object_id not in selected:
         raise UnitRejected(f"object {object_id} was not drawn by objects.select")
-    obj = _load_object(ctx, object_id, tt)
+    seed = object_entropy(ctx.config, ctx.stage, split, object_id)
+    obj = _load_object(ctx, object_id, tt, seed)
     if obj.record.split != split:
         raise UnitRejected(f"object {object_id} belongs to split {obj.record.split}, not {split}")
     poses = pose_indices(obj.record, tt)
     if not poses:
         raise UnitRejected(f"object {object_id}: no stable pose with probability >= {tt.min_pose_probability}")
-    outputs = [tabletop_scene(ctx, obj, k, split) for k in poses]
     cfg = ctx.config.scenes
-    arrays = shard_arrays(outputs, intrinsics(cfg.render), cfg.render.height, cfg.render.width)
+    writer = shard_writer(ctx.out_dir, ctx.config.store)
+    outputs = [tabletop_scene(ctx, obj, poses[k], split, seed, range(sl.first, sl.stop), writer)
+               for k in sl.slots if k < len(poses)]
+    arrays = shard_arrays(outputs, intrinsics(cfg.render), cfg.render.height, cfg.render.width,
+                          streamed=bool(outputs))
     attrs = ShardAttrs(schema_version=SHARD_SCHEMA_VERSION, unit_key=ctx.key, scenes=[o.record for o in outputs],
                        image_width=cfg.render.width, image_height=cfg.render.height)
-    write_shard(ctx.out_dir, arrays, attrs, ctx.config.store)
+    write_shard(ctx.out_dir, arrays, attrs, ctx.config.store, writer)
