@@ -174,7 +174,8 @@ def cost_summary(run: dict) -> dict:
         "worlds_built": int(gt.get("worlds_built", 0)),
         "peak_rss_mb_per_worker": {str(pid): round(v, 1) for pid, v in sorted(rss.items())},
         "projected_core_hours_542055_images": round(per_image * THESIS_IMAGES / 3600, 1) if per_image else None,
-        "digest": run["digest"], "wall_s": round(run["wall_s"], 1), "load_before": run["load_before"],
+        "digest": run["digest"], "unit_digests": {k: r.digest for k, r in sorted(recs.items())},
+        "wall_s": round(run["wall_s"], 1), "load_before": run["load_before"],
         "load_after": run["load_after"],
     }
 
@@ -312,7 +313,9 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("all", "cost", "floor", "scaling", "memory", "leak"), default="all")
+    ap.add_argument("--part", default="all",
+                    help="all, or a comma-separated list of cost, floor, scaling, memory, leak (e.g. cost,floor: "
+                         "both figures of the floor ratio in one run)")
     ap.add_argument("--scenes", type=int, default=8, help="train scenes of the cost part")
     ap.add_argument("--scaling-scenes", type=int, default=8, help="train scenes of each scaling run")
     ap.add_argument("--scaling-cheap", action="store_true",
@@ -329,6 +332,12 @@ def main() -> None:
                     help="keep the input stages' root in this directory (re-runs skip its committed units)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "throughput.json")
     args = ap.parse_args()
+    wanted = {p.strip() for p in args.part.split(",") if p.strip()}
+    known = {"all", "cost", "floor", "scaling", "memory", "leak"}
+    if not wanted or wanted - known:
+        ap.error(f"--part: unknown {sorted(wanted - known)}; allowed: {sorted(known)}")
+    if "all" in wanted:
+        wanted = known
     tmp = Path(tempfile.mkdtemp(prefix="homegrasp_bench_throughput_"))
     result: dict = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
                     "cores": os.cpu_count()}
@@ -350,26 +359,29 @@ def main() -> None:
         work.mkdir()
         mk = lambda n, extra=None: overrides(data / "object_sets", args.max_per_set, not args.no_ocrtoc, n,  # noqa: E731
                                              args.tables, args.shelves, extra)
-        if args.part in ("all", "cost"):
+        if "cost" in wanted:
             result["cost"] = bench_cost(inputs_root, work, mk(args.scenes), env)
             print(f"  cost: {json.dumps(result['cost'])}", file=sys.stderr, flush=True)
-        if args.part in ("all", "floor"):
+        if "floor" in wanted:
             result["floor"] = bench_floor(inputs_root, work, mk(args.scenes))
             print(f"  floor: {json.dumps(result['floor'])}", file=sys.stderr, flush=True)
-        if args.part in ("all", "scaling"):
+        if "scaling" in wanted:
             extra = LEAK_OVERRIDES if args.scaling_cheap else None
             result["scaling"] = bench_scaling(inputs_root, work, mk(args.scaling_scenes, extra), env, not args.no_ray)
             result["scaling"]["cheap_scenes"] = bool(args.scaling_cheap)
             print(f"  scaling: {json.dumps(result['scaling'])}", file=sys.stderr, flush=True)
-        if args.part in ("all", "memory"):
+        if "memory" in wanted:
             counts = [int(n) for n in args.memory_images.split(",") if n.strip()]
             result["memory"] = bench_memory(inputs_root, work, lambda n: mk(1, memory_unit(n)), counts, env)
-        if args.part in ("all", "leak"):
+        if "leak" in wanted:
             result["leak"] = bench_leak(inputs_root, work, mk(args.leak_scenes, LEAK_OVERRIDES), env)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         if env:
             shutil.rmtree(Path(env["RAY_AUTH_TOKEN_PATH"]).parent, ignore_errors=True)
+    # (stage CPU per image) / (pybullet CPU per image) of the same run (issue 21 item 7)
+    if "cost" in result and "floor" in result and result["floor"]["floor_cpu_s_per_image"]:
+        result["floor_ratio"] = round(result["cost"]["cpu_s_per_image"] / result["floor"]["floor_cpu_s_per_image"], 3)
     text = json.dumps(result, indent=1, sort_keys=True)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -384,7 +396,8 @@ def main() -> None:
     if "floor" in result:
         f = result["floor"]
         parts.append(f"engine floor {f['floor_cpu_s_per_image']} CPU-s/image (stepSimulation "
-                     f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})")
+                     f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})"
+                     + (f"; stage / floor {result['floor_ratio']}" if "floor_ratio" in result else ""))
     if "scaling" in result:
         s = result["scaling"]
         parts.append("scaling " + ", ".join(f"{k} eff {v['efficiency']} ({v['overhead_s_per_unit']} s/unit overhead)"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from homegrasp.schemas.config.scenes import NoiseConfig
-from homegrasp.stages.scenes.sensor_noise import dot_pattern, filter_disparity, kinect_noise
+from homegrasp.stages.scenes.sensor_noise import _window_count, _window_sum, dot_pattern, filter_disparity, kinect_noise
 
 H, W = 120, 160
 
@@ -106,3 +106,10 @@ def test_window_filter_matches_a_direct_implementation(cfg):
             expected[rr_c[write], qq_c[write]] = np.round(disp[r, q] * 8) / 8
     assert np.array_equal(np.isnan(got), np.isnan(expected))
     assert np.allclose(got[~np.isnan(got)], expected[~np.isnan(expected)])
+
+
+def test_window_counts_from_the_summed_area_table_equal_the_box_filter_sums():
+    rng = np.random.default_rng(11)
+    for shape, k in (((30, 34), 9), ((17, 5), 9), ((40, 41), 5)):
+        mask = rng.random(shape) < 0.3
+        np.testing.assert_array_equal(_window_count(mask, k), _window_sum(mask.astype(np.float64), k))

@@ -13,6 +13,8 @@ final noise (H, W) normals.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -25,13 +27,34 @@ def dot_pattern(shape: tuple[int, int], fraction: float, rng: np.random.Generato
     return rng.random(shape) < fraction
 
 
-def remap_bilinear(image: np.ndarray, shifts: np.ndarray) -> np.ndarray:
-    """Step 1: resample an (H, W) image bilinearly at pixel positions shifted by (2, H, W)
-    offsets (px; shifts[0] along u, shifts[1] along v), clamped to the image. float32 out."""
-    h, w = image.shape
+@lru_cache(maxsize=4)
+def _pixel_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """(v, u) pixel coordinates of an (h, w) image, (h, w) float64 each, read-only (shared)."""
     vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
-    map_u = np.clip(uu + shifts[0], 0.0, w - 1).astype(np.float32)
-    map_v = np.clip(vv + shifts[1], 0.0, h - 1).astype(np.float32)
+    vv.flags.writeable = False
+    uu.flags.writeable = False
+    return vv, uu
+
+
+def remap_maps(shape: tuple[int, int], shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sample positions of ``remap_bilinear``: pixel (u, v) + (2, H, W) ``shifts`` (px),
+    clamped to the image; (map_u, map_v), (H, W) float32 each."""
+    h, w = shape
+    vv, uu = _pixel_grid(h, w)
+    out = []
+    for grid, shift, hi in ((uu, shifts[0], w - 1), (vv, shifts[1], h - 1)):
+        pos = np.add(grid, shift)
+        np.clip(pos, 0.0, hi, out=pos)
+        out.append(pos.astype(np.float32))
+    return out[0], out[1]
+
+
+def remap_bilinear(image: np.ndarray, shifts: np.ndarray,
+                   maps: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Step 1: resample an (H, W) image bilinearly at pixel positions shifted by (2, H, W)
+    offsets (px; shifts[0] along u, shifts[1] along v), clamped to the image. float32 out.
+    ``maps``: ``remap_maps(image.shape, shifts)`` when the caller already has them."""
+    map_u, map_v = remap_maps(image.shape, shifts) if maps is None else maps
     return cv2.remap(image.astype(np.float32), map_u, map_v, interpolation=cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
 
@@ -50,6 +73,16 @@ def _window_offsets(window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _window_sum(image: np.ndarray, k: int) -> np.ndarray:
     """Sum over the k×k window centred on each pixel, zero outside the image. (H, W) float64."""
     return cv2.boxFilter(image, cv2.CV_64F, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+
+def _window_count(mask: np.ndarray, k: int) -> np.ndarray:
+    """``_window_sum`` of an (H, W) bool mask, from an integer summed-area table: the counts are
+    small integers, exact in either sum, so the result equals ``_window_sum(mask.astype(float))``."""
+    c = k // 2
+    h, w = mask.shape
+    table = cv2.integral(np.pad(mask.view(np.uint8), c), sdepth=cv2.CV_32S)
+    counts = table[k:k + h, k:k + w] - table[:h, k:k + w] - table[k:k + h, :w] + table[:h, :w]
+    return counts.astype(np.float64)
 
 
 def filter_disparity(disp: np.ndarray, valid: np.ndarray, dots: np.ndarray, cfg: NoiseConfig) -> np.ndarray:
@@ -73,17 +106,18 @@ def filter_disparity(disp: np.ndarray, valid: np.ndarray, dots: np.ndarray, cfg:
     k = int(cfg.window)
     c = k // 2
     dv = dots & valid
-    n_dots = _window_sum(dots.astype(np.float64), k)
-    n_valid_dots = _window_sum(dv.astype(np.float64), k)
-    n_valid = _window_sum(valid.astype(np.float64), k)
+    n_dots = _window_count(dots, k)
+    n_valid_dots = _window_count(dv, k)
+    n_valid = _window_count(valid, k)
     disp_v = np.where(valid, disp, 0.0)
     mean = _window_sum(disp_v, k) / np.maximum(n_valid, 1.0)
     need = n_dots / cfg.valid_dot_divisor
     cand = dots & valid & (n_valid_dots > need)
     rows, cols = np.nonzero(cand)
 
-    # Second test, only at candidate centres: for each window offset gather the neighbours
-    # of all candidates at once (flat indices into the zero-padded images).
+    # Second test, only at candidate centres: for each window offset find the candidates whose
+    # neighbour there is a valid dot (about one in nine), and test only those (flat indices
+    # into the zero-padded images; a candidate meets each offset once, so the counts add up).
     wp = w + 2 * c
     pad_disp = np.pad(disp_v, c).ravel()
     pad_dv = np.pad(dv, c).ravel()
@@ -92,9 +126,11 @@ def filter_disparity(disp: np.ndarray, valid: np.ndarray, dots: np.ndarray, cfg:
     centre = (rows + c) * wp + (cols + c)
     m = mean[rows, cols]
     inliers = np.zeros(len(rows), dtype=np.int32)
+    nb = np.empty_like(centre)
     for o in range(len(dr)):
-        nb = centre + (dr[o] * wp + dc[o])
-        inliers += np.take(pad_dv, nb) & (np.abs(np.take(pad_disp, nb) - m) * weight[o] < cfg.deviation_threshold)
+        np.add(centre, dr[o] * wp + dc[o], out=nb)
+        at = np.flatnonzero(np.take(pad_dv, nb))
+        inliers[at[np.abs(np.take(pad_disp, nb[at]) - m[at]) * weight[o] < cfg.deviation_threshold]] += 1
     acc = inliers > need[rows, cols]
     centre = centre[acc]
     value = quantise(disp_v[rows[acc], cols[acc]], cfg.disparity_quantum_px)
@@ -136,10 +172,11 @@ def kinect_noise(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) 
     dots = dot_pattern(depth.shape, cfg.dot_fraction, rng)
     h, w = depth.shape
     shifts = rng.normal(0.0, cfg.jitter_sigma_px, size=(2, h, w))
-    jittered = remap_bilinear(depth, shifts).astype(np.float64)
+    maps = remap_maps(depth.shape, shifts)  # one set of sample positions for both resamplings
+    jittered = remap_bilinear(depth, shifts, maps).astype(np.float64)
     # A sample that mixes in "no surface" (0) is not a depth: treat it as invalid rather
     # than as a phantom surface halfway to the camera.
-    valid = remap_bilinear((depth > 0).astype(np.float32), shifts) >= 1.0 - FULL_WEIGHT_SLACK
+    valid = remap_bilinear((depth > 0).astype(np.float32), shifts, maps) >= 1.0 - FULL_WEIGHT_SLACK
     fb = cfg.focal_px * cfg.baseline_m
     disp = quantise(fb / np.where(valid, jittered, 1.0), cfg.disparity_quantum_px)
     valid &= disp > 0.0
