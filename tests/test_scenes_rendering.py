@@ -8,7 +8,7 @@ import pytest
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.conventions import DegenerateView, deproject, look_at, project
 from homegrasp.schemas.outcomes import SEG_EMPTY, SEG_FIRST_OBJECT, SEG_FLOOR
-from homegrasp.stages.scenes.rendering import intrinsics, number_of_images, render, sample_views
+from homegrasp.stages.scenes.rendering import intrinsics, number_of_images, render, sample_views, segment_values
 from homegrasp.stages.sim.physics import PhysicsWorld
 
 
@@ -102,3 +102,14 @@ def test_frustum_culling_is_conservative(cfg):
             culled_any += culled.sum()
             seen_any += visible.sum()
     assert culled_any > 0 and seen_any > 0
+
+
+def test_segment_values_map_body_ids_through_the_table_and_blank_the_rest():
+    rng = np.random.default_rng(4)
+    ids = rng.integers(-1, 12, size=(40, 50))
+    empty = rng.random((40, 50)) < 0.1
+    mapping = {0: 1, 1: 2, 5: 3, 7: 9}
+    got = segment_values(ids, empty, mapping)
+    want = np.array([[0 if e else mapping.get(int(b), 0) for b, e in zip(r, er)] for r, er in zip(ids, empty)])
+    assert got.dtype == np.uint16 and np.array_equal(got, want)
+    assert not segment_values(ids, empty, {}).any()

@@ -9,6 +9,7 @@ import pytest
 from homegrasp.pipeline.check import check_path
 from homegrasp.pipeline.io.export_gpnetplus import export_dataset
 from homegrasp.pipeline.io.shards import open_shard, read_all_grasps, read_shard_attrs
+from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.pipeline.store import open_store
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
@@ -19,7 +20,6 @@ from homegrasp.schemas.outcomes import Outcome
 from homegrasp.stages.dataset.dataset_stats import compute_stats
 from homegrasp.stages.scenes.deep_check import check_deep
 from homegrasp.stages.sim.gripper_collision import gripper_model, obstacle_from_hulls, poses_collide
-from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.stages.tabletop.tabletop_scenes import (
     SUPPORT_ID,
     camera_sphere_pose,

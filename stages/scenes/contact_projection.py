@@ -134,7 +134,8 @@ def visible_grasps(records: GraspRecords, T_world_cam: np.ndarray, K: np.ndarray
     ``grasps`` group without the prefix), rows sorted by pixel (v, then u).
 
     T_world_cam: (4, 4) camera pose (OpenCV frame); K: (3, 3); depths: (H, W) float32 m
-    (clean decides visibility, noisy only sets ``noisy_valid``); body_of_instance: (n_inst,)
+    (clean decides visibility, noisy only sets ``noisy_valid``: any (H, W) array that is > 0
+    where the noisy depth is valid will do, e.g. its unpacked validity bits); body_of_instance: (n_inst,)
     pybullet body id of each instance in ``world`` (used by the ray test).
     """
     h, w = depth_clean.shape

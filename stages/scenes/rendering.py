@@ -82,14 +82,24 @@ def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
     depth = f * n / (f - (f - n) * zbuf)
     empty = (seg < 0) | (zbuf >= 1.0 - FAR_PLANE_SLACK)
     depth[empty] = 0.0
-    lut_keys = np.array(sorted(segment_of_body), dtype=np.int64)
-    lut_vals = np.array([segment_of_body[k] for k in lut_keys], dtype=np.uint16)
-    out_seg = np.full(seg.shape, SEG_EMPTY, dtype=np.uint16)
-    if len(lut_keys):
-        pos = np.clip(np.searchsorted(lut_keys, seg), 0, len(lut_keys) - 1)
-        known = (lut_keys[pos] == seg) & ~empty
-        out_seg[known] = lut_vals[pos[known]]
-    return depth.astype(np.float32), out_seg
+    return depth.astype(np.float32), segment_values(seg, empty, segment_of_body)
+
+
+def segment_values(body_ids: np.ndarray, empty: np.ndarray, segment_of_body: dict[int, int]) -> np.ndarray:
+    """(H, W) uint16 segment values of (H, W) int64 pybullet body ids: ``segment_of_body`` of the
+    id, SEG_EMPTY where ``empty`` ((H, W) bool) or the body is not in the map. One table lookup
+    per pixel (body ids are small non-negative integers: slot 0 is "negative", the last slot
+    "beyond the largest mapped id")."""
+    if not segment_of_body:
+        return np.full(body_ids.shape, SEG_EMPTY, dtype=np.uint16)
+    keys = np.array(sorted(segment_of_body), dtype=np.int64)
+    if keys[0] < 0:
+        raise ValueError(f"pybullet body ids are >= 0, got {int(keys[0])}")
+    table = np.full(int(keys[-1]) + 3, SEG_EMPTY, dtype=np.uint16)
+    table[keys + 1] = [segment_of_body[int(k)] for k in keys]
+    out = table[np.clip(body_ids, -1, keys[-1] + 1) + 1]
+    out[empty] = SEG_EMPTY
+    return out
 
 
 @dataclass(frozen=True)

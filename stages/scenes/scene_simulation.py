@@ -477,7 +477,8 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
         pack_s = [0.0]
 
         def keep(v: View) -> View:
-            seen.update(int(x) - SEG_FIRST_OBJECT for x in np.unique(v.segmentation) if x >= SEG_FIRST_OBJECT)
+            present = np.flatnonzero(np.bincount(v.segmentation.ravel()))  # the segment values shown (no sort)
+            seen.update(int(x) - SEG_FIRST_OBJECT for x in present if x >= SEG_FIRST_OBJECT)
             if images is None:
                 return v
             t0 = time.process_time()
@@ -500,7 +501,6 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
                                 drop.removals, drop.n_requested, notes)
         if not seen:
             notes.append("no view sees an object")
-        first = images.count(NOISY) if images is not None else 0  # the shard index of this scene's first image
         if images is not None:
             # Every view of the scene is rendered: its images go into the shard (the views keep
             # pose and clean depth, which the visibility test and the projection read).
@@ -510,6 +510,7 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
                     images.add_image(CLEAN, v.depth)
             packed.clear()
         noisy: list[np.ndarray] = []
+        noisy_valid: list[bytes] = []  # with ``images``: where each noisy depth is valid, bit-packed (1/32 of it)
         for v in views:
             with _cpu(ctx, "noise"):
                 dn = kinect_noise(v.depth, cfg.noise, rng)
@@ -518,6 +519,8 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
                 continue
             with _cpu(ctx, "write"):
                 images.add_image(NOISY, dn)
+            with _cpu(ctx, "projection"):
+                noisy_valid.append(np.packbits(dn > 0).tobytes())
             del dn
         K = intrinsics(cfg.render)
         body_of_instance = np.array([drop.bodies[i] for i in range(len(scene.objects))], dtype=np.int64)
@@ -526,7 +529,8 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
         per_image = []
         with _cpu(ctx, "projection"):
             for j, v in enumerate(views):
-                dn = noisy[j] if images is None else images.image(NOISY, first + j)
+                dn = noisy[j] if images is None else \
+                    np.unpackbits(np.frombuffer(noisy_valid[j], np.uint8), count=v.depth.size).reshape(v.depth.shape)
                 per_image.append(visible_grasps(records, v.T_world_cam, K, v.depth, dn, body_of_instance, dw.world,
                                                 cfg.projection))
     ctx.count("scenes", 1)
