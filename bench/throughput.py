@@ -20,6 +20,10 @@ Parts (``--part``):
   (grasp trials, ``BoundCalls.step``) and ``getCameraImage`` (renders, the world's
   ``camera_image``: the call plus ~0.3 ms reshaping its buffers) timed: what the engine itself
   costs per image, below which no change of our code can go with the labels and images unchanged.
+  Every pybullet call is timed as well (``pybullet_all_cpu_s_per_image``, by function): the
+  engine work our code asks for beyond the floor (contact queries, ray tests, loading bodies,
+  restoring states, the drop's own steps). With ``cost``: ``floor_ratio`` = the cost part's
+  CPU-s per image over the floor's (issue 21 item 7: ≤ 1.25).
 - ``scaling``: the same scenes with 1 and 2 local workers and a private Ray instance of 2
   CPUs: wall-clock throughput of the stage (images/s, from the run log), efficiency =
   throughput_k / (k × throughput_1), the per-unit overhead of each executor
@@ -280,6 +284,28 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             engine["render_s"] += _time.process_time() - t0
             engine["renders"] += 1
 
+    # Every other pybullet call too (contact queries, ray tests, loading, state restores, the
+    # drop's steps, ...): engine work outside the floor's two calls, which our code chooses to
+    # make. Each call's CPU is counted once, by the outermost pybullet function.
+    import pybullet
+
+    by_call: dict[str, float] = {}
+    depth = [0]
+
+    def timed(name, fn):
+        def call(*args, **kwargs):
+            if depth[0]:
+                return fn(*args, **kwargs)
+            depth[0] += 1
+            t0 = _time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                by_call[name] = by_call.get(name, 0.0) + _time.process_time() - t0
+                depth[0] -= 1
+        return call
+
+    originals = {n: f for n, f in vars(pybullet).items() if callable(f) and type(f).__name__ == "builtin_function_or_method"}
     root = work / "floor"
     if root.exists():
         shutil.rmtree(root)
@@ -288,6 +314,8 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     cfg_path.write_text(yaml.safe_dump(over))
     BoundCalls.step = timed_step  # type: ignore[method-assign]
     PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
+    for name, fn in originals.items():
+        setattr(pybullet, name, timed(name, fn))
     try:
         try:
             app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
@@ -298,6 +326,8 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     finally:
         BoundCalls.step = bound_step  # type: ignore[method-assign]
         PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
+        for name, fn in originals.items():
+            setattr(pybullet, name, fn)
     recs = LocalStore(root).done_records(STAGE)
     images = _sum(recs, "images")
     shutil.rmtree(root, ignore_errors=True)
@@ -308,7 +338,10 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             "engine_step_ms": round(1000 * engine["step_s"] / engine["steps"], 4) if engine["steps"] else None,
             "render_cpu_s_per_image": per(_sum(recs, "cpu_s.render")),
             "engine_render_cpu_s_per_image": per(engine["render_s"]), "engine_renders": engine["renders"],
-            "floor_cpu_s_per_image": per(engine["step_s"] + engine["render_s"])}
+            "floor_cpu_s_per_image": per(engine["step_s"] + engine["render_s"]),
+            "pybullet_all_cpu_s_per_image": per(sum(by_call.values())),
+            "pybullet_cpu_s_per_image_by_call": {k: per(v) for k, v in sorted(by_call.items(), key=lambda kv: -kv[1])
+                                                 if v >= 0.001 * images}}
 
 
 def main() -> None:
