@@ -204,18 +204,23 @@ def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, 
     part_hi = obstacle.part_hi if obstacle.part_hi is not None else np.broadcast_to(obstacle.hi, (len(obstacle.objects), 3))
     hit = np.zeros(n, dtype=bool)
     request = fcl.CollisionRequest()
-    for i in np.flatnonzero(near.any(axis=1)):
+    poses_near = np.flatnonzero(near.any(axis=1))
+    for start in range(0, len(poses_near), 512):  # blocks of poses bound the (m, S, P, 3) arrays
+        block = poses_near[start:start + 512]
         # the same sphere test per part, so fcl only sees parts the shape may reach
-        c = centre[i][:, None, :]                                                 # (S, 1, 3)
-        gap_p = np.maximum(0.0, np.maximum(part_lo[None] - c, c - part_hi[None]))
-        near_p = np.linalg.norm(gap_p, axis=-1) <= radius[:, None]                # (S, P)
-        for b in np.flatnonzero(near_p.any(axis=1)):
-            shape = objects[int(b)]
-            shape.setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
-            if any(fcl.collide(shape, obstacle.objects[p], request, fcl.CollisionResult())
-                   for p in np.flatnonzero(near_p[b])):
+        c = centre[block][:, :, None, :]                                          # (m, S, 1, 3)
+        gap_p = np.maximum(0.0, np.maximum(part_lo[None, None] - c, c - part_hi[None, None]))
+        near_p = np.linalg.norm(gap_p, axis=-1) <= radius[None, :, None]          # (m, S, P)
+        posed = None
+        for j, b, p in zip(*(a.tolist() for a in np.nonzero(near_p))):           # by pose, shape, part
+            i = int(block[j])
+            if hit[i]:
+                continue
+            if posed != (i, b):
+                objects[b].setTransform(fcl.Transform(poses[i, b, :3, :3], poses[i, b, :3, 3]))
+                posed = (i, b)
+            if fcl.collide(objects[b], obstacle.objects[p], request, fcl.CollisionResult()):
                 hit[i] = True
-                break
     return hit
 
 
