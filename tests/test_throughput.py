@@ -208,4 +208,5 @@ def test_cost_summary_reports_the_counters():
     assert s["orientations_per_cpu_s"] == 100.0 and s["tested_orientations_per_cpu_s"] == 80.0
     assert s["projected_core_hours_542055_images"] == round(0.5 * 542055 / 3600, 1)
     assert s["peak_rss_mb_per_worker"] == {"7": 400.0} and s["worlds_built"] == 2
+    assert s["unit_digests"] == {"train-00000": "d"}   # per unit: the before/after byte comparison
     assert s["cpu_s_per_image_by_step"]["other"] == pytest.approx(0.2)
