@@ -5,8 +5,9 @@
 # Default size: 4 objects of the train split, at most 5 stable poses each (<= 400 images),
 # minutes on 2 cores. Units: 5 stable poses of one object each (tabletop.images_per_unit: 100
 # images), so a unit stays the same size at any scale.
-# Thesis scale per object (25 stable poses x 20 images): --set tabletop.max_stable_poses=25
-# (about 47 MB per unit on disk). The thesis's 1492 KIT/3DNet meshes are not bundled: add
+# Thesis scale per object (25 stable poses x 20 images): --set tabletop.max_stable_poses=25,
+# 5 units per object of ~10 MB on disk each (measured at 640x480: 5 poses x 20 images of the
+# built-in box, 10.4 MB). The thesis's 1492 KIT/3DNet meshes are not bundled: add
 # --set 'objects.sets=[<your manifests>]' --set objects.max_per_set=null --split all (the
 # manifests' scale rule random_width).
 objects:

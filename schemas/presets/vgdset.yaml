@@ -6,9 +6,10 @@
 # Default size: 2 built-in objects (a box and the duck) of the train split, at most 2 stable
 # poses each (<= 400 images), minutes on 2 cores. Units: one stable pose of one object each
 # (tabletop.images_per_unit: 100 images), so a unit stays the same size at any scale.
-# Thesis scale per object (25 stable poses x 100 images): --set tabletop.max_stable_poses=25
-# (about 47 MB per unit on disk). The thesis's 1492 meshes with Dex-Net's grasps are not
-# bundled: add --set 'objects.sets=[<your manifests>]' --set objects.max_per_set=null --split all.
+# Thesis scale per object (25 stable poses x 100 images): --set tabletop.max_stable_poses=25,
+# 25 units per object of 10-11 MB on disk each (measured at 640x480: box 10.2 MB, duck 10.9 MB,
+# worker peak RSS ~380 MB). The thesis's 1492 meshes with Dex-Net's grasps are not bundled:
+# add --set 'objects.sets=[<your manifests>]' --set objects.max_per_set=null --split all.
 objects:
   sets: [procedural-household, pybullet-household]
   max_per_set: 1
