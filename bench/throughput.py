@@ -286,8 +286,13 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
 
     # Every other pybullet call too (contact queries, ray tests, loading, state restores, the
     # drop's steps, ...): engine work outside the floor's two calls, which our code chooses to
-    # make. Each call's CPU is counted once, by the outermost pybullet function.
-    import pybullet
+    # make. Each call's CPU is counted once, by the outermost pybullet function. The calls go
+    # through a world's BulletClient (its __getattr__ binds the client id) or through the
+    # partials ``BoundCalls`` binds once per world; both are wrapped, the module is not (the
+    # client binds the id only for builtins).
+    import functools
+
+    from pybullet_utils.bullet_client import BulletClient
 
     by_call: dict[str, float] = {}
     depth = [0]
@@ -305,7 +310,20 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
                 depth[0] -= 1
         return call
 
-    originals = {n: f for n, f in vars(pybullet).items() if callable(f) and type(f).__name__ == "builtin_function_or_method"}
+    client_getattr = BulletClient.__getattr__
+    bound_init = BoundCalls.__init__
+
+    def timed_getattr(client, name):
+        attr = client_getattr(client, name)
+        return timed(name, attr) if callable(attr) else attr
+
+    def timed_bound_init(calls, client_id):
+        bound_init(calls, client_id)
+        for slot in BoundCalls.__slots__:
+            fn = getattr(calls, slot)
+            if isinstance(fn, functools.partial):
+                setattr(calls, slot, timed(fn.func.__name__, fn))
+
     root = work / "floor"
     if root.exists():
         shutil.rmtree(root)
@@ -314,8 +332,8 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     cfg_path.write_text(yaml.safe_dump(over))
     BoundCalls.step = timed_step  # type: ignore[method-assign]
     PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
-    for name, fn in originals.items():
-        setattr(pybullet, name, timed(name, fn))
+    BulletClient.__getattr__ = timed_getattr  # type: ignore[method-assign]
+    BoundCalls.__init__ = timed_bound_init  # type: ignore[method-assign]
     try:
         try:
             app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
@@ -326,8 +344,8 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     finally:
         BoundCalls.step = bound_step  # type: ignore[method-assign]
         PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
-        for name, fn in originals.items():
-            setattr(pybullet, name, fn)
+        BulletClient.__getattr__ = client_getattr  # type: ignore[method-assign]
+        BoundCalls.__init__ = bound_init  # type: ignore[method-assign]
     recs = LocalStore(root).done_records(STAGE)
     images = _sum(recs, "images")
     shutil.rmtree(root, ignore_errors=True)
