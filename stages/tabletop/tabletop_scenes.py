@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import fcl
@@ -43,7 +44,8 @@ from homegrasp.pipeline.io.zarr_groups import GroupWriter
 from homegrasp.pipeline.seeding import derive_entropy, unit_entropy
 from homegrasp.pipeline.stage import UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
-from homegrasp.schemas.config.tabletop import CameraSphereConfig, TabletopConfig
+from homegrasp.schemas.config.grasps import RobustnessNoise
+from homegrasp.schemas.config.tabletop import CameraSphereConfig, FerrariCannyConfig, TabletopConfig
 from homegrasp.schemas.conventions import (
     DegenerateView,
     look_at,
@@ -61,7 +63,7 @@ from homegrasp.stages.scenes import scene_simulation
 from homegrasp.stages.scenes.contact_projection import GraspRecords, nearer_contact, visible_grasps
 from homegrasp.stages.scenes.grasp_testing import circular_success_runs
 from homegrasp.stages.scenes.rendering import intrinsics, render
-from homegrasp.stages.scenes.scene_simulation import CLEAN, NOISY, SEGMENTATION, SceneOutput, shard_arrays
+from homegrasp.stages.scenes.scene_simulation import CLEAN, NOISY, SEGMENTATION, SceneOutput, shard_arrays, unit_stamp
 from homegrasp.stages.scenes.sensor_noise import kinect_noise
 from homegrasp.stages.sim.gripper_collision import (
     GripperModel,
@@ -252,15 +254,33 @@ def _load_object(ctx: UnitContext, object_id: str, tt: TabletopConfig, entropy: 
         quality = np.asarray(table.eps_fc, dtype=np.float64)
         ok = quality >= ctx.config.grasps.fc_threshold
     else:
-        mesh = load_prepared_mesh(unit)
-        c = np.asarray(table.contacts, dtype=np.float64)
-        axes = c[:, 1] - c[:, 0]
-        axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), NORM_FLOOR)
-        quality = robust_ferrari_canny(mesh, c.mean(axis=1), axes, ctx.config.gripper.max_opening_m,
-                                       ctx.config.grasps.robustness, tt.ferrari_canny, _generator(entropy, "eps_q"))
+        info = _robust_quality.cache_info()
+        quality = _robust_quality(unit_stamp(unit), unit_stamp(ctx.inputs.unit_dir(GRASPS_STAGE, object_id)), n,
+                                  ctx.config.gripper.max_opening_m, ctx.config.grasps.robustness.model_dump_json(),
+                                  tt.ferrari_canny.model_dump_json(), tuple(entropy))
         ok = quality >= tt.ferrari_canny.threshold
-        ctx.count("eps_q_evaluations", n * ctx.config.grasps.robustness.samples)
+        if _robust_quality.cache_info().misses > info.misses:
+            ctx.count("eps_q_evaluations", n * ctx.config.grasps.robustness.samples)
     return _Object(record=rec, unit=unit, table=table, hulls=read_hulls(unit), quality=quality, quality_ok=ok)
+
+
+@lru_cache(maxsize=32)
+def _robust_quality(object_stamp: tuple[str, int, int], grasps_stamp: tuple[str, int, int], n: int, opening_m: float,
+                    robustness_json: str, ferrari_canny_json: str, entropy: tuple[int, ...]) -> np.ndarray:
+    """(n,) ε_Q of the first n rows of an object's grasp table (``robust_ferrari_canny``, the
+    generator of ``entropy``'s child "eps_q"), read-only. Every unit of an object computes the
+    same values, so a worker process keeps them (keyed by the committed units' stamps,
+    ``scene_simulation.unit_stamp``, and the configuration) and computes them once per object."""
+    c = np.asarray(read_grasps(Path(grasps_stamp[0])).contacts[:n], dtype=np.float64)
+    axes = c[:, 1] - c[:, 0]
+    axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), NORM_FLOOR)
+    quality = robust_ferrari_canny(load_prepared_mesh(Path(object_stamp[0])), c.mean(axis=1), axes, opening_m,
+                                   RobustnessNoise.model_validate_json(robustness_json),
+                                   FerrariCannyConfig.model_validate_json(ferrari_canny_json),
+                                   _generator(entropy, "eps_q"))
+    quality = np.asarray(quality, dtype=np.float64)
+    quality.flags.writeable = False
+    return quality
 
 
 def _gpnet_records(T0: np.ndarray, obj: _Object, codes: np.ndarray, T_world_cam: np.ndarray,
