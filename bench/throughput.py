@@ -20,6 +20,10 @@ Parts (``--part``):
   (grasp trials, ``BoundCalls.step``) and ``getCameraImage`` (renders, the world's
   ``camera_image``: the call plus ~0.3 ms reshaping its buffers) timed: what the engine itself
   costs per image, below which no change of our code can go with the labels and images unchanged.
+  Every pybullet call is timed as well (``pybullet_all_cpu_s_per_image``, by function): the
+  engine work our code asks for beyond the floor (contact queries, ray tests, loading bodies,
+  restoring states, the drop's own steps). With ``cost``: ``floor_ratio`` = the cost part's
+  CPU-s per image over the floor's (issue 21 item 7: ≤ 1.25).
 - ``scaling``: the same scenes with 1 and 2 local workers and a private Ray instance of 2
   CPUs: wall-clock throughput of the stage (images/s, from the run log), efficiency =
   throughput_k / (k × throughput_1), the per-unit overhead of each executor
@@ -174,7 +178,8 @@ def cost_summary(run: dict) -> dict:
         "worlds_built": int(gt.get("worlds_built", 0)),
         "peak_rss_mb_per_worker": {str(pid): round(v, 1) for pid, v in sorted(rss.items())},
         "projected_core_hours_542055_images": round(per_image * THESIS_IMAGES / 3600, 1) if per_image else None,
-        "digest": run["digest"], "wall_s": round(run["wall_s"], 1), "load_before": run["load_before"],
+        "digest": run["digest"], "unit_digests": {k: r.digest for k, r in sorted(recs.items())},
+        "wall_s": round(run["wall_s"], 1), "load_before": run["load_before"],
         "load_after": run["load_after"],
     }
 
@@ -279,6 +284,46 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             engine["render_s"] += _time.process_time() - t0
             engine["renders"] += 1
 
+    # Every other pybullet call too (contact queries, ray tests, loading, state restores, the
+    # drop's steps, ...): engine work outside the floor's two calls, which our code chooses to
+    # make. Each call's CPU is counted once, by the outermost pybullet function. The calls go
+    # through a world's BulletClient (its __getattr__ binds the client id) or through the
+    # partials ``BoundCalls`` binds once per world; both are wrapped, the module is not (the
+    # client binds the id only for builtins).
+    import functools
+
+    from pybullet_utils.bullet_client import BulletClient
+
+    by_call: dict[str, float] = {}
+    depth = [0]
+
+    def timed(name, fn):
+        def call(*args, **kwargs):
+            if depth[0]:
+                return fn(*args, **kwargs)
+            depth[0] += 1
+            t0 = _time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                by_call[name] = by_call.get(name, 0.0) + _time.process_time() - t0
+                depth[0] -= 1
+        return call
+
+    client_getattr = BulletClient.__getattr__
+    bound_init = BoundCalls.__init__
+
+    def timed_getattr(client, name):
+        attr = client_getattr(client, name)
+        return timed(name, attr) if callable(attr) else attr
+
+    def timed_bound_init(calls, client_id):
+        bound_init(calls, client_id)
+        for slot in BoundCalls.__slots__:
+            fn = getattr(calls, slot)
+            if isinstance(fn, functools.partial):
+                setattr(calls, slot, timed(fn.func.__name__, fn))
+
     root = work / "floor"
     if root.exists():
         shutil.rmtree(root)
@@ -287,6 +332,8 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     cfg_path.write_text(yaml.safe_dump(over))
     BoundCalls.step = timed_step  # type: ignore[method-assign]
     PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
+    BulletClient.__getattr__ = timed_getattr  # type: ignore[method-assign]
+    BoundCalls.__init__ = timed_bound_init  # type: ignore[method-assign]
     try:
         try:
             app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
@@ -297,6 +344,8 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     finally:
         BoundCalls.step = bound_step  # type: ignore[method-assign]
         PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
+        BulletClient.__getattr__ = client_getattr  # type: ignore[method-assign]
+        BoundCalls.__init__ = bound_init  # type: ignore[method-assign]
     recs = LocalStore(root).done_records(STAGE)
     images = _sum(recs, "images")
     shutil.rmtree(root, ignore_errors=True)
@@ -307,12 +356,17 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             "engine_step_ms": round(1000 * engine["step_s"] / engine["steps"], 4) if engine["steps"] else None,
             "render_cpu_s_per_image": per(_sum(recs, "cpu_s.render")),
             "engine_render_cpu_s_per_image": per(engine["render_s"]), "engine_renders": engine["renders"],
-            "floor_cpu_s_per_image": per(engine["step_s"] + engine["render_s"])}
+            "floor_cpu_s_per_image": per(engine["step_s"] + engine["render_s"]),
+            "pybullet_all_cpu_s_per_image": per(sum(by_call.values())),
+            "pybullet_cpu_s_per_image_by_call": {k: per(v) for k, v in sorted(by_call.items(), key=lambda kv: -kv[1])
+                                                 if v >= 0.001 * images}}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("all", "cost", "floor", "scaling", "memory", "leak"), default="all")
+    ap.add_argument("--part", default="all",
+                    help="all, or a comma-separated list of cost, floor, scaling, memory, leak (e.g. cost,floor: "
+                         "both figures of the floor ratio in one run)")
     ap.add_argument("--scenes", type=int, default=8, help="train scenes of the cost part")
     ap.add_argument("--scaling-scenes", type=int, default=8, help="train scenes of each scaling run")
     ap.add_argument("--scaling-cheap", action="store_true",
@@ -329,6 +383,12 @@ def main() -> None:
                     help="keep the input stages' root in this directory (re-runs skip its committed units)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "throughput.json")
     args = ap.parse_args()
+    wanted = {p.strip() for p in args.part.split(",") if p.strip()}
+    known = {"all", "cost", "floor", "scaling", "memory", "leak"}
+    if not wanted or wanted - known:
+        ap.error(f"--part: unknown {sorted(wanted - known)}; allowed: {sorted(known)}")
+    if "all" in wanted:
+        wanted = known
     tmp = Path(tempfile.mkdtemp(prefix="homegrasp_bench_throughput_"))
     result: dict = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
                     "cores": os.cpu_count()}
@@ -350,26 +410,29 @@ def main() -> None:
         work.mkdir()
         mk = lambda n, extra=None: overrides(data / "object_sets", args.max_per_set, not args.no_ocrtoc, n,  # noqa: E731
                                              args.tables, args.shelves, extra)
-        if args.part in ("all", "cost"):
+        if "cost" in wanted:
             result["cost"] = bench_cost(inputs_root, work, mk(args.scenes), env)
             print(f"  cost: {json.dumps(result['cost'])}", file=sys.stderr, flush=True)
-        if args.part in ("all", "floor"):
+        if "floor" in wanted:
             result["floor"] = bench_floor(inputs_root, work, mk(args.scenes))
             print(f"  floor: {json.dumps(result['floor'])}", file=sys.stderr, flush=True)
-        if args.part in ("all", "scaling"):
+        if "scaling" in wanted:
             extra = LEAK_OVERRIDES if args.scaling_cheap else None
             result["scaling"] = bench_scaling(inputs_root, work, mk(args.scaling_scenes, extra), env, not args.no_ray)
             result["scaling"]["cheap_scenes"] = bool(args.scaling_cheap)
             print(f"  scaling: {json.dumps(result['scaling'])}", file=sys.stderr, flush=True)
-        if args.part in ("all", "memory"):
+        if "memory" in wanted:
             counts = [int(n) for n in args.memory_images.split(",") if n.strip()]
             result["memory"] = bench_memory(inputs_root, work, lambda n: mk(1, memory_unit(n)), counts, env)
-        if args.part in ("all", "leak"):
+        if "leak" in wanted:
             result["leak"] = bench_leak(inputs_root, work, mk(args.leak_scenes, LEAK_OVERRIDES), env)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         if env:
             shutil.rmtree(Path(env["RAY_AUTH_TOKEN_PATH"]).parent, ignore_errors=True)
+    # (stage CPU per image) / (pybullet CPU per image) of the same run (issue 21 item 7)
+    if "cost" in result and "floor" in result and result["floor"]["floor_cpu_s_per_image"]:
+        result["floor_ratio"] = round(result["cost"]["cpu_s_per_image"] / result["floor"]["floor_cpu_s_per_image"], 3)
     text = json.dumps(result, indent=1, sort_keys=True)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -384,7 +447,8 @@ def main() -> None:
     if "floor" in result:
         f = result["floor"]
         parts.append(f"engine floor {f['floor_cpu_s_per_image']} CPU-s/image (stepSimulation "
-                     f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})")
+                     f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})"
+                     + (f"; stage / floor {result['floor_ratio']}" if "floor_ratio" in result else ""))
     if "scaling" in result:
         s = result["scaling"]
         parts.append("scaling " + ", ".join(f"{k} eff {v['efficiency']} ({v['overhead_s_per_unit']} s/unit overhead)"
