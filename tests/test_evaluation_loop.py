@@ -31,7 +31,9 @@ UPSTREAM = ["objects.prepare", "objects.grasps", "furniture.annotate", "evaluati
 def _config(proposer: str = "oracle", **evaluation):
     ev = {"setup": "tabletop", "n_scenes": 2, "object_split": "all", "objects_per_scene": [1, 3],
           "proposer": proposer, **evaluation}
-    return load_config("tiny", overrides={"objects": {"sets": ["pybullet-household"], "max_per_set": 3},
+    # the meshes keep their shipped pieces (coacd_refine: []): the hull refinement has tests of its own
+    return load_config("tiny", overrides={"objects": {"sets": ["pybullet-household"], "max_per_set": 3,
+                                                      "coacd_refine": []},
                                           "grasps": {"target_count": 30}, "furniture": {"n_tables": 1, "n_shelves": 0},
                                           "evaluation": ev})
 

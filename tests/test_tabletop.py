@@ -153,7 +153,10 @@ def _images_by_scene(root, keys) -> dict[tuple[str, int], dict[str, np.ndarray]]
 def test_tabletop_preset_runs_checks_and_labels(tmp_path, preset, per_unit):
     # vgdset: 2 units of one pose each (2 + 1 images); objects keep 1 stable pose, so the units of
     # the second slot are empty shards, which every reader below must take as they are
-    objects = {"max_per_set": 1} if per_unit >= 3 else {"max_per_set": 1, "max_stable_poses": 1}
+    # the duck keeps its shipped V-HACD pieces (coacd_refine: []): the hull refinement has tests of
+    # its own, and here it would cost a CPU-minute of CoACD on the randomly scaled duck
+    objects = {"max_per_set": 1, "coacd_refine": []} if per_unit >= 3 else \
+        {"max_per_set": 1, "max_stable_poses": 1, "coacd_refine": []}
     over = {**SMALL, "objects": objects, "grasps": {"target_count": 30},
             "tabletop": {"images_per_pose": 3, "max_stable_poses": 2, "images_per_unit": per_unit}}
     cfg = load_config(preset, overrides=over)
