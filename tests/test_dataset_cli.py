@@ -15,7 +15,7 @@ from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, expor
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.config import load_config
-from homegrasp.stages.dataset.dataset_stats import STATS_SIZE_PX, compute_stats
+from homegrasp.stages.dataset.dataset_stats import STATS_SIZE_PX, THESIS, calibration_rows, compute_stats, headline
 from homegrasp.stages.dataset.inspection import INSPECT_SIZE_PX, approach_segments, render_inspection
 
 from stage_runs import run_stages_for_test
@@ -71,6 +71,34 @@ def test_stats_outputs(root, tmp_path):
     assert "| train | 2 | 4 | 8 | 480 |" in md                          # shards, scenes, images, grasps
     assert sum(st["outcome_counts"].values()) == st["outcome_total"] == 12 * 960
     assert int(st["beta_n"].sum()) == 960
+
+
+def test_stats_prints_the_calibration_against_the_thesis(root, tmp_path):
+    res = CliRunner().invoke(app, ["stats", str(root), "-o", str(tmp_path / "stats")])
+    assert res.exit_code == 0, res.output
+    st = compute_stats(root)
+    h = headline(st)
+    tot = {k: sum(r[k] for r in st["splits"].values()) for k in ("images", "grasps", "positives")}
+    assert h["visible_grasps_per_image"] == pytest.approx(tot["grasps"] / tot["images"])
+    assert h["positives_per_image"] == pytest.approx(tot["positives"] / tot["images"])
+    assert h["pr"] == pytest.approx(tot["positives"] / tot["grasps"])
+    shares = {k: v for k, v in h.items() if k.startswith("share_")}
+    assert set(shares) == {f"share_{n}" for n in st["outcome_counts"]} and sum(shares.values()) == pytest.approx(1.0)
+    rows = {name: (ours, thesis, ref) for name, ours, thesis, ref in calibration_rows(st)}
+    assert list(rows)[:len(THESIS)] == list(THESIS) and set(shares) <= set(rows)
+    assert rows["visible_grasps_per_image"][1] == 108.6 and rows["positives_per_image"][1] == 10.5
+    assert rows["pr"][1] == pytest.approx(0.0967, abs=1e-4) and "§5.2.3" in rows["pr"][2]
+    assert rows["objects_per_m2"][1] == 6.0 and "Fig. 5.7" in rows["objects_per_m2"][2]
+    assert rows["images_per_m3"][1] == 100.0 and "Fig. 5.9" in rows["images_per_m3"][2]
+    assert rows["share_success"][1] is None                             # the thesis reports none for its dataset
+    printed = res.output.splitlines()
+    assert printed[0] == "| statistic | this dataset | thesis | thesis source |"
+    line = next(ln for ln in printed if ln.startswith("| pr |"))
+    assert line.split(" | ")[1:3] == [f"{h['pr']:.3f}", "0.097"]
+    line = next(ln for ln in printed if ln.startswith("| visible_grasps_per_image |"))
+    assert line.split(" | ")[1:3] == [f"{h['visible_grasps_per_image']:.1f}", "108.6"]
+    assert next(ln for ln in printed if ln.startswith("| share_success |")).split(" | ")[2] == "-"
+    assert "## Against the thesis" in (tmp_path / "stats" / "summary.md").read_text()
 
 
 def test_export_round_trips_a_shard(root, tmp_path):

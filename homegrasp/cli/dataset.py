@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from homegrasp.pipeline.io.export_gpnetplus import export_dataset
-from homegrasp.stages.dataset.dataset_stats import write_stats
+from homegrasp.stages.dataset.dataset_stats import calibration_markdown, compute_stats, write_stats
 from homegrasp.stages.dataset.inspection import render_inspection
 
 from .options import ROOT_HELP, fail, root_arg
@@ -32,8 +32,11 @@ def inspect(root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_ar
 
 def stats(root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_arg)],
           out_dir: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path("stats")) -> None:
-    """Plots and a Markdown summary of the dataset (counts, positivity over β, outcomes, densities, coverage)."""
-    for p in write_stats(root, out_dir):
+    """Plots and a Markdown summary of the dataset (counts, positivity over β, outcomes, densities, coverage);
+    prints the headline statistics side by side with the thesis's figures."""
+    st = compute_stats(root)
+    typer.echo(calibration_markdown(st))
+    for p in write_stats(root, out_dir, st):
         typer.echo(f"wrote {p}")
 
 

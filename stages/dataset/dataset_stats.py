@@ -1,6 +1,8 @@
 """Dataset statistics of a root (``homegrasp stats``): counts per split, positivity over beta,
 outcome codes, object and image densities, (phi, beta) coverage; a Markdown summary and plots
-(``STATS_SIZE_PX`` each) that the thesis' figures 5.7, 5.9 and 5.15 compare against."""
+(``STATS_SIZE_PX`` each) that the thesis' figures 5.7, 5.9 and 5.15 compare against, and the
+calibration table (``calibration_rows``): each headline statistic next to the thesis's figure,
+with the section it comes from (``THESIS``)."""
 
 from __future__ import annotations
 
@@ -19,6 +21,21 @@ from homegrasp.schemas.outcomes import OUTCOME_NAMES
 
 FURNITURE_STAGE = "furniture.annotate"
 STATS_SIZE_PX = (800, 500)
+
+# The thesis's figures for its domestic dataset (chapter 5), with where they stand. pr is not
+# printed in the thesis: it is 10.5 / 108.6. The thesis reports no outcome shares of its
+# dataset's tested orientations; Fig. 5.15 (§5.5.3) counts the failures of GP-net+'s own
+# proposals in sim-domestic, of which only "failed to grasp" (24.7 %) is given in the text.
+THESIS: dict[str, tuple[float | None, str]] = {
+    "visible_grasps_per_image": (108.6, "§5.2.3 (SPEC §6): 542,055 images, 108.6 visible grasps each"),
+    "positives_per_image": (10.5, "§5.2.3 (SPEC §6): 10.5 of them successful"),
+    "pr": (10.5 / 108.6, "§5.2.3: 10.5 / 108.6"),
+    "objects_per_m2": (6.0, "§5.2.2, Fig. 5.7: median about 6 objects / m² of workspace"),
+    "images_per_m3": (100.0, "§5.2.2, Fig. 5.9: median about 100 images / m³ of look-to volume"),
+    "share_success": (None, "not reported for the dataset"),
+    "share_failed_to_grasp": (None, "not reported for the dataset (Fig. 5.15, §5.5.3: 24.7 % of GP-net+'s "
+                                    "proposals in sim-domestic)"),
+}
 
 
 def compute_stats(root: str | Path, beta_bin_deg: float = 5.0) -> dict:
@@ -76,6 +93,48 @@ def compute_stats(root: str | Path, beta_bin_deg: float = 5.0) -> dict:
     }
 
 
+def headline(st: dict) -> dict[str, float | None]:
+    """The calibration statistics of ``compute_stats`` output over all splits: visible grasps
+    and positives per image, pr (positives / visible grasps), medians of objects per m² and
+    images per m³ over scenes (None without furniture annotations), and ``share_<outcome>``
+    for every outcome code (share of all tested orientations)."""
+    tot = {k: sum(r[k] for r in st["splits"].values()) for k in ("images", "grasps", "positives")}
+    out: dict[str, float | None] = {
+        "images": float(tot["images"]),
+        "visible_grasps_per_image": tot["grasps"] / tot["images"] if tot["images"] else None,
+        "positives_per_image": tot["positives"] / tot["images"] if tot["images"] else None,
+        "pr": tot["positives"] / tot["grasps"] if tot["grasps"] else None,
+        "objects_per_m2": float(np.median([d[1] for d in st["density"]])) if st["density"] else None,
+        "images_per_m3": float(np.median([d[2] for d in st["density"]])) if st["density"] else None,
+    }
+    total = st["outcome_total"]
+    for name, n in st["outcome_counts"].items():
+        out[f"share_{name}"] = n / total if total else None
+    return out
+
+
+def calibration_rows(st: dict) -> list[tuple[str, float | None, float | None, str]]:
+    """(statistic, this dataset, the thesis (None: not reported), where the thesis says it),
+    for each ``headline`` statistic in ``THESIS`` order, then the other outcome shares."""
+    ours = headline(st)
+    names = list(THESIS) + [k for k in ours if k.startswith("share_") and k not in THESIS]
+    return [(k, ours.get(k), *THESIS.get(k, (None, "not reported for the dataset"))) for k in names]
+
+
+def _fmt(v: float | None, name: str) -> str:
+    if v is None:
+        return "-"
+    return f"{v:.3f}" if name == "pr" or name.startswith("share_") else f"{v:.1f}"
+
+
+def calibration_markdown(st: dict) -> str:
+    """The calibration table (``calibration_rows``) as Markdown lines, no trailing newline."""
+    lines = ["| statistic | this dataset | thesis | thesis source |", "|---|---|---|---|"]
+    for name, ours, thesis, ref in calibration_rows(st):
+        lines.append(f"| {name} | {_fmt(ours, name)} | {_fmt(thesis, name)} | {ref} |")
+    return "\n".join(lines)
+
+
 def _ratio(a: float, b: float) -> str:
     return f"{a / b:.1f}" if b else "-"
 
@@ -95,7 +154,7 @@ def stats_markdown(st: dict) -> str:
     lines.append(f"| all | {tot['shards']} | {tot['scenes']} | {tot['images']} | {tot['grasps']} | {tot['positives']} | "
                  f"{_ratio(tot['grasps'], tot['images'])} | {_ratio(tot['positives'], tot['images'])} | "
                  f"{(tot['positives'] / tot['grasps']) if tot['grasps'] else 0:.3f} |")
-    lines += ["", "Thesis (§5.2.3): 108.6 visible grasps and 10.5 positives per image.", "",
+    lines += ["", "## Against the thesis", "", calibration_markdown(st), "",
               "## Outcome codes over all tested orientations (Fig. 5.15)", "", "| outcome | count | share |",
               "|---|---|---|"]
     for name, n in st["outcome_counts"].items():
@@ -173,9 +232,10 @@ def stats_figures(st: dict) -> dict[str, bytes]:
     return out
 
 
-def write_stats(root: str | Path, out_dir: Path) -> list[Path]:
-    """Write summary.md and the plots into ``out_dir``; returns the written paths."""
-    st = compute_stats(root)
+def write_stats(root: str | Path, out_dir: Path, st: dict | None = None) -> list[Path]:
+    """Write summary.md and the plots of ``st`` (default: ``compute_stats(root)``) into
+    ``out_dir``; returns the written paths."""
+    st = compute_stats(root) if st is None else st
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "summary.md"]
