@@ -67,8 +67,14 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=None, help="CoACD cache directory (default: a fresh one)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    if not OCRTOC_DIR.is_dir():
-        sys.exit(f"{OCRTOC_DIR} not found")
+    if not OCRTOC_DIR.is_dir():  # a fresh checkout without ../shared: say so, exit 0 (``make bench``)
+        text = json.dumps({"skipped": f"{OCRTOC_DIR.name}: ../shared/data/objects/ocrtoc not found"})
+        if args.out:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(text + "\n")
+        print(text)
+        print("hull_bound: skipped (no OCRTOC meshes in ../shared/data)")
+        return
     work = Path(tempfile.mkdtemp(prefix="hg-bench-hull-"))
     cache = args.cache or work / "cache"
     manifest = ocrtoc_visual_manifest(work / "sets", names=args.names.split(",") if args.names else None)
