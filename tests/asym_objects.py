@@ -21,11 +21,13 @@ PROCEDURAL_OTHERS = ["*-box", "*-can", "*-bottle", "*-cup", "*-bowl", "*-plate",
 
 
 def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names: list[str] | None = None,
-                    builtin: bool = True) -> list[str]:
+                    builtin: bool = True, ocrtoc_visual: bool = False) -> list[str]:
     """Write the object-set manifests into ``folder``; returns their paths for ``objects.sets``.
 
     Every object is in the train split. ``ocrtoc_names`` restricts the OCRTOC set (None: all);
-    ``builtin=False`` leaves out the pybullet_data and procedural objects.
+    ``builtin=False`` leaves out the pybullet_data and procedural objects; ``ocrtoc_visual``
+    reads the OCRTOC visual meshes alone (``*/textured.obj``: our CoACD decomposes them)
+    instead of their URDFs with the shipped collision pieces.
     """
     sets = {
         "asym": {"name": "asym", "source": {"kind": "pybullet_data", "files": PYBULLET_FILES},
@@ -40,10 +42,11 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
         sets.clear()
     if shared_data is not None and (Path(shared_data) / OCRTOC_DIR).is_dir():
         root = (Path(shared_data) / OCRTOC_DIR).resolve()
-        names = sorted(p.parent.name for p in root.glob("*/model.urdf"))
+        glob = "*/textured.obj" if ocrtoc_visual else "*/model.urdf"
+        names = sorted(p.parent.name for p in root.glob(glob))
         keep = names if ocrtoc_names is None else [n for n in names if n in ocrtoc_names]
         sets["ocrtoc"] = {"name": "ocrtoc", "root": str(root),
-                          "source": {"kind": "dir", "glob": "*/model.urdf", "name_from": "parent"},
+                          "source": {"kind": "dir", "glob": glob, "name_from": "parent"},
                           "scale": {"rule": "keep"}, "mass": {"rule": "density", "density": 500.0},
                           "exclude": [n for n in names if n not in keep],
                           "split": {"rule": "explicit", "train": keep}}
@@ -51,7 +54,8 @@ def write_manifests(folder: Path, shared_data: Path | None = None, ocrtoc_names:
 
 
 def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] = ("objects.prepare",),
-            overrides: dict | None = None, ocrtoc_names: list[str] | None = None, builtin: bool = True):
+            overrides: dict | None = None, ocrtoc_names: list[str] | None = None, builtin: bool = True,
+            ocrtoc_visual: bool = False):
     """Run ``stages`` of the real engine on ``tmp/root`` for the asymmetric objects (tiny
     preset otherwise, no hull refinement unless ``overrides`` ask for it); returns (root,
     config). Fails when any unit failed."""
@@ -59,7 +63,7 @@ def prepare(tmp: Path, shared_data: Path | None = None, stages: tuple[str, ...] 
 
     from stage_runs import run_stages_for_test
 
-    sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names, builtin)
+    sets = write_manifests(Path(tmp) / "sets", shared_data, ocrtoc_names, builtin, ocrtoc_visual)
     # hulls as the sources give them (measured, not refined: CoACD on 20 scans would cost
     # minutes; tests/test_objects_hull_bound.py covers the refinement)
     data = {"objects": {"sets": sets, "max_per_set": None, "coacd_refine": []}}

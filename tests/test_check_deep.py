@@ -38,9 +38,11 @@ RENDER = {"width": 320, "height": 240, "fx": 310.15, "fy": 310.35, "cx": 165.65,
 OCRTOC_NAMES = ["mug", "power_drill", "plastic_banana", "scissors", "bleach_cleanser", "pitcher"]
 
 
-def _build(tmp, shared=None, ocrtoc_names=None, builtin=True, scenes=2):
+def _build(tmp, shared=None, ocrtoc_names=None, builtin=True, scenes=2, ocrtoc_visual=False, objects=None):
     root, config = prepare(tmp, shared, stages=STAGES, ocrtoc_names=ocrtoc_names, builtin=builtin,
-                           overrides={"scenes": {"scenes_per_split": {"train": scenes}, "render": RENDER}})
+                           ocrtoc_visual=ocrtoc_visual,
+                           overrides={"scenes": {"scenes_per_split": {"train": scenes}, "render": RENDER},
+                                      "objects": objects or {}})
     assert open_store(root).committed_keys("scenes.simulate"), "no scene shard committed"
     return root
 
@@ -111,9 +113,22 @@ def test_deep_check_finds_inertial_frame_poses(asym_root, tmp_path):
 
 @pytest.mark.slow
 def test_ocrtoc_scenes_pass_the_deep_check(tmp_path):
+    """OCRTOC visual meshes decomposed by our CoACD with the default hull refinement (not
+    their shipped pieces): the hulls meet the bound, and the scenes pass the deep check."""
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not present")
-    root = _build(tmp_path, SHARED_DATA, OCRTOC_NAMES, builtin=False, scenes=1)
+    from homegrasp.pipeline.io.objects import read_object
+    from homegrasp.schemas.config import load_config
+
+    cfg = load_config("tiny").objects
+    root = _build(tmp_path, SHARED_DATA, OCRTOC_NAMES, builtin=False, scenes=1, ocrtoc_visual=True,
+                  objects={"coacd_refine": list(cfg.coacd_refine)})
+    store = open_store(root)
+    for key in store.committed_keys("objects.prepare"):
+        rec = read_object(store.unit_dir("objects.prepare", key))
+        assert rec.decomposition in ("coacd", "single_hull") and rec.source.endswith("textured.obj"), key
+        d = rec.hull_deviation
+        assert d.p99_m <= cfg.hull_p99_bound_m and d.max_m <= cfg.hull_max_bound_m, (key, d)
     res = _assert_passes(root, min_objects=3, sample=25)
     assert all(oid.startswith("ocrtoc--") for oid in res.medians())
 
