@@ -67,15 +67,16 @@ YCB_MASS_KG = {"cracker_box": 0.411, "sugar_box": 0.514, "pudding_box": 0.187, "
                "scissors": 0.082, "large_clamp": 0.125, "plastic_banana": 0.066, "plastic_apple": 0.068,
                "spoon": 0.030}
 
-# name -> (object set, mass rule, hulls, gripper friction); the first of each object set is its base
+# name -> (object set, mass rule, hulls, gripper friction); the first of each object set is its
+# base; they run in this order (scene-only changes first, so little is recomputed)
 ABLATIONS: dict[str, tuple[str, str, str, float]] = {
     "builtin": ("builtin", "density", "bounded", 1.0),
-    "builtin/fast-hulls": ("builtin", "density", "fast", 1.0),
     "builtin/friction-0.5": ("builtin", "density", "bounded", 0.5),
+    "builtin/fast-hulls": ("builtin", "density", "fast", 1.0),
     "ocrtoc": ("ocrtoc", "density", "bounded", 1.0),
+    "ocrtoc/friction-0.5": ("ocrtoc", "density", "bounded", 0.5),
     "ocrtoc/thesis-mass": ("ocrtoc", "thesis", "bounded", 1.0),
     "ocrtoc/fast-hulls": ("ocrtoc", "density", "fast", 1.0),
-    "ocrtoc/friction-0.5": ("ocrtoc", "density", "bounded", 0.5),
     "meshes": ("meshes", "density", "bounded", 1.0),
     "meshes/fast-hulls": ("meshes", "density", "fast", 1.0),
 }
@@ -106,7 +107,7 @@ def ablation_config(name: str, work: Path, scenes: int):
     if objects == "ocrtoc":
         rule = ({"rule": "table", "table": YCB_MASS_KG, "density": 500.0} if mass == "thesis"
                 else {"rule": "density", "density": 500.0})
-        obj = {"sets": [ocrtoc_visual_manifest(work / "sets" / name.replace("/", "_"), mass=rule)], "max_per_set": None}
+        obj = {"sets": [ocrtoc_visual_manifest(work / "sets" / mass, mass=rule)], "max_per_set": None}
     elif objects == "meshes":
         obj = {"sets": _mesh_manifests(work / "sets" / "meshes"), "max_per_set": 8}
     if hulls == "fast":
@@ -171,8 +172,15 @@ def _cpu_s() -> float:
 
 
 def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int) -> dict:
+    """Build ablation ``name`` in the root of its object set (``data/<set>``) and measure it.
+
+    The ablations of one object set share a root, run one after another: the engine re-runs
+    only what the changed factor touches (the scenes for the friction; objects, and the grasps
+    of objects whose prepared files changed, for hulls and masses), so the furniture and the
+    grasps of unchanged objects are computed once. Each ablation is measured right after
+    its run."""
     config = ablation_config(name, work, scenes)
-    root = data / name.replace("/", "_")
+    root = data / ABLATIONS[name][0]
     cpu, wall = _cpu_s(), time.perf_counter()
     report = run_stages_for_test(root, config, stages=STAGES, workers=1, cache_dir=cache, registry=REGISTRY)
     if report.failed:
@@ -181,6 +189,7 @@ def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int) ->
     stats = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in headline(compute_stats(root)).items()}
     return {"factors": dict(zip(("objects", "mass", "hulls", "gripper_friction"), ABLATIONS[name])),
             "cpu_s": round(_cpu_s() - cpu, 1), "wall_s": round(time.perf_counter() - wall, 1),
+            "units_run": {s.name: s.ran for s in report.stages},
             "stats": stats, "physics": physics_cost(root), "hulls": hull_summary(root), "per_object": per_object(root)}
 
 
@@ -209,13 +218,14 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=3, help="train scenes per ablation (the same for every ablation)")
     ap.add_argument("--only", default=None, help="comma-separated ablation names (default: all)")
     ap.add_argument("--cache", type=Path, default=None, help="cache directory shared by the ablations")
-    ap.add_argument("--data", type=Path, default=None, help="keep the ablation roots here (re-runs skip committed units)")
+    ap.add_argument("--data", type=Path, default=None, help="keep the roots (one per object set) here")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    names = args.only.split(",") if args.only else list(ABLATIONS)
-    unknown = sorted(set(names) - set(ABLATIONS))
+    wanted = args.only.split(",") if args.only else list(ABLATIONS)
+    unknown = sorted(set(wanted) - set(ABLATIONS))
     if unknown:
         sys.exit(f"unknown ablation(s) {unknown}; known: {list(ABLATIONS)}")
+    names = [n for n in ABLATIONS if n in wanted]
     if not OCRTOC_DIR.is_dir():
         print(f"{OCRTOC_DIR} not found: OCRTOC ablations skipped", file=sys.stderr)
         names = [n for n in names if ABLATIONS[n][0] != "ocrtoc"]
