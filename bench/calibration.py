@@ -12,7 +12,7 @@ factor:
 - mass rule: ``density`` (the sets' own densities; OCRTOC 500 kg/m³) / ``thesis`` (the
   thesis's rule for YCB objects: the YCB set's mass table, ``YCB_MASS_KG``; OCRTOC objects
   that are not YCB objects keep the density);
-- hull decomposition: ``bounded`` (``objects.coacd_refine``: fast, then fine, finer until
+- hull decomposition: ``bounded`` (``objects.coacd_refine``: fast, then fine, finer, finest until
   p99 <= 2 mm / max <= 4 mm) / ``fast`` (the old default: ``coacd_refine: []``);
 - gripper friction: ``scenes.grasp_test.gripper_friction`` 1.0 (default) / 0.5.
 

@@ -35,7 +35,7 @@ from conftest import SHARED_DATA, hg
 
 STAGES = ("objects.prepare", "objects.grasps", "furniture.annotate", "scenes.simulate")
 RENDER = {"width": 320, "height": 240, "fx": 310.15, "fy": 310.35, "cx": 165.65, "cy": 117.6}
-OCRTOC_NAMES = ["mug", "power_drill", "plastic_banana", "scissors", "bleach_cleanser", "pitcher"]
+OCRTOC_NAMES = ["spoon", "plastic_apple", "cracker_box", "sugar_box", "soap", "gelatin_box"]  # cheap to decompose; the spoon needs `finest`
 
 
 def _build(tmp, shared=None, ocrtoc_names=None, builtin=True, scenes=2, ocrtoc_visual=False, objects=None):

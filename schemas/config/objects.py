@@ -27,12 +27,15 @@ COACD_PROFILES: dict[str, CoacdParams] = {
     # the refinement steps (``objects.coacd_refine``), measured on pybullet's duck / bunny / mug
     "fine": CoacdParams(threshold=0.05, max_convex_hull=32, preprocess_resolution=50),
     "finer": CoacdParams(threshold=0.03, max_convex_hull=64, preprocess_resolution=50, resolution=2000),
+    # measured on the OCRTOC scans whose hulls stay outside the bound after ``finer``: the spoon
+    # (thin; p99 2.16 -> 1.27 mm, 8 -> 25 hulls, 13 CPU-s) and the bowl (64 hulls, finer's cap)
+    "finest": CoacdParams(threshold=0.02, max_convex_hull=128, preprocess_resolution=50, resolution=2000),
     "quality": CoacdParams(threshold=0.05, mcts_iterations=150, mcts_nodes=20, resolution=2000,
                            preprocess_resolution=50, max_convex_hull=-1, decimate=False, max_ch_vertex=256),
 }
 
 
-CoacdProfile = Literal["fast", "fine", "finer", "quality"]
+CoacdProfile = Literal["fast", "fine", "finer", "finest", "quality"]
 
 
 class ObjectSelectConfig(Section):
@@ -70,7 +73,7 @@ class ObjectsConfig(Section):
     max_per_set: int | None = Field(None, ge=1, description="Keep at most this many objects of each set (deterministic).")
     coacd_profile: CoacdProfile = "fast"
     coacd_refine: tuple[CoacdProfile, ...] = Field(
-        ("fine", "finer"), description="CoACD profiles tried in turn while the hulls stand out of the visual surface by "
+        ("fine", "finer", "finest"), description="CoACD profiles tried in turn while the hulls stand out of the visual surface by "
                                        "more than the hull bound (hull_p99_bound_m / hull_max_bound_m); hulls "
                                        "that are not CoACD's (source pieces, one hull) get coacd_profile first. Empty: "
                                        "measure only.")
