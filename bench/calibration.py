@@ -27,7 +27,7 @@ decomposed once per profile.
 
 Prints a JSON document and one summary line; ``--out FILE`` also writes the JSON there.
 
-    OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/calibration.py [--scenes 3] [--only a,b]
+    OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/calibration.py [--scenes 2] [--only a,b]
         [--cache DIR] [--data DIR] [--out FILE]
 """
 
@@ -215,7 +215,7 @@ def effects(results: dict[str, dict]) -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--scenes", type=int, default=3, help="train scenes per ablation (the same for every ablation)")
+    ap.add_argument("--scenes", type=int, default=2, help="train scenes per ablation (the same for every ablation)")
     ap.add_argument("--only", default=None, help="comma-separated ablation names (default: all)")
     ap.add_argument("--cache", type=Path, default=None, help="cache directory shared by the ablations")
     ap.add_argument("--data", type=Path, default=None, help="keep the roots (one per object set) here")
