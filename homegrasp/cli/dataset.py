@@ -11,7 +11,7 @@ import typer
 
 from homegrasp.pipeline.io.export_gpnetplus import export_dataset
 from homegrasp.pipeline.store import default_cache_dir
-from homegrasp.stages.dataset.dataset_stats import write_stats
+from homegrasp.stages.dataset.dataset_stats import calibration_markdown, compute_stats, write_stats
 from homegrasp.stages.dataset.inspection import render_inspection
 from homegrasp.stages.sim.gripper_model import load_gripper
 
@@ -36,8 +36,11 @@ def inspect(root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_ar
 
 def stats(root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_arg)],
           out_dir: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path("stats")) -> None:
-    """Plots and a Markdown summary of the dataset (counts, positivity over β, outcomes, densities, coverage)."""
-    for p in write_stats(root, out_dir):
+    """Plots and a Markdown summary of the dataset (counts, positivity over β, outcomes, densities, coverage);
+    prints the headline statistics side by side with the thesis's figures."""
+    st = compute_stats(root)
+    typer.echo(calibration_markdown(st))
+    for p in write_stats(root, out_dir, st):
         typer.echo(f"wrote {p}")
 
 
