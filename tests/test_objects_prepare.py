@@ -24,9 +24,12 @@ def _cfg(sets, n=3, grasps=20, **objects):
                                           "grasps": {"target_count": grasps, "max_attempts": 300}})
 
 
-# tabletop-household: its randomly scaled duck and teddy go through the CoACD hull refinement
-# (about a CPU-minute), so it runs in `make test`, not in the fast tier.
-@pytest.mark.parametrize("set_name", [pytest.param(s, marks=pytest.mark.slow) if s == "tabletop-household" else s
+# The pybullet_data household sets: their duck and teddy go through the CoACD hull refinement
+# (15-60 CPU-s), so they run in `make test`, not in the fast tier.
+REFINED_SETS = ("pybullet-household", "tabletop-household")
+
+
+@pytest.mark.parametrize("set_name", [pytest.param(s, marks=pytest.mark.slow) if s in REFINED_SETS else s
                                       for s in BUILTIN_SETS])
 def test_builtin_set_prepares_end_to_end(set_name, tmp_path):
     cfg = _cfg([set_name])
