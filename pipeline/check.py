@@ -16,11 +16,7 @@ checker knows no stage by name: it is handed the ``StageRegistry``.
 
 from __future__ import annotations
 
-import contextlib
 import importlib
-import shutil
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -35,7 +31,9 @@ from homegrasp.schemas.records import DoneRecord, RootAttrs
 from homegrasp.schemas.tolerances import QUATERNION_NORM_ATOL
 
 from .stage import Stage, StageRegistry
-from .store import META, LocalStore, ObjectStore, Store, UnitCorrupt, is_url
+from .store import META, LocalStore, ObjectStore, Store, UnitCopy, UnitCorrupt, is_url, verify_digest
+
+CHECK_WINDOW_BYTES = 64 * 2**20  # local copies of an object-store root's units held at once by ``check``
 
 
 @dataclass
@@ -52,6 +50,7 @@ class CheckResult:
     arrays: int = 0
     split_counts: dict[str, dict[str, int]] = field(default_factory=dict)
     stage_checks: bool = True
+    peak_local_bytes: int = 0  # the most bytes of local unit copies held at once (object-store root)
 
     def add(self, path: str | Path, message: str, index: Any = None) -> None:
         self.violations.append(Violation(str(path), index, message))
@@ -209,21 +208,28 @@ class CheckContext:
         c[name] = c.get(name, 0) + int(n)
 
 
-def check_path(path: str | Path, registry: StageRegistry, stage_checks: bool = True) -> CheckResult:
+def check_path(path: str | Path, registry: StageRegistry, stage_checks: bool = True,
+               window_bytes: int = CHECK_WINDOW_BYTES) -> CheckResult:
     """Check a root, one committed unit, or a standalone unit group (a shard, a selection)
     against the stages of ``registry``. ``stage_checks=False`` skips the stages' own
-    invariant checks (layouts and digests only)."""
+    invariant checks (layouts and digests only); an object-store root is streamed in
+    batches of about ``window_bytes`` of local copies (``check_root``)."""
     result = CheckResult(stage_checks=stage_checks)
     if is_url(path):
-        _check_remote_root(str(path), registry, result)
+        remote = ObjectStore(str(path))
+        if not remote.exists():
+            result.add(str(path), "not a homegrasp dataset root (no root group, no done records)")
+        else:
+            check_root(remote, registry, result, window_bytes)
         return result
     path = Path(path)
     if (path / META).is_dir():
-        check_root(path, registry, result)
+        check_root(LocalStore(path), registry, result)
     elif (path / "zarr.json").is_file() and (path.parent.parent / META).is_dir():
         store = LocalStore(path.parent.parent)
         stage, key = path.parent.name, path.name
-        _check_unit(store, registry, stage, key, result, CheckContext(store, result))
+        for unit in store.unit_copies(stage, [key]):
+            _check_unit(store, registry, stage, unit, result, CheckContext(store, result))
     elif (path / "zarr.json").is_file():
         _check_standalone(path, registry, result)
     else:
@@ -265,35 +271,43 @@ def _check_layouts_and_invariants(udir: Path, st: Stage, result: CheckResult, ct
         return
     for check in st.checks:
         for p, index, message in check(udir, data, ctx):
-            result.add(p if p and Path(p).is_absolute() else (udir / p if p else udir), message, index)
+            result.add(p if p and (Path(p).is_absolute() or is_url(p)) else (udir / p if p else udir), message, index)
 
 
-def _check_unit(store: LocalStore, registry: StageRegistry, stage: str, key: str, result: CheckResult,
+def _check_unit(store: Store, registry: StageRegistry, stage: str, unit: UnitCopy, result: CheckResult,
                 ctx: CheckContext) -> None:
+    """One committed unit as ``Store.unit_copies`` handed it out (violation paths inside its
+    local copy are shown under the unit's own location)."""
     result.units += 1
-    dpath = store.location(done_relpath(stage, key))
+    result.peak_local_bytes = max(result.peak_local_bytes, unit.local_bytes)
+    dpath = store.location(done_relpath(stage, unit.key))
     st = registry.get(stage)
     if st is None:
         result.add(dpath, f"unit of unknown stage {stage!r} (registered: {', '.join(registry)})")
         return
-    text = store.read_text(done_relpath(stage, key))
-    if text is None:
+    if unit.record_text is None:
         result.add(dpath, "unit has no done record")
         return
     try:
-        DoneRecord.model_validate_json(text)
+        rec = DoneRecord.model_validate_json(unit.record_text)
     except ValueError as exc:
         result.add(dpath, f"done record invalid: {str(exc).splitlines()[0]}")
         return
-    udir = store.unit_dir(stage, key)
-    if not udir.is_dir():
-        result.add(udir, "done record without unit directory")
+    if unit.error is not None:
+        result.add(unit.error.path, unit.error.reason)
         return
-    try:
-        store.verify_unit(stage, key)
-    except UnitCorrupt as exc:
-        result.add(exc.path, exc.reason)
-    _check_layouts_and_invariants(udir, st, result, ctx)
+    if unit.path is None or not unit.path.is_dir():
+        result.add(store.unit_url(stage, unit.key, rec), "done record without unit directory")
+        return
+    shown = store.unit_url(stage, unit.key, rec)
+    first = len(result.violations)
+    if not unit.verified:
+        try:
+            verify_digest(unit.path, rec.digest, shown)
+        except UnitCorrupt as exc:
+            result.add(exc.path, exc.reason)
+    _check_layouts_and_invariants(unit.path, st, result, ctx)
+    result.violations[first:] = [relocate(v, unit.path, shown) for v in result.violations[first:]]
 
 
 def relocate(v: Violation, local: str | Path, shown: str | Path) -> Violation:
@@ -304,46 +318,12 @@ def relocate(v: Violation, local: str | Path, shown: str | Path) -> Violation:
     return replace(v, path=shown + v.path[len(local):])
 
 
-def _check_remote_root(url: str, registry: StageRegistry, result: CheckResult) -> None:
-    """An object-store root is checked on a temporary local mirror (every committed unit
-    downloaded and verified against its digest; stage checks may read neighbouring units
-    by their local layout); violations are shown under the URL."""
-    store = ObjectStore(url)
-    if not store.exists():
-        result.add(url, "not a homegrasp dataset root (no root group, no done records)")
-        return
-    tmp = Path(tempfile.mkdtemp(prefix="homegrasp-check-"))
-    try:
-        mirror = tmp / "root"
-        for bad in store.mirror(mirror, store.done_stages()):
-            result.units += 1
-            result.add(bad.path, bad.reason)
-        first = len(result.violations)
-        check_root(mirror, registry, result)
-        result.violations[first:] = [relocate(v, mirror, url) for v in result.violations[first:]]
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-@contextlib.contextmanager
-def deep_check_root(root: str | Path, registry: StageRegistry) -> Iterator[Path]:
-    """A local root for ``check --deep``: ``root`` itself, or for an object-store root a
-    temporary local mirror of the units the deep checks read (digest-verified copies of the
-    stages' committed units; removed afterwards)."""
-    if not is_url(root):
-        yield Path(root)
-        return
-    store = ObjectStore(str(root))
-    tmp = Path(tempfile.mkdtemp(prefix="homegrasp-deep-"))
-    try:
-        store.mirror(tmp / "root", [s for s in registry if s in set(store.done_stages())])
-        yield tmp / "root"
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-def check_root(root: Path, registry: StageRegistry, result: CheckResult) -> None:
-    store = LocalStore(root)
+def check_root(store: Store, registry: StageRegistry, result: CheckResult,
+               window_bytes: int = CHECK_WINDOW_BYTES) -> None:
+    """Every committed unit of a root, streamed unit by unit (``Store.unit_copies``): an
+    object-store root never holds more than about ``window_bytes`` of local copies (or one
+    unit larger than that; ``result.peak_local_bytes``), and the input copies stage checks
+    read are released after each unit."""
     try:
         attrs = RootAttrs.model_validate(dict(zarr.open_group(store.url, mode="r", zarr_format=3).attrs))
         if attrs.schema_version.split(".")[0] != schemas.SCHEMA_VERSION.split(".")[0]:
@@ -354,5 +334,9 @@ def check_root(root: Path, registry: StageRegistry, result: CheckResult) -> None
                    f"root attributes invalid: {type(exc).__name__}: {str(exc).splitlines()[0]}")
     ctx = CheckContext(store, result)
     for stage in store.done_stages():
-        for key in store.list_names(f"{META}/done/{stage}"):
-            _check_unit(store, registry, stage, key, result, ctx)
+        keys = store.list_names(f"{META}/done/{stage}")
+        for unit in store.unit_copies(stage, keys, window_bytes):
+            try:
+                _check_unit(store, registry, stage, unit, result, ctx)
+            finally:
+                store.release_inputs()

@@ -31,9 +31,11 @@ from homegrasp.schemas.config import HomegraspConfig, section_fingerprint
 from homegrasp.schemas.records import RootAttrs
 
 from . import __version__
-from .executors import make_executor
+from .executors import PoolExecutor, make_executor
+from .inputs import StageInputs
 from .payload import UnitPayload
 from .progress import Progress
+from .scheduling import Schedule, estimate_costs, largest_first
 from .stage import Stage, StageRegistry
 from .store import META, Store, default_cache_dir, open_store
 from .worker import crashed_failure
@@ -87,8 +89,19 @@ class StagePlan:
 
     def current(self, store: Store) -> dict[str, str]:
         """Committed units matching this configuration: key -> output digest."""
-        recs = store.done_records(self.stage.name)
-        return {k: recs[k].digest for k in self.keys if k in recs and recs[k].fingerprint == self.expected[k]}
+        index = store.done_index(self.stage.name)
+        return {k: index[k].digest for k in self.keys if k in index and index[k].fingerprint == self.expected[k]}
+
+    def schedule(self, todo: list[str], config: HomegraspConfig, store: Store) -> Schedule:
+        """The dispatch order of ``todo``: largest first, from the recorded costs of earlier
+        runs (done records of any fingerprint) and the stage's estimate (``pipeline.scheduling``)."""
+        index = store.done_index(self.stage.name)
+        recorded = {k: index[k].duration_s for k in todo if k in index and index[k].duration_s > 0}
+        try:
+            estimated = estimate_costs(self.stage, config, todo, StageInputs(store, self.stage.inputs, self.manifest))
+        finally:
+            store.release_inputs()
+        return largest_first(todo, estimated, recorded)
 
 
 class Planner:
@@ -259,7 +272,7 @@ def plan_run(config: HomegraspConfig, root: str | Path, registry: StageRegistry,
         _check_inputs_complete(planner, name, selected)
         plan = planner.plan(name)
         current = plan.current(store)
-        done = store.done_records(name)
+        done = store.done_index(name)
         failures = store.failures(name)
         units = []
         for k in plan.keys:
@@ -321,20 +334,28 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
             if not todo:
                 echo(f"{name}: all {len(plan.keys)} units already done")
                 continue
+            if ex is None:
+                # One executor for the whole run: its workers start (and import the stages)
+                # while the driver plans this stage, and serve every later stage.
+                ex = make_executor(executor, workers, ray_address,
+                                   in_flight_per_worker=config.engine.max_in_flight_per_worker,
+                                   warm_modules=(registry.module,))
+                if isinstance(ex, PoolExecutor):
+                    ex.start()
             removed = store.clean_tmp(name)
             if removed:
                 log.event("gc", stage=name, attempts_removed=removed)
             manifest_rel = f"{META}/manifests/{name}.{_sha(plan.manifest)[:20]}.json"
             if store.read_text(manifest_rel) is None:
                 store.write_json(manifest_rel, plan.manifest)
-            if ex is None:
-                ex = make_executor(executor, workers, ray_address,
-                                   in_flight_per_worker=config.engine.max_in_flight_per_worker)
-            config_json = config.to_json()
-            payloads = [UnitPayload(root=store.shared_url, stage=name, key=k, fingerprint=plan.expected[k],
+            schedule = plan.schedule(todo, config, store)
+            log.event("schedule", stage=name, basis=schedule.basis, head=schedule.head())
+            config_json, shared_url, cache_str = config.to_json(), store.shared_url, str(cache.resolve())
+            # Built as the executor takes them: the driver never holds every payload at once.
+            payloads = (UnitPayload(root=shared_url, stage=name, key=k, fingerprint=plan.expected[k],
                                     config=config_json, manifest=manifest_rel, registry=registry.module,
-                                    plugins=plugins, cache_dir=str(cache.resolve()), run_id=run_id,
-                                    max_attempts=config.engine.max_attempts) for k in todo]
+                                    plugins=plugins, cache_dir=cache_str, run_id=run_id,
+                                    max_attempts=config.engine.max_attempts) for k in schedule.keys)
             t0 = time.perf_counter()
             with Progress(name, len(todo), show_progress, echo) as bar:
                 for res in ex.map(payloads):

@@ -34,3 +34,9 @@ def derive_entropy(parent: tuple[int, ...], *words: int | str) -> tuple[int, ...
 def unit_rng(master_seed: int, stage: str, key: str) -> tuple[np.random.Generator, tuple[int, ...]]:
     entropy = unit_entropy(master_seed, stage, key)
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(entropy))), entropy
+
+
+def child_rng(parent: tuple[int, ...], *words: int | str) -> np.random.Generator:
+    """The generator of a sub-part (``words``) of the unit whose entropy is ``parent``
+    (``UnitContext.child_rng``; also what the driver's estimate of a unit re-draws)."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(derive_entropy(parent, *words))))

@@ -29,7 +29,7 @@ import numpy as np
 
 from homegrasp.schemas.layout import GroupSpec
 
-from .seeding import derive_entropy
+from .seeding import child_rng
 
 if TYPE_CHECKING:
     from homegrasp.schemas.config import HomegraspConfig
@@ -61,7 +61,7 @@ class UnitContext:
 
     def child_rng(self, *words: int | str) -> np.random.Generator:
         """An independent generator for a sub-part of the unit (e.g. one scene of a batch)."""
-        return np.random.Generator(np.random.PCG64(np.random.SeedSequence(derive_entropy(self.seed_entropy, *words))))
+        return child_rng(self.seed_entropy, *words)
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,10 @@ class Stage:
     checks:          ``UnitCheck`` functions for the invariants the layout cannot express; each
                      invariant is tested by exactly one check (and never by the layout as well).
     deep_check:      optional (root, DeepCheckConfig) -> result with ``violations`` (``check --deep``).
+    unit_cost:       optional (config, key, inputs) -> the unit's estimated cost (any unit, e.g.
+                     expected objects × images of its scenes), computed on the driver from the
+                     committed inputs: units are dispatched largest first (``pipeline.scheduling``).
+                     It only orders dispatch; raise ``UnitRejected`` for a key it cannot estimate.
     """
 
     name: str
@@ -114,6 +118,7 @@ class Stage:
     layouts: tuple[UnitLayout, ...] = ()
     checks: tuple[UnitCheck, ...] = ()
     deep_check: Callable[[Path, Any], Any] | None = None
+    unit_cost: Callable[[HomegraspConfig, str, StageInputs], float] | None = None
     description: str = ""
 
 

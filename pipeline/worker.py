@@ -59,20 +59,35 @@ def _registry(module: str, plugins: tuple[str, ...]) -> StageRegistry:
     return load_registry(module, plugins)
 
 
+_MANIFESTS: dict[tuple[str, str], dict[str, dict[str, str]]] = {}  # (root, manifest path) -> manifest
+_MANIFESTS_KEPT = 8
+
+
 def _manifest(store: Store, rel: str) -> dict[str, dict[str, str]]:
     """The stage's input manifest, by its root-relative path (read from the root, so a worker
-    on another node with no access to the driver's files finds it in the object store)."""
+    on another node with no access to the driver's files finds it in the object store); read
+    once per process and root: its name holds the hash of its content. Shared: never mutate it."""
     if not rel:
         return {}
-    text = store.read_text(rel)
-    if text is None:
-        raise FileNotFoundError(f"input manifest {store.location(rel)} is missing")
-    return json.loads(text)
+    key = (store.shared_url, rel)
+    if key not in _MANIFESTS:
+        text = store.read_text(rel)
+        if text is None:
+            raise FileNotFoundError(f"input manifest {store.location(rel)} is missing")
+        if len(_MANIFESTS) >= _MANIFESTS_KEPT:
+            _MANIFESTS.pop(next(iter(_MANIFESTS)))
+        _MANIFESTS[key] = json.loads(text)
+    return _MANIFESTS[key]
 
 
 def execute_unit_json(payload_json: str) -> str:
     """``execute_unit`` between JSON strings: what every executor submits."""
     return execute_unit(UnitPayload.model_validate_json(payload_json)).model_dump_json()
+
+
+def execute_units_json(payloads_json: list[str]) -> list[str]:
+    """``execute_unit_json`` of several units in turn (a pool submission of small units)."""
+    return [execute_unit_json(p) for p in payloads_json]
 
 
 def execute_unit(p: UnitPayload) -> UnitResult:

@@ -55,6 +55,15 @@ def _sums(ctx: UnitContext) -> None:
     (ctx.out_dir / "sum.json").write_text(json.dumps({"sum": float(values.sum()), "scale": ctx.config.objects.max_extent_m}))
 
 
+def _sums_cost(config, key: str, inputs) -> float:
+    """A dispatch estimate with ties (key number mod 3), from the committed inputs: u002, u005,
+    u001, u004, u000, u003 for 6 units (ties keep the listing order); a unit without its input
+    counts nothing."""
+    if key not in inputs.keys("toy.numbers"):
+        raise UnitRejected(f"{key} has no committed toy.numbers unit")
+    return float(int(key[1:]) % 3)
+
+
 def _total(ctx: UnitContext) -> None:
     keys = ctx.inputs.keys("toy.sums")
     total = sum(json.loads((ctx.inputs.unit_dir("toy.sums", k) / "sum.json").read_text())["sum"] for k in keys)
@@ -66,7 +75,7 @@ STAGES = (
           list_units=lambda c: [f"u{i:03d}" for i in range(_n_units(c))], run_unit=_numbers),
     Stage(name="toy.sums", inputs=("toy.numbers",), config_sections=("objects",), version="1",
           list_units=lambda c: [f"u{i:03d}" for i in range(_n_units(c))], run_unit=_sums,
-          unit_inputs=lambda c, k: {"toy.numbers": [k]}),
+          unit_inputs=lambda c, k: {"toy.numbers": [k]}, unit_cost=_sums_cost),
     Stage(name="toy.total", inputs=("toy.sums",), config_sections=(), version="1",
           list_units=lambda c: ["all"], run_unit=_total),
 )

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -193,7 +194,7 @@ def test_shards_read_back_with_plain_zarr_and_tensorstore(tmp_path, s3):
 def test_check_on_the_bucket_reports_what_it_reports_locally(tmp_path, s3):
     import s3fs
 
-    from homegrasp.pipeline.check import Violation, check_path, deep_check_root, relocate
+    from homegrasp.pipeline.check import check_path
     from homegrasp.registry import REGISTRY
 
     from shard_fixtures import build_valid_root
@@ -204,18 +205,75 @@ def test_check_on_the_bucket_reports_what_it_reports_locally(tmp_path, s3):
     remote_res, local_res = check_path(url, REGISTRY), check_path(local, REGISTRY)
     assert (remote_res.units, remote_res.arrays) == (local_res.units, local_res.arrays) and remote_res.units == 4
     assert remote_res.violations == local_res.violations == []
-    # ``check --deep`` reads a local mirror of the bucket: a root that checks like the local one,
-    # with violation paths shown under the URL.
-    with deep_check_root(url, REGISTRY) as mirror:
-        assert mirror.is_dir() and str(mirror) != url
-        mirrored = check_path(mirror, REGISTRY)
-        assert (mirrored.units, mirrored.arrays, mirrored.violations) == (4, local_res.arrays, [])
-        shown = relocate(Violation(str(mirror / "scenes.simulate/train-00000"), None, "x"), mirror, url)
-        assert shown.path == f"{url}/scenes.simulate/train-00000"
-    assert not mirror.exists()
+    # Streamed unit by unit: with a window of one byte each batch is one unit, so the local
+    # copies held at once are the largest unit, not the root.
+    streamed = check_path(url, REGISTRY, window_bytes=1)
+    assert (streamed.units, streamed.arrays, streamed.violations) == (4, local_res.arrays, [])
+    unit_bytes = [sum(p.stat().st_size for p in (local / s / k).rglob("*") if p.is_file())
+                  for s, k in (("objects.prepare", "blocks--a"), ("objects.prepare", "blocks--b"),
+                               ("furniture.annotate", "table-000"), ("scenes.simulate", "train-00000"))]
+    assert streamed.peak_local_bytes == max(unit_bytes) < sum(unit_bytes)
     # A corrupted object is a digest violation at its URL, not a crash.
     store = open_store(url)
     rel = store.unit_relpath("scenes.simulate", "train-00000")
     s3fs.S3FileSystem().pipe_file(f"{url.removeprefix('s3://')}/{rel}/images/depth_noisy/c/0/0/0", b"garbage")
+    proc = invoke_cli("check", url, code=1)
+    assert f"VIOLATION {url}/{rel}: digest mismatch" in proc.stdout, proc.stdout
+
+
+def _upload_root(local: Path, url: str) -> None:
+    """Commit every unit of the local root ``local`` into the object-store root ``url`` through
+    the store protocol (attempt upload, then the done record), with the same records."""
+    from homegrasp.pipeline.store import LocalStore
+
+    src, dst = LocalStore(local), open_store(url)
+    fs, base = _fs(), url.removeprefix("s3://")
+    fs.put(str(local / "zarr.json"), f"{base}/zarr.json")
+    for stage in src.done_stages():
+        if (local / stage / "zarr.json").is_file():
+            fs.put(str(local / stage / "zarr.json"), f"{base}/{stage}/zarr.json")
+        for key, rec in src.done_records(stage).items():
+            tmp = dst.new_tmp_dir(stage, key)
+            shutil.copytree(local / stage / key, tmp, dirs_exist_ok=True)
+            assert dst.commit(tmp, rec) == "committed"
+
+
+def test_check_and_deep_check_stream_a_real_dataset_on_the_bucket(tmp_path, s3, tiny_dataset, monkeypatch):
+    """The tiny dataset committed into the bucket: ``check`` and ``check --deep`` on the URL
+    find what they find on the local root, violation paths under the URL; ``--deep`` reads
+    the sampled shards where they are (no shard is copied to local disk) and releases the
+    objects' copies, so the host cache holds only released object units afterwards."""
+    from homegrasp.pipeline.check import check_path
+    from homegrasp.pipeline.input_cache import InputCache
+    from homegrasp.pipeline.store import LocalStore
+    from homegrasp.registry import REGISTRY
+    from homegrasp.schemas.config.check import DeepCheckConfig
+    from homegrasp.stages.scenes.deep_check import check_deep
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("HOMEGRASP_CACHE", str(cache))
+    url = _url(s3, "tiny")
+    _upload_root(tiny_dataset, url)
+    assert digest_of_url(url) == root_digest(tiny_dataset)
+    remote, local = check_path(url, REGISTRY, window_bytes=1), check_path(tiny_dataset, REGISTRY)
+    assert (remote.units, remote.arrays, remote.violations) == (local.units, local.arrays, [])
+    assert remote.split_counts == local.split_counts
+    sizes = [sum(p.stat().st_size for p in d.rglob("*") if p.is_file())
+             for s in LocalStore(tiny_dataset).done_stages() for d in (tiny_dataset / s).iterdir()
+             if d.is_dir() and not d.name.startswith(".")]
+    assert remote.peak_local_bytes <= max(sizes) < sum(sizes)
+    cfg = DeepCheckConfig(sample_images=6, seed=1)
+    deep_remote, deep_local = check_deep(url, cfg), check_deep(tiny_dataset, cfg)
+    assert deep_remote.images == deep_local.images == 6
+    assert (deep_remote.instances, deep_remote.grasps) == (deep_local.instances, deep_local.grasps)
+    assert [v.message for v in deep_remote.violations] == [v.message for v in deep_local.violations]
+    entries = InputCache(cache / "units", 0).entries()
+    assert entries and {e.stage for e in entries} <= {"objects.prepare", "objects.grasps"}
+    assert not any(e.in_use for e in entries)
+    # A damaged shard on the bucket is a digest violation at its URL.
+    store = open_store(url)
+    rel = store.unit_relpath("scenes.simulate", "train-00000")
+    obj = next(p for p in _fs().find(f"{url.removeprefix('s3://')}/{rel}") if "/images/" in p)
+    _fs().pipe_file(obj, b"garbage")
     proc = invoke_cli("check", url, code=1)
     assert f"VIOLATION {url}/{rel}: digest mismatch" in proc.stdout, proc.stdout

@@ -184,8 +184,44 @@ def test_a_corrupted_unit_raises_unit_corrupt(store, tmp_path):
     if isinstance(store, ObjectStore):  # readers never get an unverified local copy
         with pytest.raises(UnitCorrupt):
             store.unit_dir(STAGE, "u003")
-        bad = store.mirror(tmp_path / "mirror", [STAGE])
-        assert [(b.path, b.reason) for b in bad] == [(err.value.path, err.value.reason)]
+    (copy,) = store.unit_copies(STAGE, ["u003"], 2**20)
+    if isinstance(store, ObjectStore):  # a copy that does not match is an error, never handed out
+        assert copy.path is None and (copy.error.path, copy.error.reason) == (err.value.path, err.value.reason)
+    else:  # a local unit is read in place; the reader verifies it
+        assert copy.path == store.unit_dir(STAGE, "u003") and not copy.verified and copy.error is None
+
+
+def test_unit_copies_stream_a_root_with_bounded_local_disk(store):
+    """``unit_copies`` (what ``check`` reads a root through) hands out every unit with its record;
+    an object store holds one batch of local copies at a time, verified, removed once consumed."""
+    sizes = {}
+    for i in range(6):
+        key = f"u{i:03d}"
+        files = {"a.json": "x" * (1000 + 300 * i), "sub/b.json": key}
+        store.commit(*_attempt(store, key, files))
+        sizes[key] = sum(len(t) for t in files.values())
+    store.write_json(f"_homegrasp/done/{STAGE}/u099.json", {"not": "a record"})
+    keys = [*sizes, "u099", "u100"]
+    seen, held = [], []
+    for copy in store.unit_copies(STAGE, keys, window_bytes=2500):  # about two units per batch
+        for earlier in held if isinstance(store, ObjectStore) and copy.path is not None else []:
+            if earlier.path.parent != copy.path.parent:
+                assert not earlier.path.exists()  # the previous batch is gone before the next one arrives
+        seen.append(copy.key)
+        if copy.key in sizes:
+            assert copy.error is None and copy.path is not None
+            assert (copy.path / "sub" / "b.json").read_text() == copy.key
+            assert DoneRecord.model_validate_json(copy.record_text).key == copy.key
+            assert copy.local_bytes <= (2 * max(sizes.values()) + 2500 if isinstance(store, ObjectStore) else 0)
+            held.append(copy)
+        elif copy.key == "u099":
+            assert copy.record_text is not None and copy.path is None  # unparsable record: nothing to hand out
+        else:
+            assert copy.record_text is None
+    assert seen == keys
+    if isinstance(store, ObjectStore):
+        assert max(c.local_bytes for c in held) < sum(sizes.values())  # never the whole root at once
+        assert all(not c.path.exists() for c in held)
 
 
 def test_the_lock_admits_one_live_writer_and_a_stale_lock_is_taken_over(store):

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from homegrasp.pipeline.check import check_path, deep_check_root, relocate
+from homegrasp.pipeline.check import check_path
 from homegrasp.pipeline.store import open_store
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config.check import DeepCheckConfig
@@ -33,12 +33,11 @@ def check(
     result = check_path(root, registry, stage_checks=stage_checks)
     violations = list(result.violations)
     deep_results = []
-    if deep:
-        with deep_check_root(root, registry) as local_root:
-            for st in registry.values():
-                if st.deep_check is not None:
-                    deep_results.append(st.deep_check(local_root, DeepCheckConfig(sample_images=sample, seed=seed)))
-                    violations += [relocate(v, local_root, root) for v in deep_results[-1].violations]
+    if deep:  # read where the root is (an object store: sampled shards and the objects they show)
+        for st in registry.values():
+            if st.deep_check is not None:
+                deep_results.append(st.deep_check(root, DeepCheckConfig(sample_images=sample, seed=seed)))
+                violations += deep_results[-1].violations
     for v in violations[:max_print]:
         typer.echo(f"VIOLATION {v.path}" + (f"[{v.index}]" if v.index is not None else "") + f": {v.message}")
     if len(violations) > max_print:
@@ -73,9 +72,20 @@ def _echo_deep(res) -> None:
                f"{len(res.violations)} violations")
 
 
-def digest(root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_arg)]) -> None:
-    """Content digest over all committed outputs (independent of timing, hosts and worker count)."""
-    value, n = open_store(root).dataset_digest()
+def digest(
+    root: Annotated[str, typer.Argument(help=ROOT_HELP, callback=root_arg)],
+    stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (the root's plugin "
+                                                          "stages; as check and status accept).")] = [],
+) -> None:
+    """Content digest over all committed outputs (independent of timing, hosts and worker count);
+    units of a stage neither registered nor in a ``--stage-plugin`` file count too, with a note."""
+    registry = REGISTRY.with_plugins(tuple(str(p.resolve()) for p in stage_plugin))
+    store = open_store(root)
+    unknown = [s for s in store.done_stages() if s not in registry]
+    if unknown:
+        typer.echo(f"note: units of unknown stages counted: {', '.join(unknown)} (their --stage-plugin files "
+                   "name them)", err=True)
+    value, n = store.dataset_digest()
     typer.echo(f"{value}  ({n} units)")
 
 

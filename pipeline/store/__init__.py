@@ -79,12 +79,12 @@ from .errors import (
 from .local import LocalStore
 from .lock import RunLock
 from .object_store import ObjectStore
-from .protocol import CommitStatus, LogSink, Store
+from .protocol import CommitStatus, LogSink, Store, UnitCopy
 from .roots import META, READ_ONLY_PROTOCOLS, check_key, default_cache_dir, is_url, parse_root
 
 __all__ = ["META", "READ_ONLY_PROTOCOLS", "CommitRace", "CommitStatus", "InvalidKey", "LocalStore", "LockHeld",
            "LogSink", "NonDeterministicUnit", "NotCommitted", "ObjectStore", "RootError", "RunLock", "Store",
-           "StoreError", "UnitCorrupt", "check_key", "default_cache_dir", "digest_dir", "is_url", "open_store",
+           "StoreError", "UnitCopy", "UnitCorrupt", "check_key", "default_cache_dir", "digest_dir", "is_url", "open_store",
            "parse_root", "verify_digest"]
 
 

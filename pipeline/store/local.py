@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
@@ -20,7 +21,7 @@ from homegrasp.schemas.records import DoneRecord
 from .digest import verify_digest
 from .errors import CommitRace, NonDeterministicUnit, NotCommitted
 from .lock import FileLock, RunLock
-from .protocol import CommitStatus
+from .protocol import CommitStatus, UnitCopy
 from .records import RecordKeeping, json_bytes
 from .roots import META, check_key
 
@@ -127,6 +128,13 @@ class LocalStore(RecordKeeping):
     def unit_dir(self, stage: str, key: str) -> Path:
         """The committed unit itself (its directory may be absent: check ``has_unit``)."""
         return self.root / stage / check_key(key)
+
+    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 0) -> Iterator[UnitCopy]:
+        """The units in place (a missing directory is ``path`` None); digests are the reader's to check."""
+        for key in keys:
+            udir = self.unit_dir(stage, key)
+            yield UnitCopy(key=key, record_text=self.read_text(done_relpath(stage, check_key(key))),
+                           path=udir if udir.is_dir() else None)
 
     def limit_input_cache(self, limit_bytes: int) -> None:
         """No input cache: a local root's units are read in place."""

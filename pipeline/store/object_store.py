@@ -7,7 +7,7 @@
   (``pipe_file(mode="create")``; S3: ``If-None-Match: *``) that only one attempt wins;
 - attempts no done record names are deleted by ``clean_tmp`` (under the lock);
 - readers resolve a unit through its done record, and get local copies verified against
-  its digest (``unit_dir``, ``mirror``);
+  its digest (``unit_dir``; ``unit_copies`` batch by batch for ``check``);
 - the lock is a ``GenerationLock``; the run log is uploaded whole at every flush.
 
 Endpoints and credentials come from the usual s3fs/botocore configuration
@@ -20,6 +20,7 @@ import os
 import shutil
 import tempfile
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import fsspec
@@ -31,11 +32,19 @@ from homegrasp.schemas.records import DoneRecord
 from ..input_cache import InputCache
 from .digest import verify_digest
 from .errors import CommitRace, NonDeterministicUnit, NotCommitted, RootError, UnitCorrupt
-from .local import write_json_atomic
 from .lock import GenerationLock, RunLock
-from .protocol import CommitStatus
-from .records import RecordKeeping, json_bytes
+from .protocol import CommitStatus, UnitCopy
+from .records import RECORD_BATCH, RecordKeeping, json_bytes
 from .roots import META, READ_ONLY_PROTOCOLS, check_key, default_cache_dir, is_url, parse_root
+
+
+def _parse_done(text: str | None) -> DoneRecord | None:
+    if text is None:
+        return None
+    try:
+        return DoneRecord.model_validate_json(text)
+    except ValueError:
+        return None
 
 
 class _UploadedLog:
@@ -290,42 +299,71 @@ class ObjectStore(RecordKeeping):
             self._rm_prefix(f"{base}/{key}/{attempt}")
         return len(doomed)
 
-    def mirror(self, dest: Path, stages: list[str]) -> list[UnitCorrupt]:
-        """Make ``dest`` a local dataset root holding the root group, the stage groups, and the
-        done records and committed units of ``stages`` (downloaded, digest-verified), for tools
-        that need a local root (``check``, ``check --deep``). Unparsable done records are copied
-        as they are (the checker reports them). Returns the units that could not be mirrored:
-        data missing or not matching its digest."""
-        dest.mkdir(parents=True, exist_ok=True)
-        for rel in ["zarr.json", *[f"{s}/zarr.json" for s in stages]]:
-            text = self.read_text(rel)
-            if text is not None:
-                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
-                (dest / rel).write_text(text)
-        bad: list[UnitCorrupt] = []
-        for stage in stages:
-            keys = self.list_names(f"{META}/done/{stage}")
-            texts = self.read_many([done_relpath(stage, k) for k in keys])
-            for key in keys:
-                text = texts.get(done_relpath(stage, key), "")
-                target = dest / done_relpath(stage, key)
-                target.parent.mkdir(parents=True, exist_ok=True)
-                try:
-                    rec = DoneRecord.model_validate_json(text)
-                except ValueError:
-                    target.write_text(text)
+    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 64 * 2**20) -> Iterator[UnitCopy]:
+        """The units fetched batch by batch: one listing of the stage (every attempt's objects
+        and sizes), done records and objects fetched concurrently (fsspec ``cat`` / ``get``)
+        into a temporary directory per batch of about ``window_bytes``, each unit verified
+        against its record's digest, the directory removed once the batch is consumed. A
+        record naming an attempt without objects, or data not matching its digest, is a
+        ``UnitCopy`` with ``error``; an unparsable record one with ``path`` None."""
+        base = self.path(stage)
+        try:
+            listing = self.fs.find(base, detail=True)
+        except FileNotFoundError:
+            listing = {}
+        objects: dict[tuple[str, str], list[tuple[str, int]]] = {}
+        for path, info in listing.items():
+            parts = path[len(base):].lstrip("/").split("/")
+            if len(parts) >= 3:  # <key>/<attempt>/<file...>; the stage group's zarr.json is not a unit
+                objects.setdefault((parts[0], parts[1]), []).append(("/".join(parts[2:]), int(info.get("size") or 0)))
+        for start in range(0, len(keys), RECORD_BATCH):
+            window = keys[start:start + RECORD_BATCH]
+            texts = self.read_many([done_relpath(stage, check_key(k)) for k in window])
+            batch: list[tuple[str, str | None, DoneRecord | None, list[tuple[str, int]]]] = []
+            size = 0
+            for key in window:
+                text = texts.get(done_relpath(stage, key))
+                rec = _parse_done(text)
+                files = objects.get((key, rec.attempt), []) if rec is not None and rec.attempt else []
+                batch.append((key, text, rec, files))
+                size += sum(n for _, n in files)
+                if size >= window_bytes:
+                    yield from self._fetched_batch(stage, batch, size)
+                    batch, size = [], 0
+            if batch:
+                yield from self._fetched_batch(stage, batch, size)
+
+    def _fetched_batch(self, stage: str, batch, size: int) -> Iterator[UnitCopy]:
+        """One batch of ``unit_copies``: (key, record text, record, [(file, bytes)]) each."""
+        with tempfile.TemporaryDirectory(prefix="homegrasp-units-") as tmp:
+            remote, local = [], []
+            for key, _, rec, files in batch:
+                if rec is None or not files:
                     continue
-                if not self.has_unit(stage, key, rec):
-                    bad.append(UnitCorrupt(self.location(unit_relpath(stage, key, rec.attempt)),
-                                           f"done record without unit data (attempt {rec.attempt or '-'} missing)"))
+                prefix = self.path(unit_relpath(stage, key, rec.attempt))
+                for name, _ in files:
+                    remote.append(f"{prefix}/{name}")
+                    local.append(str(Path(tmp) / key / name))
+            for path in {str(Path(p).parent) for p in local}:
+                Path(path).mkdir(parents=True, exist_ok=True)
+            if remote:
+                self.fs.get(remote, local)
+            for key, text, rec, files in batch:
+                if rec is None:
+                    yield UnitCopy(key=key, record_text=text, path=None)
                     continue
+                url = self.location(unit_relpath(stage, key, rec.attempt or "-"))
+                if not rec.attempt or not files:
+                    yield UnitCopy(key=key, record_text=text, path=None, error=UnitCorrupt(
+                        url, f"done record without unit data (attempt {rec.attempt or '-'} missing)"))
+                    continue
+                udir = Path(tmp) / key
                 try:
-                    self.fetch_unit(rec, dest / unit_relpath(stage, key))
+                    verify_digest(udir, rec.digest, url)
                 except UnitCorrupt as exc:
-                    bad.append(exc)
+                    yield UnitCopy(key=key, record_text=text, path=None, error=exc)
                     continue
-                write_json_atomic(target, rec.model_copy(update={"attempt": ""}).model_dump(mode="json"))
-        return bad
+                yield UnitCopy(key=key, record_text=text, path=udir, verified=True, local_bytes=size)
 
     # -- the writer run -----------------------------------------------------------------
     def check_writable(self, one_process: bool) -> None:

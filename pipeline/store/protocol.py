@@ -9,12 +9,16 @@ are the typed ones of ``errors.py``.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Protocol
 
 from homegrasp.schemas.records import DoneRecord, FailureRecord
 
+from .errors import UnitCorrupt
 from .lock import RunLock
+from .records import DoneEntry
 
 CommitStatus = Literal["committed", "duplicate"]
 
@@ -28,6 +32,23 @@ class LogSink(Protocol):
     def flush(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class UnitCopy:
+    """One committed unit as a reader that needs local files gets it (``Store.unit_copies``):
+    ``record_text`` its done record (None when absent), ``path`` a local directory holding
+    the unit (None when there is none to hand out), ``verified`` whether ``path`` was already
+    checked against the record's digest, ``error`` why the data could not be handed out
+    (missing, digest mismatch), and ``local_bytes`` the bytes of local copies the store holds
+    while this one is in use (0 for a unit read in place)."""
+
+    key: str
+    record_text: str | None
+    path: Path | None
+    verified: bool = False
+    error: UnitCorrupt | None = None
+    local_bytes: int = 0
 
 
 class Store(Protocol):
@@ -82,6 +103,11 @@ class Store(Protocol):
         """Every readable done record of ``stage``, by key."""
         ...
 
+    def done_index(self, stage: str) -> dict[str, DoneEntry]:
+        """Fingerprint, digest and duration of every readable done record of ``stage``, by key
+        (the driver's compact view: a few hundred bytes per unit)."""
+        ...
+
     def committed_keys(self, stage: str, expected: dict[str, str] | None = None) -> list[str]:
         """Keys with a done record (and, if ``expected`` is given, the expected fingerprint)."""
         ...
@@ -113,6 +139,14 @@ class Store(Protocol):
         ``has_unit``), or a local copy verified against its done record (object store:
         ``NotCommitted`` without a readable record, ``UnitCorrupt`` when the data does not
         match it)."""
+        ...
+
+    def unit_copies(self, stage: str, keys: list[str], window_bytes: int) -> Iterator[UnitCopy]:
+        """The units ``keys`` of ``stage`` one by one, as local directories valid until the next
+        one is taken: a local root's units in place (not verified); an object store's fetched
+        in batches of about ``window_bytes`` (concurrently, digest-verified) into a temporary
+        directory that is removed once the batch is consumed, so the local disk in use stays
+        within one batch (or one unit larger than it) however large the root."""
         ...
 
     def limit_input_cache(self, limit_bytes: int) -> None:

@@ -6,7 +6,8 @@ from __future__ import annotations
 import hashlib
 import json
 from abc import ABC, abstractmethod
-from typing import TypeVar
+from collections.abc import Iterator
+from typing import NamedTuple, TypeVar
 
 from pydantic import BaseModel
 
@@ -16,6 +17,15 @@ from homegrasp.schemas.records import DoneRecord, FailureRecord
 from .roots import META, check_key
 
 R = TypeVar("R", bound=BaseModel)
+RECORD_BATCH = 1000  # record files read at once (object store: fetched concurrently)
+
+
+class DoneEntry(NamedTuple):
+    """A done record as the driver plans with it (``RecordKeeping.done_index``)."""
+
+    fingerprint: str
+    digest: str
+    duration_s: float
 
 
 def json_bytes(payload: dict) -> bytes:
@@ -71,29 +81,42 @@ class RecordKeeping(ABC):
         except ValueError:
             return None  # a corrupted record counts as not done; the checker reports it
 
+    def _iter_records(self, folder: str, model: type[R]) -> Iterator[tuple[str, R]]:
+        """(key, record) of the readable ``model`` records ``<folder>/<key>.json``, sorted by key
+        (unreadable ones left out), read ``RECORD_BATCH`` at a time: only one batch of texts is
+        held at once, whatever the number of units."""
+        keys = self.list_names(folder)
+        for start in range(0, len(keys), RECORD_BATCH):
+            batch = keys[start:start + RECORD_BATCH]
+            texts = self.read_many([f"{folder}/{k}.json" for k in batch])
+            for k in batch:
+                text = texts.get(f"{folder}/{k}.json")
+                if text is None:
+                    continue
+                try:
+                    yield k, model.model_validate_json(text)
+                except ValueError:
+                    continue
+
     def _records(self, folder: str, model: type[R]) -> dict[str, R]:
         """The readable ``model`` records ``<folder>/<key>.json``, by key (unreadable ones left out)."""
-        keys = self.list_names(folder)
-        texts = self.read_many([f"{folder}/{k}.json" for k in keys])
-        out: dict[str, R] = {}
-        for k in keys:
-            text = texts.get(f"{folder}/{k}.json")
-            if text is None:
-                continue
-            try:
-                out[k] = model.model_validate_json(text)
-            except ValueError:
-                continue
-        return out
+        return dict(self._iter_records(folder, model))
 
     def done_records(self, stage: str) -> dict[str, DoneRecord]:
         return self._records(f"{META}/done/{stage}", DoneRecord)
 
+    def done_index(self, stage: str) -> dict[str, DoneEntry]:
+        """What the driver needs of every readable done record of ``stage``, by key: its
+        fingerprint, digest and duration (``DoneEntry``; a few hundred bytes per unit where a
+        ``DoneRecord`` holds kilobytes: the planner's, status' and digest's view of 100,000 units)."""
+        return {k: DoneEntry(r.fingerprint, r.digest, r.duration_s)
+                for k, r in self._iter_records(f"{META}/done/{stage}", DoneRecord)}
+
     def committed_keys(self, stage: str, expected: dict[str, str] | None = None) -> list[str]:
-        recs = self.done_records(stage)
+        index = self.done_index(stage)
         if expected is None:
-            return sorted(recs)
-        return sorted(k for k, r in recs.items() if expected.get(k) == r.fingerprint)
+            return sorted(index)
+        return sorted(k for k, e in index.items() if expected.get(k) == e.fingerprint)
 
     def write_failure(self, rec: FailureRecord) -> None:
         self.write_json(failure_relpath(rec.stage, check_key(rec.key)), rec.model_dump(mode="json"))
@@ -112,7 +135,7 @@ class RecordKeeping(ABC):
         n = 0
         names = stages if stages is not None else self.done_stages()
         for stage in sorted(names):
-            for key, rec in sorted(self.done_records(stage).items()):
+            for key, rec in sorted(self.done_index(stage).items()):
                 h.update(f"{stage}\0{key}\0{rec.fingerprint}\0{rec.digest}\n".encode())
                 n += 1
         return h.hexdigest(), n

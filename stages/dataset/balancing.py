@@ -400,6 +400,19 @@ def run_unit(ctx: UnitContext) -> None:
     ctx.count("records_after", len(sel))
 
 
+def _committed_shard(unit_dir: Path, skey: str, ctx: object) -> tuple[str, bool]:
+    """(where the shard ``skey`` a selection names is read, whether it is committed). In a root
+    (``ctx.store``, local or object store) by its done record, read where it is (only its
+    offsets are read); a selection outside a root by the local layout."""
+    store = getattr(ctx, "store", None)
+    if store is None:
+        sdir = unit_dir.parent.parent / SCENES_STAGE / skey
+        return str(sdir), sdir.is_dir()
+    if skey not in (ctx.committed(SCENES_STAGE) or set()):  # type: ignore[attr-defined]
+        return store.location(f"{SCENES_STAGE}/{skey}"), False
+    return store.unit_url(SCENES_STAGE, skey), True
+
+
 def check_selection(unit_dir: Path, data: dict[str, np.ndarray], ctx: object = None) -> list[tuple[str, object, str]]:
     """Unit check (``Stage.checks``; the layout itself is validated by the generic checker): the
     report files exist, the selection is sorted without duplicates and points at existing grasp
@@ -423,11 +436,10 @@ def check_selection(unit_dir: Path, data: dict[str, np.ndarray], ctx: object = N
     if np.any(shard >= len(attrs.shard_keys)):
         out.append((f"{sel_path}/shard", int(np.argmax(shard >= len(attrs.shard_keys))), "shard index out of range"))
         return out
-    root = unit_dir.parent.parent
     for s, skey in enumerate(attrs.shard_keys):
-        sdir = root / SCENES_STAGE / skey
-        if not sdir.is_dir():
-            out.append((str(sdir), None, f"selection names shard {skey}, which does not exist"))
+        sdir, committed = _committed_shard(unit_dir, skey, ctx)
+        if not committed:
+            out.append((sdir, None, f"selection names shard {skey}, which does not exist"))
             continue
         offsets = np.asarray(read_group(sdir)["images/grasp_offsets"][...], dtype=np.int64)
         m = shard == s

@@ -133,7 +133,7 @@ def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
     committed shard (all images when there are fewer), sorted."""
     pool = []
     for key in sorted(store.committed_keys(SCENES_STAGE)):
-        n_img = int(open_shard(store.unit_dir(SCENES_STAGE, key))["images/scene_index"].shape[0])
+        n_img = int(open_shard(store.unit_url(SCENES_STAGE, key))["images/scene_index"].shape[0])
         pool += [(key, i) for i in range(n_img)]
     if len(pool) <= n:
         return pool
@@ -142,18 +142,21 @@ def sample_images(store: Store, n: int, seed: int) -> list[tuple[str, int]]:
 
 
 def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> DeepResult:
-    """Run checks (a)-(c) on a sample of ``cfg.sample_images`` images of the dataset ``root``."""
-    root = Path(root)
+    """Run checks (a)-(c) on a sample of ``cfg.sample_images`` images of the dataset ``root``
+    (a local directory or an object-store URL). Shards are read where they are, only the
+    sampled images and their tables; the objects' meshes and grasp tables come through
+    ``Store.unit_dir`` (on an object store: the host's bounded input cache, released after
+    each shard), so the local disk in use does not grow with the root."""
     store = open_store(root)
     result = DeepResult()
     if not store.exists():
-        result.add(root, "--deep needs a dataset root (it reads the objects' meshes and grasp tables)")
+        result.add(str(root), "--deep needs a dataset root (it reads the objects' meshes and grasp tables)")
         return result
     try:
-        attrs = RootAttrs.model_validate(dict(read_group(root).attrs))
+        attrs = RootAttrs.model_validate(dict(read_group(store.url).attrs))
         config = config_from_json(json.dumps(attrs.config))
     except Exception as exc:  # reported as a violation: the root cannot be read
-        result.add(root / "zarr.json", f"no readable dataset configuration: {type(exc).__name__}: {exc}")
+        result.add(store.location("zarr.json"), f"no readable dataset configuration: {type(exc).__name__}: {exc}")
         return result
     render = config.scenes.render
     max_deproj = config.scenes.projection.max_deprojection_error_m
@@ -162,7 +165,7 @@ def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> De
     for key, i in sample_images(store, cfg.sample_images, cfg.seed):
         by_shard[key].append(i)
     for key, images in by_shard.items():
-        shard_path = store.unit_dir(SCENES_STAGE, key)
+        shard_path = store.unit_url(SCENES_STAGE, key)
         shard = open_shard(shard_path)
         sattrs = read_shard_attrs(shard)
         scene_objs = read_scene_objects(shard)
@@ -177,6 +180,7 @@ def check_deep(root: str | Path, cfg: DeepCheckConfig = DeepCheckConfig()) -> De
             _check_image(result, f"{shard_path}", i, int(offsets[i]), img, scene, grasps, objects, cfg, render,
                          max_deproj)
             result.images += 1
+        store.release_inputs()  # the objects' local copies may be evicted now (read into memory)
     return result
 
 

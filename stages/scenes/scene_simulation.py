@@ -41,7 +41,7 @@ from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.objects import GraspTable, read_grasps, read_hulls, read_object
 from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, shard_writer, write_shard
 from homegrasp.pipeline.io.zarr_groups import GroupWriter
-from homegrasp.pipeline.seeding import derive_entropy
+from homegrasp.pipeline.seeding import child_rng, derive_entropy, unit_entropy
 from homegrasp.pipeline.stage import UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.scenes import DEFAULT_DROP_REDRAWS
@@ -199,12 +199,43 @@ def split_inputs(inputs, split: str) -> SplitInputs:
             continue
         objects.append(cand)
         dirs[cand.object_id] = inputs.unit_dir(GRASPS_STAGE, key)
+    return SplitInputs(objects=objects, object_dirs=dirs, furniture=split_furniture(inputs, split))
+
+
+def split_furniture(inputs, split: str) -> list[tuple[str, Path]]:
+    """(key, unit dir) of the committed furniture units of ``split``, sorted by key."""
     furniture = []
     for key in inputs.keys(FURNITURE_STAGE):
         unit = inputs.unit_dir(FURNITURE_STAGE, key)
         if cached_annotation(unit).split == split:
             furniture.append((key, unit))
-    return SplitInputs(objects=objects, object_dirs=dirs, furniture=furniture)
+    return furniture
+
+
+def scene_furniture(rng: np.random.Generator, furniture: list[tuple[str, Path]]) -> Path:
+    """The unit dir of the furniture unit a scene is built on: the first draw of its generator."""
+    return furniture[int(rng.integers(len(furniture)))][1]
+
+
+def unit_cost(config: HomegraspConfig, key: str, inputs) -> float:
+    """The estimated cost of a unit, for dispatching the largest first (``Stage.unit_cost``):
+    over its scenes, expected objects × expected images (λ_o, λ_i clipped as the drop and the
+    renderer clip the drawn counts) of the furniture unit each scene draws, with the scene's
+    own generator exactly as ``simulate_scene`` draws it. Grasp tests and projections grow
+    with objects × views; a scene on furniture without workspace costs nothing."""
+    split, indices = scenes_of_unit(config, key)
+    furniture = split_furniture(inputs, split)
+    if not furniture:
+        return 0.0
+    entropy = unit_entropy(config.run.seed, NAME, key)
+    drop, render = config.scenes.drop, config.scenes.render
+    cost = 0.0
+    for i in indices:
+        ann = cached_annotation(scene_furniture(child_rng(entropy, i), furniture))
+        if ann.workspaces and ann.camera_cells and ann.look_to_cells:
+            cost += float(np.clip(ann.lambda_o, drop.min_objects, drop.max_objects)) * max(ann.lambda_i,
+                                                                                           render.min_images)
+    return cost
 
 
 # ---------------------------------------------------------------- one scene
@@ -400,7 +431,7 @@ def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: Split
     rng = ctx.child_rng(scene_index)
     entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, scene_index)]
     scene_id = f"{split}-{scene_index:06d}"
-    _, fdir = inputs.furniture[int(rng.integers(len(inputs.furniture)))]
+    fdir = scene_furniture(rng, inputs.furniture)
     ann = cached_annotation(fdir)
     if not ann.workspaces:
         return failed_scene(scene_id, split, ann.id, entropy, f"furniture {ann.id} has no usable workspace")

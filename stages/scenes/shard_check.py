@@ -47,8 +47,8 @@ def _grasp_count(ctx: CheckContext, object_id: str) -> tuple[int | None, str | N
     memo = ctx.memo.setdefault(GRASPS_STAGE, {})
     if object_id not in memo:
         try:
-            memo[object_id] = (int(read_group(ctx.store.unit_dir(GRASPS_STAGE, object_id) / "grasps")["width"].shape[0]),
-                               None)
+            table = read_group(f"{ctx.store.unit_url(GRASPS_STAGE, object_id)}/grasps")  # metadata only
+            memo[object_id] = (int(table["width"].shape[0]), None)
         except Exception as exc:  # any reason the table cannot be read is named in the violation
             memo[object_id] = None, f"{type(exc).__name__}: {exc}"
     return memo[object_id]

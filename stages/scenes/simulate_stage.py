@@ -44,6 +44,14 @@ def unit_salts(config: HomegraspConfig) -> dict[str, str]:
     return scene_simulation.unit_salts(config)
 
 
+def unit_cost(config: HomegraspConfig, key: str, inputs: StageInputs) -> float:
+    """The unit's estimated cost (dispatch largest first): domestic, ``scene_simulation.unit_cost``;
+    tabletop units are of one size (1 each: the listing order)."""
+    if config.tabletop is not None:
+        return 1.0
+    return scene_simulation.unit_cost(config, key, inputs)
+
+
 def selected_inputs(inputs: StageInputs, selected: set[str]) -> StageInputs:
     """A unit's inputs showing only the objects of the committed ``objects.select`` unit among
     the prepared objects and grasp tables (everything else unchanged)."""
@@ -80,6 +88,7 @@ STAGE = Stage(
     list_units=list_units,
     run_unit=run_unit,
     unit_salts=unit_salts,
+    unit_cost=unit_cost,
     layouts=(UnitLayout("", SHARD_LAYOUT),),
     checks=(check_shard,),
     deep_check=check_deep,
