@@ -2,12 +2,18 @@
 (``tests/scale_stages.py``: one small JSON file per unit), so only the engine is measured.
 
 For each unit count of ``--units`` (default 1000,10000; the issue's figures are 1,000 vs
-100,000): ``homegrasp run`` with ``--workers`` pool workers (the driver's peak RSS, polled
-as ``VmHWM`` of the driver process alone, and the dispatch rate = units / stage seconds of
-the run log), then on the committed root the times of a no-op re-run, ``run --dry-run``,
-``status``, ``digest`` and ``check --stage-plugin``. Prints JSON and one summary line.
+100,000): ``homegrasp run`` with ``--workers`` pool workers: the driver's peak RSS (polled
+as ``VmHWM`` of the driver process alone), the dispatch rate (units / stage seconds of the
+run log), the CPU seconds per unit of driver and workers together (the run's children
+rusage: on a shared machine the wall rate depends on the others' load, CPU does not) and
+the rate that CPU cost allows on the machine's cores. Then on the committed root the wall
+and CPU seconds of a no-op re-run, ``run --dry-run``, ``status --stage-plugin``, ``digest
+--stage-plugin`` and ``check --stage-plugin``. ``--s3-units N`` does the same on a bucket
+of a local S3 server process (moto, as in the tests) at N units. Prints JSON (also to
+``--out``) and one summary line, with the load average before and after each run.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/engine_scale.py [--units 1000,10000] [--workers 2] [--out FILE]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/engine_scale.py [--units 1000,10000] [--workers 2]
+        [--s3-units 10000] [--out FILE]
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -23,6 +30,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.append(str(REPO))  # ``homegrasp`` comes from the installed package (or PYTHONPATH)
+
+from homegrasp.pipeline.store import open_store  # noqa: E402
+from homegrasp.pipeline.testing import LocalS3Server  # noqa: E402
+
 PLUGIN = REPO / "tests" / "scale_stages.py"
 STAGE = "scale.trivial"
 
@@ -42,77 +54,111 @@ def _command(*args: str) -> list[str]:
     return [sys.executable, "-m", "homegrasp.cli", *args]
 
 
-def _timed(env: dict, cmd: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, float | None, str]:
-    """Run ``cmd``; returns (wall seconds, the process's peak RSS in MiB, stdout)."""
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed(env: dict, cmd: list[str], ok: tuple[int, ...] = (0,)) -> dict:
+    """Run ``cmd``: wall seconds, CPU seconds of it and its children, its peak RSS (MiB), stdout."""
+    c0, t0 = _children_cpu(), time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     peak = None
     while proc.poll() is None:
         peak = _vm_hwm_mb(proc.pid) or peak
-        time.sleep(0.1)
+        time.sleep(0.05)
     out, err = proc.communicate()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
     if proc.returncode not in ok:
         raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{out[-2000:]}\n{err[-2000:]}")
-    return wall, peak, out
+    return {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "peak_rss_mb": round(peak, 1) if peak else None,
+            "stdout": out}
 
 
-def _stage_seconds(root: Path) -> float | None:
-    for log in sorted((root / "_homegrasp" / "logs").glob("*.jsonl")):
-        for line in log.read_text().splitlines():
+def _stage_seconds(root: str) -> float | None:
+    store = open_store(root)
+    for name in store.list_names("_homegrasp/logs", ".jsonl"):
+        text = store.read_text(f"_homegrasp/logs/{name}.jsonl") or ""
+        for line in text.splitlines():
             ev = json.loads(line)
             if ev.get("event") == "stage_end" and ev.get("stage") == STAGE and ev.get("ran"):
                 return float(ev["seconds"])
     return None
 
 
-def measure(work: Path, units: int, workers: int) -> dict:
-    root = work / f"root-{units}"
-    env = dict(os.environ, HOMEGRASP_SCALE_UNITS=str(units), HOMEGRASP_CACHE=str(work / "cache"),
-               PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
-    run = ["run", "--preset", "tiny", "--out", str(root), "--stages", STAGE, "--stage-plugin", str(PLUGIN),
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def measure(root: str, units: int, workers: int, env: dict) -> dict:
+    env = dict(env, HOMEGRASP_SCALE_UNITS=str(units))
+    run = ["run", "--preset", "tiny", "--out", root, "--stages", STAGE, "--stage-plugin", str(PLUGIN),
            "--workers", str(workers)]
-    wall, peak, _ = _timed(env, _command(*run))
+    load0 = _load()
+    first = _timed(env, _command(*run))
     stage_s = _stage_seconds(root)
-    out = {"units": units, "workers": workers, "run_s": round(wall, 2),
-           "driver_peak_rss_mb": round(peak, 1) if peak else None,
-           "stage_s": round(stage_s, 2) if stage_s else None,
-           "units_per_s": round(units / stage_s, 1) if stage_s else None}
-    for name, args in (("noop_rerun_s", run), ("dry_run_s", [*run, "--dry-run"]),
-                       ("status_s", ["status", str(root), "--stage-plugin", str(PLUGIN)]),
-                       ("digest_s", ["digest", str(root)]),
-                       ("check_s", ["check", str(root), "--stage-plugin", str(PLUGIN)])):
-        out[name] = round(_timed(env, _command(*args))[0], 2)
-    shutil.rmtree(root, ignore_errors=True)
+    cpu_per_unit = first["cpu_s"] / units
+    out = {"root": "s3" if "://" in root else "local", "units": units, "workers": workers, "run_s": first["wall_s"],
+           "driver_peak_rss_mb": first["peak_rss_mb"], "stage_s": round(stage_s, 2) if stage_s else None,
+           "units_per_s": round(units / stage_s, 1) if stage_s else None,
+           "cpu_ms_per_unit": round(1000 * cpu_per_unit, 3),
+           "units_per_s_on_idle_cores": round((os.cpu_count() or 1) / cpu_per_unit, 1)}
+    for name, args in (("noop_rerun", run), ("dry_run", [*run, "--dry-run"]),
+                       ("status", ["status", root, "--stage-plugin", str(PLUGIN)]),
+                       ("digest", ["digest", root, "--stage-plugin", str(PLUGIN)]),
+                       ("check", ["check", root, "--stage-plugin", str(PLUGIN)])):
+        res = _timed(env, _command(*args))
+        out[f"{name}_s"], out[f"{name}_cpu_s"] = res["wall_s"], res["cpu_s"]
+        if name == "check":
+            assert f"checked {units} units" in res["stdout"] and ": 0 violations" in res["stdout"], res["stdout"]
+    out["load_before"], out["load_after"] = load0, _load()
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--units", default="1000,10000", help="comma-separated unit counts")
+    ap.add_argument("--units", default="1000,10000", help="comma-separated unit counts (local root)")
+    ap.add_argument("--s3-units", default="", help="comma-separated unit counts on a local S3 server's bucket")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="hgscale"))
+    env = dict(os.environ, HOMEGRASP_CACHE=str(work / "cache"), PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
     result: dict = {"cores": os.cpu_count(), "runs": []}
+
+    def counts(text: str) -> list[int]:
+        return [int(x) for x in text.split(",") if x.strip()]
+
     try:
-        for n in (int(x) for x in args.units.split(",") if x.strip()):
-            result["runs"].append(measure(work, n, args.workers))
+        for n in counts(args.units):
+            root = work / f"root-{n}"
+            result["runs"].append(measure(str(root), n, args.workers, env))
+            shutil.rmtree(root, ignore_errors=True)
             print(f"  {json.dumps(result['runs'][-1])}", file=sys.stderr, flush=True)
+        if counts(args.s3_units):
+            with LocalS3Server(log=work / "moto.log") as server:
+                bucket = server.make_bucket("homegrasp-scale")
+                os.environ.update(server.env())  # this process reads the run log from the bucket
+                for n in counts(args.s3_units):
+                    result["runs"].append(measure(f"{bucket}/root-{n}", n, args.workers, {**env, **server.env()}))
+                    print(f"  {json.dumps(result['runs'][-1])}", file=sys.stderr, flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    runs = result["runs"]
-    if len(runs) > 1 and runs[0]["driver_peak_rss_mb"] and runs[-1]["driver_peak_rss_mb"]:
-        result["driver_rss_growth_mb"] = round(runs[-1]["driver_peak_rss_mb"] - runs[0]["driver_peak_rss_mb"], 1)
+    local = [r for r in result["runs"] if r["root"] == "local"]
+    if len(local) > 1 and local[0]["driver_peak_rss_mb"] and local[-1]["driver_peak_rss_mb"]:
+        result["driver_rss_growth_mb"] = round(local[-1]["driver_peak_rss_mb"] - local[0]["driver_peak_rss_mb"], 1)
     text = json.dumps(result, indent=1)
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text + "\n")
     print("engine scale: " + "; ".join(
-        f"{r['units']} units: driver {r['driver_peak_rss_mb']} MB, {r['units_per_s']} units/s, no-op re-run "
-        f"{r['noop_rerun_s']} s, status {r['status_s']} s, digest {r['digest_s']} s, check {r['check_s']} s"
-        for r in runs))
+        f"{r['units']} units ({r['root']}): driver {r['driver_peak_rss_mb']} MB, {r['units_per_s']} units/s "
+        f"({r['cpu_ms_per_unit']} CPU-ms/unit: {r['units_per_s_on_idle_cores']} units/s on idle cores), no-op re-run "
+        f"{r['noop_rerun_s']} s, dry-run {r['dry_run_s']} s, status {r['status_s']} s, digest {r['digest_s']} s, "
+        f"check {r['check_s']} s, load {r['load_before'][0]}->{r['load_after'][0]}"
+        for r in result["runs"])
+        + (f"; driver RSS +{result['driver_rss_growth_mb']} MB" if "driver_rss_growth_mb" in result else ""))
 
 
 if __name__ == "__main__":

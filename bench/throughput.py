@@ -58,14 +58,16 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from scipy.stats import spearmanr
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.append(str(REPO))  # for ``bench.*``; ``homegrasp`` comes from the installed package (or PYTHONPATH)
 
 from bench.grasp_scenes import OCRTOC_DIR, build_dataset, mesh_manifests  # noqa: E402
+from homegrasp.pipeline.scheduling import makespan  # noqa: E402
 from homegrasp.pipeline.store import LocalStore  # noqa: E402
 from homegrasp.schemas.config import load_config  # noqa: E402
-from homegrasp.stages.scenes.scene_simulation import STEPS  # noqa: E402
+from homegrasp.stages.scenes.scene_simulation import STEPS, list_units  # noqa: E402
 
 STAGE = "scenes.simulate"
 THESIS_IMAGES = 542_055
@@ -128,15 +130,18 @@ def run_scenes(inputs_root: Path, work: Path, name: str, over: dict, flags: list
         raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     failed = [line.split(" failed: ", 1)[0].split("/", 1)[-1] for line in proc.stdout.splitlines()
               if line.startswith(f"{STAGE}/") and " failed: " in line]
-    stage_s = None
+    stage_s, schedule = None, None
     for log in sorted((store.meta / "logs").glob("*.jsonl")):
         for line in log.read_text().splitlines():
             ev = json.loads(line)
             if ev.get("event") == "stage_end" and ev.get("stage") == STAGE:
                 stage_s = float(ev["seconds"])
+            if ev.get("event") == "schedule" and ev.get("stage") == STAGE:
+                schedule = ev
     digest, n_units = store.dataset_digest([STAGE])
     return {"root": root, "records": records, "units_failed": sorted(failed), "wall_s": wall, "stage_s": stage_s, "load_before": load0,
-            "load_after": _load(), "digest": digest, "units": n_units}
+            "load_after": _load(), "digest": digest, "units": n_units, "schedule": schedule,
+            "listing": list_units(load_config("domestic", overrides={**over, "run": {"split": "train"}}))}
 
 
 def _sum(records, key: str) -> float:
@@ -183,10 +188,42 @@ def bench_cost(inputs_root: Path, work: Path, over: dict, env: dict) -> dict:
     return cost_summary(run_scenes(inputs_root, work, "cost", over, ["--workers", "1"], env))
 
 
-def bench_scaling(inputs_root: Path, work: Path, over: dict, env: dict, ray: bool) -> dict:
+def makespan_model(run: dict, k: int) -> dict:
+    """The schedule against the measured unit costs: the planned order (the run log's
+    ``schedule``: estimated costs), each unit's measured CPU-s (``cpu_s.total``) and wall
+    seconds, and the makespan of ``k`` workers taking units in the planned order vs the
+    listing order, both from the measured wall seconds (what the order alone does, without
+    other load or overhead), with the lower bound max(largest unit, total / k)."""
+    recs = run["records"]
+    sched = run["schedule"] or {}
+    planned = [key for key, _ in sched.get("head", [])] or list(run["listing"])
+    wall = {key: r.duration_s for key, r in recs.items()}
+    order = [key for key in planned if key in wall]
+    listing = [key for key in run["listing"] if key in wall]
+    total = sum(wall.values())
+    plan_ms, list_ms = makespan([wall[key] for key in order], k), makespan([wall[key] for key in listing], k)
+    bound = max(max(wall.values(), default=0.0), total / k)
+    est = dict(map(tuple, sched.get("head", [])))
+    both = [key for key in order if key in est]
+    rank = None
+    if len(both) > 2:
+        rank = round(float(spearmanr([est[key] for key in both], [wall[key] for key in both]).statistic), 3)
+    return {"basis": sched.get("basis"), "planned_order": [[key, est.get(key)] for key in order],
+            "unit_wall_s": {key: round(wall[key], 2) for key in order},
+            "unit_cpu_s": {key: round(recs[key].counters.get("cpu_s.total", 0.0), 2) for key in order},
+            "estimate_vs_measured_spearman": rank,
+            "planned_makespan_s": round(plan_ms, 2), "listing_makespan_s": round(list_ms, 2),
+            "lower_bound_s": round(bound, 2),
+            "model_efficiency_planned": round(total / (k * plan_ms), 3) if plan_ms else None,
+            "model_efficiency_listing": round(total / (k * list_ms), 3) if list_ms else None}
+
+
+def bench_scaling(inputs_root: Path, work: Path, over: dict, env: dict, ray: bool,
+                  only: tuple[str, ...] = ()) -> dict:
     modes = [("local1", ["--workers", "1"], 1), ("local2", ["--workers", "2"], 2)]
     if ray:
         modes.append(("ray2", ["--executor", "ray", "--workers", "2"], 2))
+    modes = [m for m in modes if not only or m[0] in only or m[0] == "local1"]  # local1 is the base
     out: dict = {"cores": os.cpu_count()}
     digests = {}
     for name, flags, k in modes:
@@ -200,6 +237,8 @@ def bench_scaling(inputs_root: Path, work: Path, over: dict, env: dict, ray: boo
                      "cpu_s_per_image": round(_sum(recs, "cpu_s.total") / images, 4) if images else None,
                      "overhead_s_per_unit": round((k * stage_s - unit_s) / max(len(recs), 1), 3),
                      "load_before": run["load_before"], "load_after": run["load_after"]}
+        out[name]["makespan_model"] = makespan_model(run, 2)  # local1: its clean unit costs on 2 workers
+        print(f"  scaling {name}: {json.dumps(out[name])}", file=sys.stderr, flush=True)
         digests[name] = run["digest"]
         shutil.rmtree(run["root"], ignore_errors=True)
     base = out["local1"]["images_per_s"]
@@ -325,6 +364,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="engine workers building the input stages")
     ap.add_argument("--no-ocrtoc", action="store_true", help="leave out the OCRTOC meshes of ../shared/data")
     ap.add_argument("--no-ray", action="store_true", help="scaling without the Ray executor")
+    ap.add_argument("--scaling-modes", default="", help="scaling: only these of local2,ray2 (local1 always runs)")
     ap.add_argument("--data", type=Path, default=None,
                     help="keep the input stages' root in this directory (re-runs skip its committed units)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "throughput.json")
@@ -358,7 +398,8 @@ def main() -> None:
             print(f"  floor: {json.dumps(result['floor'])}", file=sys.stderr, flush=True)
         if args.part in ("all", "scaling"):
             extra = LEAK_OVERRIDES if args.scaling_cheap else None
-            result["scaling"] = bench_scaling(inputs_root, work, mk(args.scaling_scenes, extra), env, not args.no_ray)
+            result["scaling"] = bench_scaling(inputs_root, work, mk(args.scaling_scenes, extra), env, not args.no_ray,
+                                              tuple(m for m in args.scaling_modes.split(",") if m))
             result["scaling"]["cheap_scenes"] = bool(args.scaling_cheap)
             print(f"  scaling: {json.dumps(result['scaling'])}", file=sys.stderr, flush=True)
         if args.part in ("all", "memory"):
@@ -387,7 +428,9 @@ def main() -> None:
                      f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})")
     if "scaling" in result:
         s = result["scaling"]
-        parts.append("scaling " + ", ".join(f"{k} eff {v['efficiency']} ({v['overhead_s_per_unit']} s/unit overhead)"
+        parts.append("scaling " + ", ".join(f"{k} eff {v['efficiency']} ({v['overhead_s_per_unit']} s/unit overhead; "
+                                            f"order model 2 workers: planned {v['makespan_model']['model_efficiency_planned']}"
+                                            f" vs listing {v['makespan_model']['model_efficiency_listing']})"
                                             for k, v in s.items() if isinstance(v, dict) and "efficiency" in v)
                      + f", same digest {s['same_digest']}")
     if "memory" in result:

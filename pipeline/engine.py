@@ -351,11 +351,13 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
             schedule = plan.schedule(todo, config, store)
             log.event("schedule", stage=name, basis=schedule.basis, head=schedule.head())
             config_json, shared_url, cache_str = config.to_json(), store.shared_url, str(cache.resolve())
+            failed_before = set(store.list_names(f"{META}/failures/{name}"))
             # Built as the executor takes them: the driver never holds every payload at once.
             payloads = (UnitPayload(root=shared_url, stage=name, key=k, fingerprint=plan.expected[k],
                                     config=config_json, manifest=manifest_rel, registry=registry.module,
                                     plugins=plugins, cache_dir=cache_str, run_id=run_id,
-                                    max_attempts=config.engine.max_attempts) for k in schedule.keys)
+                                    max_attempts=config.engine.max_attempts, failed_before=k in failed_before)
+                        for k in schedule.keys)
             t0 = time.perf_counter()
             with Progress(name, len(todo), show_progress, echo) as bar:
                 for res in ex.map(payloads):

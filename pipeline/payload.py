@@ -30,6 +30,8 @@ class UnitPayload(BaseModel):
     cache_dir: str = Field(description="Absolute path of the content-addressed cache.")
     run_id: str
     max_attempts: int = Field(ge=1, description="Attempts of the unit before it is recorded as failed.")
+    failed_before: bool = Field(True, description="A failure record of the unit existed when the driver planned "
+                                "it (the worker deletes it on commit; False spares an object store a request).")
 
 
 class UnitResult(BaseModel):

@@ -137,7 +137,8 @@ def _execute_unit(p: UnitPayload, store: Store) -> UnitResult:
                                 attempts=attempt, run_id=p.run_id, host=socket.gethostname(),
                                 pid=os.getpid(), duration_s=time.perf_counter() - t0)
             status = store.commit(tmp, record)
-            store.clear_failure(stage_name, key)
+            if p.failed_before:
+                store.clear_failure(stage_name, key)
             return UnitResult(stage=stage_name, key=key, status=status, attempts=attempt,
                               duration_s=record.duration_s, counters=record.counters)
         except UnitRejected as exc:

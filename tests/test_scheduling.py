@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from homegrasp.pipeline.scheduling import largest_first, makespan
 from homegrasp.pipeline.store import LocalStore
 from homegrasp.schemas.config import load_config
 
 from conftest import TOY_PLUGIN, TOY_STAGES, environ_set
-from stage_runs import run_stages_for_test
+from stage_runs import committed_inputs, run_stages_for_test
 
 
 def test_largest_first_from_estimates_recorded_costs_and_neither():
@@ -69,3 +71,22 @@ def test_the_engine_dispatches_largest_first_and_one_pool_serves_every_stage(tmp
                 pids = {s: {r.pid for r in store.done_records(s).values()} for s in TOY_STAGES.split(",")}
                 assert len(set().union(*pids.values())) <= 2  # a pool per stage would be up to 6 processes
     assert digests[1] == digests[2]
+
+
+@pytest.mark.slow
+def test_the_scene_estimate_draws_the_furniture_the_scenes_were_built_on(tiny_dataset):
+    """``scenes.simulate``'s estimate (objects × images of the furniture each scene draws) reads
+    the furniture with the scenes' own generators: the furniture ids it draws are those the
+    committed shards record, and every unit gets a positive cost."""
+    from homegrasp.pipeline.io.shards import open_shard, read_shard_attrs
+    from homegrasp.stages.scenes import scene_simulation, simulate_stage
+
+    cfg = load_config("tiny")
+    store = LocalStore(tiny_dataset)
+    inputs = committed_inputs(tiny_dataset, cfg, "scenes.simulate")
+    keys = store.committed_keys("scenes.simulate")
+    assert keys
+    for key in keys:
+        recorded = [s.furniture_id for s in read_shard_attrs(open_shard(store.unit_dir("scenes.simulate", key))).scenes]
+        assert [a.id for a in scene_simulation.unit_furniture(cfg, key, inputs)] == recorded
+        assert simulate_stage.unit_cost(cfg, key, inputs) > 0

@@ -217,25 +217,27 @@ def scene_furniture(rng: np.random.Generator, furniture: list[tuple[str, Path]])
     return furniture[int(rng.integers(len(furniture)))][1]
 
 
-def unit_cost(config: HomegraspConfig, key: str, inputs) -> float:
-    """The estimated cost of a unit, for dispatching the largest first (``Stage.unit_cost``):
-    over its scenes, expected objects × expected images (λ_o, λ_i clipped as the drop and the
-    renderer clip the drawn counts) of the furniture unit each scene draws, with the scene's
-    own generator exactly as ``simulate_scene`` draws it. Grasp tests and projections grow
-    with objects × views; a scene on furniture without workspace costs nothing."""
+def unit_furniture(config: HomegraspConfig, key: str, inputs) -> list[FurnitureAnnotation]:
+    """The annotation of the furniture unit each scene of unit ``key`` is built on: the first draw
+    of the scene's own generator, exactly as ``simulate_scene`` draws it ([] without furniture)."""
     split, indices = scenes_of_unit(config, key)
     furniture = split_furniture(inputs, split)
     if not furniture:
-        return 0.0
+        return []
     entropy = unit_entropy(config.run.seed, NAME, key)
+    return [cached_annotation(scene_furniture(child_rng(entropy, i), furniture)) for i in indices]
+
+
+def unit_cost(config: HomegraspConfig, key: str, inputs) -> float:
+    """The estimated cost of a unit, for dispatching the largest first (``Stage.unit_cost``):
+    over its scenes, expected objects × expected images (λ_o, λ_i clipped as the drop and the
+    renderer clip the drawn counts) of the furniture unit each scene draws (``unit_furniture``).
+    Grasp tests and projections grow with objects × views; a scene on furniture without a
+    workspace or camera region costs nothing."""
     drop, render = config.scenes.drop, config.scenes.render
-    cost = 0.0
-    for i in indices:
-        ann = cached_annotation(scene_furniture(child_rng(entropy, i), furniture))
-        if ann.workspaces and ann.camera_cells and ann.look_to_cells:
-            cost += float(np.clip(ann.lambda_o, drop.min_objects, drop.max_objects)) * max(ann.lambda_i,
-                                                                                           render.min_images)
-    return cost
+    return sum(float(np.clip(ann.lambda_o, drop.min_objects, drop.max_objects)) * max(ann.lambda_i, render.min_images)
+               for ann in unit_furniture(config, key, inputs)
+               if ann.workspaces and ann.camera_cells and ann.look_to_cells)
 
 
 # ---------------------------------------------------------------- one scene
