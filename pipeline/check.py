@@ -9,6 +9,10 @@ Generic checks, each violation reported once with its path and index:
   quaternions with w >= 0, monotone offsets consistent with table lengths, valid enum
   codes, attributes validated by their pydantic model.
 
+A root is read unit by unit through ``Store.unit_copies``: in place on a local root; on an
+object-store root in batches of local copies (about ``CHECK_WINDOW_BYTES``) that are
+removed once checked, so the checker's local disk does not grow with the root.
+
 Invariants the layout cannot express are the stages' own ``Stage.checks`` (e.g. the
 scene shard's in ``homegrasp.stages.scenes.shard_check``), each tested in one place. The
 checker knows no stage by name: it is handed the ``StageRegistry``.

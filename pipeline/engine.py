@@ -38,6 +38,7 @@ from .progress import Progress
 from .scheduling import Schedule, estimate_costs, largest_first
 from .stage import Stage, StageRegistry
 from .store import META, Store, default_cache_dir, open_store
+from .store.records import DoneEntry
 from .worker import crashed_failure
 
 
@@ -87,15 +88,18 @@ class StagePlan:
     expected: dict[str, str] = field(default_factory=dict)   # key -> unit fingerprint
     manifest: dict[str, dict[str, str]] = field(default_factory=dict)  # inputs: stage -> {key: digest}
 
-    def current(self, store: Store) -> dict[str, str]:
-        """Committed units matching this configuration: key -> output digest."""
-        index = store.done_index(self.stage.name)
+    def current(self, store: Store, index: Mapping[str, DoneEntry] | None = None) -> dict[str, str]:
+        """Committed units matching this configuration: key -> output digest (from ``index``,
+        the stage's ``done_index``, when the caller has read it already)."""
+        index = store.done_index(self.stage.name) if index is None else index
         return {k: index[k].digest for k in self.keys if k in index and index[k].fingerprint == self.expected[k]}
 
-    def schedule(self, todo: list[str], config: HomegraspConfig, store: Store) -> Schedule:
+    def schedule(self, todo: list[str], config: HomegraspConfig, store: Store,
+                 index: Mapping[str, DoneEntry] | None = None) -> Schedule:
         """The dispatch order of ``todo``: largest first, from the recorded costs of earlier
-        runs (done records of any fingerprint) and the stage's estimate (``pipeline.scheduling``)."""
-        index = store.done_index(self.stage.name)
+        runs (done records of any fingerprint) and the stage's estimate (``pipeline.scheduling``).
+        ``index``: the stage's ``done_index`` when the caller has read it already."""
+        index = store.done_index(self.stage.name) if index is None else index
         recorded = {k: index[k].duration_s for k in todo if k in index and index[k].duration_s > 0}
         try:
             estimated = estimate_costs(self.stage, config, todo, StageInputs(store, self.stage.inputs, self.manifest))
@@ -139,9 +143,10 @@ class Planner:
             expected[k] = _sha(basis)
         return StagePlan(stage=stage, stage_fp=sfp, keys=keys, expected=expected, manifest=manifest)
 
-    def settle(self, name: str) -> None:
-        """Re-read a stage's committed units after it ran."""
-        self.current[name] = self.plan(name).current(self.store)
+    def settle(self, name: str, plan: StagePlan | None = None) -> None:
+        """Re-read a stage's committed units after it ran (against ``plan``, the stage's plan of
+        this run when given: its fingerprints do not change while it runs)."""
+        self.current[name] = (plan or self.plan(name)).current(self.store)
 
 
 @dataclass
@@ -271,8 +276,8 @@ def plan_run(config: HomegraspConfig, root: str | Path, registry: StageRegistry,
     for name in selected:
         _check_inputs_complete(planner, name, selected)
         plan = planner.plan(name)
-        current = plan.current(store)
         done = store.done_index(name)
+        current = plan.current(store, done)
         failures = store.failures(name)
         units = []
         for k in plan.keys:
@@ -326,12 +331,14 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
         for name in selected:
             _check_inputs_complete(planner, name, selected)
             plan = planner.plan(name)
-            current = plan.current(store)
+            index = store.done_index(name)
+            current = plan.current(store, index)
             todo = [k for k in plan.keys if k not in current]
             rep = StageReport(name=name, total=len(plan.keys), skipped=len(plan.keys) - len(todo))
             reports.append(rep)
             log.event("stage_start", stage=name, units=len(plan.keys), todo=len(todo), stage_fp=plan.stage_fp)
             if not todo:
+                store.save_done_index(name)
                 echo(f"{name}: all {len(plan.keys)} units already done")
                 continue
             if ex is None:
@@ -348,7 +355,8 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
             manifest_rel = f"{META}/manifests/{name}.{_sha(plan.manifest)[:20]}.json"
             if store.read_text(manifest_rel) is None:
                 store.write_json(manifest_rel, plan.manifest)
-            schedule = plan.schedule(todo, config, store)
+            schedule = plan.schedule(todo, config, store, index)
+            del index, current  # the driver's memory: only what it dispatches from
             log.event("schedule", stage=name, basis=schedule.basis, head=schedule.head())
             config_json, shared_url, cache_str = config.to_json(), store.shared_url, str(cache.resolve())
             failed_before = set(store.list_names(f"{META}/failures/{name}"))
@@ -376,7 +384,8 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
                               duration_s=res.duration_s, counters=res.counters, error=res.error or None)
                     bar.advance(failed=failed)
             rep.seconds = time.perf_counter() - t0
-            planner.settle(name)
+            planner.settle(name, plan)
+            store.save_done_index(name)
             store.clean_tmp(name)
             log.event("stage_end", stage=name, ran=rep.ran, failed=rep.failed, seconds=round(rep.seconds, 3),
                       counters=rep.counters)

@@ -105,7 +105,7 @@ def test_status_check_digest_on_a_toy_root(cli, tmp_path):
     cli(*toy(root))
     status = cli("status", str(root), "--stage-plugin", str(TOY_PLUGIN))
     assert "toy.numbers          done     6   failed    0   pending     0" in status
-    digest = cli("digest", str(root)).split()
+    digest = cli("digest", str(root), "--stage-plugin", str(TOY_PLUGIN)).split()
     assert len(digest[0]) == 64 and digest[1:] == ["(13", "units)"]
     # the same digest as the subprocess CLI computes
     assert hg(tmp_path, "digest", str(root)).stdout.split()[0] == digest[0]

@@ -36,6 +36,8 @@ from homegrasp.pipeline.store import (
     digest_dir,
     open_store,
 )
+from homegrasp.pipeline.store.records import DoneEntry
+from homegrasp.schemas.layout import done_relpath
 from homegrasp.schemas.records import DoneRecord, FailureRecord
 
 from test_object_store_s3 import s3  # noqa: F401 - the S3 server fixture (module scope)
@@ -301,3 +303,22 @@ def test_open_store_picks_the_backend(tmp_path):
     assert isinstance(open_store(f"file://{tmp_path}/r"), LocalStore)
     assert isinstance(open_store("memory://b/r"), ObjectStore)
     assert open_store(tmp_path / "r").shared_url == str((tmp_path / "r").resolve())
+
+
+def test_the_done_index_is_the_records_and_an_object_store_fetches_only_changed_ones(store, request):
+    """``done_index`` (what the planner, status and digest read) equals the done records; after the
+    writer saved it, an S3 root fetches only the records whose ETag changed: a record rewritten
+    for another fingerprint and a new unit, nothing else."""
+    for i in range(4):
+        store.commit(*_attempt(store, f"u{i:03d}", {"a.json": str(i)}))
+    expected = {k: DoneEntry(r.fingerprint, r.digest, r.duration_s) for k, r in store.done_records(STAGE).items()}
+    assert store.done_index(STAGE) == expected and len(expected) == 4
+    store.save_done_index(STAGE)
+    rec = store.read_done(STAGE, "u001")
+    store.write_json(done_relpath(STAGE, "u001"), rec.model_copy(update={"fingerprint": "fp2"}).model_dump(mode="json"))
+    store.commit(*_attempt(store, "u004", {"a.json": "4"}))
+    again = store.done_index(STAGE)
+    assert again["u001"].fingerprint == "fp2" and set(again) == {*expected, "u004"}
+    assert again == {k: DoneEntry(r.fingerprint, r.digest, r.duration_s) for k, r in store.done_records(STAGE).items()}
+    if request.node.callspec.params["store"] == "s3":
+        assert store.records_fetched == 2

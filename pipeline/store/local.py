@@ -136,6 +136,9 @@ class LocalStore(RecordKeeping):
             yield UnitCopy(key=key, record_text=self.read_text(done_relpath(stage, check_key(key))),
                            path=udir if udir.is_dir() else None)
 
+    def save_done_index(self, stage: str) -> None:
+        """No index: a local root's records are read directly."""
+
     def limit_input_cache(self, limit_bytes: int) -> None:
         """No input cache: a local root's units are read in place."""
 

@@ -16,6 +16,7 @@ Endpoints and credentials come from the usual s3fs/botocore configuration
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -34,7 +35,7 @@ from .digest import verify_digest
 from .errors import CommitRace, NonDeterministicUnit, NotCommitted, RootError, UnitCorrupt
 from .lock import GenerationLock, RunLock
 from .protocol import CommitStatus, UnitCopy
-from .records import RECORD_BATCH, RecordKeeping, json_bytes
+from .records import RECORD_BATCH, DoneEntry, RecordKeeping, json_bytes
 from .roots import META, READ_ONLY_PROTOCOLS, check_key, default_cache_dir, is_url, parse_root
 
 
@@ -79,6 +80,9 @@ class ObjectStore(RecordKeeping):
         self.protocol = url.split("://", 1)[0]
         self._cache_dir = cache_dir
         self._input_cache: InputCache | None = None
+        # stage -> (ETags, entries, changed) of the last done_index read (save_done_index)
+        self._indexes: dict[str, tuple[dict[str, str], dict[str, DoneEntry], bool]] = {}
+        self.records_fetched = 0  # done records the last done_index fetched (the rest came from the index)
 
     @property
     def shared_url(self) -> str:
@@ -142,6 +146,63 @@ class ObjectStore(RecordKeeping):
 
     def list_names(self, rel_dir: str, suffix: str = ".json") -> list[str]:
         return sorted(n[: -len(suffix)] for n in self._ls(rel_dir) if n.endswith(suffix) and not n.startswith("."))
+
+    def done_index(self, stage: str) -> dict[str, DoneEntry]:
+        """As for every root, read through the stage's index (``_homegrasp/index/<stage>.json``,
+        written by the writer run, ``save_done_index``): one listing of the done records gives
+        each record's ETag, and only records whose ETag the index does not hold are fetched. An
+        ETag names the object's content (S3: the MD5 of a plain PUT; a rewrite gets a new one), so
+        a stale or missing index costs fetches, never a wrong answer. Backends whose listings
+        carry no ETag (``memory://``) fetch every record."""
+        folder = f"{META}/done/{stage}"
+        try:
+            entries = self.fs.ls(self.path(folder), detail=True, refresh=True)
+        except FileNotFoundError:
+            entries = []
+        etags: dict[str, str] = {}
+        for e in entries:
+            name = e["name"].rstrip("/").rsplit("/", 1)[-1]
+            if name.endswith(".json") and not name.startswith(".") and e.get("type") != "directory":
+                etags[name[:-5]] = str(e.get("ETag") or e.get("etag") or "")
+        known = self._read_index(stage)
+        out: dict[str, DoneEntry] = {}
+        fetch = []
+        for key, etag in etags.items():
+            hit = known.get(key)
+            if etag and hit is not None and hit[0] == etag:
+                out[key] = DoneEntry(hit[1], hit[2], float(hit[3]))
+            else:
+                fetch.append(key)
+        self.records_fetched = len(fetch)
+        for start in range(0, len(fetch), RECORD_BATCH):
+            batch = fetch[start:start + RECORD_BATCH]
+            texts = self.read_many([f"{folder}/{k}.json" for k in batch])
+            for k in batch:
+                rec = _parse_done(texts.get(f"{folder}/{k}.json"))
+                if rec is not None:
+                    out[k] = DoneEntry(rec.fingerprint, rec.digest, rec.duration_s)
+        self._indexes[stage] = ({k: etags[k] for k in out if etags.get(k)}, out, len(fetch) > 0 or
+                                set(known) != set(out))
+        return dict(sorted(out.items()))
+
+    def _read_index(self, stage: str) -> dict[str, list]:
+        text = self.read_text(f"{META}/index/{stage}.json")
+        if text is None:
+            return {}
+        try:
+            entries = json.loads(text)["entries"]
+            return {k: v for k, v in entries.items() if isinstance(v, list) and len(v) == 4}
+        except (ValueError, KeyError, TypeError):
+            return {}  # an unreadable index is rebuilt from the records
+
+    def save_done_index(self, stage: str) -> None:
+        """Write the stage's index from its last ``done_index`` read in this process, if that read
+        fetched records the index lacked (the writer run, under its lock, after a stage)."""
+        etags, entries, changed = self._indexes.get(stage, ({}, {}, False))
+        if changed and etags:
+            self.write_json(f"{META}/index/{stage}.json", {"version": 1, "entries": {
+                k: [etags[k], e.fingerprint, e.digest, e.duration_s] for k, e in sorted(entries.items()) if k in etags}})
+            self._indexes[stage] = (etags, entries, False)
 
     def list_folder(self, rel_dir: str) -> list[str]:
         return self._ls(rel_dir)

@@ -108,6 +108,11 @@ class Store(Protocol):
         (the driver's compact view: a few hundred bytes per unit)."""
         ...
 
+    def save_done_index(self, stage: str) -> None:
+        """Persist what the last ``done_index`` of ``stage`` read, for the next readers (an object
+        store's ETag-validated index; nothing on a local root). The writer run only."""
+        ...
+
     def committed_keys(self, stage: str, expected: dict[str, str] | None = None) -> list[str]:
         """Keys with a done record (and, if ``expected`` is given, the expected fingerprint)."""
         ...
