@@ -284,23 +284,23 @@ def _check_unit(store: Store, registry: StageRegistry, stage: str, unit: UnitCop
     local copy are shown under the unit's own location)."""
     result.units += 1
     result.peak_local_bytes = max(result.peak_local_bytes, unit.local_bytes)
-    dpath = store.location(done_relpath(stage, unit.key))
     st = registry.get(stage)
     if st is None:
-        result.add(dpath, f"unit of unknown stage {stage!r} (registered: {', '.join(registry)})")
+        result.add(store.location(done_relpath(stage, unit.key)),
+                   f"unit of unknown stage {stage!r} (registered: {', '.join(registry)})")
         return
     if unit.record_text is None:
-        result.add(dpath, "unit has no done record")
+        result.add(store.location(done_relpath(stage, unit.key)), "unit has no done record")
         return
     try:
         rec = DoneRecord.model_validate_json(unit.record_text)
     except ValueError as exc:
-        result.add(dpath, f"done record invalid: {str(exc).splitlines()[0]}")
+        result.add(store.location(done_relpath(stage, unit.key)), f"done record invalid: {str(exc).splitlines()[0]}")
         return
     if unit.error is not None:
         result.add(unit.error.path, unit.error.reason)
         return
-    if unit.path is None or not unit.path.is_dir():
+    if unit.path is None:  # unit_copies hands out existing directories only
         result.add(store.unit_url(stage, unit.key, rec), "done record without unit directory")
         return
     shown = store.unit_url(stage, unit.key, rec)
