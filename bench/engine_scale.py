@@ -115,6 +115,25 @@ def measure(root: str, units: int, workers: int, env: dict) -> dict:
     return out
 
 
+def marginal(a: dict, b: dict) -> dict:
+    """Per added unit between two runs (the fixed start-up of each command cancels): CPU-ms of
+    the run and of each command, the driver's MB, and each command's CPU-s linearly
+    extrapolated to 100,000 units (and 10,000 for a bucket)."""
+    dn = b["units"] - a["units"]
+    out: dict = {"units": [a["units"], b["units"]],
+                 "run_cpu_ms_per_unit": round(1000 * (b["cpu_ms_per_unit"] * b["units"] - a["cpu_ms_per_unit"] * a["units"])
+                                              / 1000 / dn, 3)}
+    out["pool_units_per_s_on_idle_cores"] = round((os.cpu_count() or 1) * 1000 / out["run_cpu_ms_per_unit"], 1)
+    if a["driver_peak_rss_mb"] and b["driver_peak_rss_mb"]:
+        out["driver_kb_per_unit"] = round(1024 * (b["driver_peak_rss_mb"] - a["driver_peak_rss_mb"]) / dn, 3)
+    target = 100_000 if a["root"] == "local" else 10_000
+    for name in ("noop_rerun", "dry_run", "status", "digest", "check"):
+        per = (b[f"{name}_cpu_s"] - a[f"{name}_cpu_s"]) / dn
+        out[f"{name}_cpu_ms_per_unit"] = round(1000 * per, 4)
+        out[f"{name}_cpu_s_at_{target}"] = round(b[f"{name}_cpu_s"] + per * (target - b["units"]), 1)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--units", default="1000,10000", help="comma-separated unit counts (local root)")
@@ -147,6 +166,10 @@ def main() -> None:
     local = [r for r in result["runs"] if r["root"] == "local"]
     if len(local) > 1 and local[0]["driver_peak_rss_mb"] and local[-1]["driver_peak_rss_mb"]:
         result["driver_rss_growth_mb"] = round(local[-1]["driver_peak_rss_mb"] - local[0]["driver_peak_rss_mb"], 1)
+    for kind in ("local", "s3"):
+        runs = [r for r in result["runs"] if r["root"] == kind]
+        if len(runs) > 1:
+            result[f"marginal_{kind}"] = marginal(runs[0], runs[-1])
     text = json.dumps(result, indent=1)
     print(text)
     if args.out:
@@ -158,7 +181,9 @@ def main() -> None:
         f"{r['noop_rerun_s']} s, dry-run {r['dry_run_s']} s, status {r['status_s']} s, digest {r['digest_s']} s, "
         f"check {r['check_s']} s, load {r['load_before'][0]}->{r['load_after'][0]}"
         for r in result["runs"])
-        + (f"; driver RSS +{result['driver_rss_growth_mb']} MB" if "driver_rss_growth_mb" in result else ""))
+        + (f"; driver RSS +{result['driver_rss_growth_mb']} MB" if "driver_rss_growth_mb" in result else "")
+        + "".join(f"; marginal {k.removeprefix('marginal_')}: {json.dumps(v)}" for k, v in result.items()
+                  if k.startswith("marginal_")))
 
 
 if __name__ == "__main__":
