@@ -74,10 +74,10 @@ def test_the_engine_dispatches_largest_first_and_one_pool_serves_every_stage(tmp
 
 
 @pytest.mark.slow
-def test_the_scene_estimate_draws_the_furniture_the_scenes_were_built_on(tiny_dataset):
-    """``scenes.simulate``'s estimate (objects × images of the furniture each scene draws) reads
-    the furniture with the scenes' own generators: the furniture ids it draws are those the
-    committed shards record, and every unit gets a positive cost."""
+def test_the_scene_estimate_draws_the_furniture_and_objects_the_scenes_were_built_on(tiny_dataset):
+    """``scenes.simulate``'s estimate (objects × images of each scene) replays the first draws of
+    the scenes' own generators: the furniture and the number of objects requested it draws are
+    those the committed shards record (a scene's first draw), and every unit gets a positive cost."""
     from homegrasp.pipeline.io.shards import open_shard, read_shard_attrs
     from homegrasp.stages.scenes import scene_simulation, simulate_stage
 
@@ -87,6 +87,8 @@ def test_the_scene_estimate_draws_the_furniture_the_scenes_were_built_on(tiny_da
     keys = store.committed_keys("scenes.simulate")
     assert keys
     for key in keys:
-        recorded = [s.furniture_id for s in read_shard_attrs(open_shard(store.unit_dir("scenes.simulate", key))).scenes]
-        assert [a.id for a in scene_simulation.unit_furniture(cfg, key, inputs)] == recorded
+        scenes = read_shard_attrs(open_shard(store.unit_dir("scenes.simulate", key))).scenes
+        recorded = [(s.furniture_id, s.redraws[0].n_objects_requested if s.redraws else s.n_objects_requested)
+                    for s in scenes]
+        assert [(a.id, n) for a, n in scene_simulation.unit_draws(cfg, key, inputs)] == recorded
         assert simulate_stage.unit_cost(cfg, key, inputs) > 0

@@ -62,7 +62,7 @@ from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, Settl
 from .contact_projection import GraspRecords, visible_contacts, visible_grasps
 from .grasp_testing import GraspTester, circular_success_runs
 from .rendering import DegenerateView, View, intrinsics, number_of_images, sample_views
-from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
+from .scene_drop import CandidateObject, DropWorld, drop_objects, number_of_objects, world_points
 from .sensor_noise import kinect_noise
 
 NAME = "scenes.simulate"
@@ -217,27 +217,34 @@ def scene_furniture(rng: np.random.Generator, furniture: list[tuple[str, Path]])
     return furniture[int(rng.integers(len(furniture)))][1]
 
 
-def unit_furniture(config: HomegraspConfig, key: str, inputs) -> list[FurnitureAnnotation]:
-    """The annotation of the furniture unit each scene of unit ``key`` is built on: the first draw
-    of the scene's own generator, exactly as ``simulate_scene`` draws it ([] without furniture)."""
+def unit_draws(config: HomegraspConfig, key: str, inputs) -> list[tuple[FurnitureAnnotation, int]]:
+    """(annotation of the furniture unit, number of objects requested) of each scene of unit
+    ``key``: the first two draws of the scene's own generator, exactly as ``simulate_scene`` and
+    ``drop_objects`` make them ([] without furniture; a scene on furniture without a workspace
+    or camera region requests none, as it is never dropped)."""
     split, indices = scenes_of_unit(config, key)
     furniture = split_furniture(inputs, split)
     if not furniture:
         return []
     entropy = unit_entropy(config.run.seed, NAME, key)
-    return [cached_annotation(scene_furniture(child_rng(entropy, i), furniture)) for i in indices]
+    out = []
+    for i in indices:
+        rng = child_rng(entropy, i)
+        ann = cached_annotation(scene_furniture(rng, furniture))
+        usable = bool(ann.workspaces and ann.camera_cells and ann.look_to_cells)
+        out.append((ann, number_of_objects(ann.lambda_o, config.scenes.drop, rng) if usable else 0))
+    return out
 
 
 def unit_cost(config: HomegraspConfig, key: str, inputs) -> float:
     """The estimated cost of a unit, for dispatching the largest first (``Stage.unit_cost``):
-    over its scenes, expected objects × expected images (λ_o, λ_i clipped as the drop and the
-    renderer clip the drawn counts) of the furniture unit each scene draws (``unit_furniture``).
-    Grasp tests and projections grow with objects × views; a scene on furniture without a
-    workspace or camera region costs nothing."""
-    drop, render = config.scenes.drop, config.scenes.render
-    return sum(float(np.clip(ann.lambda_o, drop.min_objects, drop.max_objects)) * max(ann.lambda_i, render.min_images)
-               for ann in unit_furniture(config, key, inputs)
-               if ann.workspaces and ann.camera_cells and ann.look_to_cells)
+    over its scenes, the objects the drop requests (drawn exactly, ``unit_draws``) × the
+    expected images (λ_i of the furniture, at least ``render.min_images``): grasp tests and
+    projections grow with objects × views. On the domestic benchmark the cost of one
+    shelf's scenes went with the objects drawn (18 objects 145 CPU-s, 11 objects 64 CPU-s),
+    which an expectation λ_o alone cannot tell apart."""
+    return float(sum(n * max(ann.lambda_i, config.scenes.render.min_images)
+                     for ann, n in unit_draws(config, key, inputs)))
 
 
 # ---------------------------------------------------------------- one scene
