@@ -198,6 +198,7 @@ def makespan_model(run: dict, k: int) -> dict:
     sched = run["schedule"] or {}
     planned = [key for key, _ in sched.get("head", [])] or list(run["listing"])
     wall = {key: r.duration_s for key, r in recs.items()}
+    cpu = {key: r.counters.get("cpu_s.total", 0.0) for key, r in recs.items()}
     order = [key for key in planned if key in wall]
     listing = [key for key in run["listing"] if key in wall]
     total = sum(wall.values())
@@ -210,12 +211,20 @@ def makespan_model(run: dict, k: int) -> dict:
         rank = round(float(spearmanr([est[key] for key in both], [wall[key] for key in both]).statistic), 3)
     return {"basis": sched.get("basis"), "planned_order": [[key, est.get(key)] for key in order],
             "unit_wall_s": {key: round(wall[key], 2) for key in order},
-            "unit_cpu_s": {key: round(recs[key].counters.get("cpu_s.total", 0.0), 2) for key in order},
+            "unit_cpu_s": {key: round(cpu[key], 2) for key in order},
             "estimate_vs_measured_spearman": rank,
             "planned_makespan_s": round(plan_ms, 2), "listing_makespan_s": round(list_ms, 2),
             "lower_bound_s": round(bound, 2),
             "model_efficiency_planned": round(total / (k * plan_ms), 3) if plan_ms else None,
-            "model_efficiency_listing": round(total / (k * list_ms), 3) if list_ms else None}
+            "model_efficiency_listing": round(total / (k * list_ms), 3) if list_ms else None,
+            # The same from CPU seconds: on a shared machine a unit's wall time depends on the others' load.
+            "model_efficiency_planned_cpu": _order_efficiency([cpu[key] for key in order], k),
+            "model_efficiency_listing_cpu": _order_efficiency([cpu[key] for key in listing], k)}
+
+
+def _order_efficiency(costs: list[float], k: int) -> float | None:
+    span = makespan(costs, k)
+    return round(sum(costs) / (k * span), 3) if span else None
 
 
 def bench_scaling(inputs_root: Path, work: Path, over: dict, env: dict, ray: bool,
@@ -429,8 +438,8 @@ def main() -> None:
     if "scaling" in result:
         s = result["scaling"]
         parts.append("scaling " + ", ".join(f"{k} eff {v['efficiency']} ({v['overhead_s_per_unit']} s/unit overhead; "
-                                            f"order model 2 workers: planned {v['makespan_model']['model_efficiency_planned']}"
-                                            f" vs listing {v['makespan_model']['model_efficiency_listing']})"
+                                            f"order model 2 workers (CPU-s): planned {v['makespan_model']['model_efficiency_planned_cpu']}"
+                                            f" vs listing {v['makespan_model']['model_efficiency_listing_cpu']})"
                                             for k, v in s.items() if isinstance(v, dict) and "efficiency" in v)
                      + f", same digest {s['same_digest']}")
     if "memory" in result:
