@@ -33,11 +33,14 @@ from homegrasp.schemas.gripper import RobotGripperSpec
 from homegrasp.schemas.records import RootAttrs
 
 from . import __version__
-from .executors import make_executor
+from .executors import PoolExecutor, make_executor
+from .inputs import StageInputs
 from .payload import UnitPayload
 from .progress import Progress
+from .scheduling import Schedule, estimate_costs, largest_first
 from .stage import Stage, StageRegistry
 from .store import META, Store, default_cache_dir, open_store
+from .store.records import DoneEntry
 from .worker import crashed_failure
 
 
@@ -90,10 +93,24 @@ class StagePlan:
     expected: dict[str, str] = field(default_factory=dict)   # key -> unit fingerprint
     manifest: dict[str, dict[str, str]] = field(default_factory=dict)  # inputs: stage -> {key: digest}
 
-    def current(self, store: Store) -> dict[str, str]:
-        """Committed units matching this configuration: key -> output digest."""
-        recs = store.done_records(self.stage.name)
-        return {k: recs[k].digest for k in self.keys if k in recs and recs[k].fingerprint == self.expected[k]}
+    def current(self, store: Store, index: Mapping[str, DoneEntry] | None = None) -> dict[str, str]:
+        """Committed units matching this configuration: key -> output digest (from ``index``,
+        the stage's ``done_index``, when the caller has read it already)."""
+        index = store.done_index(self.stage.name) if index is None else index
+        return {k: index[k].digest for k in self.keys if k in index and index[k].fingerprint == self.expected[k]}
+
+    def schedule(self, todo: list[str], config: HomegraspConfig, store: Store,
+                 index: Mapping[str, DoneEntry] | None = None) -> Schedule:
+        """The dispatch order of ``todo``: largest first, from the recorded costs of earlier
+        runs (done records of any fingerprint) and the stage's estimate (``pipeline.scheduling``).
+        ``index``: the stage's ``done_index`` when the caller has read it already."""
+        index = store.done_index(self.stage.name) if index is None else index
+        recorded = {k: index[k].duration_s for k in todo if k in index and index[k].duration_s > 0}
+        try:
+            estimated = estimate_costs(self.stage, config, todo, StageInputs(store, self.stage.inputs, self.manifest))
+        finally:
+            store.release_inputs()
+        return largest_first(todo, estimated, recorded)
 
 
 class Planner:
@@ -131,9 +148,10 @@ class Planner:
             expected[k] = _sha(basis)
         return StagePlan(stage=stage, stage_fp=sfp, keys=keys, expected=expected, manifest=manifest)
 
-    def settle(self, name: str) -> None:
-        """Re-read a stage's committed units after it ran."""
-        self.current[name] = self.plan(name).current(self.store)
+    def settle(self, name: str, plan: StagePlan | None = None) -> None:
+        """Re-read a stage's committed units after it ran (against ``plan``, the stage's plan of
+        this run when given: its fingerprints do not change while it runs)."""
+        self.current[name] = (plan or self.plan(name)).current(self.store)
 
 
 @dataclass
@@ -263,8 +281,8 @@ def plan_run(config: HomegraspConfig, root: str | Path, registry: StageRegistry,
     for name in selected:
         _check_inputs_complete(planner, name, selected)
         plan = planner.plan(name)
-        current = plan.current(store)
-        done = store.done_records(name)
+        done = store.done_index(name)
+        current = plan.current(store, done)
         failures = store.failures(name)
         units = []
         for k in plan.keys:
@@ -318,28 +336,41 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
         for name in selected:
             _check_inputs_complete(planner, name, selected)
             plan = planner.plan(name)
-            current = plan.current(store)
+            index = store.done_index(name)
+            current = plan.current(store, index)
             todo = [k for k in plan.keys if k not in current]
             rep = StageReport(name=name, total=len(plan.keys), skipped=len(plan.keys) - len(todo))
             reports.append(rep)
             log.event("stage_start", stage=name, units=len(plan.keys), todo=len(todo), stage_fp=plan.stage_fp)
             if not todo:
+                store.save_done_index(name)
                 echo(f"{name}: all {len(plan.keys)} units already done")
                 continue
+            if ex is None:
+                # One executor for the whole run: its workers start (and import the stages)
+                # while the driver plans this stage, and serve every later stage.
+                ex = make_executor(executor, workers, ray_address,
+                                   in_flight_per_worker=config.engine.max_in_flight_per_worker,
+                                   warm_modules=(registry.module,))
+                if isinstance(ex, PoolExecutor):
+                    ex.start()
             removed = store.clean_tmp(name)
             if removed:
                 log.event("gc", stage=name, attempts_removed=removed)
             manifest_rel = f"{META}/manifests/{name}.{_sha(plan.manifest)[:20]}.json"
             if store.read_text(manifest_rel) is None:
                 store.write_json(manifest_rel, plan.manifest)
-            if ex is None:
-                ex = make_executor(executor, workers, ray_address,
-                                   in_flight_per_worker=config.engine.max_in_flight_per_worker)
-            config_json = config.to_json()
-            payloads = [UnitPayload(root=store.shared_url, stage=name, key=k, fingerprint=plan.expected[k],
+            schedule = plan.schedule(todo, config, store, index)
+            del index, current  # the driver's memory: only what it dispatches from
+            log.event("schedule", stage=name, basis=schedule.basis, head=schedule.head())
+            config_json, shared_url, cache_str = config.to_json(), store.shared_url, str(cache.resolve())
+            failed_before = set(store.list_names(f"{META}/failures/{name}"))
+            # Built as the executor takes them: the driver never holds every payload at once.
+            payloads = (UnitPayload(root=shared_url, stage=name, key=k, fingerprint=plan.expected[k],
                                     config=config_json, manifest=manifest_rel, registry=registry.module,
-                                    plugins=plugins, cache_dir=str(cache.resolve()), run_id=run_id,
-                                    max_attempts=config.engine.max_attempts) for k in todo]
+                                    plugins=plugins, cache_dir=cache_str, run_id=run_id,
+                                    max_attempts=config.engine.max_attempts, failed_before=k in failed_before)
+                        for k in schedule.keys)
             t0 = time.perf_counter()
             with Progress(name, len(todo), show_progress, echo) as bar:
                 for res in ex.map(payloads):
@@ -358,7 +389,8 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
                               duration_s=res.duration_s, counters=res.counters, error=res.error or None)
                     bar.advance(failed=failed)
             rep.seconds = time.perf_counter() - t0
-            planner.settle(name)
+            planner.settle(name, plan)
+            store.save_done_index(name)
             store.clean_tmp(name)
             log.event("stage_end", stage=name, ran=rep.ran, failed=rep.failed, seconds=round(rep.seconds, 3),
                       counters=rep.counters)

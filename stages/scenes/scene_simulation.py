@@ -41,7 +41,7 @@ from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.objects import GraspTable, read_grasps, read_hulls, read_object
 from homegrasp.pipeline.io.shards import SHARD_SCHEMA_VERSION, shard_writer, write_shard
 from homegrasp.pipeline.io.zarr_groups import GroupWriter
-from homegrasp.pipeline.seeding import derive_entropy
+from homegrasp.pipeline.seeding import child_rng, derive_entropy, unit_entropy
 from homegrasp.pipeline.stage import UnitContext, UnitRejected
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.config.scenes import DEFAULT_DROP_REDRAWS
@@ -62,7 +62,7 @@ from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, Settl
 from .contact_projection import GraspRecords, visible_contacts, visible_grasps
 from .grasp_testing import GraspTester, circular_success_runs
 from .rendering import DegenerateView, View, intrinsics, number_of_images, sample_views
-from .scene_drop import CandidateObject, DropWorld, drop_objects, world_points
+from .scene_drop import CandidateObject, DropWorld, drop_objects, number_of_objects, world_points
 from .sensor_noise import kinect_noise
 
 NAME = "scenes.simulate"
@@ -199,12 +199,52 @@ def split_inputs(inputs, split: str) -> SplitInputs:
             continue
         objects.append(cand)
         dirs[cand.object_id] = inputs.unit_dir(GRASPS_STAGE, key)
+    return SplitInputs(objects=objects, object_dirs=dirs, furniture=split_furniture(inputs, split))
+
+
+def split_furniture(inputs, split: str) -> list[tuple[str, Path]]:
+    """(key, unit dir) of the committed furniture units of ``split``, sorted by key."""
     furniture = []
     for key in inputs.keys(FURNITURE_STAGE):
         unit = inputs.unit_dir(FURNITURE_STAGE, key)
         if cached_annotation(unit).split == split:
             furniture.append((key, unit))
-    return SplitInputs(objects=objects, object_dirs=dirs, furniture=furniture)
+    return furniture
+
+
+def scene_furniture(rng: np.random.Generator, furniture: list[tuple[str, Path]]) -> Path:
+    """The unit dir of the furniture unit a scene is built on: the first draw of its generator."""
+    return furniture[int(rng.integers(len(furniture)))][1]
+
+
+def unit_draws(config: HomegraspConfig, key: str, inputs) -> list[tuple[FurnitureAnnotation, int]]:
+    """(annotation of the furniture unit, number of objects requested) of each scene of unit
+    ``key``: the first two draws of the scene's own generator, exactly as ``simulate_scene`` and
+    ``drop_objects`` make them ([] without furniture; a scene on furniture without a workspace
+    or camera region requests none, as it is never dropped)."""
+    split, indices = scenes_of_unit(config, key)
+    furniture = split_furniture(inputs, split)
+    if not furniture:
+        return []
+    entropy = unit_entropy(config.run.seed, NAME, key)
+    out = []
+    for i in indices:
+        rng = child_rng(entropy, i)
+        ann = cached_annotation(scene_furniture(rng, furniture))
+        usable = bool(ann.workspaces and ann.camera_cells and ann.look_to_cells)
+        out.append((ann, number_of_objects(ann.lambda_o, config.scenes.drop, rng) if usable else 0))
+    return out
+
+
+def unit_cost(config: HomegraspConfig, key: str, inputs) -> float:
+    """The estimated cost of a unit, for dispatching the largest first (``Stage.unit_cost``):
+    over its scenes, the objects the drop requests (drawn exactly, ``unit_draws``) × the
+    expected images (λ_i of the furniture, at least ``render.min_images``): grasp tests and
+    projections grow with objects × views. On the domestic benchmark the cost of one
+    shelf's scenes went with the objects drawn (18 objects 145 CPU-s, 11 objects 64 CPU-s),
+    which an expectation λ_o alone cannot tell apart."""
+    return float(sum(n * max(ann.lambda_i, config.scenes.render.min_images)
+                     for ann, n in unit_draws(config, key, inputs)))
 
 
 # ---------------------------------------------------------------- one scene
@@ -400,7 +440,7 @@ def simulate_scene(ctx: UnitContext, split: str, scene_index: int, inputs: Split
     rng = ctx.child_rng(scene_index)
     entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, scene_index)]
     scene_id = f"{split}-{scene_index:06d}"
-    _, fdir = inputs.furniture[int(rng.integers(len(inputs.furniture)))]
+    fdir = scene_furniture(rng, inputs.furniture)
     ann = cached_annotation(fdir)
     if not ann.workspaces:
         return failed_scene(scene_id, split, ann.id, entropy, f"furniture {ann.id} has no usable workspace")
