@@ -32,7 +32,9 @@ REFINED_SETS = ("pybullet-household", "tabletop-household")
 @pytest.mark.parametrize("set_name", [pytest.param(s, marks=pytest.mark.slow) if s in REFINED_SETS else s
                                       for s in BUILTIN_SETS])
 def test_builtin_set_prepares_end_to_end(set_name, tmp_path):
-    cfg = _cfg([set_name])
+    # tabletop-household's duck and teddy at their drawn widths keep their shipped pieces: the
+    # CoACD refinement (a CPU-minute on them) has tests of its own (test_objects_hull_bound)
+    cfg = _cfg([set_name], **({"coacd_refine": []} if set_name == "tabletop-household" else {}))
     run_stages_for_test(tmp_path / "ds", cfg, stages=STAGES)
     store = open_store(tmp_path / "ds")
     keys = [e.id for e in resolve_set(set_name, 3)]
