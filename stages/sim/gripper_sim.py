@@ -19,6 +19,7 @@ The world is a ``stages.sim.physics.PhysicsWorld``, which decodes the engine's r
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +77,17 @@ def gripper_urdf(spec: GripperSpec) -> str:
     return "".join(parts)
 
 
+
+def _load_parked(world: PhysicsWorld, urdf_text: Callable[[Path], str]) -> int:
+    """Load the URDF ``urdf_text(folder)`` writes (its meshes go into the temporary ``folder``)
+    at ``PARK_POSITION``, out of every scene; returns the body id."""
+    with tempfile.TemporaryDirectory(prefix="homegrasp_gripper_") as tmp:
+        path = Path(tmp) / "gripper.urdf"
+        path.write_text(urdf_text(Path(tmp)))
+        park = np.eye(4)
+        park[:3, 3] = PARK_POSITION
+        return world.load_urdf(path, park)
+
 class GripperBody:
     """A loaded gripper: pose via a fixed constraint, fingers via velocity motors.
 
@@ -88,12 +100,7 @@ class GripperBody:
         client = self.client = world.client
         self.spec = spec
         self.max_force_n = float(max_force_n)
-        with tempfile.TemporaryDirectory(prefix="homegrasp_gripper_") as tmp:
-            path = Path(tmp) / "gripper.urdf"
-            path.write_text(gripper_urdf(spec))
-            park = np.eye(4)
-            park[:3, 3] = PARK_POSITION
-            self.body = world.load_urdf(path, park)
+        self.body = _load_parked(world, lambda folder: gripper_urdf(spec))
         for link in (-1, 0, 1):
             world.set_friction(self.body, friction, 0.001, 0.001, link=link)
         self.constraint = client.createConstraint(self.body, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0],
@@ -265,12 +272,7 @@ class RobotGripperBody:
         client = self.client = world.client
         self.model = model
         self.max_force_n = float(max_force_n)
-        with tempfile.TemporaryDirectory(prefix="homegrasp_hand_") as tmp:
-            path = Path(tmp) / "hand.urdf"
-            path.write_text(hand_urdf(model, Path(tmp)))
-            park = np.eye(4)
-            park[:3, 3] = PARK_POSITION
-            self.body = world.load_urdf(path, park)
+        self.body = _load_parked(world, lambda folder: hand_urdf(model, folder))
         desc = model.description
         T_base_root = model.link_poses(model.q_lower)[desc.root]
         self._T_tcp_root = np.linalg.inv(model.T_base_tcp(model.max_opening_m)) @ T_base_root
