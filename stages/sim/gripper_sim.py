@@ -21,6 +21,7 @@ from __future__ import annotations
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -88,7 +89,30 @@ def _load_parked(world: PhysicsWorld, urdf_text: Callable[[Path], str]) -> int:
         park[:3, 3] = PARK_POSITION
         return world.load_urdf(path, park)
 
-class GripperBody:
+class _CarriedBody:
+    """What both gripper bodies share: a body carried by a fixed constraint to its base.
+
+    ``_carry`` creates that constraint (parked at ``PARK_POSITION``) once the body is loaded
+    and its joints are set up, and the drive state ``drive_to`` reuses between steps.
+    """
+
+    world: PhysicsWorld
+    client: Any
+    body: int
+
+    def _carry(self, constraint_max_force_n: float) -> None:
+        client = self.client
+        self.constraint = client.createConstraint(self.body, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0],
+                                                  [0, 0, 0], PARK_POSITION)
+        client.changeConstraint(self.constraint, PARK_POSITION, [0, 0, 0, 1], maxForce=constraint_max_force_n)
+        self._constraint_force = constraint_max_force_n
+        self._change_constraint = client.changeConstraint  # looked up once: BulletClient wraps every access
+        self._joint_states = self.world.calls.joint_states
+        self._drive_rotation: bytes = b""
+        self._drive_quat: list[float] = [0.0, 0.0, 0.0, 1.0]
+
+
+class GripperBody(_CarriedBody):
     """A loaded gripper: pose via a fixed constraint, fingers via velocity motors.
 
     Joints 0 and 1 are the two fingers; the palm is link -1.
@@ -97,20 +121,13 @@ class GripperBody:
     def __init__(self, world: PhysicsWorld, spec: GripperSpec, friction: float, max_force_n: float,
                  constraint_max_force_n: float):
         self.world = world
-        client = self.client = world.client
+        self.client = world.client
         self.spec = spec
         self.max_force_n = float(max_force_n)
         self.body = _load_parked(world, lambda folder: gripper_urdf(spec))
         for link in (-1, 0, 1):
             world.set_friction(self.body, friction, 0.001, 0.001, link=link)
-        self.constraint = client.createConstraint(self.body, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0],
-                                                  [0, 0, 0], PARK_POSITION)
-        client.changeConstraint(self.constraint, PARK_POSITION, [0, 0, 0, 1], maxForce=constraint_max_force_n)
-        self._constraint_force = constraint_max_force_n
-        self._change_constraint = client.changeConstraint  # looked up once: BulletClient wraps every access
-        self._drive_rotation: bytes = b""
-        self._drive_quat: list[float] = [0.0, 0.0, 0.0, 1.0]
-        self._joint_states = world.calls.joint_states
+        self._carry(constraint_max_force_n)
         self._pad_joints = [0, 1]
 
     # -- pose ---------------------------------------------------------------------------------
@@ -252,7 +269,7 @@ def hand_urdf(model: GripperModel, folder: Path) -> str:
     return "".join(parts)
 
 
-class RobotGripperBody:
+class RobotGripperBody(_CarriedBody):
     """A hand from its robot description in pybullet, with ``GripperBody``'s interface.
 
     Poses given to it are the *open* hand's TCP (``GripperModel.T_tcp_open`` of the grasp
@@ -305,14 +322,7 @@ class RobotGripperBody:
             client.changeConstraint(c, gearRatio=-1.0 / a, relativePositionTarget=-b / a, maxForce=MIMIC_MAX_FORCE_N,
                                     erp=MIMIC_ERP)
             self._mimics.append(c)
-        self.constraint = client.createConstraint(self.body, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0],
-                                                  [0, 0, 0], PARK_POSITION)
-        client.changeConstraint(self.constraint, PARK_POSITION, [0, 0, 0, 1], maxForce=constraint_max_force_n)
-        self._constraint_force = constraint_max_force_n
-        self._change_constraint = client.changeConstraint
-        self._joint_states = world.calls.joint_states
-        self._drive_rotation: bytes = b""
-        self._drive_quat: list[float] = [0.0, 0.0, 0.0, 1.0]
+        self._carry(constraint_max_force_n)
         self._drive_offset = np.zeros(3)
         self._sign = 1.0 if model.closes_with_increasing_q else -1.0   # +1: q grows as the jaws close
         self.grip_for(None)
