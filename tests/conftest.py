@@ -81,10 +81,6 @@ def toy_run_args(root: Path | str, *more: str) -> list[str]:
             *more]
 
 
-def digest_of(tmp_path: Path, root: Path) -> str:
-    return hg(tmp_path, "digest", str(root)).stdout.split()[0]
-
-
 def root_digest(root: Path | str) -> str:
     """What ``homegrasp digest ROOT`` prints first, computed in this process."""
     from homegrasp.pipeline.store import open_store
@@ -206,16 +202,32 @@ def environ_set(**values: str) -> Iterator[None]:
                 os.environ[k] = v
 
 
+@contextmanager
+def s3_environ(server) -> Iterator[None]:
+    """This process's environment pointed at ``server`` (``LocalS3Server``) for the ``with`` block:
+    in-process readers (zarr, s3fs) find it like the CLI does. fsspec reuses an S3FileSystem made
+    for an earlier server (it caches instances by their arguments, not the environment): the block
+    starts and ends without one."""
+    import s3fs
+
+    with environ_set(**server.env()):
+        s3fs.S3FileSystem.clear_instance_cache()
+        try:
+            yield
+        finally:
+            s3fs.S3FileSystem.clear_instance_cache()
+
+
 @pytest.fixture(scope="session")
-def toy_digest(tmp_path_factory) -> Callable[[int], str]:
-    """``toy_digest(n)``: the digest of the toy stages (tests/engine_stages.py) with ``n`` units
+def toy_reference(tmp_path_factory) -> Callable[[int], Path]:
+    """``toy_reference(n)``: a root of the toy stages (tests/engine_stages.py) with ``n`` units
     (``HOMEGRASP_TOY_UNITS``) run from scratch into a local directory, in-process on one worker;
-    each ``n`` once per test run (the reference the Ray, kill and object-store runs must equal)."""
+    each ``n`` once per test run. Tests must only read it."""
     from homegrasp.schemas.config import load_config
 
     from stage_runs import run_stages_for_test
 
-    def digest(units: int) -> str:
+    def root(units: int) -> Path:
         def build(folder: Path) -> None:
             with environ_set(HOMEGRASP_TOY_UNITS=str(units)):
                 report = run_stages_for_test(folder / "root", load_config("tiny"), stages=TOY_STAGES.split(","),
@@ -223,8 +235,18 @@ def toy_digest(tmp_path_factory) -> Callable[[int], str]:
             assert report.failed == 0 and report.ran == 2 * units + 1, report
             (folder / "digest.json").write_text(json.dumps({"digest": root_digest(folder / "root")}))
 
-        folder = build_once(tmp_path_factory, f"toy_digest_{units}", build)
-        return json.loads((folder / "digest.json").read_text())["digest"]
+        return build_once(tmp_path_factory, f"toy_reference_{units}", build) / "root"
+
+    return root
+
+
+@pytest.fixture(scope="session")
+def toy_digest(toy_reference) -> Callable[[int], str]:
+    """``toy_digest(n)``: the digest of ``toy_reference(n)`` (the reference the Ray, kill and
+    object-store runs must equal)."""
+
+    def digest(units: int) -> str:
+        return json.loads((toy_reference(units).parent / "digest.json").read_text())["digest"]
 
     return digest
 

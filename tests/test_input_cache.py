@@ -28,7 +28,7 @@ from homegrasp.cli.app import app
 from homegrasp.pipeline.input_cache import InputCache, tree_bytes
 from homegrasp.pipeline.testing import LocalS3Server
 
-from conftest import REPO, digest_of, hg, toy_run_args
+from conftest import REPO, environ_set, invoke_cli, root_digest, s3_environ, toy_run_args
 
 
 def _fetch_from(source: Path):
@@ -155,11 +155,9 @@ def test_cache_info_and_prune_commands(tmp_path):
 
 
 @pytest.mark.slow
-def test_units_with_inputs_above_the_limit_run_on_s3_and_the_cache_ends_under_it(tmp_path):
+def test_units_with_inputs_above_the_limit_run_on_s3_and_the_cache_ends_under_it(tmp_path, toy_reference, toy_digest):
     units = "6"
-    reference = tmp_path / "reference"
-    hg(tmp_path, *toy_run_args(reference, "--workers", "1"), HOMEGRASP_TOY_UNITS=units)
-    expected = digest_of(tmp_path, reference)
+    reference, expected = toy_reference(int(units)), toy_digest(int(units))  # a local run of the same units
     inputs_of_total = sum(tree_bytes(p) for p in (reference / "toy.sums").iterdir() if not p.name.startswith("."))
     one_numbers_unit = min(tree_bytes(p) for p in (reference / "toy.numbers").iterdir() if p.is_dir()
                            and not p.name.startswith("."))
@@ -167,11 +165,12 @@ def test_units_with_inputs_above_the_limit_run_on_s3_and_the_cache_ends_under_it
     assert limit < one_numbers_unit and limit < inputs_of_total  # every unit reading inputs exceeds the limit
     with LocalS3Server(log=tmp_path / "moto.log") as server:
         url = f"{server.make_bucket('homegrasp-cache')}/run"
-        # a cache of the test's own (not the test run's shared one): its contents are what is checked
-        out = hg(tmp_path, *toy_run_args(url, "--workers", "2", "--set", f"engine.worker_cache_bytes={limit}"),
-                 HOMEGRASP_TOY_UNITS=units, HOMEGRASP_CACHE=str(tmp_path / "cache"), **server.env()).stdout
-        assert f"{2 * int(units) + 1} units ran, 0 failed" in out, out
-        assert hg(tmp_path, "digest", url, **server.env()).stdout.split()[0] == expected
+        # in-process (nothing is killed); a cache of the test's own (not the test run's shared one): its
+        # contents are what is checked
+        with s3_environ(server), environ_set(HOMEGRASP_TOY_UNITS=units, HOMEGRASP_CACHE=str(tmp_path / "cache")):
+            out = invoke_cli(*toy_run_args(url, "--workers", "2", "--set", f"engine.worker_cache_bytes={limit}")).stdout
+            assert f"{2 * int(units) + 1} units ran, 0 failed" in out, out
+            assert root_digest(url) == expected
     cache = InputCache(tmp_path / "cache" / "units", limit_bytes=limit)
     left = cache.entries()
     assert sum(e.bytes for e in left) <= limit, left

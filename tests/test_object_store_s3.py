@@ -28,7 +28,7 @@ import pytest
 from homegrasp.pipeline.store import open_store
 from homegrasp.pipeline.testing import LocalS3Server
 
-from conftest import REPO, TOY_PLUGIN, environ_set, hg_command, hg_env, invoke_cli, root_digest, toy_run_args
+from conftest import REPO, TOY_PLUGIN, hg_command, hg_env, invoke_cli, root_digest, s3_environ, toy_run_args
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("s3")]  # one server for the module
 moto_server = pytest.importorskip("moto.server", reason="moto[server] is not installed (pip install -e '.[test]')")
@@ -41,15 +41,8 @@ def s3(tmp_path_factory):
     log = tmp_path_factory.mktemp("s3") / "moto.log"
     with LocalS3Server(log=log) as server:
         server.bucket = server.make_bucket("homegrasp-test")
-        # in-process readers (zarr, s3fs) find the server like the CLI does; fsspec reuses an
-        # S3FileSystem made for an earlier module's server (it caches instances by their
-        # arguments, not the environment): start and end without one.
-        with environ_set(**server.env()):
-            _fs_class().clear_instance_cache()
-            try:
-                yield server
-            finally:
-                _fs_class().clear_instance_cache()
+        with s3_environ(server):
+            yield server
 
 
 @pytest.fixture(scope="module")
@@ -62,14 +55,10 @@ def _url(s3, name: str) -> str:
     return f"{s3.bucket}/{name}-{uuid.uuid4().hex[:8]}"
 
 
-def _fs_class():
+def _fs():
     import s3fs
 
-    return s3fs.S3FileSystem
-
-
-def _fs():
-    return _fs_class()()
+    return s3fs.S3FileSystem()
 
 
 def _orphans(url: str, stage: str) -> list[str]:
