@@ -36,12 +36,15 @@ EVAL_OUT ?= eval
 
 venv: $(STAMP)
 
+# One pip pass (PyTorch is optional: it lets the suite train a tiny network on the loader, skipped
+# without it; where it cannot be installed the second pass installs the rest). pip only unpacks
+# (--no-compile); compileall then byte-compiles site-packages on every core (pip compiles one file
+# after another: about a third of its time).
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON_BOOT) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
-	# Optional: PyTorch lets the suite train a tiny network on the loader (skipped without it).
-	-$(PY) -m pip install --quiet -e '.[torch]'
+	$(PY) -m pip install --quiet --no-compile -e '.[test,torch]' || $(PY) -m pip install --quiet --no-compile -e '.[test]'
+	$(PY) -m compileall -q -j 0 $$($(PY) -c 'import sysconfig; print(sysconfig.get_path("purelib"))') > /dev/null || true
 	touch $(STAMP)
 
 dataset: $(STAMP)
@@ -56,6 +59,9 @@ evaluate: $(STAMP)
 # The whole suite on 2 xdist workers (PYTEST_WORKERS=0: in this process); tests that must not overlap
 # share an xdist_group (pyproject.toml, [tool.pytest.ini_options]).
 PYTEST_WORKERS ?= 2
+# Python writes its bytecode cache (__pycache__, git-ignored) even where PYTHONDONTWRITEBYTECODE is set:
+# every CLI subprocess, pool and Ray worker of the suite imports the package, and compiles it again without it.
+test test-durations test-fast: export PYTHONDONTWRITEBYTECODE :=
 PYTEST_XDIST := $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadgroup --no-loadscope-reorder)
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_XDIST) -q -ra --durations=25 tests
