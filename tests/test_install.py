@@ -44,7 +44,8 @@ def light_venv(tmp_path_factory, wheel) -> Path:
     assert _run(sys.executable, "-m", "venv", "--without-pip", str(venv), cwd=venv.parent).returncode == 0
     py = str(venv / "bin" / "python")
     pins = [f"{d}=={metadata.version(d)}" for d in ("numpy", "scipy", "zarr", "numcodecs")]
-    res = _run(sys.executable, "-m", "pip", "--python", py, "install", "--quiet", *pins, cwd=venv.parent)
+    # --no-compile: the test imports a few modules of these; byte-compiling all of scipy costs ~6 CPU-s
+    res = _run(sys.executable, "-m", "pip", "--python", py, "install", "--quiet", "--no-compile", *pins, cwd=venv.parent)
     assert res.returncode == 0, res.stderr
     res = _run(sys.executable, "-m", "pip", "--python", py, "install", "--quiet", "--no-deps", str(wheel),
                cwd=venv.parent)
