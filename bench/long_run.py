@@ -17,8 +17,10 @@ Phases (each recorded in ``DATA/long_run_state.json``; a re-started script skips
 phases it finished and resumes the dataset root, whose committed units are skipped):
 
 1. ``pilot``: every stage with ``--pilot-scenes`` scenes (objects, grasps, furniture and
-   the first scenes); images per scene from its done records pick N, the scene count
-   (``--scenes`` sets it), so that N scenes give ``--target-images`` with a margin.
+   the first scenes). N, the scene count (``--scenes`` sets it): the fewest scenes whose
+   expected images (max(lambda_i, min_images) of the furniture each scene draws, the
+   stage's own first draw), scaled by the pilot's committed / expected images, reach
+   ``--target-images`` x ``--margin``.
 2. ``kill_driver``: the run with N scenes; once ``--kill-driver-at`` of the scene units
    still to run are committed, SIGKILL of the driver; then whether its pool workers are
    gone (pid and parent pid of each, polled for ``--orphan-wait`` s).
@@ -279,6 +281,45 @@ def remaining(data: Path, args: argparse.Namespace, scenes: int) -> dict:
     return {"todo": todo, "retry": retry}
 
 
+def expected_images(data: Path, args: argparse.Namespace, scenes: int) -> list[float]:
+    """The expected images of each of the first ``scenes`` scenes: max(lambda_i, render.min_images)
+    of the furniture each scene draws (its generator's first draw, ``scene_simulation.unit_draws``,
+    exactly as the stage makes it, on the committed furniture)."""
+    from homegrasp.pipeline.testing import committed_inputs
+    from homegrasp.registry import REGISTRY
+    from homegrasp.schemas.config import load_config
+    from homegrasp.stages.scenes.scene_simulation import unit_draws
+
+    cfg = load_config("domestic", overrides={**config_for(data, args, scenes), "run": {"split": "train"}})
+    inputs = committed_inputs(data / "root", cfg, STAGE, registry=REGISTRY)
+    out = []
+    for i in range(scenes):
+        draws = unit_draws(cfg, f"train-{i:05d}", inputs)
+        out.append(sum(max(ann.lambda_i, cfg.scenes.render.min_images) for ann, _ in draws))
+    return out
+
+
+def choose_scenes(data: Path, args: argparse.Namespace) -> dict:
+    """The scene count: the fewest scenes whose expected images (``expected_images``), scaled by
+    the pilot's committed / expected images, reach ``--target-images`` x ``--margin``.
+    Images per scene vary ~5x between a small table and a large shelf, so the pilot's mean alone
+    is no estimate (its 4 scenes: 55 per scene, the first 300 scenes' expectation: 92)."""
+    c = scene_counters(data / "root")
+    pilot_expected = sum(expected_images(data, args, args.pilot_scenes))
+    ratio = c.get("images", 0) / pilot_expected if pilot_expected else 1.0
+    out = {"pilot_images": c.get("images", 0), "pilot_expected_images": round(pilot_expected, 1),
+           "pilot_ratio": round(ratio, 3)}
+    if args.scenes:
+        return {**out, "scenes": args.scenes}
+    expected = expected_images(data, args, 20 * max(1, math.ceil(args.target_images / 100)))
+    total = 0.0
+    for n, e in enumerate(expected, 1):
+        total += e * ratio
+        if total >= args.target_images * args.margin:
+            return {**out, "scenes": n, "expected_images": round(total)}
+    raise RuntimeError(f"{len(expected)} scenes are expected to give {total:.0f} images, short of the target")
+
+
 def scene_counters(root: Path) -> dict:
     recs = LocalStore(root).done_records(STAGE)
     tot: dict[str, float] = {}
@@ -359,10 +400,7 @@ class Run:
         if not self.done("pilot"):
             self.phase("pilot", a.pilot_scenes)
         if "scenes" not in self.state:
-            c = scene_counters(self.root)
-            per_scene = c.get("images", 0) / max(1, a.pilot_scenes)
-            self.state["pilot_images_per_scene"] = round(per_scene, 1)
-            self.state["scenes"] = a.scenes or math.ceil(a.target_images * a.margin / max(per_scene, 1.0))
+            self.state.update(choose_scenes(self.data, a))
             self.save()
         n = int(self.state["scenes"])
         todo = n - a.pilot_scenes
@@ -459,7 +497,7 @@ def report(r: Run) -> dict:
     worker_rss = sorted(workers.values())
     out = {
         "data": str(r.data), "scenes_configured": st.get("scenes"),
-        "pilot_images_per_scene": st.get("pilot_images_per_scene"),
+        "pilot": {k: st.get(k) for k in ("pilot_images", "pilot_expected_images", "pilot_ratio", "expected_images")},
         "scene_units_committed": c.get("units"), "scenes": int(scenes), "images": int(images),
         "target_images": r.args.target_images, "complete": st.get("complete"),
         "stage_cpu_s": round(stage_cpu, 1), "stage_cpu_s_per_image": round(per_image, 4) if per_image else None,
