@@ -21,12 +21,15 @@ phases it finished and resumes the dataset root, whose committed units are skipp
    expected images (max(lambda_i, min_images) of the furniture each scene draws, the
    stage's own first draw), scaled by the pilot's committed / expected images, reach
    ``--target-images`` x ``--margin``.
-2. ``kill_driver``: the run with N scenes; once ``--kill-driver-at`` of the scene units
-   still to run are committed, SIGKILL of the driver; then whether its pool workers are
-   gone (pid and parent pid of each, polled for ``--orphan-wait`` s).
-3. ``kill_worker``: the same command resumes; once ``--kill-worker-at`` are committed,
-   SIGKILL of the pool worker that used the most CPU in the last seconds (a unit in flight:
-   the attempts under ``scenes.simulate/.tmp`` at that moment are recorded); the run goes on.
+2. ``kill_driver``: the run with N scenes; ``--kill-delay-s`` after its ``--kill-driver-after``-th
+   committed scene unit, SIGKILL of the driver; then whether its pool workers are gone (pid
+   and parent pid of each, polled for ``--orphan-wait`` s). Units go largest first (a large
+   shelf's unit is ~10x a table's) and a SIGKILL loses what is in flight, so each kill comes
+   shortly after a unit starts.
+3. ``kill_worker``: the same command resumes; ``--kill-delay-s`` after its
+   ``--kill-worker-after``-th commit (default 0: after its start), SIGKILL of the pool worker
+   that used the most CPU in the last seconds (a unit in flight: the attempts under
+   ``scenes.simulate/.tmp`` at that moment are recorded); the run goes on.
 4. ``resume``: the same command until the plan has nothing left to run (a unit that failed
    as ``rejected`` -- a scene that could not be built after its re-draws -- stays failed;
    any other failure is an error of the run); more scenes are added while the committed
@@ -189,28 +192,67 @@ def _alive(pid: int) -> bool:
         return False
 
 
+class _Adopted:
+    """A driver this script did not start (``--adopt PID``: a run it watched before it was
+    restarted), with the ``Popen`` calls ``run_command`` uses; its exit status is unknown."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.returncode: int | None = None
+        self._p = psutil.Process(pid)
+
+    def poll(self) -> int | None:
+        if self.returncode is None and not _alive(self.pid):
+            self.returncode = -9 if self._killed else 0
+        return self.returncode
+
+    _killed = False
+
+    def wait(self) -> int | None:
+        try:
+            self._p.wait(timeout=60)
+        except psutil.TimeoutExpired:
+            pass
+        return self.poll()
+
+
 def run_command(cmd: list[str], env: dict, cwd: Path, log: Path, root: Path, period: float,
-                kill: str | None = None, kill_at: int = 0, orphan_wait: float = 30.0) -> dict:
-    """Run ``cmd`` (a ``homegrasp run``), sampling its tree; ``kill`` = "driver" or "worker":
-    SIGKILL that once ``kill_at`` scene units are committed. Returns what happened."""
+                kill: str | None = None, kill_after: int = 1, kill_delay_s: float = 30.0,
+                orphan_wait: float = 30.0, adopt: int | None = None) -> dict:
+    """Run ``cmd`` (a ``homegrasp run``; or watch the running driver ``adopt``), sampling its
+    tree; ``kill`` = "driver" or "worker": SIGKILL that ``kill_delay_s`` seconds after the
+    ``kill_after``-th scene unit this command commits (units are dispatched largest first and
+    a SIGKILL loses the units in flight, so it comes soon after a commit: the new unit in
+    flight has run ``kill_delay_s``). Returns what happened."""
     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     with log.open("a") as fh:
-        fh.write(f"\n### {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {' '.join(cmd)} (kill={kill})\n")
+        fh.write(f"\n### {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {' '.join(cmd)} (kill={kill}"
+                 + (f", adopted driver {adopt}" if adopt else "") + ")\n")
         fh.flush()
-        proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=fh, stderr=subprocess.STDOUT)
+        proc = _Adopted(adopt) if adopt else subprocess.Popen(cmd, cwd=cwd, env=env, stdout=fh,
+                                                              stderr=subprocess.STDOUT)
         sampler = TreeSampler(proc.pid, period)
         event: dict | None = None
         committed_start = _committed(root)
+        armed_at: float | None = None
         while proc.poll() is None:
             time.sleep(period)
-            if kill is None or event is not None or _committed(root) < kill_at:
+            if kill is None or event is not None:
+                continue
+            if armed_at is None:
+                if _committed(root) - committed_start >= kill_after:
+                    armed_at = time.perf_counter()
+                continue
+            if time.perf_counter() - armed_at < kill_delay_s:
                 continue
             if kill == "driver":
                 sampler.sample()
                 children = sampler.workers()
                 flight = _in_flight(root)
                 os.kill(proc.pid, signal.SIGKILL)
+                if isinstance(proc, _Adopted):
+                    proc._killed = True
                 proc.wait()
                 t_kill = time.perf_counter()
                 gone: dict[int, float | None] = dict.fromkeys(children)
@@ -249,7 +291,7 @@ def run_command(cmd: list[str], env: dict, cwd: Path, log: Path, root: Path, per
             "rusage_children_cpu_s": round(c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime, 1),
             "sampled_cpu_s": round(sum(p["cpu_s"] for p in procs.values()), 1),
             "committed_before": committed_start, "committed_after": _committed(root),
-            "kill": event, "processes": {str(k): v for k, v in procs.items()},
+            "kill": event, "processes": {str(k): v for k, v in procs.items()}, "adopted": adopt,
             "load_after": [round(x, 2) for x in os.getloadavg()]}
 
 
@@ -379,12 +421,15 @@ class Run:
         return _homegrasp("run", "--preset", "domestic", "--config", str(cfg), "--split", "train",
                           "--workers", str(self.args.workers), "--out", str(self.root))
 
-    def phase(self, name: str, scenes: int, kill: str | None = None, kill_at: int = 0) -> dict:
+    def phase(self, name: str, scenes: int, kill: str | None = None, kill_after: int = 1) -> dict:
         t = time.strftime("%H:%M:%S", time.gmtime())
+        adopt, self.args.adopt = self.args.adopt, None  # only the first command of this start
         print(f"  [{t}] {name}: {scenes} scenes, {_committed(self.root)} scene units committed"
-              + (f", SIGKILL {kill} at {kill_at}" if kill else ""), file=sys.stderr, flush=True)
+              + (f", SIGKILL {kill} {self.args.kill_delay_s} s after its commit {kill_after}" if kill else "")
+              + (f", adopted driver {adopt}" if adopt else ""), file=sys.stderr, flush=True)
         res = run_command(self.run_cmd(scenes), self.env, self.data, self.log, self.root, self.args.sample_s,
-                          kill=kill, kill_at=kill_at, orphan_wait=self.args.orphan_wait)
+                          kill=kill, kill_after=kill_after, kill_delay_s=self.args.kill_delay_s,
+                          orphan_wait=self.args.orphan_wait, adopt=adopt)
         res.update(phase=name, scenes=scenes, utc_end=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         if res["kill"] is None and res["rc"] not in (0, 1):  # 1: some units failed (their records say why)
             raise RuntimeError(f"{name}: {' '.join(res['cmd'])} exited {res['rc']}; see {self.log}")
@@ -403,11 +448,10 @@ class Run:
             self.state.update(choose_scenes(self.data, a))
             self.save()
         n = int(self.state["scenes"])
-        todo = n - a.pilot_scenes
         if not self.done("kill_driver"):
-            self.phase("kill_driver", n, "driver", a.pilot_scenes + max(1, round(a.kill_driver_at * todo)))
+            self.phase("kill_driver", n, "driver", a.kill_driver_after)
         if not self.done("kill_worker"):
-            self.phase("kill_worker", n, "worker", a.pilot_scenes + max(2, round(a.kill_worker_at * todo)))
+            self.phase("kill_worker", n, "worker", a.kill_worker_after)
         for _ in range(a.max_resumes):
             left = remaining(self.data, a, n)
             images = scene_counters(self.root).get("images", 0)
@@ -524,6 +568,8 @@ def report(r: Run) -> dict:
         "kills": [p["kill"] for p in phases if p["kill"]],
         "phases": [{k: v for k, v in p.items() if k != "processes"} for p in phases],
         "check": st.get("check"), "check_deep": st.get("check_deep"),
+        "status": subprocess.run(_homegrasp("status", str(root)), cwd=r.data, env=r.env, capture_output=True,
+                                 text=True).stdout.splitlines(),
         "run_log": log_summary(root),
     }
     return out
@@ -558,8 +604,11 @@ def main() -> None:
     ap.add_argument("--tables", type=int, default=6)
     ap.add_argument("--shelves", type=int, default=6)
     ap.add_argument("--no-ocrtoc", action="store_true", help="leave out the OCRTOC meshes of ../shared/data")
-    ap.add_argument("--kill-driver-at", type=float, default=0.3, help="fraction of the scene units to run")
-    ap.add_argument("--kill-worker-at", type=float, default=0.6, help="fraction of the scene units to run")
+    ap.add_argument("--kill-driver-after", type=int, default=2, help="SIGKILL the driver after its n-th commit")
+    ap.add_argument("--kill-worker-after", type=int, default=0, help="SIGKILL a worker after the n-th commit")
+    ap.add_argument("--kill-delay-s", type=float, default=30.0, help="seconds after that commit")
+    ap.add_argument("--adopt", type=int, default=None,
+                    help="watch this running driver (of the phase this start resumes) instead of starting one")
     ap.add_argument("--orphan-wait", type=float, default=30.0, help="seconds to wait for the workers to exit")
     ap.add_argument("--max-resumes", type=int, default=4)
     ap.add_argument("--deep-sample", type=int, default=200)
