@@ -8,7 +8,9 @@ restricted to a balanced view (``<root>/dataset.balance/<name>.<split>/``), and 
   ``input`` (3, H, W) uint8 RGB jet (channel-first, ``training.colormap``) of the noisy depth over ``depth_range``, ``depth``
   (H, W) float32, ``success``/``negative`` (H, W) bool, ``quat`` (4, H, W) float32,
   ``width`` (H, W) float32 ν = w / w_max, ``K`` (3, 3) the image's intrinsics, plus
-  ``shard``/``image_row`` ids. A balanced
+  ``shard``/``image_row`` ids. A successful grasp whose pixel's noisy depth lies more than
+  ``max_contact_error_m`` (0.01 m, the projection's tolerance; None: keep all) from its visible
+  contact's depth is left unlabelled: the input shows another surface there. A balanced
   view keeps the images with at least one selected grasp and only their selected
   grasps (background negatives stay).
 - ``view="vgqcnn"``: one item per grasp: ``image`` (32, 32) float32 noisy-depth crop
@@ -42,7 +44,9 @@ from .views import gpnetplus_targets, vgqcnn_crop
 SCENES_STAGE = "scenes.simulate"
 BALANCE_STAGE = "dataset.balance"
 META = "_homegrasp"
-GRASP_COLUMNS_GPNET = ("grasps/uv", "grasps/quat_cam", "grasps/width", "grasps/success", "grasps/psi")
+GRASP_COLUMNS_GPNET = ("grasps/uv", "grasps/quat_cam", "grasps/width", "grasps/success", "grasps/psi",
+                       "grasps/contact_depth")
+MAX_CONTACT_ERROR_M = 0.01  # success labels where the noisy depth is further than this from the contact: dropped
 GRASP_COLUMNS_VGQ = ("grasps/tcp_cam", "grasps/quat_cam", "grasps/success")
 
 
@@ -115,7 +119,8 @@ class GraspDataset:
 
     def __init__(self, root: str, split: str, view: str = "gpnetplus", balanced: str | None = None,
                  depth_range: tuple[float, float] = (0.2, 1.5), max_opening_m: float | None = None,
-                 crop_px: float | None = None, align: bool = True, cache_shards: int = 32):
+                 crop_px: float | None = None, align: bool = True, cache_shards: int = 32,
+                 max_contact_error_m: float | None = MAX_CONTACT_ERROR_M):
         if view not in ("gpnetplus", "vgqcnn"):
             raise ValueError(f"view must be 'gpnetplus' or 'vgqcnn', got {view!r}")
         if not depth_range[0] < depth_range[1]:
@@ -133,6 +138,7 @@ class GraspDataset:
         self.max_opening_m = float(max_opening_m)
         self.crop_px = crop_px
         self.align = align
+        self.max_contact_error_m = max_contact_error_m
         self._cache_size = cache_shards
         self._columns: OrderedDict[tuple[int, str], dict[str, np.ndarray]] = OrderedDict()
         self._shards: list[_Shard] | None = None
@@ -230,7 +236,8 @@ class GraspDataset:
         r = self._rows(s, m)
         targets = gpnetplus_targets(depth, seg, cols["grasps/uv"][r], cols["grasps/quat_cam"][r],
                                     cols["grasps/width"][r], cols["grasps/success"][r], cols["grasps/psi"][r],
-                                    self.max_opening_m, self.depth_range)
+                                    self.max_opening_m, self.depth_range, cols["grasps/contact_depth"][r],
+                                    self.max_contact_error_m)
         return {"input": depth_to_jet(depth, self.depth_range, channels_first=True),
                 "depth": depth.astype(np.float32, copy=False), **targets,
                 "K": np.asarray(cols["images/intrinsics"][m], dtype=np.float64),

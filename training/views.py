@@ -16,7 +16,8 @@ from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT  # 0 nothing, 1 floor, 2
 
 def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: np.ndarray, width: np.ndarray,
                       success: np.ndarray, psi: np.ndarray, max_opening_m: float,
-                      depth_range: tuple[float, float]) -> dict[str, np.ndarray]:
+                      depth_range: tuple[float, float], contact_depth: np.ndarray | None = None,
+                      max_contact_error_m: float | None = None) -> dict[str, np.ndarray]:
     """Per-pixel GP-net+ targets of one image (thesis §5.3, SPEC §8).
 
     depth: (H, W) float noisy depth (m, 0 = invalid); seg: (H, W) int segmentation;
@@ -31,6 +32,13 @@ def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: 
       width    (H, W) float32: ν = width / max_opening_m at grasp pixels, 0 elsewhere.
     Two grasps on one pixel: a success beats a failure, then the smaller psi wins
     (the projection rule, Algorithm 5.3).
+
+    With ``contact_depth`` ((n,) m, the camera z of each grasp's visible contact) and
+    ``max_contact_error_m``, a successful grasp whose pixel's ``depth`` differs from its contact's
+    depth by more than that is left unlabelled (neither success nor negative): the input shows
+    another surface there (the sensor model's bilinear jitter mixes object and background depth at
+    silhouettes), and a network that learnt the grasp at that pixel would put the TCP off the
+    object when its pixel is de-projected (``gpnetplus`` proposer).
     """
     H, W = depth.shape
     lo, hi = depth_range
@@ -50,8 +58,13 @@ def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: 
         win = idx[::-1][last]
         u, v = uv[win, 0], uv[win, 1]
         s = np.asarray(success, dtype=bool)[win]
-        success_mask[v, u] = s
+        keep = np.ones(len(win), dtype=bool)
+        if contact_depth is not None and max_contact_error_m is not None:
+            off = np.abs(depth[v, u].astype(np.float64) - np.asarray(contact_depth, dtype=np.float64)[win])
+            keep = ~s | (off <= max_contact_error_m)
+        u, v, s, win = u[keep], v[keep], s[keep], win[keep]
         negative[v, u] = ~s
+        success_mask[v, u] = s
         quat_map[:, v, u] = np.asarray(quat, dtype=np.float32)[win].T
         width_map[v, u] = (np.asarray(width, dtype=np.float64)[win] / max_opening_m).astype(np.float32)
     return {"success": success_mask, "negative": negative, "quat": quat_map, "width": width_map}
