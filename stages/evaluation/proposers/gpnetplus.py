@@ -19,7 +19,7 @@ grasp guiding, not GP-net+).
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import maximum_filter, minimum_filter
+from scipy.ndimage import maximum_filter
 
 from homegrasp.schemas.conventions import deproject, quat_to_matrix
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
@@ -28,25 +28,11 @@ from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps
 
 from .base import GraspProposal, Observation, ProposerError, resolve_attribute
 
-DEFAULT_DEPTH_WINDOW_PX = 1
-
-
-def contact_depth(depth: np.ndarray, window_px: int) -> np.ndarray:
-    """(H, W) depth (m, 0 invalid) -> (H, W) the nearest valid depth in the ``window_px`` × ``window_px``
-    window of each pixel (0 where the window holds none; 1: the depth itself)."""
-    if window_px <= 1:
-        return np.asarray(depth, dtype=np.float64)
-    far = np.where(depth > 0, np.asarray(depth, dtype=np.float64), np.inf)
-    near = minimum_filter(far, size=window_px, mode="constant", cval=np.inf)
-    return np.where(np.isfinite(near), near, 0.0)
-
 
 def proposals_from_maps(gc: np.ndarray, quat: np.ndarray, width: np.ndarray, depth: np.ndarray, K: np.ndarray,
-                        max_opening_m: float, threshold: float, nms_px: int, max_proposals: int,
-                        depth_window_px: int = 1) -> list[GraspProposal]:
+                        max_opening_m: float, threshold: float, nms_px: int, max_proposals: int) -> list[GraspProposal]:
     """gc (H, W), quat (4, H, W) wxyz R_cam_grasp, width (H, W) ν, depth (H, W) m (0 invalid), K (3, 3)
-    -> proposals (camera frame), best first (ties: row-major pixel order). The visible contact's depth is
-    ``contact_depth(depth, depth_window_px)`` at the pixel."""
+    -> proposals (camera frame), best first (ties: row-major pixel order)."""
     gc = np.where(depth > 0, np.nan_to_num(np.asarray(gc, dtype=np.float64)), 0.0)
     peaks = (gc >= threshold) & (gc == maximum_filter(gc, size=nms_px, mode="constant"))
     v, u = np.nonzero(peaks)
@@ -54,8 +40,7 @@ def proposals_from_maps(gc: np.ndarray, quat: np.ndarray, width: np.ndarray, dep
     v, u = v[order], u[order]
     if not len(v):
         return []
-    d = contact_depth(depth, depth_window_px) if depth_window_px > 1 else np.asarray(depth, dtype=np.float64)
-    p = deproject(np.stack([u, v], axis=-1), d[v, u], K)                           # (n, 3) visible contacts
+    p = deproject(np.stack([u, v], axis=-1), depth[v, u].astype(np.float64), K)     # (n, 3) visible contacts
     R = quat_to_matrix(np.moveaxis(quat[:, v, u], 0, -1))                          # (n, 3, 3)
     w = np.clip(width[v, u], 0.0, 1.0) * max_opening_m
     x = R[:, :, 0]
