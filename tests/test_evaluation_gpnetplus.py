@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from homegrasp.schemas.conventions import canonical_quat, deproject, intrinsic_matrix, matrix_to_quat
+from homegrasp.schemas.conventions import canonical_quat, deproject, intrinsic_matrix, matrix_to_quat, project, quat_to_matrix
 from homegrasp.stages.evaluation.proposers.base import load_proposer
 from homegrasp.stages.evaluation.proposers.gpnetplus import proposals_from_maps
+from homegrasp.training.views import visible_first
 
 
 def test_maps_to_proposals_put_the_tcp_behind_the_visible_contact():
@@ -35,6 +36,57 @@ def test_maps_to_proposals_put_the_tcp_behind_the_visible_contact():
     assert abs(abs(offset @ R[:, 0]) - 0.02) < 1e-6                      # along the closing axis (float32 depth)
     assert offset @ contact > 0                                          # away from the camera
     assert proposals_from_maps(gc, quat, width, depth, K, 0.08, 0.95, 5, 10) == []
+
+
+def test_label_maps_of_a_real_dataset_decode_to_the_stored_grasps(tiny_dataset):
+    """A perfectly trained network (the loader's own targets as its maps) decodes through the proposer to
+    the stored grasps: the same rotation and width, and the TCP within the projection's 1 cm of the stored
+    one (the visible contact is only that close to its pixel's de-projection), from the clean depth and,
+    for the success labels the loader keeps, from the noisy input. A wrong sign of the closing axis, a
+    missing or doubled w/2 or a wrong frame would put it >= w/2 (>= 1.5 cm here) off. About half the
+    stored rotations have x pointing from the hidden contact to the visible one: the loader turns them."""
+    from bench.label_maps import label_roundtrip
+
+    clean = label_roundtrip(str(tiny_dataset), "train", None, depth="clean")
+    assert len(clean["tcp_error_m"]) == clean["stored_successes"][0] > 20     # every stored success decoded
+    assert clean["tcp_error_m"].max() < 0.0101 and np.median(clean["tcp_error_m"]) < 0.006
+    assert clean["rotation_error_rad"].max() < 1e-5 and clean["width_error_m"].max() < 1e-6
+    assert 0.2 < clean["turned"].mean() < 0.8
+    noisy = label_roundtrip(str(tiny_dataset), "train")
+    assert len(noisy["tcp_error_m"]) >= 10
+    assert noisy["tcp_error_m"].max() < 0.016 and np.median(noisy["tcp_error_m"]) < 0.008
+    assert noisy["rotation_error_rad"].max() < 1e-5
+    # without the loader's rule, labels on silhouette pixels whose noisy depth is the background decode
+    # centimetres off the object
+    unfiltered = label_roundtrip(str(tiny_dataset), "train", None)
+    assert len(unfiltered["tcp_error_m"]) > len(noisy["tcp_error_m"])
+    assert np.mean(unfiltered["tcp_error_m"] > 0.02) > 0.1
+
+
+def test_labels_turn_the_closing_axis_to_point_from_the_visible_contact():
+    R = Rotation.from_euler("xyz", [0.3, 0.2, -0.7]).as_matrix()
+    tcp = np.array([0.05, -0.02, 0.7])
+    w = 0.06
+    q = canonical_quat(matrix_to_quat(R))
+    q_turned = canonical_quat(matrix_to_quat(R @ np.diag([-1.0, -1.0, 1.0])))       # the same grasp, jaws swapped
+    out = visible_first(np.stack([q, q_turned]), np.stack([tcp, tcp]), np.array([w, w]))
+    assert np.allclose(np.abs(np.sum(out * out[0], axis=1)), 1.0, atol=1e-6)        # one frame for both
+    x = quat_to_matrix(out[0])[:, 0]
+    assert np.linalg.norm(tcp - 0.5 * w * x) < np.linalg.norm(tcp + 0.5 * w * x)   # x leaves the visible contact
+    # the decoder reads a backwards x as the turned grasp: both maps give one TCP, behind the visible contact
+    H, W = 100, 100
+    K = intrinsic_matrix(300.0, 300.0, 49.5, 49.5)
+    visible = tcp - 0.5 * w * x
+    u, v = np.round(project(visible, K)).astype(int)
+    depth = np.full((H, W), visible[2], np.float32)
+    tcps = []
+    for qq in (out[0], q_turned if np.abs(q_turned @ out[0]) < 0.5 else q):
+        gc, quat, nu = np.zeros((H, W)), np.zeros((4, H, W)), np.full((H, W), w / 0.08)
+        gc[v, u], quat[:, v, u] = 1.0, qq
+        (p,) = proposals_from_maps(gc, quat, nu, depth, K, 0.08, 0.29, 3, 5)
+        tcps.append(p.T_cam_grasp[:3, 3])
+        assert np.allclose(p.T_cam_grasp[:3, 0], x, atol=1e-6)
+    assert np.allclose(tcps[0], tcps[1]) and np.linalg.norm(tcps[0] - tcp) < 0.003   # pixel centre vs contact
 
 
 def test_checkpoint_or_model_is_required():

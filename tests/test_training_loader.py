@@ -12,7 +12,7 @@ import zarr
 
 from homegrasp.pipeline.io.zarr_groups import read_group, write_group
 from homegrasp.schemas.config import load_config
-from homegrasp.schemas.conventions import quat_to_matrix
+from homegrasp.schemas.conventions import matrix_to_quat, quat_to_matrix
 from homegrasp.schemas.shard import SHARD_LAYOUT, SceneRecord, ShardAttrs
 from homegrasp.training.colormap import depth_to_jet, jet, jet_chw
 from homegrasp.training.fastread import ImageStackReader
@@ -62,13 +62,15 @@ def _tiny_root(tmp_path: Path) -> tuple[Path, dict]:
     quat[:, 3] = np.sin(0.1 * np.arange(7))
     K = np.array([[6.0, 0, 3.5], [0, 6.0, 2.5], [0, 0, 1]])
     contact = np.stack([(uv[:, 0] - 3.5) * 0.8 / 6, (uv[:, 1] - 2.5) * 0.8 / 6, np.full(7, 0.8)], 1)
+    x_axis = np.stack([np.cos(0.2 * np.arange(7)), np.sin(0.2 * np.arange(7)), np.zeros(7)], 1)   # of quat
+    tcp = contact + 0.5 * width[:, None] * x_axis
     arrays = {
         "scenes/object_offsets": np.array([0, 2]), "scenes/object_pose": np.repeat(np.eye(4)[None], 2, 0),
         "scenes/object_scale": np.ones(2),
         "images/depth_clean": depth, "images/depth_noisy": depth, "images/segmentation": seg,
         "images/intrinsics": K[None], "images/T_world_cam": np.eye(4)[None], "images/scene_index": np.array([0]),
         "images/grasp_offsets": np.array([0, 7]),
-        "grasps/uv": uv, "grasps/quat_cam": quat, "grasps/tcp_cam": contact, "grasps/width": width,
+        "grasps/uv": uv, "grasps/quat_cam": quat, "grasps/tcp_cam": tcp, "grasps/width": width,
         "grasps/success": success, "grasps/psi": psi, "grasps/beta": psi, "grasps/contact_depth": np.full(7, 0.8),
         "grasps/eps_fc": np.full(7, 0.5), "grasps/instance": np.array([0, 0, 0, 0, 0, 0, 1]),
         "grasps/grasp_index": np.arange(7), "grasps/run_index": np.zeros(7, int), "grasps/orientation_index": np.zeros(7, int),
@@ -106,11 +108,17 @@ def test_gpnetplus_targets_match_hand_computed(tmp_path):
     exp_quat = np.zeros((4, H, W), np.float32)
     exp_width = np.zeros((H, W), np.float32)
     # winners: row 0 at (2,1); row 1 at (3,1); row 3 (psi 0.3 < 0.5) at (4,2); row 5 (success) at (5,3); row 6
+    tcp, w = arrays["grasps/tcp_cam"], arrays["grasps/width"]
     for r in (0, 1, 3, 5, 6):
         u, v = arrays["grasps/uv"][r]
-        exp_quat[:, v, u] = q[r]
+        R = quat_to_matrix(q[r])
+        # x must leave the visible (nearer) contact: else the same grasp turned 180° about z
+        if np.linalg.norm(tcp[r] + 0.5 * w[r] * R[:, 0]) < np.linalg.norm(tcp[r] - 0.5 * w[r] * R[:, 0]):
+            R = R @ np.diag([-1.0, -1.0, 1.0])
+        exp_quat[:, v, u] = matrix_to_quat(R)
         exp_width[v, u] = np.float32(arrays["grasps/width"][r] / 0.08)
-    assert np.array_equal(item["quat"], exp_quat)
+    assert np.allclose(item["quat"], exp_quat, atol=1e-6)
+    assert not np.allclose(item["quat"][:, 1, 2], q[0])      # row 0's x pointed from hidden to visible: turned
     assert np.array_equal(item["width"], exp_width)
     level = np.clip((arrays["images/depth_noisy"][0] - np.float32(0.2)) / (np.float32(1.5) - np.float32(0.2)),
                     0, 1).astype(np.float32)

@@ -7,7 +7,8 @@ restricted to a balanced view (``<root>/dataset.balance/<name>.<split>/``), and 
 - ``view="gpnetplus"``: one item per image (see ``training.views.gpnetplus_targets``):
   ``input`` (3, H, W) uint8 RGB jet (channel-first, ``training.colormap``) of the noisy depth over ``depth_range``, ``depth``
   (H, W) float32, ``success``/``negative`` (H, W) bool, ``quat`` (4, H, W) float32,
-  ``width`` (H, W) float32 ν = w / w_max, ``K`` (3, 3) the image's intrinsics, plus
+  ``width`` (H, W) float32 ν = w / w_max (quaternions turned so that the closing axis points from
+  the visible contact to the hidden one, ``training.views.visible_first``), ``K`` (3, 3) the image's intrinsics, plus
   ``shard``/``image_row`` ids. A successful grasp whose pixel's noisy depth lies more than
   ``max_contact_error_m`` (0.01 m, the projection's tolerance; None: keep all) from its visible
   contact's depth is left unlabelled: the input shows another surface there. A balanced
@@ -45,7 +46,7 @@ SCENES_STAGE = "scenes.simulate"
 BALANCE_STAGE = "dataset.balance"
 META = "_homegrasp"
 GRASP_COLUMNS_GPNET = ("grasps/uv", "grasps/quat_cam", "grasps/width", "grasps/success", "grasps/psi",
-                       "grasps/contact_depth")
+                       "grasps/contact_depth", "grasps/tcp_cam")
 MAX_CONTACT_ERROR_M = 0.01  # success labels where the noisy depth is further than this from the contact: dropped
 GRASP_COLUMNS_VGQ = ("grasps/tcp_cam", "grasps/quat_cam", "grasps/success")
 
@@ -237,7 +238,7 @@ class GraspDataset:
         targets = gpnetplus_targets(depth, seg, cols["grasps/uv"][r], cols["grasps/quat_cam"][r],
                                     cols["grasps/width"][r], cols["grasps/success"][r], cols["grasps/psi"][r],
                                     self.max_opening_m, self.depth_range, cols["grasps/contact_depth"][r],
-                                    self.max_contact_error_m)
+                                    self.max_contact_error_m, cols["grasps/tcp_cam"][r])
         return {"input": depth_to_jet(depth, self.depth_range, channels_first=True),
                 "depth": depth.astype(np.float32, copy=False), **targets,
                 "K": np.asarray(cols["images/intrinsics"][m], dtype=np.float64),

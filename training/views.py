@@ -14,10 +14,35 @@ from homegrasp.schemas.conventions import canonical_quat, project, quat_multiply
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT  # 0 nothing, 1 floor, 2 furniture, 3 + i instance i
 
 
+HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])  # wxyz: 180° about the grasp z-axis (the jaws swap, same grasp)
+
+
+def visible_first(quat: np.ndarray, tcp_cam: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """(n, 4) wxyz R_cam_grasp -> (n, 4) float32 wxyz of the same grasps with the closing axis x
+    pointing from the visible contact (of the two contacts TCP ∓ (w/2)·x the one nearer the camera,
+    the rule of ``contact_projection.nearer_contact``) to the hidden one: R · Rz(180°) where the stored
+    x points the other way. The parallel-jaw grasp is symmetric about its approach axis, so this is
+    the same grasp; without it the x-axis sign at a pixel follows the order in which the grasp
+    sampler found the two contacts, which nothing in the image shows (eq. 5.3 scores R and
+    R · Rz(180°) as 90° apart, so a network would be asked to learn a coin flip).
+    tcp_cam (n, 3) m camera frame; width (n,) m."""
+    quat = np.asarray(quat, dtype=np.float64).reshape(-1, 4)
+    if not len(quat):
+        return quat.astype(np.float32)
+    x = quat_to_matrix(quat)[:, :, 0]
+    half = 0.5 * np.asarray(width, dtype=np.float64).reshape(-1, 1) * x
+    tcp = np.asarray(tcp_cam, dtype=np.float64).reshape(-1, 3)
+    backwards = np.linalg.norm(tcp + half, axis=1) < np.linalg.norm(tcp - half, axis=1)
+    out = quat.copy()
+    out[backwards] = canonical_quat(quat_multiply(quat[backwards], HALF_TURN_Z))
+    return out.astype(np.float32)
+
+
 def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: np.ndarray, width: np.ndarray,
                       success: np.ndarray, psi: np.ndarray, max_opening_m: float,
                       depth_range: tuple[float, float], contact_depth: np.ndarray | None = None,
-                      max_contact_error_m: float | None = None) -> dict[str, np.ndarray]:
+                      max_contact_error_m: float | None = None, tcp_cam: np.ndarray | None = None
+                      ) -> dict[str, np.ndarray]:
     """Per-pixel GP-net+ targets of one image (thesis §5.3, SPEC §8).
 
     depth: (H, W) float noisy depth (m, 0 = invalid); seg: (H, W) int segmentation;
@@ -28,7 +53,8 @@ def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: 
       negative (H, W) bool: a tested, failed grasp's contact, or a non-object pixel
                (segmentation < 3) whose depth is valid and inside ``depth_range``
                (outside it the input carries no depth, so the pixel has no label);
-      quat     (4, H, W) float32: the grasp quaternion at grasp pixels, 0 elsewhere;
+      quat     (4, H, W) float32: the grasp quaternion at grasp pixels, 0 elsewhere (with
+               ``tcp_cam`` (n, 3): turned by ``visible_first``, x from the visible contact inwards);
       width    (H, W) float32: ν = width / max_opening_m at grasp pixels, 0 elsewhere.
     Two grasps on one pixel: a success beats a failure, then the smaller psi wins
     (the projection rule, Algorithm 5.3).
@@ -65,7 +91,10 @@ def gpnetplus_targets(depth: np.ndarray, seg: np.ndarray, uv: np.ndarray, quat: 
         u, v, s, win = u[keep], v[keep], s[keep], win[keep]
         negative[v, u] = ~s
         success_mask[v, u] = s
-        quat_map[:, v, u] = np.asarray(quat, dtype=np.float32)[win].T
+        q = np.asarray(quat, dtype=np.float32)[win]
+        if tcp_cam is not None:
+            q = visible_first(q, np.asarray(tcp_cam)[win], np.asarray(width)[win])
+        quat_map[:, v, u] = q.T
         width_map[v, u] = (np.asarray(width, dtype=np.float64)[win] / max_opening_m).astype(np.float32)
     return {"success": success_mask, "negative": negative, "quat": quat_map, "width": width_map}
 

@@ -10,9 +10,10 @@ Maps to proposals (``proposals_from_maps``): pixels with valid depth and ĝc ≥
 acceptance threshold γ, 0.29 in the thesis, §5.5.1) that are the maximum of their
 ``nms_px`` × ``nms_px`` window (non-maximum suppression), best ``max_proposals`` first. A pixel is
 the visible contact (as in the training labels, Algorithm 5.3): its de-projected point p, the
-closing axis x of the predicted rotation and the width w = ν w_max put the TCP at
-p + (w/2) s x, with the sign s that moves it away from the camera (the hidden contact is the far
-one). With ``guided`` the confidence of non-object pixels is set to 0 (the thesis gave GP-net this
+closing axis x of the predicted rotation and the width w = ν w_max put the TCP at p + (w/2) x, x
+pointing from the visible contact to the hidden one as in the labels (``training.views.visible_first``);
+a predicted x that would put the hidden contact p + w x nearer the camera than p is read as the same
+grasp turned 180° about its approach axis. With ``guided`` the confidence of non-object pixels is set to 0 (the thesis gave GP-net this
 grasp guiding, not GP-net+).
 """
 
@@ -43,9 +44,12 @@ def proposals_from_maps(gc: np.ndarray, quat: np.ndarray, width: np.ndarray, dep
     p = deproject(np.stack([u, v], axis=-1), depth[v, u].astype(np.float64), K)     # (n, 3) visible contacts
     R = quat_to_matrix(np.moveaxis(quat[:, v, u], 0, -1))                          # (n, 3, 3)
     w = np.clip(width[v, u], 0.0, 1.0) * max_opening_m
-    x = R[:, :, 0]
-    s = np.where(np.einsum("ij,ij->i", x, p) >= 0, 1.0, -1.0)
-    tcp = p + (0.5 * w * s)[:, None] * x
+    # the training labels' x points from the visible contact to the hidden one (``training.views.visible_first``):
+    # where the predicted x would put the hidden contact nearer the camera than the pixel's, the same grasp
+    # turned 180° about its approach axis (x, y -> -x, -y) is meant
+    back = 2.0 * np.einsum("ij,ij->i", R[:, :, 0], p) + w < 0
+    R[back] = R[back] @ np.diag([-1.0, -1.0, 1.0])
+    tcp = p + (0.5 * w)[:, None] * R[:, :, 0]
     out = []
     for i in range(len(v)):
         T = np.eye(4)
