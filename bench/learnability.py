@@ -11,8 +11,9 @@ the dataset and the evaluations are engine roots, so their committed units are s
    ``ROOT/train-P/n<N>/`` (checkpoint.npz, log.json, log.png: loss per head per step, validation loss
    per epoch); and ``--steps 0`` for ``untrained/`` (random weights of the same architecture);
 3. **evaluate**: ``homegrasp evaluate --preset sim-<setup>`` into ``ROOT/eval-<setup>`` for
-   ``oracle``, ``antipodal-depth``, every checkpoint and the untrained network, on the same
-   held-out scenes (test-split objects; domestic: test-split furniture);
+   ``oracle``, ``label-maps`` (the oracle's grasps as GP-net+ maps through the network's decoding: a
+   perfectly trained network, ``bench/label_maps.py``), ``antipodal-depth``, every checkpoint and the
+   untrained network, on the same held-out scenes (test-split objects; domestic: test-split furniture);
 4. **report**: one JSON line and one summary line: GSR, CR, VCR, Γ with 95 % bootstrap CIs per N
    and per baseline, outcome shares, proposals per attempt, stop reasons, training CPU-s per N,
    and ``bar_met``: at the largest N on sim-tabletop the trained network's GSR CI lies entirely
@@ -42,7 +43,8 @@ from homegrasp.stages.evaluation.proposers.base import proposer_slug
 from homegrasp.training.gpnetplus_model import load_validation_items, read_train_log
 from homegrasp.training.loader import GraspDataset
 
-BASELINES = ("oracle", "antipodal-depth")
+BASELINES = ("oracle", "label-maps", "antipodal-depth")
+LABEL_MAPS = str(Path(__file__).with_name("label_maps.py")) + ":make_proposer"  # a perfectly trained GP-net+
 TRIALS_STAGE = "evaluation.trials"
 SCENES_STAGE = "evaluation.scenes"
 DATA_STAGES = "objects.prepare,objects.grasps,furniture.annotate,objects.select,scenes.simulate"  # no balanced views
@@ -229,8 +231,9 @@ def label_diagnostics(checkpoint: str, items: list[dict], threshold: float = 0.2
 
 def proposers(trained: dict[int, dict], untrained: dict) -> dict[str, tuple[str, dict]]:
     """label -> (proposer spec, options) of everything the bench evaluates, in the order it evaluates them
-    (what the bar needs first: antipodal-depth and the largest N, then the untrained net, the oracle and
-    the smaller N)."""
+    (what the bar needs first: antipodal-depth and the largest N, then the untrained net, the oracle, the
+    oracle's labels through the GP-net+ decoding (``label_maps.py``: a perfectly trained network) and the
+    smaller N)."""
     nets = {f"n{n}": ("gpnetplus", {"checkpoint": meta["checkpoint"]}) for n, meta in sorted(trained.items())}
     labels = sorted(nets, key=lambda k: -int(k[1:]))
     out: dict[str, tuple[str, dict]] = {"antipodal-depth": ("antipodal-depth", {})}
@@ -238,6 +241,7 @@ def proposers(trained: dict[int, dict], untrained: dict) -> dict[str, tuple[str,
         out[labels[0]] = nets[labels[0]]
     out["untrained"] = ("gpnetplus", {"checkpoint": untrained["checkpoint"]})
     out["oracle"] = ("oracle", {})
+    out["label-maps"] = (LABEL_MAPS, {})
     out.update({k: nets[k] for k in labels[1:]})
     return out
 
@@ -310,7 +314,7 @@ def plot_curve(result: dict, path: Path) -> None:
                 lo = [p[1]["value"] - p[1]["ci"][0] for p in pts]
                 hi = [p[1]["ci"][1] - p[1]["value"] for p in pts]
                 ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label="GP-net+ (trained)")
-            for label, colour in (("antipodal-depth", "tab:red"), ("oracle", "tab:green"), ("untrained", "tab:grey")):
+            for label, colour in (("antipodal-depth", "tab:red"), ("oracle", "tab:green"), ("label-maps", "tab:olive"), ("untrained", "tab:grey")):
                 e = ev.get(label)
                 if e and e[metric]["value"] is not None:
                     ax.axhline(e[metric]["value"], color=colour, label=label)

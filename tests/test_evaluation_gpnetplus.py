@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from homegrasp.schemas.conventions import canonical_quat, deproject, intrinsic_matrix, matrix_to_quat, project, quat_to_matrix
+from homegrasp.schemas.conventions import (
+    canonical_quat,
+    deproject,
+    intrinsic_matrix,
+    matrix_to_quat,
+    project,
+    quat_to_matrix,
+)
 from homegrasp.stages.evaluation.proposers.base import load_proposer
 from homegrasp.stages.evaluation.proposers.gpnetplus import proposals_from_maps
 from homegrasp.training.views import visible_first
@@ -131,7 +138,7 @@ def test_bench_trains_and_evaluates_on_its_code_path(tiny_dataset, tmp_path):
     assert diag["success_pixels"] == int(item["success"].sum())
 
     props = proposers({6: meta}, untrained)
-    assert set(props) == {"oracle", "antipodal-depth", "untrained", "n6"}
+    assert set(props) == {"oracle", "label-maps", "antipodal-depth", "untrained", "n6"}
     one = {"n6": ("gpnetplus", {**props["n6"][1], "threshold": 0.0})}   # 30 steps: accept any confidence
     small = ["objects.sets=[pybullet-household]", "objects.max_per_set=3", "grasps.target_count=30",
              "evaluation.object_split=all", "evaluation.objects_per_scene=[3]"]

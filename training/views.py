@@ -13,7 +13,6 @@ import numpy as np
 from homegrasp.schemas.conventions import canonical_quat, project, quat_multiply, quat_to_matrix
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT  # 0 nothing, 1 floor, 2 furniture, 3 + i instance i
 
-
 HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])  # wxyz: 180° about the grasp z-axis (the jaws swap, same grasp)
 
 
