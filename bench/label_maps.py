@@ -6,7 +6,8 @@ median of each successful run of orientations, width = contact distance). Each b
 labels make of it (``training.views.gpnetplus_targets``, Algorithm 5.3): at the pixel of its visible contact
 (the one nearer the camera, ``contact_projection.nearer_contact``) the grasp quaternion R_cam_grasp
 (``visible_first``: x from the visible contact inwards), the
-relative width ν = w / w_max and a confidence ĝc (the oracle's quality, mapped into [threshold, 1]). The
+relative width ν = w / w_max and a confidence ĝc (the oracle's quality, mapped into [threshold, 1]), where
+the noisy depth meets the contact (``max_contact_error_m``, the loader's rule for success labels). The
 maps then go through ``proposals_from_maps`` with the noisy depth of the observation, as a network's maps
 would. Its GSR next to the oracle's says what the decoding (pixel -> contact -> TCP) loses on a perfect
 network; it is not a proposer a user would deploy (it uses the simulator).
@@ -28,11 +29,13 @@ from homegrasp.training.loader import MAX_CONTACT_ERROR_M, SCENES_STAGE, GraspDa
 from homegrasp.training.views import visible_first
 
 
-def label_maps(proposals: list[GraspProposal], K: np.ndarray, shape: tuple[int, int], max_opening_m: float,
-               threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def label_maps(proposals: list[GraspProposal], K: np.ndarray, depth: np.ndarray, max_opening_m: float,
+               threshold: float, max_contact_error_m: float | None = MAX_CONTACT_ERROR_M
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Grasps (camera frame) -> GP-net+ maps (gc (H, W), quat (4, H, W) wxyz, ν (H, W)) at their visible
-    contacts' pixels; a pixel taken twice keeps the higher quality."""
-    H, W = shape
+    contacts' pixels, where ``depth`` (H, W) (the noisy input, m) lies within ``max_contact_error_m`` of
+    the contact's depth (the loader's rule; None: everywhere); a pixel taken twice keeps the higher quality."""
+    H, W = depth.shape
     gc, quat, nu = np.zeros((H, W)), np.zeros((4, H, W)), np.zeros((H, W))
     q = np.array([p.quality for p in proposals])
     lo, hi = (q.min(), q.max()) if len(q) else (0.0, 1.0)
@@ -42,6 +45,8 @@ def label_maps(proposals: list[GraspProposal], K: np.ndarray, shape: tuple[int, 
         visible = ends[int(np.argmin(np.linalg.norm(ends, axis=1)))]
         u, v = np.round(project(visible, K)).astype(int)
         if not (0 <= u < W and 0 <= v < H):
+            continue
+        if max_contact_error_m is not None and abs(float(depth[v, u]) - visible[2]) > max_contact_error_m:
             continue
         gc[v, u] = threshold + (1.0 - threshold) * ((qual - lo) / (hi - lo) if hi > lo else 1.0)
         quat[:, v, u] = visible_first(matrix_to_quat(R)[None], t[None], np.array([w]))[0]
@@ -53,13 +58,16 @@ class LabelMapProposer:
     uses_segmentation = True
     uses_simulator = True
 
-    def __init__(self, grasps_per_object: int = 12, enough: int = 3, threshold: float = 0.29, nms_px: int = 11):
+    def __init__(self, grasps_per_object: int = 12, enough: int = 3, threshold: float = 0.29, nms_px: int = 11,
+                 max_contact_error_m: float | None = MAX_CONTACT_ERROR_M):
         self.oracle = OracleProposer(grasps_per_object=grasps_per_object, enough=enough)
         self.threshold, self.nms_px = float(threshold), int(nms_px)
+        self.max_contact_error_m = max_contact_error_m
 
     def propose(self, obs: Observation, rng: np.random.Generator) -> list[GraspProposal]:
         labels = self.oracle.propose(obs, rng)
-        gc, quat, nu = label_maps(labels, obs.K, obs.depth.shape, obs.gripper.max_opening_m, self.threshold)
+        gc, quat, nu = label_maps(labels, obs.K, obs.depth, obs.gripper.max_opening_m, self.threshold,
+                                  self.max_contact_error_m)
         return proposals_from_maps(gc, quat, nu, obs.depth, obs.K, obs.gripper.max_opening_m, self.threshold,
                                    self.nms_px, 50)
 
