@@ -32,7 +32,7 @@ from homegrasp.stages.tabletop.tabletop_scenes import (
     swept_gripper,
     unit_slices,
 )
-from homegrasp.training.loader import GraspDataset
+from homegrasp.training.loader import MAX_CONTACT_ERROR_M, GraspDataset
 
 from conftest import copy_root
 from stage_runs import run_stages_for_test
@@ -195,7 +195,12 @@ def test_tabletop_preset_runs_checks_and_labels(tmp_path, preset, per_unit):
     if view == "gpnetplus":
         g0 = read_all_grasps(open_shard(store.unit_dir("scenes.simulate", item["shard"])))
         off = np.asarray(open_shard(store.unit_dir("scenes.simulate", item["shard"]))["images/grasp_offsets"][...])
-        assert int(item["success"].sum()) == int(g0["success"][off[0]:off[1]].sum())
+        rows = slice(int(off[0]), int(off[1]))
+        uv, depth = g0["uv"][rows], item["depth"]
+        # the success labels: stored successes whose noisy depth meets the visible contact (the loader's rule)
+        meets = np.abs(depth[uv[:, 1], uv[:, 0]].astype(np.float64) - g0["contact_depth"][rows].astype(np.float64)) \
+            <= MAX_CONTACT_ERROR_M
+        assert int(item["success"].sum()) == int((g0["success"][rows] & meets).sum())
         assert item["input"].shape == (3, 120, 160)
     else:
         assert len(ds) == n_all and item["image"].shape == (32, 32)
