@@ -63,7 +63,7 @@ def ray_cluster():
     port = _free_port()
     ray_bin = str(Path(sys.executable).with_name("ray"))
     subprocess.run([ray_bin, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}",
-                    f"--temp-dir={base / 'r'}", "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
+                    f"--temp-dir={base / 'r'}", "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats", "--include-log-monitor=false"],
                    env=env, check=True, capture_output=True, timeout=120)
     try:
         yield {"address": f"127.0.0.1:{port}", "env": env, "marker": str(base)}

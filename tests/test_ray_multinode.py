@@ -95,7 +95,7 @@ def test_losing_a_ray_node_mid_run_loses_nothing(tmp_path, two_hosts, toy_digest
                      (h["b"], [f"--address={h['ip_a']}:{port}", f"--node-ip-address={h['ip_b']}"])):
         node_env = dict(env, TMPDIR=str(h["base"] / ns))
         (h["base"] / ns).mkdir()
-        subprocess.run(["ip", "netns", "exec", ns, ray_bin, "start", *args, "--num-cpus=1", "--disable-usage-stats"],
+        subprocess.run(["ip", "netns", "exec", ns, ray_bin, "start", *args, "--num-cpus=1", "--disable-usage-stats", "--include-log-monitor=false"],
                        env=node_env, check=True, capture_output=True, timeout=180)
 
     root = tmp_path / "ray"

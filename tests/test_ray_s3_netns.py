@@ -49,11 +49,11 @@ def test_a_worker_node_without_the_drivers_filesystem_writes_its_units_to_the_bu
         (h["base"] / "b").mkdir()
         subprocess.run(["ip", "netns", "exec", h["a"], ray_bin, "start", "--head", f"--node-ip-address={h['ip_a']}",
                         f"--port={port}", f"--temp-dir={h['base'] / 'a'}", "--include-dashboard=false", "--num-cpus=1",
-                        "--disable-usage-stats"], env=dict(env, TMPDIR=str(h["base"] / "a")), check=True,
+                        "--disable-usage-stats", "--include-log-monitor=false"], env=dict(env, TMPDIR=str(h["base"] / "a")), check=True,
                        capture_output=True, timeout=180)
         # Host B: its own mount namespace with the test directory hidden (the node keeps it).
         join = (f"mount -t tmpfs tmpfs {tmp_path} && test ! -e {tmp_path}/driver-only && exec {ray_bin} start "
-                f"--address={h['ip_a']}:{port} --node-ip-address={h['ip_b']} --num-cpus=1 --disable-usage-stats")
+                f"--address={h['ip_a']}:{port} --node-ip-address={h['ip_b']} --num-cpus=1 --disable-usage-stats --include-log-monitor=false")
         res = subprocess.run(["ip", "netns", "exec", h["b"], "unshare", "--mount", "--propagation", "private", "sh",
                               "-c", join], env=dict(env, TMPDIR=str(h["base"] / "b")), capture_output=True, text=True,
                              timeout=180)
