@@ -4,8 +4,8 @@ mesh (issue 20: p99 <= 2 mm and max <= 4 mm, or a ``hull deviation`` note).
 
 Per object, with one CoACD cache for the run: ``prepare_object`` with the old default
 (``coacd_refine: []``, the ``fast`` profile only), then with the configured refinement
-(``objects.coacd_refine``; the ``fast`` hulls come from the cache, so the second CPU
-figure is what the refinement adds). Reported per object: hull count, p99 / max
+(``objects.coacd_refine``, each candidate also tightened where ``objects.hull_tighten``; the
+``fast`` hulls come from the cache, so the second CPU figure is what the refinement adds). Reported per object: hull count, p99 / max
 outward deviation (mm), the share above 2 mm, CPU-s of each pass, the notes about hulls;
 and the share of objects within the bound without a note. Prints a JSON document and a
 one-line summary; ``--out FILE`` also writes the JSON there.
@@ -61,6 +61,11 @@ def _prepare(entry: ObjectEntry, config, cache: Path) -> dict:
             "notes": [n for n in rec.notes if "hull" in n or "wall" in n or "repaired" in n]}
 
 
+def _median(values: list) -> float | None:
+    v = sorted(x for x in values if x is not None)
+    return None if not v else float(v[len(v) // 2] if len(v) % 2 else (v[len(v) // 2 - 1] + v[len(v) // 2]) / 2)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--names", default=None, help="comma-separated OCRTOC names (default: all 20)")
@@ -96,6 +101,9 @@ def main() -> None:
               "old_within": sum(within(r["old"]) for r in rows), "new_within": sum(within(r["new"]) for r in rows),
               "new_noted": sum(any(x.startswith("hull deviation") for x in r["new"].get("notes", [])) for r in rows),
               "new_rejected": sum("rejected" in r["new"] for r in rows),
+              "new_tightened": sum(any(x.startswith("hulls tightened") for x in r["new"].get("notes", [])) for r in rows),
+              "hulls_old_median": _median([r["old"].get("n_hulls") for r in rows]),
+              "hulls_new_median": _median([r["new"].get("n_hulls") for r in rows]),
               "old_cpu_s": round(sum(r["old"]["cpu_s"] for r in rows), 1),
               "new_extra_cpu_s": round(sum(r["new"]["cpu_s"] for r in rows), 1),
               "per_object": rows}
@@ -105,7 +113,9 @@ def main() -> None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text + "\n")
     print(f"hull_bound: {result['new_within']}/{n} within {bound[0]:g}/{bound[1]:g} mm without a note "
-          f"(fast only: {result['old_within']}/{n}), {result['new_noted']} noted, {result['new_rejected']} rejected; "
+          f"(fast only: {result['old_within']}/{n}), {result['new_noted']} noted, {result['new_rejected']} rejected, "
+          f"{result['new_tightened']} with tightened hulls; hulls median {result['hulls_old_median']} -> "
+          f"{result['hulls_new_median']}; "
           f"CoACD+prepare CPU-s fast {result['old_cpu_s']}, refinement adds {result['new_extra_cpu_s']}")
 
 

@@ -1,13 +1,16 @@
-"""Hull deviation (stages/objects/hull_deviation.py) on shapes whose answer is known,
-and on pybullet's concave real meshes (mug, duck)."""
+"""Hull deviation (stages/objects/hull_deviation.py) and hull tightening
+(``convex_decomposition.tighten_hulls``) on shapes whose answer is known, and on pybullet's
+concave real meshes (mug, duck)."""
 
 from pathlib import Path
 
 import numpy as np
 import pybullet_data
+import pytest
 import trimesh
 
 from homegrasp.pipeline.io.meshes import read_obj_pieces
+from homegrasp.stages.objects.convex_decomposition import tighten_hulls
 from homegrasp.stages.objects.hull_deviation import hull_deviation, outward_deviation
 from homegrasp.stages.objects.mesh_cleaning import clean_mesh, load_mesh_file
 
@@ -102,3 +105,27 @@ def test_pybullet_vhacd_pieces_stand_out_of_the_duck_and_fill_the_mug():
     m = hull_deviation(mug.vertices, mug.faces, mug_pieces, _rng())
     assert not m.signed and m.n_hulls == len(mug_pieces)
     assert m.max_m > 0.02 and m.p99_m > 0.01, m
+
+
+def test_hulls_that_overhang_the_l_are_cut_back_to_its_arms():
+    """Two boxes covering the L, each standing out of it (one 20 mm past the end of its arm,
+    one 10 mm above and below the L and 20 mm past its arm): conv(L ∩ box) is exactly the
+    arm, so the tightened hulls deviate 0 with the arms' volumes; the L's own hull (one
+    piece over the notch) holds the L, so it stays as it is (a/2 over the notch)."""
+    l_mesh, _ = _l_shape()
+    over_a = trimesh.creation.box((2.5 * A, A, H), trimesh.transformations.translation_matrix((1.25 * A, A / 2, H / 2)))
+    over_b = trimesh.creation.box((A, 2.5 * A, H + 0.02), trimesh.transformations.translation_matrix((A / 2, 1.25 * A, H / 2)))
+    hulls = [over_a.vertices, over_b.vertices]
+    before = hull_deviation(l_mesh.vertices, l_mesh.faces, hulls, _rng())
+    assert before.max_m > 0.019, before
+    tight = tighten_hulls(l_mesh, hulls)
+    assert len(tight) == 2
+    for h, (lo, hi) in zip(tight, [((0, 0, 0), (2 * A, A, H)), ((0, 0, 0), (A, 2 * A, H))]):
+        assert np.allclose(h.min(axis=0), lo, atol=1e-7) and np.allclose(h.max(axis=0), hi, atol=1e-7), h
+        assert trimesh.convex.convex_hull(h).volume == pytest.approx(np.prod(np.subtract(hi, lo)), rel=1e-5)
+    after = hull_deviation(l_mesh.vertices, l_mesh.faces, tight, _rng())
+    assert after.max_m < 1e-6, after
+    one = tighten_hulls(l_mesh, [l_mesh.vertices])
+    assert len(one) == 1 and trimesh.convex.convex_hull(one[0]).volume == pytest.approx(l_mesh.convex_hull.volume, rel=1e-5)
+    # a hull beside the L holds none of it: dropped
+    assert tighten_hulls(l_mesh, [l_mesh.vertices + [0.2, 0, 0], l_mesh.vertices])[0].shape == one[0].shape

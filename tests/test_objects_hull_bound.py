@@ -42,11 +42,16 @@ def test_pybullet_mug_hulls_meet_the_bound_and_leave_the_cup_open(pybullet_mug):
     """Rim grasp on pybullet's mug (cup: inner radius 32.6 mm, outer 41 mm, cavity from
     z = 8.6 mm to the rim at 100 mm, handle along +y): TCP over the wall at z = 90 mm,
     approach down, open 80 mm, so one pad (x in [-13, -3] mm) hangs inside the cup. The
-    shipped V-HACD pieces fill the cup (p99 ~20 mm); the prepared hulls must not."""
+    shipped V-HACD pieces fill the cup (p99 ~20 mm); the prepared hulls must not. The ladder:
+    ``fast`` skipped (the pieces stand out by more than 5x the bound), ``fine`` (p99 2.85 mm)
+    tightened to 1.75 mm -- one CoACD run (~43 CPU-s) where fast, fine and finer took ~130."""
     rec, files = pybullet_mug
     d = rec.hull_deviation
     assert d.p99_m <= CFG.objects.hull_p99_bound_m and d.max_m <= CFG.objects.hull_max_bound_m, d
     assert rec.decomposition == "coacd" and any(n.startswith("hulls refined: source_pieces") for n in rec.notes)
+    # the V-HACD pieces (p99 ~20 mm) are far out: fast is skipped; fine's hulls cut back to the solid meet the bound
+    assert any("; 1 CoACD decomposition(s) tried" in n for n in rec.notes), rec.notes
+    assert any(n.startswith("hulls tightened") for n in rec.notes), rec.notes
     g = box_gripper(CFG.gripper)
     rim = _rim_poses(make_transform(DOWN, [0.0368, 0.0, 0.09])[None], rec.com_source)
     hulls = obstacle_from_hulls(files["hulls"])

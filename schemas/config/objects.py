@@ -80,6 +80,13 @@ class ObjectsConfig(Section):
     hull_p99_bound_m: float = Field(0.002, gt=0.0, description="Bound on the 99th percentile of the hulls' outward "
                                                                "deviation from the visual mesh (m).")
     hull_max_bound_m: float = Field(0.004, gt=0.0, description="Bound on the largest outward deviation (m).")
+    hull_tighten: bool = Field(True, description="Where the bound fails, also try each candidate's hulls cut back to the "
+                                                 "solid they cover (conv(mesh ∩ hull): the union still covers the mesh "
+                                                 "and stands out no farther).")
+    hull_skip_factor: float = Field(
+        5.0, ge=1.0, description="Where a candidate's p99 exceeds this many times hull_p99_bound_m, the next "
+                                 "refinement rung is skipped (one at a time, never the last): one rung does not "
+                                 "close so wide a gap.")
     max_hull_deviation_m: float | None = Field(
         None, gt=0.0, description="Reject an object whose hulls still deviate by more than this (max, m) after refinement "
                                   "(None: prepare it with a 'hull deviation' note).")

@@ -10,6 +10,10 @@ Inputs that need no decomposition are detected first:
 - a mesh that is (almost) convex itself -> one hull;
 - a collision mesh that already consists of convex pieces (pybullet's V-HACD'd
   random objects, OCRTOC ``collision.obj``) -> those pieces (see ``pieces_if_convex``).
+
+``tighten_hulls`` cuts hulls back to the solid they cover: each hull H becomes
+conv(M ∩ H), the convex hull of the part of the solid M inside it. Since
+M ∩ H ⊆ conv(M ∩ H) ⊆ H, the union still covers M and no point stands out farther than before.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ from scipy.spatial import ConvexHull, QhullError
 from homegrasp.pipeline.io.objects import read_hulls, write_hulls
 from homegrasp.schemas.config.objects import CoacdParams
 
-__all__ = ["mesh_hash", "is_convex", "pieces_if_convex", "decompose"]
+from .mesh_cleaning import to_manifold
+
+__all__ = ["mesh_hash", "is_convex", "pieces_if_convex", "decompose", "tighten_hulls"]
 
 CONVEX_VOLUME_RATIO = 0.98  # volume / hull volume above this: treat the mesh as one convex piece
 
@@ -104,3 +110,23 @@ def decompose(mesh: trimesh.Trimesh, params: CoacdParams, cache_dir: Path,
         count("coacd_decompositions", 1)
     write_hulls(path, hulls)
     return hulls
+
+
+def tighten_hulls(solid: trimesh.Trimesh, hulls: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Each hull (a (k, 3) vertex array, m) replaced by the convex hull of the part of
+    ``solid`` (closed 2-manifold, same frame) inside it: conv(M ∩ H), with manifold3d's
+    boolean intersection and hull. A hull that holds no volume of the solid is dropped.
+    The union of the result covers as much of the solid as the union of ``hulls`` and lies
+    inside it (up to float32 rounding, ~1e-8 m); returned as (k', 3) float64 arrays."""
+    import manifold3d
+
+    m = to_manifold(solid)
+    out = []
+    for h in hulls:
+        cut = m ^ manifold3d.Manifold.hull_points(np.asarray(h, dtype=np.float64))
+        if cut.is_empty():
+            continue
+        pts = np.asarray(cut.hull().to_mesh().vert_properties, dtype=np.float64)[:, :3]
+        if len(pts) >= 4 and _hull_volume(pts) > 0:
+            out.append(pts)
+    return out

@@ -241,7 +241,8 @@ def repair_nonmanifold(m: trimesh.Trimesh, max_voxel_volume_change: float = 0.02
                        f"{'; '.join(tried)}, limit {100 * max_voxel_volume_change:g} %)")
 
 
-def _to_manifold(m: trimesh.Trimesh):
+def to_manifold(m: trimesh.Trimesh):
+    """``m`` (a closed 2-manifold surface) as a ``manifold3d.Manifold`` (float32 vertices)."""
     import manifold3d
 
     return manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, dtype=np.float32),
@@ -265,7 +266,7 @@ def solid_wall(m: trimesh.Trimesh, thickness_m: float) -> tuple[trimesh.Trimesh,
     half = 0.5 * thickness_m
     for comp in m.split(only_watertight=False):
         if comp.is_watertight and comp.volume > 0:
-            parts.append(_to_manifold(comp))
+            parts.append(to_manifold(comp))
             continue
         n_walled += 1
         v = np.asarray(comp.vertices, dtype=np.float64)

@@ -28,7 +28,7 @@ from homegrasp.schemas.config.objects import COACD_PROFILES
 from homegrasp.schemas.objects import HullDeviation, ObjectRecord, StablePose
 from homegrasp.stages.sim.gripper_model import load_gripper
 
-from .convex_decomposition import decompose, is_convex, mesh_hash, pieces_if_convex
+from .convex_decomposition import decompose, is_convex, mesh_hash, pieces_if_convex, tighten_hulls
 from .hull_deviation import hull_deviation
 from .mesh_cleaning import apply_scale, clean_mesh, load_mesh_file, solid_wall, validate_extent
 from .object_metrics import angular_deficit_entropy, complexity_value, stable_poses
@@ -129,18 +129,22 @@ def bounded_hulls(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray]
     """Hulls whose union stays within the hull bound of ``mesh`` (the object's solid, m).
 
     Measures ``hulls`` (``hull_deviation``, the object's own generator); while the bound
-    fails, decomposes ``mesh`` with CoACD at ``coacd_profile`` (when the hulls were not
-    CoACD's: source pieces, a single hull) and then each of ``coacd_refine`` in turn (cached);
-    an empty ``coacd_refine`` only measures.
+    fails, tries in turn: the hulls cut back to the solid (``tighten_hulls``, where
+    ``hull_tighten``), then CoACD at ``coacd_profile`` (when the hulls were not CoACD's:
+    source pieces, a single hull) and each of ``coacd_refine`` (cached), each followed by
+    its tightened hulls. Where the last candidate's p99 stands above the bound by more than
+    ``hull_skip_factor`` times, the next rung is skipped (one at a time, never the last: one
+    rung does not close so wide a gap -- pybullet's V-HACD mug at p99 20.9 mm goes past
+    ``fast``, 5.95 mm, to ``fine``). An empty ``coacd_refine`` only measures.
     The first candidate within the bound wins, else the one with the smallest max deviation,
     with a ``hull deviation`` note -- or UnitRejected where the config sets
     ``max_hull_deviation_m`` and it is exceeded. Returns (hulls, decomposition, deviation)."""
     def measure(h: list[np.ndarray]) -> HullDeviation:
         return hull_deviation(mesh.vertices, mesh.faces, h, id_rng(object_id + "/hull_deviation"))
 
-    tried = [(hulls, decomposition, measure(hulls))]
+    tried = [(hulls, decomposition, measure(hulls), False)]
     if decomposition == "procedural_parts" or _within_bound(tried[0][2], cfg):
-        return tried[0]
+        return tried[0][:3]
     if not mesh.is_watertight and cfg.coacd_refine:  # source pieces of an open visual mesh: CoACD cuts its wall
         try:
             mesh, wall_note = solid_wall(mesh, cfg.surface_wall_thickness_m)
@@ -148,21 +152,40 @@ def bounded_hulls(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray]
             pass
         else:
             notes.append(wall_note.replace("(rendered mesh unchanged)", "for the hulls (rendered mesh unchanged)"))
-            tried = [(hulls, decomposition, measure(hulls))]
-    if mesh.is_watertight and cfg.coacd_refine:  # CoACD needs a solid to cut
+            tried = [(hulls, decomposition, measure(hulls), False)]
+
+    def tightened(h: list[np.ndarray], kind: str) -> bool:
+        """Append ``h`` cut back to the solid; True if that is within the bound."""
+        t = tighten_hulls(mesh, h) if cfg.hull_tighten and kind != "single_hull" else []
+        if t:
+            tried.append((t, kind, measure(t), True))
+        return bool(t) and _within_bound(tried[-1][2], cfg)
+
+    if mesh.is_watertight and cfg.coacd_refine and not tightened(hulls, decomposition):  # CoACD needs a solid
         first = (cfg.coacd_profile,) if decomposition != "coacd" else ()
-        for profile in first + tuple(p for p in cfg.coacd_refine if p != cfg.coacd_profile):
+        ladder = first + tuple(p for p in cfg.coacd_refine if p != cfg.coacd_profile)
+        skipped = False
+        for i, profile in enumerate(ladder):
+            far = tried[-1][2].p99_m > cfg.hull_skip_factor * cfg.hull_p99_bound_m
+            if far and not skipped and i < len(ladder) - 1:
+                skipped = True
+                continue
+            skipped = False
             h = decompose(mesh, COACD_PROFILES[profile], cache_dir, count)
             if not h:
                 continue
-            tried.append((h, "coacd", measure(h)))
-            if _within_bound(tried[-1][2], cfg):
+            tried.append((h, "coacd", measure(h), False))
+            if _within_bound(tried[-1][2], cfg) or tightened(h, "coacd"):
                 break
     best = tried[-1] if _within_bound(tried[-1][2], cfg) else min(tried, key=lambda t: t[2].max_m)
     if best is not tried[0]:
         d0 = tried[0][2]
+        n_coacd = sum(t[1] == "coacd" and not t[3] for t in tried[1:])
         notes.append(f"hulls refined: {tried[0][1]} ({d0.n_hulls} hulls) stood out by p99 {1000 * d0.p99_m:.2f} mm / "
-                     f"max {1000 * d0.max_m:.2f} mm; {len(tried) - 1} CoACD decomposition(s) tried")
+                     f"max {1000 * d0.max_m:.2f} mm; {n_coacd} CoACD decomposition(s) tried")
+    if best[3]:
+        notes.append(f"hulls tightened: each hull cut back to the solid it covers, conv(mesh ∩ hull) "
+                     f"({best[2].n_hulls} hulls, p99 {1000 * best[2].p99_m:.2f} mm / max {1000 * best[2].max_m:.2f} mm)")
     d = best[2]
     if not _within_bound(d, cfg):
         text = (f"hull deviation: p99 {1000 * d.p99_m:.2f} mm, max {1000 * d.max_m:.2f} mm above the bound "
@@ -170,7 +193,7 @@ def bounded_hulls(object_id: str, mesh: trimesh.Trimesh, hulls: list[np.ndarray]
         if cfg.max_hull_deviation_m is not None and d.max_m > cfg.max_hull_deviation_m:
             raise UnitRejected(f"{text}; objects.max_hull_deviation_m is {1000 * cfg.max_hull_deviation_m:g} mm")
         notes.append(text)
-    return best
+    return best[:3]
 
 
 def _collision_hulls(path: Path, scale: np.ndarray, T: np.ndarray, visual_path: Path, cfg, cache_dir: Path,
