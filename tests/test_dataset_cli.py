@@ -179,15 +179,19 @@ def test_real_tiny_dataset_end_to_end(tmp_path, tiny_dataset):
     n_images = sum(len(np.asarray(read_group(store.unit_dir("scenes.simulate", k))["images/scene_index"][...]))
                    for k in shards)
     ds = GraspDataset(str(root), "train")
-    assert len(ds) == n_images > 0
-    n_pos = 0
+    every = GraspDataset(str(root), "train", max_contact_error_m=None)  # every success label kept
+    assert len(ds) == len(every) == n_images > 0
+    n_pos = n_all = 0
     for i in range(len(ds)):
-        it = ds[i]
+        it, it_all = ds[i], every[i]
         assert not (it["success"] & it["negative"]).any()
         assert np.all(it["width"][it["success"]] <= 1.0 + 1e-6)            # ν = w / 0.08 for successes
+        assert not (it["success"] & ~it_all["success"]).any()              # the depth rule only removes labels
         n_pos += int(it["success"].sum())
+        n_all += int(it_all["success"].sum())
     st = compute_stats(root)
-    assert n_pos == st["splits"]["train"]["positives"]                    # one record per pixel
+    assert n_all == st["splits"]["train"]["positives"]                    # one record per pixel
+    assert 0 < n_pos <= n_all
     out = tmp_path / "insp.png"
     assert CliRunner().invoke(app, ["inspect", str(root), "-o", str(out)]).exit_code == 0
     assert _png_size(out) == INSPECT_SIZE_PX
