@@ -29,7 +29,7 @@ from homegrasp.stages.scenes.scene_simulation import (
     input_cache_info,
 )
 
-from conftest import copy_root, invoke_cli
+from conftest import copy_root
 from stage_runs import run_stages_for_test
 
 
@@ -65,20 +65,17 @@ def test_a_unit_is_read_once_and_again_after_a_new_commit(tmp_path):
 
 
 @pytest.mark.slow
-def test_digest_does_not_depend_on_which_worker_ran_which_unit(tmp_path, tiny_upstream):
-    over = ["--set", "scenes.scenes_per_split.train=3", "--set", "scenes.scenes_per_split.val=0",
-            "--set", "scenes.scenes_per_split.test=0"]
-    config = load_config("tiny", overrides={"scenes": {"scenes_per_split": {"train": 3, "val": 0, "test": 0}}})
-    # Two copies of the tiny upstream (the scene counts are unit-listing fields: its units stay valid).
-    a, b = copy_root(tiny_upstream, tmp_path / "a"), copy_root(tiny_upstream, tmp_path / "b")
+def test_digest_does_not_depend_on_which_worker_ran_which_unit(tmp_path, tiny_upstream, tiny_dataset):
+    """b is ``tiny_dataset``: its scene units ran through the CLI on 2 pool workers (each process
+    with its own cold cache); a runs the same units here, one after the other in this process."""
+    config = load_config("tiny")
+    a = copy_root(tiny_upstream, tmp_path / "a")
     # a: every scene unit in this one process, one after the other (the cache is warm after the first).
     clear_input_cache()
     report = run_stages_for_test(a, config, stages=[NAME], workers=1)
-    assert report.failed == 0 and report.ran == 3
+    assert report.failed == 0 and report.ran == 2
     assert input_cache_info()["hits"] > 0
-    # b: the same units on 2 pool workers through the CLI.
-    invoke_cli("run", "--preset", "tiny", "--out", str(b), "--stages", NAME, "--workers", "2", *over)
-    recs_a, recs_b = open_store(a).done_records(NAME), open_store(b).done_records(NAME)
+    recs_a, recs_b = open_store(a).done_records(NAME), open_store(tiny_dataset).done_records(NAME)
     assert len({r.pid for r in recs_b.values()}) == 2, "both pool workers ran units"
-    assert open_store(a).dataset_digest([NAME]) == open_store(b).dataset_digest([NAME])
+    assert open_store(a).dataset_digest([NAME]) == open_store(tiny_dataset).dataset_digest([NAME])
     assert {k: r.digest for k, r in recs_a.items()} == {k: r.digest for k, r in recs_b.items()}

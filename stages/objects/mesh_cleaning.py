@@ -128,6 +128,39 @@ def _shells_at_manifold_edges(m: trimesh.Trimesh) -> list[np.ndarray]:
     return [np.flatnonzero(labels == c) for c in range(n_comp)]
 
 
+def _surface_voxels(m: trimesh.Trimesh, pitch: float, max_levels: int = 10,
+                    chunk_points: int = 4_000_000) -> trimesh.voxel.VoxelGrid:
+    """The voxels (side ``pitch``, m; centres on the grid ``k * pitch`` of ``m``'s frame) that
+    ``m``'s surface passes through, as trimesh's ``voxelized`` finds them: points on every face
+    no farther apart than ``pitch / 2``, each rounded to its voxel. The points are a barycentric
+    grid of 2^k divisions per face (k from the face's longest edge, at most ``max_levels``),
+    written straight into a dense grid: trimesh subdivides the whole mesh and de-duplicates its
+    vertices at every level, 15-20x slower on a 30 cm book at 1.3 mm pitch."""
+    tri = np.asarray(m.vertices, dtype=np.float64)[np.asarray(m.faces, dtype=np.int64)]  # (F, 3 corners, xyz)
+    corners = tri.reshape(-1, 3)
+    lo = np.round(corners.min(axis=0) / pitch).astype(np.int64)  # rounding is monotone: a face's extremes are corners
+    hi = np.round(corners.max(axis=0) / pitch).astype(np.int64)
+    grid = np.zeros(tuple(hi - lo + 1), dtype=bool)
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    ratio = np.maximum(longest / (0.5 * pitch), 1.0)
+    levels = np.minimum(np.ceil(np.log2(ratio)).astype(np.int64), max_levels)
+    for k in np.unique(levels):
+        n = 1 << int(k)
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        inside = i + j <= n
+        a, b = i[inside] / n, j[inside] / n
+        weights = np.stack([1.0 - a - b, a, b], axis=1)  # (P, 3 corners)
+        faces = tri[levels == k]
+        per = max(1, chunk_points // len(weights))
+        for s in range(0, len(faces), per):
+            points = np.einsum("pc,fcx->fpx", weights, faces[s:s + per]).reshape(-1, 3)
+            idx = np.round(points / pitch).astype(np.int64) - lo
+            grid[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    return trimesh.voxel.VoxelGrid(trimesh.voxel.encoding.DenseEncoding(grid),
+                                   transform=trimesh.transformations.scale_and_translate(scale=pitch,
+                                                                                        translate=lo * pitch))
+
+
 def _voxel_remesh(m: trimesh.Trimesh, cells: int) -> trimesh.Trimesh | None:
     """A closed 2-manifold surface of the solid that ``m`` (any closed-looking surface)
     encloses, from its filled voxel grid (``cells`` voxels along the longest extent),
@@ -135,7 +168,7 @@ def _voxel_remesh(m: trimesh.Trimesh, cells: int) -> trimesh.Trimesh | None:
     import manifold3d
 
     pitch = float(m.extents.max()) / cells
-    surface = m.voxelized(pitch)
+    surface = _surface_voxels(m, pitch)
     grid = surface.copy().fill()
     filled = np.asarray(grid.matrix, dtype=bool)
     if not filled.any() or filled.shape != surface.matrix.shape:
