@@ -28,7 +28,8 @@ import os
 import shutil
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,6 +79,19 @@ def _open_locked(lease: Path, exclusive: bool, wait: bool) -> int | None:
         if same:
             return fd
         os.close(fd)  # an evictor unlinked this lease file while we waited: take the new one
+
+
+@contextmanager
+def host_lock(path: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``path`` (created if absent) for the block: one process of
+    the host at a time does what it guards; the others wait. A process that dies releases it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = _open_locked(path, exclusive=True, wait=True)
+    assert fd is not None  # a waiting lock is always taken
+    try:
+        yield
+    finally:
+        os.close(fd)
 
 
 def _read_size(fd: int) -> int | None:

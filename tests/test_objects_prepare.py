@@ -86,6 +86,36 @@ def _l_shape_manifest(tmp_path: Path) -> Path:
     return root / "set.yaml"
 
 
+def _decompose_after(barrier, mesh_file: str, cache: str) -> tuple[dict, list]:
+    from homegrasp.schemas.config.objects import COACD_PROFILES
+    from homegrasp.stages.objects.convex_decomposition import decompose
+
+    mesh = trimesh.load(mesh_file, force="mesh")
+    counts: dict = {}
+    barrier.wait()  # both processes ask for the same entry at the same moment
+    hulls = decompose(mesh, COACD_PROFILES["fast"], Path(cache), lambda k, v: counts.__setitem__(k, v))
+    return counts, hulls
+
+
+def test_two_processes_wanting_one_decomposition_run_coacd_once(tmp_path, monkeypatch):
+    """Two processes of one host on one cache, the same L-shape at the same moment: one runs
+    CoACD, the other waits on the entry's lock and reads its file."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    mesh_file = _l_shape_manifest(tmp_path).with_name("ell.stl")
+    ctx = mp.get_context("fork")
+    barrier = ctx.Manager().Barrier(2)
+    with ProcessPoolExecutor(2, mp_context=ctx) as pool:
+        runs = [f.result() for f in [pool.submit(_decompose_after, barrier, str(mesh_file), str(tmp_path / "c"))
+                                     for _ in range(2)]]
+    assert sorted(c.get("coacd_decompositions", 0) for c, _ in runs) == [0, 1], runs
+    assert sorted(c.get("coacd_cache_hits", 0) for c, _ in runs) == [0, 1], runs
+    (_, a), (_, b) = runs
+    assert len(a) >= 2 and len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
 def test_coacd_cache_second_run_decomposes_nothing(tmp_path, monkeypatch):
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     cfg = _cfg([str(_l_shape_manifest(tmp_path))])

@@ -27,6 +27,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
+from homegrasp.pipeline.input_cache import host_lock
 from homegrasp.pipeline.io.objects import read_hulls, write_hulls
 from homegrasp.schemas.config.objects import CoacdParams
 
@@ -88,27 +89,35 @@ def decompose(mesh: trimesh.Trimesh, params: CoacdParams, cache_dir: Path,
 
     Looks up ``<cache_dir>/coacd/<mesh_hash>.npz`` first; on a miss runs CoACD (fixed
     seed 0, so reruns agree), stores the result, and calls ``count("coacd_decompositions", 1)``.
-    Cache hits call ``count("coacd_cache_hits", 1)``.
+    Cache hits call ``count("coacd_cache_hits", 1)``. A miss is computed under a host lock
+    (``<cache_dir>/coacd/.<mesh_hash>.lock``): a second process that needs the same entry
+    meanwhile waits for it and reads it.
     """
     import coacd
 
     key = mesh_hash(mesh.vertices, mesh.faces, {"coacd": params.model_dump(mode="json"), "v": 1})
     path = Path(cache_dir) / "coacd" / f"{key}.npz"
-    if path.is_file():
-        hulls = read_hulls(path)
-        if count:
-            count("coacd_cache_hits", 1)
-        return hulls
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32)),
-                            threshold=params.threshold, max_convex_hull=params.max_convex_hull,
-                            preprocess_resolution=params.preprocess_resolution, resolution=params.resolution,
-                            mcts_nodes=params.mcts_nodes, mcts_iterations=params.mcts_iterations,
-                            decimate=params.decimate, max_ch_vertex=params.max_ch_vertex, seed=0)
-    hulls = [np.asarray(v, dtype=np.float64) for v, _f in parts if len(v) >= 4]
+    if not path.is_file():
+        # processes of one host that need the same decomposition (pool workers, concurrent runs on
+        # one cache) wait for the first one instead of running CoACD again
+        with host_lock(path.with_name(f".{key}.lock")):
+            if not path.is_file():
+                coacd.set_log_level("error")
+                parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices, dtype=np.float64),
+                                                   np.asarray(mesh.faces, dtype=np.int32)),
+                                        threshold=params.threshold, max_convex_hull=params.max_convex_hull,
+                                        preprocess_resolution=params.preprocess_resolution,
+                                        resolution=params.resolution, mcts_nodes=params.mcts_nodes,
+                                        mcts_iterations=params.mcts_iterations, decimate=params.decimate,
+                                        max_ch_vertex=params.max_ch_vertex, seed=0)
+                hulls = [np.asarray(v, dtype=np.float64) for v, _f in parts if len(v) >= 4]
+                if count:
+                    count("coacd_decompositions", 1)
+                write_hulls(path, hulls)
+                return hulls
+    hulls = read_hulls(path)
     if count:
-        count("coacd_decompositions", 1)
-    write_hulls(path, hulls)
+        count("coacd_cache_hits", 1)
     return hulls
 
 
