@@ -121,30 +121,36 @@ def test_lock_blocks_a_second_writer_and_stale_locks_are_taken_over(tmp_path):
     assert not (store.meta / "lock.json").exists()
 
 
-def _kill_run_after(tmp_path: Path, root: Path, seconds: float) -> None:
+def _kill_run_after(tmp_path: Path, root: Path, commits: int) -> None:
+    """Start a 10-unit toy run on 2 pool workers and SIGKILL it (the driver and its workers, like a
+    machine dying) as soon as ``commits`` toy.numbers units are committed."""
     proc = subprocess.Popen(hg_command(*toy_run_args(root, "--workers", "2")), cwd=REPO,
                             env=hg_env(tmp_path, HOMEGRASP_TOY_DELAY_S="0.3", HOMEGRASP_TOY_UNITS="10"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    time.sleep(seconds)
-    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool workers, like a machine dying
+    done = root / "_homegrasp" / "done" / "toy.numbers"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None and len(list(done.glob("*.json"))) < commits:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
 
 
 @pytest.mark.slow
 def test_sigkill_and_resume_gives_the_same_digest(tmp_path, toy_digest, monkeypatch):
+    """Killed early (after 2 of 10 units) and late (after 7), each run resumes to the digest of
+    an uninterrupted run, with no temporary files left."""
     expected = toy_digest(10)
-    interrupted = 0
-    for i, delay in enumerate((1.2, 2.5, 4.0)):
+    for i, commits in enumerate((2, 7)):
         root = tmp_path / f"killed{i}"
-        _kill_run_after(tmp_path, root, delay)
-        interrupted += len(open_store(root).committed_keys("toy.numbers")) < 10
+        _kill_run_after(tmp_path, root, commits)
+        committed = len(open_store(root).committed_keys("toy.numbers"))
+        assert commits <= committed < 10, f"the kill after {commits} commits found {committed} committed"
         with monkeypatch.context() as env:  # the resumed run (in-process) sees what the killed one saw
             env.setenv("HOMEGRASP_TOY_DELAY_S", "0.3")
             env.setenv("HOMEGRASP_TOY_UNITS", "10")
             invoke_cli(*toy_run_args(root, "--workers", "2"))
         assert root_digest(root) == expected
         assert not any((root / "toy.numbers" / ".tmp").glob("*"))
-    assert interrupted >= 1, "no kill landed before the run finished: the test would prove nothing"
 
 
 def test_a_stage_must_not_use_the_global_numpy_rng(monkeypatch, tmp_path):
