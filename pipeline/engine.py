@@ -396,6 +396,9 @@ def run_pipeline(config: HomegraspConfig, root: str | Path, registry: StageRegis
                       counters=rep.counters)
             log.flush()
         report = RunReport(run_id=run_id, stages=reports, seconds=time.perf_counter() - t_run)
+        if lock.beat_errors:  # the lock may have looked stale to another run meanwhile
+            echo(f"warning: {lock.beat_errors} lock heartbeat(s) failed (last: {lock.last_beat_error})")
+            log.event("lock_heartbeat_errors", count=lock.beat_errors, last=lock.last_beat_error)
         log.event("run_end", ran=report.ran, failed=report.failed, seconds=round(report.seconds, 3))
         if report.ran == 0 and report.failed == 0:
             echo("nothing to do: every unit is already committed")

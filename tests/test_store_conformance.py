@@ -265,6 +265,7 @@ def test_the_lock_admits_one_live_writer_and_a_stale_lock_is_taken_over(store):
     heir.acquire()
     assert heir.took_over_from is not None and heir.took_over_from.run_id == "run-dead"
     heir.release()
+    gone.release()  # its heartbeat thread stops (the lock was taken over: nothing deleted)
 
 
 def test_contenders_for_a_stale_lock_cannot_both_win(store):
@@ -296,6 +297,42 @@ def test_contenders_for_a_stale_lock_cannot_both_win(store):
     with pytest.raises(LockHeld, match=won[0]):
         store.lock("run-late", stale_after_s=30).acquire()
     winner.release()
+    stale.release()
+
+
+def test_a_failing_heartbeat_is_recorded_and_the_lock_keeps_beating(tmp_path):
+    """A store that stops answering (here its writes raise what s3fs lets through from botocore,
+    not an OSError) must not kill the heartbeat thread: each failure is counted with its reason,
+    and the beats resume when the store answers again."""
+    from homegrasp.pipeline.store.lock import FileLock
+
+    store = open_store(tmp_path / "r")
+    store.meta.mkdir(parents=True, exist_ok=True)
+
+    class Flaky:
+        down = False
+
+        def __getattr__(self, name):
+            return getattr(store, name)
+
+        def write_json(self, rel, payload):
+            if self.down:
+                raise RuntimeError("Could not connect to the endpoint URL")
+            store.write_json(rel, payload)
+
+    files = Flaky()
+    lock = FileLock(files, store.root, "run-flaky", stale_after_s=60, heartbeat_s=0.05)
+    lock.acquire()
+    files.down = True
+    time.sleep(0.3)
+    assert lock._thread is not None and lock._thread.is_alive()
+    assert lock.beat_errors >= 2 and lock.last_beat_error == "RuntimeError: Could not connect to the endpoint URL"
+    files.down = False
+    before = json.loads(store.read_text(lock.rel))["heartbeat"]
+    time.sleep(0.3)
+    assert json.loads(store.read_text(lock.rel))["heartbeat"] > before
+    lock.release()
+    assert store.read_text(lock.rel) is None
 
 
 def test_open_store_picks_the_backend(tmp_path):

@@ -78,6 +78,8 @@ class RunLock(ABC):
         self._thread: threading.Thread | None = None
         self._started = time.time()
         self.took_over_from: LockRecord | None = None
+        self.beat_errors = 0  # heartbeats that failed (the store unreachable, ...); the next beat tries again
+        self.last_beat_error: str | None = None
 
     # -- what the two algorithms do differently -------------------------------------
     @abstractmethod
@@ -137,8 +139,10 @@ class RunLock(ABC):
                 if not self._still_mine():
                     return  # lost the lock (taken over): stop beating; release() will not delete it
                 self.files.write_json(self.rel, self._record(self._started).model_dump(mode="json"))
-            except OSError:
-                continue  # a transient store error: the next beat tries again
+            except Exception as exc:  # any client error (s3fs lets botocore's connection errors through)
+                # recorded, not raised: a dead heartbeat thread would let the lock go stale unseen
+                self.beat_errors += 1
+                self.last_beat_error = f"{type(exc).__name__}: {exc}"
 
     def release(self) -> None:
         self._stop.set()
