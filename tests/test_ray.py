@@ -103,7 +103,7 @@ def test_ray_cluster_run_survives_a_killed_worker(tmp_path, ray_cluster, toy_dig
     assert addrs and all(a.removeprefix("::ffff:").startswith("127.") or a == "::1" for a in addrs), addrs
 
     root = tmp_path / "ray"
-    env = hg_env(tmp_path, HOMEGRASP_TOY_UNITS="8", HOMEGRASP_TOY_DELAY_S="1.5")
+    env = hg_env(tmp_path, HOMEGRASP_TOY_UNITS="8", HOMEGRASP_TOY_DELAY_S="0.8")
     env.update({k: v for k, v in ray_cluster["env"].items() if k.startswith("RAY_") or k == "TMPDIR"})
     proc = subprocess.Popen(hg_command(*toy_run_args(root, "--executor", "ray", "--ray-address",
                                                       ray_cluster["address"])),

@@ -99,7 +99,7 @@ def test_losing_a_ray_node_mid_run_loses_nothing(tmp_path, two_hosts, toy_digest
                        env=node_env, check=True, capture_output=True, timeout=180)
 
     root = tmp_path / "ray"
-    run_env = hg_env(tmp_path, HOMEGRASP_TOY_UNITS="8", HOMEGRASP_TOY_DELAY_S="2")
+    run_env = hg_env(tmp_path, HOMEGRASP_TOY_UNITS="8", HOMEGRASP_TOY_DELAY_S="1.0")
     run_env.update(env, TMPDIR=str(h["base"] / h["a"]))
     proc = subprocess.Popen(["ip", "netns", "exec", h["a"],
                              *hg_command(*toy_run_args(root, "--executor", "ray", "--ray-address", f"{h['ip_a']}:{port}"))],
