@@ -11,7 +11,10 @@ Generic checks, each violation reported once with its path and index:
 
 A root is read unit by unit through ``Store.unit_copies``: in place on a local root; on an
 object-store root in batches of local copies (about ``CHECK_WINDOW_BYTES``) that are
-removed once checked, so the checker's local disk does not grow with the root.
+removed once checked, so the checker's local disk does not grow with the root. There, the
+units of a stage that declares no layout and no check (whose only check is their digest) are
+compared with the bucket listing instead: every object of the record's attempt present with
+the size and ETag recorded at commit (``check_root``; ``read_all`` downloads them too).
 
 Invariants the layout cannot express are the stages' own ``Stage.checks`` (e.g. the
 scene shard's in ``homegrasp.stages.scenes.shard_check``), each tested in one place. The
@@ -55,6 +58,7 @@ class CheckResult:
     split_counts: dict[str, dict[str, int]] = field(default_factory=dict)
     stage_checks: bool = True
     peak_local_bytes: int = 0  # the most bytes of local unit copies held at once (object-store root)
+    listed_units: int = 0  # object-store root: units compared with the bucket listing, not downloaded
 
     def add(self, path: str | Path, message: str, index: Any = None) -> None:
         self.violations.append(Violation(str(path), index, message))
@@ -213,18 +217,19 @@ class CheckContext:
 
 
 def check_path(path: str | Path, registry: StageRegistry, stage_checks: bool = True,
-               window_bytes: int = CHECK_WINDOW_BYTES) -> CheckResult:
+               window_bytes: int = CHECK_WINDOW_BYTES, read_all: bool = False) -> CheckResult:
     """Check a root, one committed unit, or a standalone unit group (a shard, a selection)
     against the stages of ``registry``. ``stage_checks=False`` skips the stages' own
     invariant checks (layouts and digests only); an object-store root is streamed in
-    batches of about ``window_bytes`` of local copies (``check_root``)."""
+    batches of about ``window_bytes`` of local copies (``check_root``), and ``read_all``
+    downloads the units that the bucket listing would otherwise verify."""
     result = CheckResult(stage_checks=stage_checks)
     if is_url(path):
         remote = ObjectStore(str(path))
         if not remote.exists():
             result.add(str(path), "not a homegrasp dataset root (no root group, no done records)")
         else:
-            check_root(remote, registry, result, window_bytes)
+            check_root(remote, registry, result, window_bytes, read_all)
         return result
     path = Path(path)
     if (path / META).is_dir():
@@ -289,23 +294,30 @@ def _check_unit(store: Store, registry: StageRegistry, stage: str, unit: UnitCop
         result.add(store.location(done_relpath(stage, unit.key)),
                    f"unit of unknown stage {stage!r} (registered: {', '.join(registry)})")
         return
-    if unit.record_text is None:
+    rec = None
+    if unit.record_text is not None:
+        try:
+            rec = DoneRecord.model_validate_json(unit.record_text)
+        except ValueError as exc:
+            result.add(store.location(done_relpath(stage, unit.key)), f"done record invalid: {str(exc).splitlines()[0]}")
+            return
+    elif not unit.record_indexed:  # an indexed record parsed when the index was built (same ETag)
         result.add(store.location(done_relpath(stage, unit.key)), "unit has no done record")
-        return
-    try:
-        rec = DoneRecord.model_validate_json(unit.record_text)
-    except ValueError as exc:
-        result.add(store.location(done_relpath(stage, unit.key)), f"done record invalid: {str(exc).splitlines()[0]}")
         return
     if unit.error is not None:
         result.add(unit.error.path, unit.error.reason)
         return
-    if unit.path is None:  # unit_copies hands out existing directories only
-        result.add(store.unit_url(stage, unit.key, rec), "done record without unit directory")
+    for err in unit.object_errors:
+        result.add(err.path, err.reason)
+    if unit.listed:  # compared with the record's commit-time objects in the bucket listing
+        result.listed_units += 1
         return
-    shown = store.unit_url(stage, unit.key, rec)
+    shown = unit.url or store.unit_url(stage, unit.key, rec)
+    if unit.path is None:  # unit_copies hands out existing directories only
+        result.add(shown, "done record without unit directory")
+        return
     first = len(result.violations)
-    if not unit.verified:
+    if not unit.verified and rec is not None:
         try:
             verify_digest(unit.path, rec.digest, shown)
         except UnitCorrupt as exc:
@@ -323,11 +335,19 @@ def relocate(v: Violation, local: str | Path, shown: str | Path) -> Violation:
 
 
 def check_root(store: Store, registry: StageRegistry, result: CheckResult,
-               window_bytes: int = CHECK_WINDOW_BYTES) -> None:
+               window_bytes: int = CHECK_WINDOW_BYTES, read_all: bool = False) -> None:
     """Every committed unit of a root, streamed unit by unit (``Store.unit_copies``): an
     object-store root never holds more than about ``window_bytes`` of local copies (or one
     unit larger than that; ``result.peak_local_bytes``), and the input copies stage checks
-    read are released after each unit."""
+    read are released after each unit.
+
+    What is read of a unit is what its checks need: the units of a stage with layouts (or,
+    with ``stage_checks``, stage checks) are read whole, as on a local root. Those of a stage
+    with neither need only their digest verified: on a local root by reading them; on an
+    object-store root by comparing the bucket's listing with the sizes and ETags the done
+    record holds from the commit (``read_data=False``; an ETag names the stored content, so
+    any rewrite, truncation, removal or added object is found without a download), unless
+    ``read_all`` (``check --deep``) asks for every unit's bytes."""
     try:
         attrs = RootAttrs.model_validate(dict(zarr.open_group(store.url, mode="r", zarr_format=3).attrs))
         if attrs.schema_version.split(".")[0] != schemas.SCHEMA_VERSION.split(".")[0]:
@@ -339,7 +359,9 @@ def check_root(store: Store, registry: StageRegistry, result: CheckResult,
     ctx = CheckContext(store, result)
     for stage in store.done_stages():
         keys = store.list_names(f"{META}/done/{stage}")
-        for unit in store.unit_copies(stage, keys, window_bytes):
+        st = registry.get(stage)
+        read_data = read_all or (st is not None and bool(st.layouts or (result.stage_checks and st.checks)))
+        for unit in store.unit_copies(stage, keys, window_bytes, read_data=read_data):
             try:
                 _check_unit(store, registry, stage, unit, result, ctx)
             finally:

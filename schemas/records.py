@@ -25,6 +25,10 @@ class DoneRecord(_Record):
     attempts: int = 1
     attempt: str = Field("", description="Object-store roots: the attempt prefix holding the unit "
                          "(<stage>/<key>/<attempt>/); empty for a local root (<stage>/<key>/).")
+    objects: dict[str, tuple[int, str]] = Field(
+        default_factory=dict, description="Object-store roots: every object of the attempt as the server listed it "
+        "right after the upload, by path below the attempt prefix: (bytes, ETag). ``check`` compares the bucket's "
+        "listing with it instead of downloading the unit; empty for a local root (and left out of its record file).")
     # Provenance, never part of any digest:
     run_id: str = ""
     host: str = ""

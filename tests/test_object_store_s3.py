@@ -266,3 +266,95 @@ def test_check_and_deep_check_stream_a_real_dataset_on_the_bucket(tmp_path, s3, 
     _fs().pipe_file(obj, b"garbage")
     proc = invoke_cli("check", url, code=1)
     assert f"VIOLATION {url}/{rel}: digest mismatch" in proc.stdout, proc.stdout
+
+
+SCALE_PLUGIN = REPO / "tests" / "scale_stages.py"
+
+
+def _unit_gets(log: Path, since: int, name: str) -> int:
+    """GET requests for objects called ``name`` that the server logged after byte ``since`` of its log."""
+    with log.open("rb") as f:
+        f.seek(since)
+        return sum(1 for line in f.read().decode(errors="replace").splitlines() if '"GET ' in line and name in line)
+
+
+def test_check_verifies_layout_free_units_by_the_listing_and_finds_each_damaged_object(tmp_path, s3, monkeypatch):
+    """A stage without layouts or checks (``scale.trivial``: one JSON file per unit) is checked on
+    the bucket without downloading a unit or fetching a done record: the listing's sizes and ETags
+    against those the records hold from the commit (and the stage index the run wrote). Each kind
+    of damage is a violation at the object's URL with what differs; a record from before records
+    held their objects is downloaded and digest-verified; ``--deep`` downloads every unit."""
+    import s3fs
+
+    from homegrasp.pipeline.check import check_path
+    from homegrasp.pipeline.store import digest_dir
+    from homegrasp.registry import REGISTRY
+    from homegrasp.schemas.records import DoneRecord
+
+    monkeypatch.setenv("HOMEGRASP_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("HOMEGRASP_SCALE_UNITS", "8")
+    url, stage, plugin = _url(s3, "listed"), "scale.trivial", str(SCALE_PLUGIN)
+    out = invoke_cli("run", "--preset", "tiny", "--out", url, "--stages", stage, "--stage-plugin", plugin,
+                     "--workers", "1").stdout
+    assert "8 units ran, 0 failed" in out, out
+    store = open_store(url)
+    # A unit of two objects, committed through the store (the stage writes one per unit).
+    tmp = store.new_tmp_dir(stage, "m0000000")
+    (tmp / "value.json").write_text('{"value": 1}')
+    (tmp / "extra").mkdir()
+    (tmp / "extra" / "part.bin").write_bytes(bytes(range(200)))
+    assert store.commit(tmp, DoneRecord(stage=stage, key="m0000000", fingerprint="f" * 64, digest=digest_dir(tmp),
+                                        seed_entropy=[1])) == "committed"
+    rec = store.read_done(stage, "t0000000")
+    assert rec is not None and set(rec.objects) == {"value.json"} and rec.objects["value.json"][0] > 0
+    registry = REGISTRY.with_plugins((plugin,))
+    log = s3.log
+    since = log.stat().st_size
+    clean = check_path(url, registry)
+    assert (clean.units, clean.listed_units, clean.violations, clean.peak_local_bytes) == (9, 9, [], 0)
+    assert _unit_gets(log, since, "value.json") == 0 and _unit_gets(log, since, f"/done/{stage}/t") == 0
+
+    fs, base = s3fs.S3FileSystem(), url.removeprefix("s3://")
+
+    def obj(key: str, name: str = "value.json") -> str:
+        return f"{store.unit_url(stage, key)}/{name}"
+
+    def raw(u: str) -> str:
+        return u.removeprefix("s3://")
+
+    truncated, altered, emptied, added, missing = obj("t0000001"), obj("t0000002"), obj("t0000003"), obj("t0000004"), \
+        obj("m0000000", "extra/part.bin")
+    short = fs.cat_file(raw(truncated))
+    fs.pipe_file(raw(truncated), short[:-3])
+    data = fs.cat_file(raw(altered))
+    fs.pipe_file(raw(altered), data[:-2] + (b"0" if data[-2:-1] != b"0" else b"1") + data[-1:])
+    emptied_unit = store.unit_url(stage, "t0000003")
+    fs.rm_file(raw(emptied))
+    fs.pipe_file(raw(obj("t0000004", "stray.bin")), b"stray")
+    fs.rm_file(raw(missing))
+    # A record from before records held their objects: downloaded and verified by its digest.
+    old = store.read_done(stage, "t0000005")
+    fs.pipe_file(f"{base}/_homegrasp/done/{stage}/t0000005.json",
+                 json.dumps(old.model_dump(mode="json", exclude={"objects"})).encode())
+    fs.invalidate_cache()
+    res = check_path(url, registry)
+    found = {(v.path, v.message) for v in res.violations}
+    assert found == {
+        (truncated, f"object truncated or rewritten: {len(short) - 3} bytes, {len(short)} at commit"),
+        (altered, f"object changed since commit: ETag {fs.info(raw(altered))['ETag'].strip(chr(34))}, "
+                  f"{store.read_done(stage, 't0000002').objects['value.json'][1]} at commit"),
+        (emptied_unit, f"done record without unit data (attempt {emptied_unit.rsplit('/', 1)[1]} missing)"),
+        (obj("t0000004", "stray.bin"), "object not in the done record (added after the commit)"),
+        (missing, "object missing (200 bytes at commit)"),
+    }, found
+    assert res.units == 9 and res.listed_units == 7 and res.peak_local_bytes > 0  # t0000005 downloaded, clean
+    proc = invoke_cli("check", url, "--stage-plugin", plugin, code=1)
+    assert f"VIOLATION {truncated}: object truncated or rewritten" in proc.stdout, proc.stdout
+    assert "checked 9 units, 0 arrays: 5 violations" in proc.stdout, proc.stdout
+    # --deep reads every unit's bytes: the damaged ones are digest mismatches of their units.
+    since = log.stat().st_size
+    deep = check_path(url, registry, read_all=True)
+    assert deep.listed_units == 0 and deep.units == 9
+    assert _unit_gets(log, since, "value.json") == 8  # the 9 units' value.json but t0000003's (removed)
+    assert {v.path for v in deep.violations if v.message.startswith("digest mismatch")} == {
+        store.unit_url(stage, k) for k in ("t0000001", "t0000002", "t0000004", "m0000000")}

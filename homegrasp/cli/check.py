@@ -22,7 +22,9 @@ def check(
     stage_checks: Annotated[bool, typer.Option(help="Also run each stage's own record checks.")] = True,
     deep: Annotated[bool, typer.Option("--deep", help="Also check image-label consistency on a sample of images: "
                                        "visual meshes at the stored poses vs segmentation and clean depth, grasp "
-                                       "contacts on the surfaces, contact de-projection (a dataset root only).")] = False,
+                                       "contacts on the surfaces, contact de-projection (a dataset root only); on an "
+                                       "object-store root every unit's bytes are read, also those the bucket "
+                                       "listing verifies otherwise.")] = False,
     sample: Annotated[int, typer.Option(help="--deep: number of images checked (seeded sample).", min=1)] = 20,
     seed: Annotated[int, typer.Option(help="--deep: seed of the image sample.", min=0)] = 0,
     stage_plugin: Annotated[list[Path], typer.Option(help="Extra stages from a Python file (the root's plugin "
@@ -30,7 +32,7 @@ def check(
 ) -> None:
     """Validate layout, dtypes, shapes, ranges, invariants and digests; exit 1 on any violation."""
     registry = REGISTRY.with_plugins(tuple(str(p.resolve()) for p in stage_plugin))
-    result = check_path(root, registry, stage_checks=stage_checks)
+    result = check_path(root, registry, stage_checks=stage_checks, read_all=deep)
     violations = list(result.violations)
     deep_results = []
     if deep:  # read where the root is (an object store: sampled shards and the objects they show)

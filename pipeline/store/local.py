@@ -22,7 +22,7 @@ from .digest import verify_digest
 from .errors import CommitRace, NonDeterministicUnit, NotCommitted
 from .lock import FileLock, RunLock
 from .protocol import CommitStatus, UnitCopy
-from .records import RecordKeeping, json_bytes
+from .records import RecordKeeping, done_payload, json_bytes
 from .roots import META, check_key
 
 
@@ -129,8 +129,10 @@ class LocalStore(RecordKeeping):
         """The committed unit itself (its directory may be absent: check ``has_unit``)."""
         return self.root / stage / check_key(key)
 
-    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 0) -> Iterator[UnitCopy]:
-        """The units in place (a missing directory is ``path`` None); digests are the reader's to check."""
+    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 0,
+                    read_data: bool = True) -> Iterator[UnitCopy]:
+        """The units in place (a missing directory is ``path`` None); digests are the reader's to
+        check (``read_data`` changes nothing: the data is at hand)."""
         for key in keys:
             udir = self.unit_dir(stage, key)
             yield UnitCopy(key=key, record_text=self.read_text(done_relpath(stage, check_key(key))),
@@ -183,7 +185,7 @@ class LocalStore(RecordKeeping):
                 os.rename(tmp, final)
             except OSError:
                 continue  # another attempt renamed first; re-examine
-            write_json_atomic(done, record.model_dump(mode="json"))
+            write_json_atomic(done, done_payload(record))
             return "committed"
         raise CommitRace(record.stage, record.key)
 

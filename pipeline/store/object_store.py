@@ -16,13 +16,17 @@ Endpoints and credentials come from the usual s3fs/botocore configuration
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
 import tempfile
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
+from contextlib import nullcontext
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import fsspec
 
@@ -32,11 +36,86 @@ from homegrasp.schemas.records import DoneRecord
 
 from ..input_cache import InputCache
 from .digest import verify_digest
-from .errors import CommitRace, NonDeterministicUnit, NotCommitted, RootError, UnitCorrupt
+from .errors import CommitRace, NonDeterministicUnit, NotCommitted, RootError, StoreError, UnitCorrupt
 from .lock import GenerationLock, RunLock
 from .protocol import CommitStatus, UnitCopy
-from .records import RECORD_BATCH, DoneEntry, RecordKeeping, json_bytes
+from .records import RECORD_BATCH, DoneEntry, RecordKeeping, done_payload, json_bytes
 from .roots import META, READ_ONLY_PROTOCOLS, check_key, default_cache_dir, is_url, parse_root
+
+INDEX_VERSION = 2  # a stage index entry: [record ETag, fingerprint, digest, duration_s, attempt, objects stamp]
+Objects = Mapping[str, tuple[int, str]]  # a unit's objects by path below its attempt prefix: (bytes, ETag)
+
+
+class _Indexed(NamedTuple):
+    """What a stage's index holds of one done record (``done_index``, ``unit_copies``)."""
+
+    fingerprint: str
+    digest: str
+    duration_s: float
+    attempt: str
+    stamp: str  # objects_stamp of the record's ``objects`` ("" when it holds none)
+
+
+def _indexed(rec: DoneRecord) -> _Indexed:
+    return _Indexed(rec.fingerprint, rec.digest, rec.duration_s, rec.attempt, objects_stamp(rec.objects))
+
+
+def _etag(info: dict) -> str:
+    """An object's ETag in a listing entry, without the quotes S3 puts around it ("" when the
+    backend lists none)."""
+    return str(info.get("ETag") or info.get("etag") or "").strip('"')
+
+
+def objects_stamp(objects: Objects) -> str:
+    """sha256 over a unit's objects (path, bytes, ETag), sorted by path: how the stage index holds
+    a record's ``objects``, compared with the same stamp of the bucket's listing. "" for none."""
+    if not objects:
+        return ""
+    h = hashlib.sha256()
+    for name, (size, etag) in sorted(objects.items()):
+        h.update(f"{name}\0{int(size)}\0{etag}\n".encode())
+    return h.hexdigest()
+
+
+def object_differences(recorded: Objects, listed: Objects) -> list[tuple[str, str]]:
+    """(object path, what differs) between a done record's commit-time ``objects`` and the
+    objects a listing shows now under the same attempt prefix, sorted by path."""
+    out = []
+    for name, (size, etag) in sorted(recorded.items()):
+        got = listed.get(name)
+        if got is None:
+            out.append((name, f"object missing ({size} bytes at commit)"))
+        elif got[0] != size:
+            out.append((name, f"object truncated or rewritten: {got[0]} bytes, {size} at commit"))
+        elif got[1] != etag:
+            out.append((name, f"object changed since commit: ETag {got[1] or '-'}, {etag} at commit"))
+    out += [(name, "object not in the done record (added after the commit)") for name in sorted(set(listed) - set(recorded))]
+    return out
+
+
+@dataclass
+class _Pending:
+    """One unit of a ``unit_copies`` batch: its record (fetched: ``text``/``rec``; or the index's
+    entry: ``indexed``), the attempt and digest it names, the stamp of its commit-time objects,
+    the objects the listing shows under that attempt, and whether it is compared by listing."""
+
+    key: str
+    text: str | None
+    rec: DoneRecord | None
+    indexed: bool
+    attempt: str = ""
+    digest: str = ""
+    stamp: str = ""
+    files: dict[str, tuple[int, str]] = field(default_factory=dict)
+    listed: bool = False
+
+    @property
+    def has_record(self) -> bool:
+        return self.indexed or self.rec is not None
+
+    @property
+    def download(self) -> bool:
+        return self.has_record and bool(self.attempt) and bool(self.files) and not self.listed
 
 
 def _parse_done(text: str | None) -> DoneRecord | None:
@@ -81,7 +160,7 @@ class ObjectStore(RecordKeeping):
         self._cache_dir = cache_dir
         self._input_cache: InputCache | None = None
         # stage -> (ETags, entries, changed) of the last done_index read (save_done_index)
-        self._indexes: dict[str, tuple[dict[str, str], dict[str, DoneEntry], bool]] = {}
+        self._indexes: dict[str, tuple[dict[str, str], dict[str, _Indexed], bool]] = {}
         self.records_fetched = 0  # done records the last done_index fetched (the rest came from the index)
 
     @property
@@ -155,24 +234,10 @@ class ObjectStore(RecordKeeping):
         a stale or missing index costs fetches, never a wrong answer. Backends whose listings
         carry no ETag (``memory://``) fetch every record."""
         folder = f"{META}/done/{stage}"
-        try:
-            entries = self.fs.ls(self.path(folder), detail=True, refresh=True)
-        except FileNotFoundError:
-            entries = []
-        etags: dict[str, str] = {}
-        for e in entries:
-            name = e["name"].rstrip("/").rsplit("/", 1)[-1]
-            if name.endswith(".json") and not name.startswith(".") and e.get("type") != "directory":
-                etags[name[:-5]] = str(e.get("ETag") or e.get("etag") or "")
+        etags = self._done_etags(stage)
         known = self._read_index(stage)
-        out: dict[str, DoneEntry] = {}
-        fetch = []
-        for key, etag in etags.items():
-            hit = known.get(key)
-            if etag and hit is not None and hit[0] == etag:
-                out[key] = DoneEntry(hit[1], hit[2], float(hit[3]))
-            else:
-                fetch.append(key)
+        out = self._index_hits(etags, known)
+        fetch = [k for k in etags if k not in out]
         self.records_fetched = len(fetch)
         for start in range(0, len(fetch), RECORD_BATCH):
             batch = fetch[start:start + RECORD_BATCH]
@@ -180,28 +245,57 @@ class ObjectStore(RecordKeeping):
             for k in batch:
                 rec = _parse_done(texts.get(f"{folder}/{k}.json"))
                 if rec is not None:
-                    out[k] = DoneEntry(rec.fingerprint, rec.digest, rec.duration_s)
+                    out[k] = _indexed(rec)
         self._indexes[stage] = ({k: etags[k] for k in out if etags.get(k)}, out, len(fetch) > 0 or
                                 set(known) != set(out))
-        return dict(sorted(out.items()))
+        return {k: DoneEntry(e.fingerprint, e.digest, e.duration_s) for k, e in sorted(out.items())}
 
-    def _read_index(self, stage: str) -> dict[str, list]:
+    def _done_etags(self, stage: str) -> dict[str, str]:
+        """The ETag of every done record of ``stage`` ("" where the backend lists none), by key:
+        one listing."""
+        try:
+            entries = self.fs.ls(self.path(f"{META}/done/{stage}"), detail=True, refresh=True)
+        except FileNotFoundError:
+            entries = []
+        etags: dict[str, str] = {}
+        for e in entries:
+            name = e["name"].rstrip("/").rsplit("/", 1)[-1]
+            if name.endswith(".json") and not name.startswith(".") and e.get("type") != "directory":
+                etags[name[:-5]] = _etag(e)
+        return etags
+
+    @staticmethod
+    def _index_hits(etags: dict[str, str], known: dict[str, tuple[str, _Indexed]]) -> dict[str, _Indexed]:
+        """The index's entries of the records whose listed ETag is the one it was built from."""
+        out = {}
+        for key, etag in etags.items():
+            hit = known.get(key)
+            if etag and hit is not None and hit[0] == etag:
+                out[key] = hit[1]
+        return out
+
+    def _read_index(self, stage: str) -> dict[str, tuple[str, _Indexed]]:
+        """(record ETag, entry) by key; {} for a missing, unreadable or older-version index (the
+        next writer run rebuilds it from the records)."""
         text = self.read_text(f"{META}/index/{stage}.json")
         if text is None:
             return {}
         try:
-            entries = json.loads(text)["entries"]
-            return {k: v for k, v in entries.items() if isinstance(v, list) and len(v) == 4}
-        except (ValueError, KeyError, TypeError):
-            return {}  # an unreadable index is rebuilt from the records
+            data = json.loads(text)
+            if data.get("version") != INDEX_VERSION:
+                return {}
+            return {k: (str(v[0]), _Indexed(str(v[1]), str(v[2]), float(v[3]), str(v[4]), str(v[5])))
+                    for k, v in data["entries"].items() if isinstance(v, list) and len(v) == 6}
+        except (ValueError, KeyError, TypeError, AttributeError):
+            return {}
 
     def save_done_index(self, stage: str) -> None:
         """Write the stage's index from its last ``done_index`` read in this process, if that read
         fetched records the index lacked (the writer run, under its lock, after a stage)."""
         etags, entries, changed = self._indexes.get(stage, ({}, {}, False))
         if changed and etags:
-            self.write_json(f"{META}/index/{stage}.json", {"version": 1, "entries": {
-                k: [etags[k], e.fingerprint, e.digest, e.duration_s] for k, e in sorted(entries.items()) if k in etags}})
+            self.write_json(f"{META}/index/{stage}.json", {"version": INDEX_VERSION, "entries": {
+                k: [etags[k], *e] for k, e in sorted(entries.items()) if k in etags}})
             self._indexes[stage] = (etags, entries, False)
 
     def list_folder(self, rel_dir: str) -> list[str]:
@@ -298,15 +392,16 @@ class ObjectStore(RecordKeeping):
         try:
             if files:
                 self.fs.put([str(p) for p in files], [f"{prefix}/{p.relative_to(tmp).as_posix()}" for p in files])
+            objects = self._uploaded_objects(prefix, {p.relative_to(tmp).as_posix(): p.stat().st_size for p in files})
         except BaseException:
             self._rm_prefix(prefix)  # best effort: otherwise the next run's GC removes it
             raise
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-        mine = record.model_copy(update={"attempt": attempt})
+        mine = record.model_copy(update={"attempt": attempt, "objects": objects})
         done_rel = done_relpath(record.stage, record.key)
         for _ in range(5):
-            if self.create_json(done_rel, mine.model_dump(mode="json")):
+            if self.create_json(done_rel, done_payload(mine)):
                 return "committed"
             existing = self.read_done(record.stage, record.key)
             if existing is None:
@@ -326,6 +421,24 @@ class ObjectStore(RecordKeeping):
                 raise NonDeterministicUnit(record.stage, record.key, existing.digest, record.digest)
             return "duplicate"
         raise CommitRace(record.stage, record.key)
+
+    def _uploaded_objects(self, prefix: str, sizes: dict[str, int]) -> dict[str, tuple[int, str]]:
+        """The attempt's objects as the server lists them right after the upload (one listing):
+        (bytes, ETag) by path below ``prefix``, what the done record keeps (``DoneRecord.objects``)
+        so that ``check`` can compare a listing instead of downloading. {} when the backend's
+        listings give no ETag (``memory://``: ``check`` downloads such units). ``StoreError`` when
+        the listing does not show exactly the uploaded files with their sizes."""
+        if not sizes:
+            return {}
+        self.fs.invalidate_cache(prefix)
+        listed = {path[len(prefix):].lstrip("/"): (int(info.get("size") or 0), _etag(info))
+                  for path, info in self.fs.find(prefix, detail=True).items()}
+        if {n: size for n, (size, _) in listed.items()} != sizes:
+            wrong = sorted(n for n in set(sizes) | set(listed) if sizes.get(n) != (listed.get(n) or (None,))[0])
+            raise StoreError(f"{prefix}: the upload does not list as written ({', '.join(wrong[:5])}: "
+                             f"{[sizes.get(n) for n in wrong[:5]]} bytes written, "
+                             f"{[(listed.get(n) or (None,))[0] for n in wrong[:5]]} listed)")
+        return listed if all(etag for _, etag in listed.values()) else {}
 
     def _rm_prefix(self, prefix: str) -> None:
         try:
@@ -360,71 +473,108 @@ class ObjectStore(RecordKeeping):
             self._rm_prefix(f"{base}/{key}/{attempt}")
         return len(doomed)
 
-    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 64 * 2**20) -> Iterator[UnitCopy]:
-        """The units fetched batch by batch: one listing of the stage (every attempt's objects
-        and sizes), done records and objects fetched concurrently (fsspec ``cat`` / ``get``)
-        into a temporary directory per batch of about ``window_bytes``, each unit verified
-        against its record's digest, the directory removed once the batch is consumed. A
-        record naming an attempt without objects, or data not matching its digest, is a
-        ``UnitCopy`` with ``error``; an unparsable record one with ``path`` None."""
+    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 64 * 2**20,
+                    read_data: bool = True) -> Iterator[UnitCopy]:
+        """The units batch by batch: one listing of the stage (every attempt's objects, sizes and
+        ETags) and one of its done records (their ETags), the records the stage's index does not
+        hold (``done_index``) fetched concurrently (fsspec ``cat``).
+
+        ``read_data`` (the default): the objects of a batch of about ``window_bytes`` are fetched
+        concurrently (fsspec ``get``) into a temporary directory, each unit verified against its
+        record's digest, the directory removed once the batch is consumed. ``read_data=False``:
+        a unit whose record holds its commit-time ``objects`` is compared with the listing
+        (``UnitCopy.listed``; no download); the others are downloaded as above.
+
+        A record naming an attempt without objects, or data not matching its digest (or its
+        objects), is a ``UnitCopy`` with ``error`` (``object_errors``); an unparsable record one
+        with ``path`` None."""
         base = self.path(stage)
         try:
             listing = self.fs.find(base, detail=True)
         except FileNotFoundError:
             listing = {}
-        objects: dict[tuple[str, str], list[tuple[str, int]]] = {}
+        objects: dict[tuple[str, str], dict[str, tuple[int, str]]] = {}
         for path, info in listing.items():
             parts = path[len(base):].lstrip("/").split("/")
             if len(parts) >= 3:  # <key>/<attempt>/<file...>; the stage group's zarr.json is not a unit
-                objects.setdefault((parts[0], parts[1]), []).append(("/".join(parts[2:]), int(info.get("size") or 0)))
+                objects.setdefault((parts[0], parts[1]), {})["/".join(parts[2:])] = (int(info.get("size") or 0),
+                                                                                      _etag(info))
+        del listing
+        hits = self._index_hits(self._done_etags(stage), self._read_index(stage))
         for start in range(0, len(keys), RECORD_BATCH):
             window = keys[start:start + RECORD_BATCH]
-            texts = self.read_many([done_relpath(stage, check_key(k)) for k in window])
-            batch: list[tuple[str, str | None, DoneRecord | None, list[tuple[str, int]]]] = []
+            texts = self.read_many([done_relpath(stage, check_key(k)) for k in window if k not in hits])
+            batch: list[_Pending] = []
             size = 0
             for key in window:
-                text = texts.get(done_relpath(stage, key))
-                rec = _parse_done(text)
-                files = objects.get((key, rec.attempt), []) if rec is not None and rec.attempt else []
-                batch.append((key, text, rec, files))
-                size += sum(n for _, n in files)
+                hit = hits.get(key)
+                if hit is not None:
+                    item = _Pending(key, None, None, True, hit.attempt, hit.digest, hit.stamp)
+                else:
+                    text = texts.get(done_relpath(stage, key))
+                    rec = _parse_done(text)
+                    item = _Pending(key, text, rec, False)
+                    if rec is not None:
+                        item.attempt, item.digest, item.stamp = rec.attempt, rec.digest, objects_stamp(rec.objects)
+                item.files = objects.get((key, item.attempt), {}) if item.attempt else {}
+                item.listed = not read_data and item.has_record and bool(item.stamp)
+                batch.append(item)
+                size += sum(n for n, _ in item.files.values()) if item.download else 0
                 if size >= window_bytes:
                     yield from self._fetched_batch(stage, batch, size)
                     batch, size = [], 0
             if batch:
                 yield from self._fetched_batch(stage, batch, size)
 
-    def _fetched_batch(self, stage: str, batch, size: int) -> Iterator[UnitCopy]:
-        """One batch of ``unit_copies``: (key, record text, record, [(file, bytes)]) each."""
-        with tempfile.TemporaryDirectory(prefix="homegrasp-units-") as tmp:
+    def _fetched_batch(self, stage: str, batch: list[_Pending], size: int) -> Iterator[UnitCopy]:
+        """One batch of ``unit_copies``, in order: the units to download fetched into one
+        temporary directory (only when there are any), the listed ones compared."""
+        fetch = [it for it in batch if it.download]
+        with tempfile.TemporaryDirectory(prefix="homegrasp-units-") if fetch else nullcontext("") as tmp:
             remote, local = [], []
-            for key, _, rec, files in batch:
-                if rec is None or not files:
-                    continue
-                prefix = self.path(unit_relpath(stage, key, rec.attempt))
-                for name, _ in files:
+            for it in fetch:
+                prefix = self.path(unit_relpath(stage, it.key, it.attempt))
+                for name in it.files:
                     remote.append(f"{prefix}/{name}")
-                    local.append(str(Path(tmp) / key / name))
+                    local.append(str(Path(tmp) / it.key / name))
             for path in {str(Path(p).parent) for p in local}:
                 Path(path).mkdir(parents=True, exist_ok=True)
             if remote:
                 self.fs.get(remote, local)
-            for key, text, rec, files in batch:
-                if rec is None:
-                    yield UnitCopy(key=key, record_text=text, path=None)
+            for it in batch:
+                if not it.has_record:
+                    yield UnitCopy(key=it.key, record_text=it.text, path=None)
                     continue
-                url = self.location(unit_relpath(stage, key, rec.attempt or "-"))
-                if not rec.attempt or not files:
-                    yield UnitCopy(key=key, record_text=text, path=None, error=UnitCorrupt(
-                        url, f"done record without unit data (attempt {rec.attempt or '-'} missing)"))
+                url = self.location(unit_relpath(stage, it.key, it.attempt or "-"))
+                if not it.attempt or not it.files:
+                    yield UnitCopy(key=it.key, record_text=it.text, path=None, url=url, record_indexed=it.indexed,
+                                   error=UnitCorrupt(url, "done record without unit data (attempt "
+                                                     f"{it.attempt or '-'} missing)"))
                     continue
-                udir = Path(tmp) / key
+                if it.listed:
+                    problems = () if objects_stamp(it.files) == it.stamp else self._object_errors(stage, it, url)
+                    yield UnitCopy(key=it.key, record_text=it.text, path=None, url=url, record_indexed=it.indexed,
+                                   listed=True, object_errors=problems)
+                    continue
+                udir = Path(tmp) / it.key
                 try:
-                    verify_digest(udir, rec.digest, url)
+                    verify_digest(udir, it.digest, url)
                 except UnitCorrupt as exc:
-                    yield UnitCopy(key=key, record_text=text, path=None, error=exc)
+                    yield UnitCopy(key=it.key, record_text=it.text, path=None, url=url, record_indexed=it.indexed,
+                                   error=exc)
                     continue
-                yield UnitCopy(key=key, record_text=text, path=udir, verified=True, local_bytes=size)
+                yield UnitCopy(key=it.key, record_text=it.text, path=udir, verified=True, local_bytes=size, url=url,
+                               record_indexed=it.indexed)
+
+    def _object_errors(self, stage: str, it: _Pending, url: str) -> tuple[UnitCorrupt, ...]:
+        """One error per object of ``it`` that differs from its done record's ``objects`` (the
+        record fetched now if the index stood in for it)."""
+        rec = it.rec or self.read_done(stage, it.key)
+        recorded = rec.objects if rec is not None and rec.attempt == it.attempt else {}
+        diffs = object_differences(recorded, it.files) if recorded else []
+        if not diffs:  # the record changed between the listing and now
+            return (UnitCorrupt(url, "objects differ from those its done record lists"),)
+        return tuple(UnitCorrupt(f"{url}/{name}", reason) for name, reason in diffs)
 
     # -- the writer run -----------------------------------------------------------------
     def check_writable(self, one_process: bool) -> None:

@@ -37,11 +37,18 @@ class LogSink(Protocol):
 @dataclass(frozen=True)
 class UnitCopy:
     """One committed unit as a reader that needs local files gets it (``Store.unit_copies``):
-    ``record_text`` its done record (None when absent), ``path`` a local directory holding
-    the unit (None when there is none to hand out), ``verified`` whether ``path`` was already
-    checked against the record's digest, ``error`` why the data could not be handed out
-    (missing, digest mismatch), and ``local_bytes`` the bytes of local copies the store holds
-    while this one is in use (0 for a unit read in place)."""
+    ``record_text`` its done record (None when absent, or when ``record_indexed``), ``path`` a
+    local directory holding the unit (None when there is none to hand out), ``verified``
+    whether ``path`` was already checked against the record's digest, ``error`` why the data
+    could not be handed out (missing, digest mismatch), and ``local_bytes`` the bytes of local
+    copies the store holds while this one is in use (0 for a unit read in place).
+
+    Object-store roots also set ``url`` (where the unit's data is, for messages),
+    ``record_indexed`` (the done record is the one the stage's index holds, by its ETag, so it
+    parsed; its text was not fetched) and, for a unit read with ``read_data=False``,
+    ``listed``: its objects were compared with the record's commit-time ``objects`` in the
+    bucket listing instead of being downloaded (``path`` None); ``object_errors`` then names
+    each object that is missing, of another size, changed (another ETag) or unexpected."""
 
     key: str
     record_text: str | None
@@ -49,6 +56,10 @@ class UnitCopy:
     verified: bool = False
     error: UnitCorrupt | None = None
     local_bytes: int = 0
+    url: str = ""
+    record_indexed: bool = False
+    listed: bool = False
+    object_errors: tuple[UnitCorrupt, ...] = ()
 
 
 class Store(Protocol):
@@ -146,12 +157,18 @@ class Store(Protocol):
         match it)."""
         ...
 
-    def unit_copies(self, stage: str, keys: list[str], window_bytes: int) -> Iterator[UnitCopy]:
+    def unit_copies(self, stage: str, keys: list[str], window_bytes: int, read_data: bool = True) -> Iterator[UnitCopy]:
         """The units ``keys`` of ``stage`` one by one, as local directories valid until the next
         one is taken: a local root's units in place (not verified); an object store's fetched
         in batches of about ``window_bytes`` (concurrently, digest-verified) into a temporary
         directory that is removed once the batch is consumed, so the local disk in use stays
-        within one batch (or one unit larger than it) however large the root."""
+        within one batch (or one unit larger than it) however large the root.
+
+        ``read_data=False`` (a reader that needs no bytes, only that the data is the committed
+        data): an object store compares each unit's objects in one listing of the stage with the
+        sizes and ETags its done record holds from the commit (``UnitCopy.listed``), and
+        downloads only units whose record holds none (committed before records carried them,
+        or by a backend whose listings give no ETag). A local root reads in place either way."""
         ...
 
     def limit_input_cache(self, limit_bytes: int) -> None:

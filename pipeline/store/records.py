@@ -33,6 +33,12 @@ def json_bytes(payload: dict) -> bytes:
     return json.dumps(payload, sort_keys=True, indent=1).encode()
 
 
+def done_payload(record: DoneRecord) -> dict:
+    """A done record's file payload: ``objects`` only where a commit recorded them (an object
+    store), so a local root's record files read as they always did."""
+    return record.model_dump(mode="json", exclude={"objects"} if not record.objects else None)
+
+
 def failure_relpath(stage: str, key: str) -> str:
     """The failure record of a unit, relative to the dataset root."""
     return f"{META}/failures/{stage}/{key}.json"
