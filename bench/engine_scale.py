@@ -9,7 +9,8 @@ rusage: on a shared machine the wall rate depends on the others' load, CPU does 
 the rate that CPU cost allows on the machine's cores. Then on the committed root the wall
 and CPU seconds of a no-op re-run, ``run --dry-run``, ``status --stage-plugin``, ``digest
 --stage-plugin`` and ``check --stage-plugin``. ``--s3-units N`` does the same on a bucket
-of a local S3 server process (moto, as in the tests) at N units. Prints JSON (also to
+of a local S3 server process (moto, as in the tests) at N units, with each command's HTTP
+requests counted in the server's log. Prints JSON (also to
 ``--out``) and one summary line, with the load average before and after each run.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/engine_scale.py [--units 1000,10000] [--workers 2]
@@ -86,16 +87,27 @@ def _stage_seconds(root: str) -> float | None:
     return None
 
 
+def _requests(log: Path | None) -> int | None:
+    """The HTTP requests the S3 server has logged so far (one werkzeug line each), None without a server."""
+    if log is None or not log.is_file():
+        return None
+    with log.open("rb") as f:
+        return sum(1 for line in f if any(m in line for m in (b'"GET ', b'"PUT ', b'"POST ', b'"HEAD ', b'"DELETE ')))
+
+
 def _load() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def measure(root: str, units: int, workers: int, env: dict) -> dict:
+def measure(root: str, units: int, workers: int, env: dict, log: Path | None = None) -> dict:
+    """One unit count on one root; with the S3 server's ``log``, each command's requests too."""
     env = dict(env, HOMEGRASP_SCALE_UNITS=str(units))
     run = ["run", "--preset", "tiny", "--out", root, "--stages", STAGE, "--stage-plugin", str(PLUGIN),
            "--workers", str(workers)]
     load0 = _load()
+    r0 = _requests(log)
     first = _timed(env, _command(*run))
+    r1 = _requests(log)
     stage_s = _stage_seconds(root)
     cpu_per_unit = first["cpu_s"] / units
     out = {"root": "s3" if "://" in root else "local", "units": units, "workers": workers, "run_s": first["wall_s"],
@@ -103,12 +115,18 @@ def measure(root: str, units: int, workers: int, env: dict) -> dict:
            "units_per_s": round(units / stage_s, 1) if stage_s else None,
            "cpu_ms_per_unit": round(1000 * cpu_per_unit, 3),
            "units_per_s_on_idle_cores": round((os.cpu_count() or 1) / cpu_per_unit, 1)}
+    if r0 is not None and r1 is not None:
+        out["run_requests"] = r1 - r0
     for name, args in (("noop_rerun", run), ("dry_run", [*run, "--dry-run"]),
                        ("status", ["status", root, "--stage-plugin", str(PLUGIN)]),
                        ("digest", ["digest", root, "--stage-plugin", str(PLUGIN)]),
                        ("check", ["check", root, "--stage-plugin", str(PLUGIN)])):
+        r0 = _requests(log)
         res = _timed(env, _command(*args))
+        r1 = _requests(log)
         out[f"{name}_s"], out[f"{name}_cpu_s"] = res["wall_s"], res["cpu_s"]
+        if r0 is not None and r1 is not None:
+            out[f"{name}_requests"] = r1 - r0
         if name == "check":
             assert f"checked {units} units" in res["stdout"] and ": 0 violations" in res["stdout"], res["stdout"]
     out["load_before"], out["load_after"] = load0, _load()
@@ -159,7 +177,8 @@ def main() -> None:
                 bucket = server.make_bucket("homegrasp-scale")
                 os.environ.update(server.env())  # this process reads the run log from the bucket
                 for n in counts(args.s3_units):
-                    result["runs"].append(measure(f"{bucket}/root-{n}", n, args.workers, {**env, **server.env()}))
+                    result["runs"].append(measure(f"{bucket}/root-{n}", n, args.workers, {**env, **server.env()},
+                                                  log=work / "moto.log"))
                     print(f"  {json.dumps(result['runs'][-1])}", file=sys.stderr, flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -180,6 +199,9 @@ def main() -> None:
         f"({r['cpu_ms_per_unit']} CPU-ms/unit: {r['units_per_s_on_idle_cores']} units/s on idle cores), no-op re-run "
         f"{r['noop_rerun_s']} s, dry-run {r['dry_run_s']} s, status {r['status_s']} s, digest {r['digest_s']} s, "
         f"check {r['check_s']} s, load {r['load_before'][0]}->{r['load_after'][0]}"
+        + (f", requests: run {r['run_requests']}, no-op re-run {r['noop_rerun_requests']}, dry-run "
+           f"{r['dry_run_requests']}, status {r['status_requests']}, digest {r['digest_requests']}, check "
+           f"{r['check_requests']}" if "check_requests" in r else "")
         for r in result["runs"])
         + (f"; driver RSS +{result['driver_rss_growth_mb']} MB" if "driver_rss_growth_mb" in result else "")
         + "".join(f"; marginal {k.removeprefix('marginal_')}: {json.dumps(v)}" for k, v in result.items()

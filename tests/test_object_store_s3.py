@@ -358,3 +358,13 @@ def test_check_verifies_layout_free_units_by_the_listing_and_finds_each_damaged_
     assert _unit_gets(log, since, "value.json") == 8  # the 9 units' value.json but t0000003's (removed)
     assert {v.path for v in deep.violations if v.message.startswith("digest mismatch")} == {
         store.unit_url(stage, k) for k in ("t0000001", "t0000002", "t0000004", "m0000000")}
+    # An index entry that no longer describes its (unchanged) record is reported at the index.
+    index_rel = f"_homegrasp/index/{stage}.json"
+    index = json.loads(store.read_text(index_rel))
+    assert index["version"] == 2 and index["entries"]["t0000006"][4] == store.read_done(stage, "t0000006").attempt
+    index["entries"]["t0000006"][5] = "0" * 32
+    store.write_json(index_rel, index)
+    res = check_path(url, registry)
+    assert (store.location(index_rel), "entry t0000006 does not match its done record (same record ETag, other "
+            "objects): the index is damaged; the next writer run rebuilds it once it is removed") in {
+        (v.path, v.message) for v in res.violations}

@@ -12,6 +12,9 @@ Layout (see also ``homegrasp layout`` and ``schemas/LAYOUT.md``)::
     <root>/<stage>/.tmp/<key>.<nonce>/    private, in-progress attempts, local root (never read)
     <root>/_homegrasp/done/<stage>/<key>.json      DoneRecord
     <root>/_homegrasp/failures/<stage>/<key>.json  FailureRecord
+    <root>/_homegrasp/index/<stage>.json  object-store root: per done record its ETag, fingerprint,
+                                          digest, duration, attempt and objects' stamp (the writer
+                                          run's; a record whose ETag differs is fetched)
     <root>/_homegrasp/manifests/<stage>.<hash>.json  committed inputs handed to a stage's units
     <root>/_homegrasp/logs/<run_id>.jsonl  one JSON-lines log per run (written by its driver only)
     <root>/_homegrasp/lock.json           the single writer run's lock (local root)
@@ -29,7 +32,8 @@ Object-store root (``--out s3://bucket/prefix``; no rename exists there):
 
 1. The worker writes the unit into a private local directory (as for a local root),
    computes its digest, then uploads every file under a fresh attempt prefix
-   ``<stage>/<key>/<attempt>/`` (16 random hex digits). Nothing names it yet.
+   ``<stage>/<key>/<attempt>/`` (16 random hex digits) and lists it once: each object's
+   bytes and ETag go into the done record (``DoneRecord.objects``). Nothing names it yet.
 2. Last, it creates the done record with a conditional create (fsspec
    ``pipe_file(mode="create")``; S3: ``PUT`` with ``If-None-Match: *``). Of two attempts
    of one unit (a Ray retry of a task whose first run finished on a lost node) only one
@@ -45,6 +49,8 @@ Object-store root (``--out s3://bucket/prefix``; no rename exists there):
    ``schemas.layout.unit_relpath``), never by listing: the loader and the zarr readers
    open the attempt prefix lazily; code that needs local files (stage inputs on a worker,
    ``check``, ``check --deep``) gets a local copy verified against the record's digest.
+   ``check`` of a unit whose only check is its digest (a stage without layouts or stage
+   checks) compares the stage's listing with ``DoneRecord.objects`` instead (no download).
 5. The run log is uploaded whole at the end of every stage (objects cannot be appended).
 
 The lock on an object store is a sequence of generations ``_homegrasp/lock/<n>.json``,

@@ -7,7 +7,9 @@
   (``pipe_file(mode="create")``; S3: ``If-None-Match: *``) that only one attempt wins;
 - attempts no done record names are deleted by ``clean_tmp`` (under the lock);
 - readers resolve a unit through its done record, and get local copies verified against
-  its digest (``unit_dir``; ``unit_copies`` batch by batch for ``check``);
+  its digest (``unit_dir``; ``unit_copies`` batch by batch for ``check``), or, where no bytes
+  are needed, compare the stage's listing with the objects (bytes, ETag) the record holds
+  from the commit (``DoneRecord.objects``; ``unit_copies(read_data=False)``);
 - the lock is a ``GenerationLock``; the run log is uploaded whole at every flush.
 
 Endpoints and credentials come from the usual s3fs/botocore configuration
@@ -67,14 +69,15 @@ def _etag(info: dict) -> str:
 
 
 def objects_stamp(objects: Objects) -> str:
-    """sha256 over a unit's objects (path, bytes, ETag), sorted by path: how the stage index holds
-    a record's ``objects``, compared with the same stamp of the bucket's listing. "" for none."""
+    """sha256 over a unit's objects (path, bytes, ETag), sorted by path, its first 32 hex digits:
+    how the stage index holds a record's ``objects``, compared with the same stamp of the
+    bucket's listing. "" for none."""
     if not objects:
         return ""
     h = hashlib.sha256()
     for name, (size, etag) in sorted(objects.items()):
         h.update(f"{name}\0{int(size)}\0{etag}\n".encode())
-    return h.hexdigest()
+    return h.hexdigest()[:32]
 
 
 def object_differences(recorded: Objects, listed: Objects) -> list[tuple[str, str]]:
@@ -570,11 +573,15 @@ class ObjectStore(RecordKeeping):
         """One error per object of ``it`` that differs from its done record's ``objects`` (the
         record fetched now if the index stood in for it)."""
         rec = it.rec or self.read_done(stage, it.key)
-        recorded = rec.objects if rec is not None and rec.attempt == it.attempt else {}
-        diffs = object_differences(recorded, it.files) if recorded else []
-        if not diffs:  # the record changed between the listing and now
-            return (UnitCorrupt(url, "objects differ from those its done record lists"),)
-        return tuple(UnitCorrupt(f"{url}/{name}", reason) for name, reason in diffs)
+        if rec is None or rec.attempt != it.attempt:
+            return (UnitCorrupt(url, "the done record changed while the unit was checked (check again)"),)
+        diffs = object_differences(rec.objects, it.files) if rec.objects else []
+        if diffs:
+            return tuple(UnitCorrupt(f"{url}/{name}", reason) for name, reason in diffs)
+        # The unit matches its record; the index entry that stood in for the record does not.
+        return (UnitCorrupt(self.location(f"{META}/index/{stage}.json"), f"entry {it.key} does not match its done "
+                            "record (same record ETag, other objects): the index is damaged; the next writer run "
+                            "rebuilds it once it is removed"),)
 
     # -- the writer run -----------------------------------------------------------------
     def check_writable(self, one_process: bool) -> None:
