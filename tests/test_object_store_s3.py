@@ -322,15 +322,15 @@ def test_check_verifies_layout_free_units_by_the_listing_and_finds_each_damaged_
     def raw(u: str) -> str:
         return u.removeprefix("s3://")
 
-    truncated, altered, emptied, added, missing = obj("t0000001"), obj("t0000002"), obj("t0000003"), obj("t0000004"), \
-        obj("m0000000", "extra/part.bin")
+    truncated, altered, emptied, stray = obj("t0000001"), obj("t0000002"), obj("t0000003"), obj("t0000004", "stray.bin")
+    missing = obj("m0000000", "extra/part.bin")
     short = fs.cat_file(raw(truncated))
     fs.pipe_file(raw(truncated), short[:-3])
     data = fs.cat_file(raw(altered))
     fs.pipe_file(raw(altered), data[:-2] + (b"0" if data[-2:-1] != b"0" else b"1") + data[-1:])
     emptied_unit = store.unit_url(stage, "t0000003")
     fs.rm_file(raw(emptied))
-    fs.pipe_file(raw(obj("t0000004", "stray.bin")), b"stray")
+    fs.pipe_file(raw(stray), b"stray")
     fs.rm_file(raw(missing))
     # A record from before records held their objects: downloaded and verified by its digest.
     old = store.read_done(stage, "t0000005")
@@ -344,7 +344,7 @@ def test_check_verifies_layout_free_units_by_the_listing_and_finds_each_damaged_
         (altered, f"object changed since commit: ETag {fs.info(raw(altered))['ETag'].strip(chr(34))}, "
                   f"{store.read_done(stage, 't0000002').objects['value.json'][1]} at commit"),
         (emptied_unit, f"done record without unit data (attempt {emptied_unit.rsplit('/', 1)[1]} missing)"),
-        (obj("t0000004", "stray.bin"), "object not in the done record (added after the commit)"),
+        (stray, "object not in the done record (added after the commit)"),
         (missing, "object missing (200 bytes at commit)"),
     }, found
     assert res.units == 9 and res.listed_units == 7 and res.peak_local_bytes > 0  # t0000005 downloaded, clean
@@ -356,6 +356,7 @@ def test_check_verifies_layout_free_units_by_the_listing_and_finds_each_damaged_
     deep = check_path(url, registry, read_all=True)
     assert deep.listed_units == 0 and deep.units == 9
     assert _unit_gets(log, since, "value.json") == 8  # the 9 units' value.json but t0000003's (removed)
+    assert _unit_gets(log, since, f"/done/{stage}/t") == 1  # t0000005's rewritten record; the others indexed
     assert {v.path for v in deep.violations if v.message.startswith("digest mismatch")} == {
         store.unit_url(stage, k) for k in ("t0000001", "t0000002", "t0000004", "m0000000")}
     # An index entry that no longer describes its (unchanged) record is reported at the index.
