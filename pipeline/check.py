@@ -358,10 +358,9 @@ def check_root(store: Store, registry: StageRegistry, result: CheckResult,
                    f"root attributes invalid: {type(exc).__name__}: {str(exc).splitlines()[0]}")
     ctx = CheckContext(store, result)
     for stage in store.done_stages():
-        keys = store.list_names(f"{META}/done/{stage}")
         st = registry.get(stage)
         read_data = read_all or (st is not None and bool(st.layouts or (result.stage_checks and st.checks)))
-        for unit in store.unit_copies(stage, keys, window_bytes, read_data=read_data):
+        for unit in store.unit_copies(stage, None, window_bytes, read_data=read_data):  # one listing of the records
             try:
                 _check_unit(store, registry, stage, unit, result, ctx)
             finally:

@@ -129,11 +129,11 @@ class LocalStore(RecordKeeping):
         """The committed unit itself (its directory may be absent: check ``has_unit``)."""
         return self.root / stage / check_key(key)
 
-    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 0,
+    def unit_copies(self, stage: str, keys: list[str] | None, window_bytes: int = 0,
                     read_data: bool = True) -> Iterator[UnitCopy]:
         """The units in place (a missing directory is ``path`` None); digests are the reader's to
         check (``read_data`` changes nothing: the data is at hand)."""
-        for key in keys:
+        for key in self.list_names(f"{META}/done/{stage}") if keys is None else keys:
             udir = self.unit_dir(stage, key)
             yield UnitCopy(key=key, record_text=self.read_text(done_relpath(stage, check_key(key))),
                            path=udir if udir.is_dir() else None)

@@ -476,7 +476,7 @@ class ObjectStore(RecordKeeping):
             self._rm_prefix(f"{base}/{key}/{attempt}")
         return len(doomed)
 
-    def unit_copies(self, stage: str, keys: list[str], window_bytes: int = 64 * 2**20,
+    def unit_copies(self, stage: str, keys: list[str] | None, window_bytes: int = 64 * 2**20,
                     read_data: bool = True) -> Iterator[UnitCopy]:
         """The units batch by batch: one listing of the stage (every attempt's objects, sizes and
         ETags) and one of its done records (their ETags), the records the stage's index does not
@@ -503,7 +503,10 @@ class ObjectStore(RecordKeeping):
                 objects.setdefault((parts[0], parts[1]), {})["/".join(parts[2:])] = (int(info.get("size") or 0),
                                                                                       _etag(info))
         del listing
-        hits = self._index_hits(self._done_etags(stage), self._read_index(stage))
+        etags = self._done_etags(stage)
+        if keys is None:  # every done record: the listing just made names them
+            keys = sorted(etags)
+        hits = self._index_hits(etags, self._read_index(stage))
         for start in range(0, len(keys), RECORD_BATCH):
             window = keys[start:start + RECORD_BATCH]
             texts = self.read_many([done_relpath(stage, check_key(k)) for k in window if k not in hits])

@@ -157,8 +157,9 @@ class Store(Protocol):
         match it)."""
         ...
 
-    def unit_copies(self, stage: str, keys: list[str], window_bytes: int, read_data: bool = True) -> Iterator[UnitCopy]:
-        """The units ``keys`` of ``stage`` one by one, as local directories valid until the next
+    def unit_copies(self, stage: str, keys: list[str] | None, window_bytes: int,
+                    read_data: bool = True) -> Iterator[UnitCopy]:
+        """The units ``keys`` (None: every unit with a done record) of ``stage`` one by one, as local directories valid until the next
         one is taken: a local root's units in place (not verified); an object store's fetched
         in batches of about ``window_bytes`` (concurrently, digest-verified) into a temporary
         directory that is removed once the batch is consumed, so the local disk in use stays
