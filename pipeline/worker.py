@@ -24,6 +24,7 @@ from typing import Literal
 from homegrasp.schemas.config import HomegraspConfig, config_from_json
 from homegrasp.schemas.records import DoneRecord, FailureRecord
 
+from .heap_reuse import keep_freed_memory
 from .inputs import StageInputs
 from .payload import UnitPayload, UnitResult
 from .seeding import unit_rng
@@ -103,6 +104,7 @@ def execute_unit(p: UnitPayload) -> UnitResult:
 
 
 def _execute_unit(p: UnitPayload, store: Store) -> UnitResult:
+    keep_freed_memory()  # once per process: image-sized temporaries reuse their pages
     cache_dir = Path(p.cache_dir)
     stage_name, key, fingerprint = p.stage, p.key, p.fingerprint
     existing = store.read_done(stage_name, key)

@@ -26,6 +26,11 @@ from scipy.spatial.transform import Rotation
 
 from .tolerances import COINCIDENT_M, PARALLEL_SIN
 
+try:  # scipy >= 1.16: Rotation's compiled (Cython) backend for numpy input of (n, 4)
+    from scipy.spatial.transform import _rotation_cy as _ROTATION_BACKEND
+except ImportError:  # pragma: no cover - older scipy: the public API only
+    _ROTATION_BACKEND = None
+
 GRAVITY = (0.0, 0.0, -9.81)
 
 
@@ -48,7 +53,19 @@ def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     """(..., 4) wxyz quaternions -> (..., 3, 3) rotation matrices."""
     q = np.asarray(q_wxyz, dtype=np.float64)
     xyzw = np.concatenate([q[..., 1:], q[..., :1]], axis=-1).reshape(-1, 4)
-    return Rotation.from_quat(xyzw).as_matrix().reshape(q.shape[:-1] + (3, 3))
+    return _xyzw_to_matrix(xyzw).reshape(q.shape[:-1] + (3, 3))
+
+
+def _xyzw_to_matrix(xyzw: np.ndarray) -> np.ndarray:
+    """(n, 4) float64 xyzw quaternions -> (n, 3, 3): ``Rotation.from_quat(xyzw).as_matrix()``.
+    For (n, 4) input scipy hands both steps to its compiled backend; calling that backend
+    directly gives the same numbers without the array-API dispatch around it (~9 -> ~3 µs
+    per call; the physics wrapper converts every pose it reads)."""
+    if _ROTATION_BACKEND is None:
+        return Rotation.from_quat(xyzw).as_matrix()
+    quat = _ROTATION_BACKEND.from_quat(xyzw, normalize=True, copy=True, scalar_first=False)
+    return np.asarray(_ROTATION_BACKEND.as_matrix(quat))
+
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

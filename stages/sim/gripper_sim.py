@@ -133,7 +133,8 @@ class GripperBody(_CarriedBody):
     # -- pose ---------------------------------------------------------------------------------
     def teleport(self, T_world_tcp: np.ndarray, opening_m: float | None = None) -> None:
         """Place the gripper (and its constraint target) at a pose, fingers at ``opening_m`` (default open)."""
-        pos, quat = matrix_to_pose(T_world_tcp)
+        T = np.asarray(T_world_tcp, dtype=np.float64)
+        pos, quat = T[:3, 3].tolist(), self.drive_quaternion(T)
         self.client.resetBasePositionAndOrientation(self.body, pos, quat)
         self.client.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
         w = self.spec.max_opening_m if opening_m is None else opening_m
@@ -148,14 +149,18 @@ class GripperBody(_CarriedBody):
         Approach and lift call this every step with one rotation: its quaternion is
         converted once and reused (the same numbers ``matrix_to_pose`` gives)."""
         T = np.asarray(T_world_tcp, dtype=np.float64)
-        key = T[:3, :3].tobytes()
-        if key != self._drive_rotation:
-            self._drive_rotation, self._drive_quat = key, self.drive_quaternion(T)
-        self.drive_position(T[:3, 3].tolist(), self._drive_quat)
+        self.drive_position(T[:3, 3].tolist(), self.drive_quaternion(T))
 
     def drive_quaternion(self, T_world_tcp: np.ndarray) -> list[float]:
-        """The xyzw quaternion ``drive_to`` sends for the rotation of ``T_world_tcp``."""
-        return matrix_to_pose(np.asarray(T_world_tcp, dtype=np.float64))[1]
+        """The xyzw quaternion ``drive_to`` (and ``teleport``) sends for the rotation of
+        ``T_world_tcp``: ``matrix_to_pose``'s, converted once per rotation (a trial teleports
+        and lifts with one rotation; the approach drives with it every step). A shared list:
+        do not modify it."""
+        T = np.asarray(T_world_tcp, dtype=np.float64)
+        key = T[:3, :3].tobytes()
+        if key != self._drive_rotation:
+            self._drive_rotation, self._drive_quat = key, matrix_to_pose(T)[1]
+        return self._drive_quat
 
     def drive_position(self, position: list[float], quat_xyzw: list[float]) -> None:
         """Move the constraint target to a position list and a quaternion from

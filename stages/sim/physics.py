@@ -178,6 +178,7 @@ class PhysicsWorld:
         if sorted_pairs:
             self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         self._states: set[int] = set()
+        self._frames: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # body -> (T_link_inertial, inverse)
         self.calls = BoundCalls(self.client._client)
 
     # -- lifecycle -----------------------------------------------------------------
@@ -236,6 +237,7 @@ class PhysicsWorld:
             raise PhysicsError(f"cannot load URDF {Path(urdf_path).name}: {exc}") from None
         if body < 0:
             raise PhysicsError(f"cannot load URDF {Path(urdf_path).name}")
+        self._frames.pop(body, None)
         return body
 
     def load_object(self, urdf_path: str | Path, T_world_obj: np.ndarray, scale: float,
@@ -253,11 +255,13 @@ class PhysicsWorld:
         # Mass and inertia together: pybullet recomputes the inertia when only the mass changes.
         self.client.changeDynamics(body, -1, mass=float(info[0]) * s**3,
                                    localInertiaDiagonal=[float(v) * s**5 for v in info[2]])
+        self._frames.pop(body, None)
         self.set_friction(body, lateral_friction, rolling_friction, spinning_friction)
         return body
 
     def remove_body(self, body: int) -> None:
         self.client.removeBody(body)
+        self._frames.pop(body, None)
 
     # -- dynamics --------------------------------------------------------------------
     def set_friction(self, body: int, lateral: float, rolling: float | None = None,
@@ -294,8 +298,18 @@ class PhysicsWorld:
     def link_inertial(self, body: int) -> np.ndarray:
         """(4, 4) T_link_inertial: pybullet's base inertial frame in the base link frame
         (scaled with the body; identity when the two coincide)."""
-        info = self.client.getDynamicsInfo(body, -1)
-        return pose_to_matrix(info[3], info[4])
+        return self._inertial_frames(body)[0].copy()
+
+    def _inertial_frames(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """(T_link_inertial, its inverse) of ``body``, read from the engine once per body (a
+        body's local inertial frame is fixed once it is loaded; ``load_object`` and
+        ``remove_body`` forget the entry). Shared arrays: never modify them."""
+        frames = self._frames.get(body)
+        if frames is None:
+            info = self.client.getDynamicsInfo(body, -1)
+            T = pose_to_matrix(info[3], info[4])
+            frames = self._frames[body] = (T, invert_transform(T))
+        return frames
 
     def inertial_pose(self, body: int) -> np.ndarray:
         """(4, 4) T_world_inertial as pybullet reports it (for tests and diagnostics)."""
@@ -304,11 +318,11 @@ class PhysicsWorld:
 
     def pose(self, body: int) -> np.ndarray:
         """(4, 4) T_world_link: the pose of the base link frame (the object frame)."""
-        return self.inertial_pose(body) @ invert_transform(self.link_inertial(body))
+        return self.inertial_pose(body) @ self._inertial_frames(body)[1]
 
     def set_pose(self, body: int, T_world_link: np.ndarray) -> None:
         """Move the base link frame to ``T_world_link`` (4×4, world); velocities unchanged."""
-        pos, orn = matrix_to_pose(np.asarray(T_world_link, dtype=np.float64) @ self.link_inertial(body))
+        pos, orn = matrix_to_pose(np.asarray(T_world_link, dtype=np.float64) @ self._inertial_frames(body)[0])
         self.client.resetBasePositionAndOrientation(body, pos, orn)
 
     def collision_vertices(self, body: int) -> np.ndarray:
