@@ -26,13 +26,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 
 from homegrasp.schemas.config import HomegraspConfig
 from homegrasp.schemas.conventions import invert_transform
 from homegrasp.schemas.evaluation import Attempt, EvalScene, Proposal, TrialLog, outcome_name
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, Outcome
 from homegrasp.stages.scenes.grasp_testing import GraspTester
-from homegrasp.stages.scenes.label_consistency import hull_signed_distance
+from homegrasp.stages.scenes.label_consistency import convex_pieces, hull_signed_distance
 from homegrasp.stages.scenes.rendering import intrinsics, sample_views
 from homegrasp.stages.scenes.scene_drop import CandidateObject, DropWorld, settle, world_points
 from homegrasp.stages.scenes.scene_simulation import object_box_corners
@@ -100,17 +101,28 @@ class SimulatorAccess:
         return tester.test(instance, T_world_tcp, widths, rng).outcomes
 
 
-def nearest_instance(objects: dict[int, PlacedObject], point_world: np.ndarray) -> int:
+def nearest_instance(objects: dict[int, PlacedObject], point_world: np.ndarray,
+                     pieces: dict[int, list[trimesh.Trimesh]] | None = None) -> int:
     """The instance whose collision hulls (scaled) are nearest to ``point_world`` (3,) (world, m):
-    smallest signed distance (negative inside), so a TCP inside an object picks that object."""
+    smallest signed distance (negative inside), so a TCP inside an object picks that object.
+
+    pieces: optional instance -> ``convex_pieces`` of its hulls (object frame), built once per
+    scene (``instance_pieces``) instead of at every call; the same distances either way."""
     best, best_d = -1, np.inf
     for i, o in sorted(objects.items()):
         T_obj_world = invert_transform(o.T_world_obj)
         p_obj = T_obj_world[:3, :3] @ point_world + T_obj_world[:3, 3]
-        d = float(hull_signed_distance(list(o.hulls), p_obj[None])[0])
+        hulls = pieces[i] if pieces is not None and i in pieces else list(o.hulls)
+        d = float(hull_signed_distance(hulls, p_obj[None])[0])
         if d < best_d:
             best, best_d = i, d
     return best
+
+
+def instance_pieces(objects: dict[int, PlacedObject]) -> dict[int, list[trimesh.Trimesh]]:
+    """instance -> the convex hull meshes of its (scaled) hulls in the object frame, for
+    ``nearest_instance``: an instance keeps its hulls while it moves, so they are built once."""
+    return {i: convex_pieces(list(o.hulls)) for i, o in objects.items()}
 
 
 def execute_grasp(testers: SceneTesters, instance: int, T_world_tcp: np.ndarray, width_m: float,
@@ -146,6 +158,7 @@ def run_trials(eval_scene: EvalScene, furniture: FurnitureModel, candidates: dic
     K = intrinsics(sc.render)
     hand_boxes = load_gripper(config.gripper).box_envelope()  # what a proposer sees of the hand
     objects = _placed(eval_scene, candidates)
+    pieces = instance_pieces(objects)  # for nearest_instance: built once, not per executed grasp
     heights = {o.instance: o.workspace_height_m for o in eval_scene.objects}
     limit = ev.consecutive_failure_limit()
     max_attempts = ev.max_attempts_per_object * len(objects)
@@ -202,7 +215,7 @@ def run_trials(eval_scene: EvalScene, furniture: FurnitureModel, candidates: dic
                 t2 = time.process_time()
                 best: GraspProposal = max(proposals, key=lambda p: p.quality)  # first of equal quality
                 T_world_tcp = view.T_world_cam @ best.T_cam_grasp
-                target = nearest_instance(objects, T_world_tcp[:3, 3])
+                target = nearest_instance(objects, T_world_tcp[:3, 3], pieces)
                 code = execute_grasp(testers, target, T_world_tcp, best.width_m, rng)
                 fell_now: list[int] = []
                 if code == Outcome.SUCCESS:
