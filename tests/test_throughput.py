@@ -6,7 +6,8 @@
 - ``sample_views`` with the object boxes (frustum culling + window pre-check) keeps the
   same views, in the same order, with the same rejection count, as without them.
 - Testing only the grasps visible in some view (``contacts_visible_in_views``) leaves every
-  image's projected grasp records unchanged, while it runs fewer physics trials.
+  image's projected grasp records unchanged, while it runs fewer physics trials; so does
+  projecting the records with the filter's kept steps 1-3 (``ContactsSeen``).
 - The bodies a target's trials keep dynamic, found with one batched fcl query over all
   its orientations, are the union of what each pose alone finds (duck and mug).
 - ``bench/throughput.py`` summarises done-record counters into the figures it reports.
@@ -31,7 +32,7 @@ from homegrasp.schemas.gripper import GRIPPER_PRESETS
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT, SEG_FLOOR, SEG_FURNITURE
 from homegrasp.schemas.records import DoneRecord
 from homegrasp.stages.scenes import scene_simulation
-from homegrasp.stages.scenes.contact_projection import visible_grasps
+from homegrasp.stages.scenes.contact_projection import ContactsSeen, visible_contacts, visible_grasps
 from homegrasp.stages.scenes.grasp_prefilter import closing_volume_owners
 from homegrasp.stages.scenes.grasp_testing import GraspTester
 from homegrasp.stages.scenes.rendering import boxes_pixel_window, intrinsics, render, sample_views
@@ -39,6 +40,7 @@ from homegrasp.stages.scenes.scene_drop import DropWorld, drop_objects
 from homegrasp.stages.scenes.scene_simulation import (
     NAME,
     SplitInputs,
+    contacts_seen_filter,
     contacts_visible_in_views,
     object_box_corners,
 )
@@ -131,11 +133,11 @@ def test_window_precheck_keeps_the_same_views(asym):
         assert np.array_equal(a.depth, b.depth) and np.array_equal(a.segmentation, b.segmentation)
 
 
-def _records_and_images(tmp: Path, use_filter: bool):
+def _records_and_images(tmp: Path, use_filter: bool, reuse: bool = False):
     config = load_config("tiny")
     cfg = config.scenes
     rng, entropy = unit_rng(config.run.seed, NAME, "train-00000")
-    out = tmp / f"out{int(use_filter)}"
+    out = tmp / f"out{int(use_filter)}{int(reuse)}"
     out.mkdir(parents=True, exist_ok=True)
     ctx = UnitContext(config=config, stage=NAME, key="train-00000", rng=rng, seed_entropy=entropy, out_dir=out,
                       inputs=None, cache_dir=tmp / "cache")
@@ -154,24 +156,38 @@ def _records_and_images(tmp: Path, use_filter: bool):
                                 lambda g: np.array([0.0, 0.0, 0.72]), r)
         K = intrinsics(cfg.render)
         body_of = np.array([drop.bodies[i] for i in range(len(scene.objects))], dtype=np.int64)
-        flt = contacts_visible_in_views(views, K, body_of, dw.world, cfg.projection) if use_filter else None
+        seen = ContactsSeen(views, K, body_of, dw.world, cfg.projection)
+        flt = (contacts_seen_filter(seen) if reuse else contacts_visible_in_views(views, K, body_of, dw.world,
+                                                                                  cfg.projection)) \
+            if use_filter else None
         records = scene_simulation.tested_grasp_records(ctx, scene, inputs, r, [], None, flt)
-        per_image = [visible_grasps(records, v.T_world_cam, K, v.depth, v.depth, body_of, dw.world, cfg.projection)
-                     for v in views]
+        per_image = []
+        for j, v in enumerate(views):
+            kept = seen.of_records(records, j) if reuse else None
+            if kept is not None:  # what the filter kept is what the records' own steps 1-3 give
+                idx, uv, pc = visible_contacts(records.contacts, records.instance, v.T_world_cam, K, v.depth, body_of,
+                                               dw.world, cfg.projection)
+                assert np.array_equal(kept[0], idx) and len(idx) > 0
+                assert np.array_equal(kept[1][idx], uv[idx]) and np.array_equal(kept[2][idx], pc[idx])
+            per_image.append(visible_grasps(records, v.T_world_cam, K, v.depth, v.depth, body_of, dw.world,
+                                            cfg.projection, kept))
     return ctx.counters, len(records), per_image
 
 
 def test_testing_only_visible_grasps_keeps_every_image_label(tmp_path):
+    """... and so does projecting the records with the filter's own steps 1-3 (``ContactsSeen``,
+    what the stage does) instead of a second pass over the records."""
     c_all, n_all, images_all = _records_and_images(tmp_path, False)
     c_vis, n_vis, images_vis = _records_and_images(tmp_path, True)
+    c_re, n_re, images_re = _records_and_images(tmp_path, True, reuse=True)
     assert c_vis["grasp_test.skipped_invisible_grasps"] > 0
-    assert n_vis < n_all
+    assert n_vis < n_all and n_re == n_vis
     assert c_vis["grasp_test.physics_trials"] < c_all["grasp_test.physics_trials"]
     assert sum(len(g["uv"]) for g in images_all) > 0
-    for a, b in zip(images_all, images_vis):
-        assert a.keys() == b.keys()
+    for a, b, c in zip(images_all, images_vis, images_re):
+        assert a.keys() == b.keys() == c.keys()
         for k in a:
-            assert np.array_equal(a[k], b[k]), k
+            assert np.array_equal(a[k], b[k]) and np.array_equal(a[k], c[k]), k
 
 
 def test_dynamic_bodies_of_a_batch_are_the_union_over_its_poses(asym):

@@ -129,7 +129,8 @@ def visible_contacts(contacts: np.ndarray, instance: np.ndarray, T_world_cam: np
 
 def visible_grasps(records: GraspRecords, T_world_cam: np.ndarray, K: np.ndarray, depth_clean: np.ndarray,
                    depth_noisy: np.ndarray, body_of_instance: np.ndarray, world: PhysicsWorld,
-                   cfg: ProjectionConfig) -> dict[str, np.ndarray]:
+                   cfg: ProjectionConfig,
+                   seen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """The visible grasp records of one image, as shard columns (keys of SHARD_LAYOUT's
     ``grasps`` group without the prefix), rows sorted by pixel (v, then u).
 
@@ -137,12 +138,17 @@ def visible_grasps(records: GraspRecords, T_world_cam: np.ndarray, K: np.ndarray
     (clean decides visibility, noisy only sets ``noisy_valid``: any (H, W) array that is > 0
     where the noisy depth is valid will do, e.g. its unpacked validity bits); body_of_instance: (n_inst,)
     pybullet body id of each instance in ``world`` (used by the ray test).
+    seen: optional, steps 1-3 of this image for ``records`` as ``visible_contacts`` returns them
+    (visible rows; pixel and camera-frame nearer contact of at least those rows), when the
+    caller already has them (``ContactsSeen.of_records``); computed here otherwise.
     """
     h, w = depth_clean.shape
     n = len(records)
     T_cam_world = invert_transform(T_world_cam)
-    idx, uv, p = visible_contacts(records.contacts, records.instance, T_world_cam, K, depth_clean, body_of_instance,
-                                  world, cfg)
+    if seen is None:
+        seen = visible_contacts(records.contacts, records.instance, T_world_cam, K, depth_clean, body_of_instance,
+                                world, cfg)
+    idx, uv, p = seen
     R_wt = records.T_world_tcp[idx, :3, :3]
     psi, beta = psi_beta(R_wt, T_world_cam)
     success = records.success[idx].astype(bool)
@@ -169,3 +175,65 @@ def visible_grasps(records: GraspRecords, T_world_cam: np.ndarray, K: np.ndarray
         "outcomes": records.outcomes[sel].astype(np.uint8).reshape(-1, records.outcomes.shape[1] if n else 12),
         "noisy_valid": depth_noisy[v, u] > 0,
     }
+
+
+class ContactsSeen:
+    """Steps 1-3 of Algorithm 5.3 for the drawn grasps of each instance in each of a scene's
+    views, computed once and kept for the projection of the grasp records made from them.
+
+    ``visible(instance, pick, contacts)`` tests the (n, 2, 3) world contacts of the grasps
+    drawn for ``instance`` (``pick``: their sorted, distinct rows in the object's grasp table)
+    in every view (``visible_contacts``) and keeps, per view, the visible rows with their
+    pixels and camera-frame nearer contacts; it returns which grasps some view sees.
+    ``of_records(records, j)`` puts those together for the records of view ``j`` in the form
+    ``visible_grasps(seen=)`` takes. A record's contacts are those of its drawn grasp, and
+    ``visible_contacts`` treats every row on its own, so the result is the one the records
+    would get from ``visible_contacts`` themselves -- without a second pass of transforms,
+    depth look-ups and ray tests. What is kept is only the visible rows.
+
+    views: the scene's rendered views (``T_world_cam``, clean ``depth``); K: (3, 3);
+    body_of_instance: (n_inst,) pybullet body of each instance in ``world`` (the ray test).
+    """
+
+    def __init__(self, views, K: np.ndarray, body_of_instance: np.ndarray, world: PhysicsWorld,
+                 cfg: ProjectionConfig):
+        self.views, self.K, self.body_of_instance, self.world, self.cfg = views, K, body_of_instance, world, cfg
+        # instance -> (pick rows, [(visible drawn rows, their (m, 2) pixels, their (m, 3) contacts) per view])
+        self._seen: dict[int, tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]] = {}
+
+    def visible(self, instance: int, pick: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+        """(n,) bool: the drawn grasps of ``instance`` whose nearer contact some view sees."""
+        n = len(pick)
+        seen = np.zeros(n, dtype=bool)
+        inst = np.full(n, instance, dtype=np.int64)
+        per_view = []
+        for v in self.views:
+            rows, uv, p = visible_contacts(contacts, inst, v.T_world_cam, self.K, v.depth, self.body_of_instance,
+                                           self.world, self.cfg)
+            seen[rows] = True
+            per_view.append((rows, uv[rows], p[rows]))
+        self._seen[int(instance)] = (np.asarray(pick, dtype=np.int64), per_view)
+        return seen
+
+    def of_records(self, records: GraspRecords, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(visible record rows ascending, (n, 2) pixels, (n, 3) nearer contacts) of view ``j``
+        for ``records`` made from grasps ``visible`` tested (rows it does not see keep pixel
+        -1 and contact 0; ``visible_grasps`` reads only the visible rows)."""
+        n = len(records)
+        uv = np.full((n, 2), -1, dtype=np.int64)
+        p = np.zeros((n, 3))
+        ok = np.zeros(n, dtype=bool)
+        for inst in np.unique(records.instance):
+            pick, per_view = self._seen[int(inst)]
+            rows_vis, uv_vis, p_vis = per_view[j]
+            at = np.flatnonzero(records.instance == inst)
+            row = np.searchsorted(pick, records.grasp_index[at])  # each record's drawn row
+            # where each drawn row sits among the visible ones (-1: not visible in this view)
+            slot = np.full(len(pick), -1, dtype=np.int64)
+            slot[rows_vis] = np.arange(len(rows_vis))
+            k = slot[row]
+            hit = k >= 0
+            ok[at[hit]] = True
+            uv[at[hit]] = uv_vis[k[hit]]
+            p[at[hit]] = p_vis[k[hit]]
+        return np.flatnonzero(ok), uv, p

@@ -59,7 +59,7 @@ from homegrasp.stages.furniture.furniture_annotation import furniture_model
 from homegrasp.stages.sim.physics import PhysicsError
 from homegrasp.stages.sim.scene_model import FurnitureModel, PlacedObject, SettledScene
 
-from .contact_projection import GraspRecords, visible_contacts, visible_grasps
+from .contact_projection import ContactsSeen, GraspRecords, visible_grasps
 from .grasp_testing import GraspTester, circular_success_runs
 from .rendering import DegenerateView, View, intrinsics, number_of_images, sample_views
 from .scene_drop import CandidateObject, DropWorld, drop_objects, number_of_objects, world_points
@@ -383,14 +383,14 @@ def contacts_visible_in_views(views, K: np.ndarray, body_of_instance: np.ndarray
     K: (3, 3) intrinsics; body_of_instance: (n_inst,) pybullet body of each instance in
     ``world`` (the drop world, for the ray test); cfg: ``ProjectionConfig``.
     """
+    return contacts_seen_filter(ContactsSeen(views, K, body_of_instance, world, cfg))
+
+
+def contacts_seen_filter(seen: ContactsSeen) -> GraspFilter:
+    """``contacts_visible_in_views`` over a ``ContactsSeen``, which keeps what each view sees
+    of the drawn grasps for the projection of their records (``ContactsSeen.of_records``)."""
     def visible(obj: PlacedObject, drawn: InstanceGrasps) -> np.ndarray:
-        seen = np.zeros(len(drawn.pick), dtype=bool)
-        instance = np.full(len(drawn.pick), obj.instance, dtype=np.int64)
-        for v in views:
-            rows, _, _ = visible_contacts(drawn.contacts, instance, v.T_world_cam, K, v.depth, body_of_instance,
-                                          world, cfg)
-            seen[rows] = True
-        return seen
+        return seen.visible(obj.instance, drawn.pick, drawn.contacts)
     return visible
 
 
@@ -564,15 +564,17 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
             del dn
         K = intrinsics(cfg.render)
         body_of_instance = np.array([drop.bodies[i] for i in range(len(scene.objects))], dtype=np.int64)
-        records = tested_grasp_records(ctx, scene, inputs, rng, notes, seen,
-                                       contacts_visible_in_views(views, K, body_of_instance, dw.world, cfg.projection))
+        # Steps 1-3 of the projection for every drawn grasp of a seen instance in every view:
+        # they select the grasps worth a physics trial and are kept for the records' projection.
+        contacts_seen = ContactsSeen(views, K, body_of_instance, dw.world, cfg.projection)
+        records = tested_grasp_records(ctx, scene, inputs, rng, notes, seen, contacts_seen_filter(contacts_seen))
         per_image = []
         with _cpu(ctx, "projection"):
             for j, v in enumerate(views):
                 dn = noisy[j] if images is None else \
                     np.unpackbits(np.frombuffer(noisy_valid[j], np.uint8), count=v.depth.size).reshape(v.depth.shape)
                 per_image.append(visible_grasps(records, v.T_world_cam, K, v.depth, dn, body_of_instance, dw.world,
-                                                cfg.projection))
+                                                cfg.projection, contacts_seen.of_records(records, j)))
     ctx.count("scenes", 1)
     ctx.count("images", len(views))
     ctx.count("grasp_records", len(records))
