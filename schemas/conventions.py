@@ -52,19 +52,25 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     """(..., 4) wxyz quaternions -> (..., 3, 3) rotation matrices."""
     q = np.asarray(q_wxyz, dtype=np.float64)
-    xyzw = np.concatenate([q[..., 1:], q[..., :1]], axis=-1).reshape(-1, 4)
-    return _xyzw_to_matrix(xyzw).reshape(q.shape[:-1] + (3, 3))
+    xyzw = np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+    return xyzw_quat_to_matrix(xyzw)
 
 
-def _xyzw_to_matrix(xyzw: np.ndarray) -> np.ndarray:
-    """(n, 4) float64 xyzw quaternions -> (n, 3, 3): ``Rotation.from_quat(xyzw).as_matrix()``.
-    For (n, 4) input scipy hands both steps to its compiled backend; calling that backend
-    directly gives the same numbers without the array-API dispatch around it (~9 -> ~3 µs
-    per call; the physics wrapper converts every pose it reads)."""
+def xyzw_quat_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
+    """(..., 4) scalar-last quaternions (pybullet's order; only the physics boundary has them)
+    -> (..., 3, 3) rotation matrices, the numbers ``quat_to_matrix`` gives for the same
+    rotation in wxyz. ``Rotation.from_quat(q).as_matrix()``: for (n, 4) input scipy hands both
+    steps to its compiled backend, and calling that backend directly gives the same numbers
+    without the array-API dispatch around it (~9 -> ~3 µs per call; the physics wrapper
+    converts every pose it reads)."""
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    flat = q.reshape(-1, 4)
     if _ROTATION_BACKEND is None:
-        return Rotation.from_quat(xyzw).as_matrix()
-    quat = _ROTATION_BACKEND.from_quat(xyzw, normalize=True, copy=True, scalar_first=False)
-    return np.asarray(_ROTATION_BACKEND.as_matrix(quat))
+        R = Rotation.from_quat(flat).as_matrix()
+    else:
+        R = np.asarray(_ROTATION_BACKEND.as_matrix(_ROTATION_BACKEND.from_quat(flat, normalize=True, copy=True,
+                                                                              scalar_first=False)))
+    return R.reshape(q.shape[:-1] + (3, 3))
 
 
 

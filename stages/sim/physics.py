@@ -41,9 +41,8 @@ from homegrasp.schemas.conventions import (
     invert_transform,
     make_transform,
     matrix_to_quat,
-    quat_to_matrix,
     wxyz_to_xyzw,
-    xyzw_to_wxyz,
+    xyzw_quat_to_matrix,
 )
 from homegrasp.schemas.tolerances import ROUNDING_SLACK
 
@@ -78,8 +77,7 @@ with silenced_c_output():  # pybullet prints its build time from C on import
 
 def pose_to_matrix(pos, quat_xyzw) -> np.ndarray:
     """pybullet (position, xyzw quaternion) -> (4, 4) float64 transform."""
-    R = quat_to_matrix(xyzw_to_wxyz(np.asarray(quat_xyzw, dtype=np.float64)))
-    return make_transform(R, np.asarray(pos, dtype=np.float64))
+    return make_transform(xyzw_quat_to_matrix(quat_xyzw), np.asarray(pos, dtype=np.float64))
 
 
 def matrix_to_pose(T: np.ndarray) -> tuple[list[float], list[float]]:
