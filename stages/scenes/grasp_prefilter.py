@@ -52,8 +52,8 @@ from homegrasp.stages.sim.gripper_collision import (
     convex_gripper,
     obstacle_from_hulls,
     obstacle_from_mesh,
+    posed_shapes_collide,
     shape_poses,
-    shapes_collide,
 )
 from homegrasp.stages.sim.gripper_model import GripperModel, box_corners, load_gripper
 from homegrasp.stages.sim.scene_model import SettledScene
@@ -261,6 +261,13 @@ def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, s
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     hit = np.zeros(len(T), dtype=bool)
     tol = models.tolerance_m
+    posed: dict[int, np.ndarray] = {}  # id(shape) -> its (m, S, 4, 4) poses at every T, computed once
+
+    def shape_poses_of(model) -> np.ndarray:
+        if id(model) not in posed:
+            posed[id(model)] = shape_poses(model, T)
+        return posed[id(model)]
+
     for obstacle, who, margin, r_grip in zip(scene.obstacles, scene.owner, scene.margin, scene.rounding):
         if owners is not None and who not in owners:
             continue
@@ -268,12 +275,13 @@ def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, s
         if len(todo) == 0:
             break
         threshold = r_grip + margin - tol  # collision iff distance(gripper cores, obstacle) < threshold
-        cand = todo[shapes_collide(models.get(kind, margin - tol), T[todo], obstacle)]
+        grown_shape = models.get(kind, margin - tol)
+        cand = todo[posed_shapes_collide(grown_shape, shape_poses_of(grown_shape)[todo], obstacle)]
         if len(cand) == 0 or threshold <= 0.0:
             hit[cand] = True
             continue
         core = models.get(kind, -r_grip)
-        certain = shapes_collide(core, T[cand], obstacle)
+        certain = posed_shapes_collide(core, shape_poses_of(core)[cand], obstacle)
         hit[cand[certain]] = True
         band = cand[~certain]
         if len(band):
@@ -342,9 +350,13 @@ def closing_volume_owners(models: PrefilterModels, T_world_tcp: np.ndarray, scen
     """
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     out: list[set[int]] = [set() for _ in range(len(T))]
+    posed: dict[int, np.ndarray] = {}  # id(shape) -> its poses at every T, computed once
     for obstacle, who, margin in zip(scene.obstacles, scene.owner, scene.margin):
         if who < 0:
             continue
-        for i in np.flatnonzero(shapes_collide(models.get("closing", margin), T, obstacle)):
+        shape = models.get("closing", margin)
+        if id(shape) not in posed:
+            posed[id(shape)] = shape_poses(shape, T)
+        for i in np.flatnonzero(posed_shapes_collide(shape, posed[id(shape)], obstacle)):
             out[i].add(int(who))
     return out

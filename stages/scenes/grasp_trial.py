@@ -223,13 +223,14 @@ class RetreatWatch:
     def hit(self) -> bool:
         """A retreat collision after the last step."""
         target, gbody = self._target, self._gbody
-        g = self._calls.contacts(gbody)
-        self._excused_pads &= self._grip.pad_bodies(g, self._touch)
-        hit = {(part, b) for part, b in self._grip.link_contacts(g, self._deep) if b != target} - self._excused_pads
-        t = self._calls.contacts(target)
-        if not (t.bodies_within(self._touch) - {gbody}):
+        pads, parts = self._grip.pads_and_parts(self._calls.contacts(gbody), self._touch, self._deep)
+        self._excused_pads &= pads
+        hit = {(part, b) for part, b in parts if b != target} - self._excused_pads
+        t_near, t_hit = self._calls.contacts(target).bodies_within_both(self._touch, self._deep)
+        t_near.discard(gbody)
+        t_hit.discard(gbody)
+        if not t_near:
             self._freed = True
-        t_hit = t.bodies_within(self._deep) - {gbody}
         return bool(hit or (t_hit - self._excused_target) or (self._freed and t_hit))
 
 

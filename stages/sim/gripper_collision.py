@@ -289,3 +289,12 @@ def shapes_collide(gripper: BoxGripper | ConvexGripper, T_obs_tcp: np.ndarray, o
     if isinstance(gripper, BoxGripper):
         return poses_collide(gripper, T_obs_tcp, 0.0, obstacle)
     return pieces_collide(gripper, T_obs_tcp, obstacle)
+
+
+def posed_shapes_collide(gripper: BoxGripper | ConvexGripper, poses: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """``shapes_collide`` from the gripper's shape poses (``shape_poses(gripper, T)``, (n, S, 4, 4)),
+    for a caller that tests the same poses against many obstacles and computes them once.
+    Every pose's shapes are placed row by row, so a subset of the rows gives the same answers."""
+    radius = np.linalg.norm(gripper.half_extents, axis=1) if isinstance(gripper, BoxGripper) else gripper.radius
+    return _shapes_collide(gripper.objects, radius, np.asarray(poses, dtype=np.float64).reshape(-1, len(radius), 4, 4),
+                           obstacle)

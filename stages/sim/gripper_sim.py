@@ -207,6 +207,13 @@ class GripperBody(_CarriedBody):
         ``pad_bodies``), any other value a part that holds nothing (the palm: -1)."""
         return contacts.links_within(distance)
 
+    def pads_and_parts(self, contacts: Contacts, touch: float, deep: float
+                       ) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
+        """(``pad_bodies(contacts, touch)``, ``link_contacts(contacts, deep)``) from one pass
+        over the rows (the lift's retreat watch asks for both every step)."""
+        near, deep_links = contacts.links_within_both(touch, deep)
+        return {(link, body) for link, body in near if link >= 0}, deep_links
+
 
 # ---------------------------------------------------------------------------------------------
 # A hand from its robot description
@@ -421,6 +428,14 @@ class RobotGripperBody(_CarriedBody):
         """(part, other body): part 0/1 a pad, ``NON_PAD_PART`` any other link of the hand."""
         part = self._link_part
         return {(part.get(link, NON_PAD_PART), body) for link, body in contacts.links_within(distance)}
+
+    def pads_and_parts(self, contacts: Contacts, touch: float, deep: float
+                       ) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
+        """(``pad_bodies(contacts, touch)``, ``link_contacts(contacts, deep)``) from one pass over the rows."""
+        near, deep_links = contacts.links_within_both(touch, deep)
+        part = self._link_part
+        return ({(part[link], body) for link, body in near if link in part},
+                {(part.get(link, NON_PAD_PART), body) for link, body in deep_links})
 
 
 def gripper_body(world: PhysicsWorld, hand: GripperModel, friction: float, max_force_n: float,

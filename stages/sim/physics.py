@@ -109,6 +109,31 @@ class Contacts:
         """(link of body A, other body) of the rows closer than ``distance`` (m); link -1 is the base."""
         return {(r[3], r[2]) for r in self._rows if r[8] < distance}
 
+    def bodies_within_both(self, near: float, deep: float) -> tuple[set[int], set[int]]:
+        """(``bodies_within(near)``, ``bodies_within(deep)``) in one pass over the rows (a grasp
+        trial's lift asks for both every step)."""
+        a: set[int] = set()
+        b: set[int] = set()
+        for r in self._rows:
+            d = r[8]
+            if d < near:
+                a.add(r[2])
+            if d < deep:
+                b.add(r[2])
+        return a, b
+
+    def links_within_both(self, near: float, deep: float) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
+        """(``links_within(near)``, ``links_within(deep)``) in one pass over the rows."""
+        a: set[tuple[int, int]] = set()
+        b: set[tuple[int, int]] = set()
+        for r in self._rows:
+            d = r[8]
+            if d < near:
+                a.add((r[3], r[2]))
+            if d < deep:
+                b.add((r[3], r[2]))
+        return a, b
+
 
 class BoundCalls:
     """The engine calls of a loop that runs every physics step (the grasp trials), bound once
