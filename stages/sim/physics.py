@@ -41,9 +41,8 @@ from homegrasp.schemas.conventions import (
     invert_transform,
     make_transform,
     matrix_to_quat,
-    quat_to_matrix,
     wxyz_to_xyzw,
-    xyzw_to_wxyz,
+    xyzw_quat_to_matrix,
 )
 from homegrasp.schemas.tolerances import ROUNDING_SLACK
 
@@ -78,8 +77,7 @@ with silenced_c_output():  # pybullet prints its build time from C on import
 
 def pose_to_matrix(pos, quat_xyzw) -> np.ndarray:
     """pybullet (position, xyzw quaternion) -> (4, 4) float64 transform."""
-    R = quat_to_matrix(xyzw_to_wxyz(np.asarray(quat_xyzw, dtype=np.float64)))
-    return make_transform(R, np.asarray(pos, dtype=np.float64))
+    return make_transform(xyzw_quat_to_matrix(quat_xyzw), np.asarray(pos, dtype=np.float64))
 
 
 def matrix_to_pose(T: np.ndarray) -> tuple[list[float], list[float]]:
@@ -110,6 +108,31 @@ class Contacts:
     def links_within(self, distance: float) -> set[tuple[int, int]]:
         """(link of body A, other body) of the rows closer than ``distance`` (m); link -1 is the base."""
         return {(r[3], r[2]) for r in self._rows if r[8] < distance}
+
+    def bodies_within_both(self, near: float, deep: float) -> tuple[set[int], set[int]]:
+        """(``bodies_within(near)``, ``bodies_within(deep)``) in one pass over the rows (a grasp
+        trial's lift asks for both every step)."""
+        a: set[int] = set()
+        b: set[int] = set()
+        for r in self._rows:
+            d = r[8]
+            if d < near:
+                a.add(r[2])
+            if d < deep:
+                b.add(r[2])
+        return a, b
+
+    def links_within_both(self, near: float, deep: float) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
+        """(``links_within(near)``, ``links_within(deep)``) in one pass over the rows."""
+        a: set[tuple[int, int]] = set()
+        b: set[tuple[int, int]] = set()
+        for r in self._rows:
+            d = r[8]
+            if d < near:
+                a.add((r[3], r[2]))
+            if d < deep:
+                b.add((r[3], r[2]))
+        return a, b
 
 
 class BoundCalls:
@@ -178,6 +201,7 @@ class PhysicsWorld:
         if sorted_pairs:
             self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         self._states: set[int] = set()
+        self._frames: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # body -> (T_link_inertial, inverse)
         self.calls = BoundCalls(self.client._client)
 
     # -- lifecycle -----------------------------------------------------------------
@@ -236,6 +260,7 @@ class PhysicsWorld:
             raise PhysicsError(f"cannot load URDF {Path(urdf_path).name}: {exc}") from None
         if body < 0:
             raise PhysicsError(f"cannot load URDF {Path(urdf_path).name}")
+        self._frames.pop(body, None)
         return body
 
     def load_object(self, urdf_path: str | Path, T_world_obj: np.ndarray, scale: float,
@@ -253,11 +278,13 @@ class PhysicsWorld:
         # Mass and inertia together: pybullet recomputes the inertia when only the mass changes.
         self.client.changeDynamics(body, -1, mass=float(info[0]) * s**3,
                                    localInertiaDiagonal=[float(v) * s**5 for v in info[2]])
+        self._frames.pop(body, None)
         self.set_friction(body, lateral_friction, rolling_friction, spinning_friction)
         return body
 
     def remove_body(self, body: int) -> None:
         self.client.removeBody(body)
+        self._frames.pop(body, None)
 
     # -- dynamics --------------------------------------------------------------------
     def set_friction(self, body: int, lateral: float, rolling: float | None = None,
@@ -294,8 +321,18 @@ class PhysicsWorld:
     def link_inertial(self, body: int) -> np.ndarray:
         """(4, 4) T_link_inertial: pybullet's base inertial frame in the base link frame
         (scaled with the body; identity when the two coincide)."""
-        info = self.client.getDynamicsInfo(body, -1)
-        return pose_to_matrix(info[3], info[4])
+        return self._inertial_frames(body)[0].copy()
+
+    def _inertial_frames(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """(T_link_inertial, its inverse) of ``body``, read from the engine once per body (a
+        body's local inertial frame is fixed once it is loaded; ``load_object`` and
+        ``remove_body`` forget the entry). Shared arrays: never modify them."""
+        frames = self._frames.get(body)
+        if frames is None:
+            info = self.client.getDynamicsInfo(body, -1)
+            T = pose_to_matrix(info[3], info[4])
+            frames = self._frames[body] = (T, invert_transform(T))
+        return frames
 
     def inertial_pose(self, body: int) -> np.ndarray:
         """(4, 4) T_world_inertial as pybullet reports it (for tests and diagnostics)."""
@@ -304,11 +341,11 @@ class PhysicsWorld:
 
     def pose(self, body: int) -> np.ndarray:
         """(4, 4) T_world_link: the pose of the base link frame (the object frame)."""
-        return self.inertial_pose(body) @ invert_transform(self.link_inertial(body))
+        return self.inertial_pose(body) @ self._inertial_frames(body)[1]
 
     def set_pose(self, body: int, T_world_link: np.ndarray) -> None:
         """Move the base link frame to ``T_world_link`` (4×4, world); velocities unchanged."""
-        pos, orn = matrix_to_pose(np.asarray(T_world_link, dtype=np.float64) @ self.link_inertial(body))
+        pos, orn = matrix_to_pose(np.asarray(T_world_link, dtype=np.float64) @ self._inertial_frames(body)[0])
         self.client.resetBasePositionAndOrientation(body, pos, orn)
 
     def collision_vertices(self, body: int) -> np.ndarray:
