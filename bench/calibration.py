@@ -13,7 +13,8 @@ factor:
   thesis's rule for YCB objects: the YCB set's mass table, ``YCB_MASS_KG``; OCRTOC objects
   that are not YCB objects keep the density);
 - hull decomposition: ``bounded`` (``objects.coacd_refine``: fast, then fine, finer, finest until
-  p99 <= 2 mm / max <= 4 mm) / ``fast`` (the old default: ``coacd_refine: []``);
+  p99 <= 2 mm / max <= 4 mm, each candidate also tightened) / ``fast`` (the old default:
+  ``coacd_refine: []`` and ``hull_tighten: false``);
 - gripper friction: ``scenes.grasp_test.gripper_friction`` 1.0 (default) / 0.5.
 
 Per ablation, from the committed shards (``stages.dataset.dataset_stats.headline``, the
@@ -110,8 +111,9 @@ def ablation_config(name: str, work: Path, scenes: int):
         obj = {"sets": [ocrtoc_visual_manifest(work / "sets" / mass, mass=rule)], "max_per_set": None}
     elif objects == "meshes":
         obj = {"sets": _mesh_manifests(work / "sets" / "meshes"), "max_per_set": 8}
-    if hulls == "fast":
+    if hulls == "fast":  # the old default: the fast profile's hulls (or the source pieces) as they are
         obj["coacd_refine"] = []
+        obj["hull_tighten"] = False
     return load_config("default", overrides={
         "run": {"split": "train"}, "objects": obj,
         "scenes": {"scenes_per_split": {"train": scenes, "val": 0, "test": 0},
@@ -213,6 +215,13 @@ def effects(results: dict[str, dict]) -> list[dict]:
     return out
 
 
+def _write(path: Path, result: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    tmp.replace(path)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=2, help="train scenes per ablation (the same for every ablation)")
@@ -232,19 +241,19 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="hg-bench-calibration-"))
     data = args.data or work / "data"
     cache = args.cache or work / "cache"
-    results = {}
+    results: dict[str, dict] = {}
     for name in names:
         results[name] = run_ablation(name, work, data, cache, args.scenes)
         s = results[name]["stats"]
         print(f"{name}: pr {s['pr']:.3f}, {s['visible_grasps_per_image']:.1f} visible / "
               f"{s['positives_per_image']:.1f} positive per image, {results[name]['cpu_s']} CPU-s",
               file=sys.stderr, flush=True)
+        if args.out:  # after every ablation: a run stopped part-way keeps what it measured
+            _write(args.out, {"scenes": args.scenes, "ablations": results, "effects": effects(results)})
     result = {"scenes": args.scenes, "ablations": results, "effects": effects(results)}
-    text = json.dumps(result, indent=1)
-    print(text)
+    print(json.dumps(result, indent=1))
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+        _write(args.out, result)
     print("calibration: " + "; ".join(f"{n} pr {r['stats']['pr']:.3f}" for n, r in results.items())
           + " | " + "; ".join(f"{e['factor']} ({e['ablation']}) Δpr {e['d_pr']:+.3f}" for e in result["effects"]))
 

@@ -24,10 +24,15 @@ Prints one summary line and writes JSON (``--out``, default bench/results/grasp_
     OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py [--scenes 6] [--objects 5] [--grasps 4] [--workers 2]
         [--object-set mesh|builtin] [--data DIR] [--step-scenes 0] [--memory-scenes 0]
     OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py --grippers pal,pal-urdf,robotiq-2f85 [--scenes 6] ...
+    OMP_NUM_THREADS=1 .venv/bin/python bench/grasp_test.py --hulls bounded,fast [--max-per-set 3] [--scenes 6] ...
 
 4. Grippers (``--grippers``): the mode part's scenes and grasps tested (fast design) with each
    named gripper preset; per gripper the outcome shares, positive rate (per orientation and per
    grasp) and the per-orientation agreement with the first, with the outcome pairs that differ.
+5. Hulls (``--hulls bounded,fast``): one root per hull decomposition (``HULL_OVERRIDES``: the
+   configured ladder; the old default, ``coacd_refine: []`` and ``hull_tighten: false``), the same
+   scene seeds tested (fast design) in each: physics trials, CPU-ms and steps per trial and its
+   ratio to the first, outcome shares and positive rate per orientation.
 """
 
 from __future__ import annotations
@@ -78,15 +83,19 @@ def run_mode(scene, grasps: dict, reference: bool, seed: int, gripper=GRIPPER_PR
     return {"outcomes": out, "cpu_s": cpu, "setup_cpu_s": setup, "counters": counters}
 
 
-def _mode_config(root: Path, objects: str, max_per_set: int | None = None):
-    from bench.grasp_scenes import bench_config, mesh_manifests, mesh_overrides
+# --hulls: the objects' collision hulls; "fast" is the old default (the fast profile's hulls or
+# the source pieces as they are: no refinement, no tightening), "bounded" the configured ladder
+HULL_OVERRIDES: dict[str, dict] = {"bounded": {}, "fast": {"coacd_refine": [], "hull_tighten": False}}
 
-    if objects == "mesh":
-        overrides = mesh_overrides(mesh_manifests(root.parent / "object_sets"))
-        if max_per_set is not None:  # fewer scans per set (prepared ones are kept: the key leaves it out)
-            overrides["objects"] = overrides["objects"] | {"max_per_set": max_per_set}
-        return bench_config(overrides)
-    return bench_config()
+
+def _mode_config(root: Path, objects: str, max_per_set: int | None = None, hulls: str = "bounded"):
+    from bench.grasp_scenes import BENCH_OVERRIDES, bench_config, mesh_manifests, mesh_overrides
+
+    overrides = mesh_overrides(mesh_manifests(root.parent / "object_sets")) if objects == "mesh" else dict(BENCH_OVERRIDES)
+    if objects == "mesh" and max_per_set is not None:  # fewer scans per set (prepared ones are kept: the key leaves it out)
+        overrides["objects"] = overrides["objects"] | {"max_per_set": max_per_set}
+    overrides["objects"] = overrides["objects"] | HULL_OVERRIDES[hulls]
+    return bench_config(overrides)
 
 
 _OPEN: dict = {}  # per process: (root, objects) -> the opened dataset
@@ -266,6 +275,64 @@ def bench_grippers(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, se
     return out
 
 
+def bench_hulls(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed: int, workers: int,
+                objects: str, data_root: Path | None, hulls: tuple[str, ...], max_per_set: int | None = None) -> dict:
+    """Physics cost per trial with each hull decomposition (issue 20): one dataset root per
+    ``hulls`` entry (``HULL_OVERRIDES``; same objects, grasps sampled on each root's own prepared
+    objects), the same scene seeds dropped and tested (fast design, pal gripper) in each. Per
+    hull setting: hull counts of the objects, physics trials, their CPU-s (``cpu_s.physics``),
+    ms and steps per trial, outcome shares of the tested orientations, positive rate; and each
+    setting's ms per trial over the first's (the scenes differ a little: the drop settles on
+    each root's hulls)."""
+    from bench.grasp_scenes import build_dataset, build_scene, open_dataset
+    from homegrasp.pipeline.io.objects import read_object
+    from homegrasp.pipeline.store import open_store
+
+    base = data_root if data_root is not None else tmp / "data" / "root"
+    out: dict = {"hulls": list(hulls), "scenes": n_scenes, "per_hulls": {}}
+    for h in hulls:
+        root = base.parent / f"{base.name}-{h}"
+        config = _mode_config(root, objects, max_per_set, h)
+        build_dataset(root, config, workers=workers)
+        data = open_dataset(root, config)
+        store = open_store(root)
+        recs = [read_object(store.unit_dir("objects.prepare", k)) for k in store.committed_keys("objects.prepare")]
+        n_hulls = {r.object_id: r.n_hulls for r in recs if r.object_id in {c.object_id for c in data.inputs.objects}}
+        cpu = {"prefilter": 0.0, "physics": 0.0, "world_build": 0.0}
+        counters: dict[str, int] = {}
+        hist = np.zeros(len(Outcome), np.int64)
+        grasps = 0
+        for i in range(n_scenes):
+            category = "table" if i % 2 == 0 else "shelf"
+            bs = build_scene(data, i, category, _rng(seed, i), n_objects, n_grasps)
+            res = run_mode(bs.scene, bs.grasps, False, seed)
+            for k, v in res["cpu_s"].items():
+                cpu[k] += v
+            for k, v in res["counters"].items():
+                counters[k] = counters.get(k, 0) + v
+            hist += np.bincount(res["outcomes"].ravel(), minlength=len(Outcome))
+            grasps += len(res["outcomes"])
+        trials = counters.get("physics_trials", 0)
+        tested = int(hist.sum() - hist[Outcome.TOO_WIDE])
+        out["per_hulls"][h] = {
+            "objects": len(n_hulls), "hulls_total": int(sum(n_hulls.values())), "n_hulls": dict(sorted(n_hulls.items())),
+            "grasps": grasps, "tested_orientations": tested, "physics_trials": int(trials),
+            "physics_steps": int(counters.get("physics_steps", 0)),
+            "cpu_s": {k: round(v, 3) for k, v in cpu.items()},
+            "ms_per_trial": round(1000 * cpu["physics"] / trials, 3) if trials else None,
+            "steps_per_trial": round(counters.get("physics_steps", 0) / trials, 1) if trials else None,
+            "positive_rate_orientation": round(float(hist[Outcome.SUCCESS]) / tested, 4) if tested else None,
+            "outcome_shares": {OUTCOME_NAMES[k]: round(float(v) / max(1, tested), 4) for k, v in enumerate(hist)
+                               if v and k != Outcome.TOO_WIDE}}
+        print(f"  hulls {h}: {trials} trials, {out['per_hulls'][h]['ms_per_trial']} ms/trial, "
+              f"{out['per_hulls'][h]['hulls_total']} hulls", file=sys.stderr, flush=True)
+    first = out["per_hulls"][hulls[0]]["ms_per_trial"]
+    for h in hulls:
+        ms = out["per_hulls"][h]["ms_per_trial"]
+        out["per_hulls"][h][f"ms_per_trial_over_{hulls[0]}"] = round(ms / first, 3) if ms and first else None
+    return out
+
+
 def bench_steps(tmp: Path, n_scenes: int) -> dict:
     """Run the real pipeline (tiny preset) and average the scenes stage's CPU counters per scene."""
     out = tmp / "run"
@@ -351,8 +418,28 @@ def main() -> None:
                     help="comma-separated gripper presets (e.g. pal,pal-urdf,robotiq-2f85): test the same scenes and "
                          "grasps with each (fast design) and compare them with the first, instead of the modes")
     ap.add_argument("--max-per-set", type=int, default=None,
-                    help="with --grippers: at most this many objects of each mesh set (default: the bench's 40)")
+                    help="with --grippers / --hulls: at most this many objects of each mesh set (default: the bench's 40)")
+    ap.add_argument("--hulls", default="",
+                    help="comma-separated hull decompositions (bounded,fast: the configured ladder, the old default): "
+                         "the physics cost per trial of the same scene seeds with each, instead of the modes")
     args = ap.parse_args()
+    if args.hulls:
+        hulls = tuple(args.hulls.split(","))
+        unknown = sorted(set(hulls) - set(HULL_OVERRIDES))
+        if unknown:
+            sys.exit(f"unknown --hulls {unknown}; known: {list(HULL_OVERRIDES)}")
+        with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
+            data_root = args.data.resolve() / "root" if args.data is not None else None
+            res = bench_hulls(Path(tmp), args.scenes, args.objects, args.grasps, args.seed, args.workers,
+                              args.object_set, data_root, hulls, args.max_per_set)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"config": vars(args) | {"out": args.out.name, "data": None}, "hulls": res},
+                                       indent=1, sort_keys=True, default=str) + "\n")
+        print("grasp_test hulls: " + "; ".join(
+            f"{h} {r['hulls_total']} hulls, {r['physics_trials']} trials, {r['ms_per_trial']} ms/trial "
+            f"(x{r[f'ms_per_trial_over_{hulls[0]}']}), pr {r['positive_rate_orientation']}, "
+            f"pose_collides {r['outcome_shares'].get('pose_collides', 0.0)}" for h, r in res["per_hulls"].items()))
+        return
     if args.grippers:
         with tempfile.TemporaryDirectory(prefix="homegrasp_bench_grasp_") as tmp:
             data_root = args.data.resolve() / "root" if args.data is not None else None
