@@ -8,7 +8,7 @@ factor:
 - object set: ``builtin`` (the default preset's sets: procedural household, blocks,
   pybullet household) / ``ocrtoc`` (the 20 OCRTOC visual meshes of ``../shared/data``,
   decomposed by our CoACD; skipped without ``../shared``) / ``meshes`` (pybullet's mug,
-  duck and bunny and the procedural mug, the issue's concave test objects);
+  duck and bunny and the procedural mug ``004-mug``, the issue's concave test objects);
 - mass rule: ``density`` (the sets' own densities; OCRTOC 500 kg/m³) / ``thesis`` (the
   thesis's rule for YCB objects: the YCB set's mass table, ``YCB_MASS_KG``; OCRTOC objects
   that are not YCB objects keep the density);
@@ -85,7 +85,10 @@ FACTOR = {1: "mass rule", 2: "hull decomposition", 3: "gripper friction"}
 
 
 def _mesh_manifests(directory: Path) -> list[str]:
-    """pybullet's mug, duck and bunny and the procedural mug (the issue's concave objects)."""
+    """pybullet's mug, duck and bunny and the procedural mug (the issue's concave objects): four
+    objects, so that two scenes draw each of them (procedural-household's first 9 names hold one
+    mug, ``004-mug``, the built-in set's; with 90 its ten mugs filled the scenes and left the
+    pybullet meshes out)."""
     sets = {
         "cal-pybullet": {"name": "cal-pybullet",
                          "source": {"kind": "pybullet_data", "files": {"mug": "objects/mug.urdf", "duck": "duck_vhacd.urdf",
@@ -93,7 +96,7 @@ def _mesh_manifests(directory: Path) -> list[str]:
                          "scale": {"rule": "factor", "factor": 1.0, "factors": {"bunny": 0.06}},
                          "mass": {"rule": "density", "density": 400.0},
                          "split": {"rule": "explicit", "train": ["mug", "duck", "bunny"]}},
-        "cal-pmug": {"name": "cal-pmug", "source": {"kind": "builtin", "generator": "procedural-household", "count": 90},
+        "cal-pmug": {"name": "cal-pmug", "source": {"kind": "builtin", "generator": "procedural-household", "count": 9},
                      "scale": {"rule": "keep"}, "mass": {"rule": "density", "density": 500.0},
                      "exclude": ["*-box", "*-can", "*-bottle", "*-cup", "*-bowl", "*-plate", "*-tube", "*-tool"],
                      "split": {"rule": "hash", "fractions": [1.0, 0.0, 0.0]}},
