@@ -22,7 +22,8 @@ numbers of ``homegrasp stats``): visible grasps and positives per image, pr, out
 objects per m², images per m³; per object: visible records, positive rate and the
 ``pose_collides`` share of its tested orientations; the grasp test's physics cost per
 trial (``cpu_s.physics`` / ``grasp_test.physics_trials`` of the scene units' done records)
-and the objects' hull counts and deviations. The summary gives each factor's effect on pr
+and the objects' hull counts and deviations, per object with its ``objects.prepare`` CPU-s and
+CoACD decompositions / cache hits of this ablation's run (0 / 0 where the unit was not re-run). The summary gives each factor's effect on pr
 (ablation minus its base). One CoACD cache for all ablations (``--cache``), so a mesh is
 decomposed once per profile.
 
@@ -159,7 +160,19 @@ def physics_cost(root: Path) -> dict:
 
 def hull_summary(root: Path) -> dict:
     store = open_store(root)
-    recs = [read_object(store.unit_dir("objects.prepare", k)) for k in store.committed_keys("objects.prepare")]
+    keys = store.committed_keys("objects.prepare")
+    recs = [read_object(store.unit_dir("objects.prepare", k)) for k in keys]
+    done = store.done_records("objects.prepare")
+    per = {}
+    for k, r in zip(keys, recs):
+        c = done[k].counters if k in done else {}
+        d = r.hull_deviation
+        per[k] = {"n_hulls": r.n_hulls, "decomposition": r.decomposition,
+                  "p99_mm": round(1000 * d.p99_m, 2) if d else None, "max_mm": round(1000 * d.max_m, 2) if d else None,
+                  "prepare_cpu_s": round(c.get("cpu_s.total", 0.0), 2),
+                  "coacd_decompositions": int(c.get("coacd_decompositions", 0)),
+                  "coacd_cache_hits": int(c.get("coacd_cache_hits", 0)),
+                  "hull_notes": [n for n in r.notes if "hull" in n]}
     dev = [r.hull_deviation for r in recs if r.hull_deviation is not None]
     p99 = np.array([d.p99_m for d in dev]) * 1000
     mx = np.array([d.max_m for d in dev]) * 1000
@@ -168,7 +181,7 @@ def hull_summary(root: Path) -> dict:
             "p99_mm_median": round(float(np.median(p99)), 2) if len(p99) else None,
             "p99_mm_worst": round(float(p99.max()), 2) if len(p99) else None,
             "max_mm_worst": round(float(mx.max()), 2) if len(mx) else None,
-            "within_bound": int(np.sum((p99 <= 2.0) & (mx <= 4.0)))}
+            "within_bound": int(np.sum((p99 <= 2.0) & (mx <= 4.0))), "per_object": per}
 
 
 def _cpu_s() -> float:
