@@ -30,7 +30,7 @@ decomposed once per profile.
 Prints a JSON document and one summary line; ``--out FILE`` also writes the JSON there.
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/calibration.py [--scenes 2] [--only a,b]
-        [--cache DIR] [--data DIR] [--out FILE]
+        [--cache DIR] [--data DIR] [--out FILE] [--ocrtoc-names mug,bowl]
 """
 
 from __future__ import annotations
@@ -105,14 +105,15 @@ def _mesh_manifests(directory: Path) -> list[str]:
     return write_set_manifests(directory, sets)
 
 
-def ablation_config(name: str, work: Path, scenes: int):
-    """The configuration of ablation ``name``: the default preset, train split, ``scenes`` scenes."""
+def ablation_config(name: str, work: Path, scenes: int, ocrtoc_names: list[str] | None = None):
+    """The configuration of ablation ``name``: the default preset, train split, ``scenes`` scenes
+    (``ocrtoc_names``: only these OCRTOC meshes; None: all 20)."""
     objects, mass, hulls, friction = ABLATIONS[name]
     obj: dict = {}
     if objects == "ocrtoc":
         rule = ({"rule": "table", "table": YCB_MASS_KG, "density": 500.0} if mass == "thesis"
                 else {"rule": "density", "density": 500.0})
-        obj = {"sets": [ocrtoc_visual_manifest(work / "sets" / mass, mass=rule)], "max_per_set": None}
+        obj = {"sets": [ocrtoc_visual_manifest(work / "sets" / mass, mass=rule, names=ocrtoc_names)], "max_per_set": None}
     elif objects == "meshes":
         obj = {"sets": _mesh_manifests(work / "sets" / "meshes"), "max_per_set": 8}
     if hulls == "fast":  # the old default: the fast profile's hulls (or the source pieces) as they are
@@ -189,7 +190,8 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int) -> dict:
+def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int,
+                 ocrtoc_names: list[str] | None = None) -> dict:
     """Build ablation ``name`` in the root of its object set (``data/<set>``) and measure it.
 
     The ablations of one object set share a root, run one after another: the engine re-runs
@@ -197,7 +199,7 @@ def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int) ->
     of objects whose prepared files changed, for hulls and masses), so the furniture and the
     grasps of unchanged objects are computed once. Each ablation is measured right after
     its run."""
-    config = ablation_config(name, work, scenes)
+    config = ablation_config(name, work, scenes, ocrtoc_names)
     root = data / ABLATIONS[name][0]
     cpu, wall = _cpu_s(), time.perf_counter()
     report = run_stages_for_test(root, config, stages=STAGES, workers=1, cache_dir=cache, registry=REGISTRY)
@@ -245,7 +247,10 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=None, help="cache directory shared by the ablations")
     ap.add_argument("--data", type=Path, default=None, help="keep the roots (one per object set) here")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--ocrtoc-names", default=None,
+                    help="comma-separated OCRTOC names (default: all 20; fewer where the CoACD budget is short)")
     args = ap.parse_args()
+    ocrtoc_names = args.ocrtoc_names.split(",") if args.ocrtoc_names else None
     wanted = args.only.split(",") if args.only else list(ABLATIONS)
     unknown = sorted(set(wanted) - set(ABLATIONS))
     if unknown:
@@ -259,14 +264,15 @@ def main() -> None:
     cache = args.cache or work / "cache"
     results: dict[str, dict] = {}
     for name in names:
-        results[name] = run_ablation(name, work, data, cache, args.scenes)
+        results[name] = run_ablation(name, work, data, cache, args.scenes, ocrtoc_names)
         s = results[name]["stats"]
         print(f"{name}: pr {s['pr']:.3f}, {s['visible_grasps_per_image']:.1f} visible / "
               f"{s['positives_per_image']:.1f} positive per image, {results[name]['cpu_s']} CPU-s",
               file=sys.stderr, flush=True)
         if args.out:  # after every ablation: a run stopped part-way keeps what it measured
-            _write(args.out, {"scenes": args.scenes, "ablations": results, "effects": effects(results)})
-    result = {"scenes": args.scenes, "ablations": results, "effects": effects(results)}
+            _write(args.out, {"scenes": args.scenes, "ocrtoc_names": ocrtoc_names, "ablations": results,
+                              "effects": effects(results)})
+    result = {"scenes": args.scenes, "ocrtoc_names": ocrtoc_names, "ablations": results, "effects": effects(results)}
     print(json.dumps(result, indent=1))
     if args.out:
         _write(args.out, result)
