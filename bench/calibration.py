@@ -59,6 +59,7 @@ from homegrasp.registry import REGISTRY  # noqa: E402
 from homegrasp.schemas.config import load_config  # noqa: E402
 from homegrasp.schemas.outcomes import Outcome  # noqa: E402
 from homegrasp.stages.dataset.dataset_stats import compute_stats, headline  # noqa: E402
+from homegrasp.stages.scenes.scene_simulation import list_units  # noqa: E402
 
 STAGES = ["objects.prepare", "objects.grasps", "furniture.annotate", "scenes.simulate"]
 
@@ -201,6 +202,12 @@ def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int,
     its run."""
     config = ablation_config(name, work, scenes, ocrtoc_names)
     root = data / ABLATIONS[name][0]
+    if (root / "_homegrasp").is_dir():  # the statistics read every committed shard of the root
+        extra = sorted(set(open_store(root).committed_keys(SCENES_STAGE)) - set(list_units(config)))
+        if extra:
+            raise RuntimeError(f"{name}: {root} holds {len(extra)} scene unit(s) beyond --scenes {scenes} "
+                               f"({', '.join(extra[:3])}, ...) from an earlier run; their labels would be counted: "
+                               "run with the same --scenes or another --data")
     cpu, wall = _cpu_s(), time.perf_counter()
     report = run_stages_for_test(root, config, stages=STAGES, workers=1, cache_dir=cache, registry=REGISTRY)
     if report.failed:
