@@ -296,8 +296,9 @@ def bench_hulls(tmp: Path, n_scenes: int, n_objects: float, n_grasps: int, seed:
         build_dataset(root, config, workers=workers)
         data = open_dataset(root, config)
         store = open_store(root)
-        recs = [read_object(store.unit_dir("objects.prepare", k)) for k in store.committed_keys("objects.prepare")]
-        n_hulls = {r.object_id: r.n_hulls for r in recs if r.object_id in {c.object_id for c in data.inputs.objects}}
+        used = {c.object_id for c in data.inputs.objects}
+        n_hulls = {k: read_object(store.unit_dir("objects.prepare", k)).n_hulls
+                   for k in store.committed_keys("objects.prepare") if k in used}
         cpu = {"prefilter": 0.0, "physics": 0.0, "world_build": 0.0}
         counters: dict[str, int] = {}
         hist = np.zeros(len(Outcome), np.int64)
