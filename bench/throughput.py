@@ -43,12 +43,7 @@ Prints JSON and one summary line; writes JSON to ``--out``
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/throughput.py [--part all|cost|floor|scaling|memory|leak] [--scenes 8]
         [--scaling-scenes 8] [--scaling-cheap] [--memory-images 25,50,100,200] [--leak-scenes 200] [--max-per-set 6]
-        [--data DIR] [--no-ocrtoc] [--no-ray] [--hulls bounded,fast]
-
-``--hulls bounded,fast`` (with the cost part): the cost part again on an inputs root prepared
-with each other hull decomposition (``HULL_OVERRIDES``; ``fast``: the old default,
-``coacd_refine: []`` and ``hull_tighten: false``); ``cost_by_hulls`` and
-``physics_trial_ms_over_<first>``, the mean CPU cost of a physics trial over the first's.
+        [--data DIR] [--no-ocrtoc] [--no-ray]
 """
 
 from __future__ import annotations
@@ -87,13 +82,8 @@ LEAK_OVERRIDES = {"render": {"width": 160, "height": 120, "fx": 155.1, "fy": 155
                     "grasp_test": {"max_grasps_per_object": 6}, "drop": {"max_objects": 4}}
 
 
-# --hulls: the objects' collision hulls; "fast" is the old default (the fast profile's hulls or
-# the source pieces as they are: no refinement, no tightening), "bounded" the configured ladder
-HULL_OVERRIDES: dict[str, dict] = {"bounded": {}, "fast": {"coacd_refine": [], "hull_tighten": False}}
-
-
 def overrides(manifest_dir: Path, max_per_set: int, ocrtoc: bool, scenes: int, tables: int, shelves: int,
-              scene_extra: dict | None = None, hulls: str = "bounded") -> dict:
+              scene_extra: dict | None = None) -> dict:
     """Config overrides over ``--preset domestic`` for the benchmark's workload."""
     sets = list(BUILTIN_SETS)
     if ocrtoc and OCRTOC_DIR.is_dir():
@@ -101,7 +91,7 @@ def overrides(manifest_dir: Path, max_per_set: int, ocrtoc: bool, scenes: int, t
     scenes_cfg: dict = {"scenes_per_split": {"train": scenes, "val": 0, "test": 0}, "scenes_per_shard": 1}
     for k, v in (scene_extra or {}).items():
         scenes_cfg[k] = v
-    return {"objects": {"sets": sets, "max_per_set": max_per_set, "select": None} | HULL_OVERRIDES[hulls],
+    return {"objects": {"sets": sets, "max_per_set": max_per_set, "select": None},
             "furniture": {"n_tables": tables, "n_shelves": shelves}, "scenes": scenes_cfg}
 
 
@@ -440,15 +430,8 @@ def main() -> None:
     ap.add_argument("--scaling-modes", default="", help="scaling: only these of local2,ray2 (local1 always runs)")
     ap.add_argument("--data", type=Path, default=None,
                     help="keep the input stages' root in this directory (re-runs skip its committed units)")
-    ap.add_argument("--hulls", default="",
-                    help="cost part only: comma-separated hull decompositions (bounded,fast: the configured ladder, "
-                         "the old default), one inputs root and one cost run each; reports the physics trial's "
-                         "mean cost of each over the first's")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "throughput.json")
     args = ap.parse_args()
-    hulls = tuple(h for h in args.hulls.split(",") if h)
-    if sorted(set(hulls) - set(HULL_OVERRIDES)):
-        ap.error(f"--hulls: unknown {sorted(set(hulls) - set(HULL_OVERRIDES))}; allowed: {list(HULL_OVERRIDES)}")
     wanted = {p.strip() for p in args.part.split(",") if p.strip()}
     known = {"all", "cost", "floor", "scaling", "memory", "leak"}
     if not wanted or wanted - known:
@@ -479,22 +462,6 @@ def main() -> None:
         if "cost" in wanted:
             result["cost"] = bench_cost(inputs_root, work, mk(args.scenes), env)
             print(f"  cost: {json.dumps(result['cost'])}", file=sys.stderr, flush=True)
-        if "cost" in wanted and hulls:  # the cost part again on inputs with each other hull decomposition
-            by = result["cost_by_hulls"] = {"bounded": result["cost"]}
-            for h in hulls:
-                if h in by:
-                    continue
-                over_h = overrides(data / "object_sets", args.max_per_set, not args.no_ocrtoc, n_max, args.tables,
-                                   args.shelves, hulls=h)
-                build_dataset(data / f"inputs-{h}", load_config("domestic", overrides=over_h), workers=args.workers)
-                run_h = overrides(data / "object_sets", args.max_per_set, not args.no_ocrtoc, args.scenes,
-                                  args.tables, args.shelves, hulls=h)
-                by[h] = cost_summary(run_scenes(data / f"inputs-{h}", work, f"cost-{h}", run_h, ["--workers", "1"], env))
-                print(f"  cost ({h} hulls): {json.dumps(by[h])}", file=sys.stderr, flush=True)
-            ref = by[hulls[0]]["physics_trial_mean_ms"]
-            result["physics_trial_ms_over_" + hulls[0]] = {
-                h: round(c["physics_trial_mean_ms"] / ref, 3) if ref and c["physics_trial_mean_ms"] else None
-                for h, c in by.items()}
         if "floor" in wanted:
             result["floor"] = bench_floor(inputs_root, work, mk(args.scenes))
             print(f"  floor: {json.dumps(result['floor'])}", file=sys.stderr, flush=True)
@@ -527,10 +494,6 @@ def main() -> None:
                      f"({c['projected_core_hours_542055_images']} core-h for 542,055 images), "
                      f"{c['orientations_per_cpu_s']} orientations/CPU-s, {c['physics_trials']} trials at "
                      f"{c['physics_trial_mean_ms']} ms, {c['worlds_built']} worlds")
-    if "cost_by_hulls" in result:
-        parts.append("physics trial by hulls " + ", ".join(
-            f"{h} {c['physics_trials']} trials at {c['physics_trial_mean_ms']} ms"
-            f" (x{result['physics_trial_ms_over_' + hulls[0]][h]})" for h, c in result["cost_by_hulls"].items()))
     if "floor" in result:
         f = result["floor"]
         parts.append(f"engine floor {f['floor_cpu_s_per_image']} CPU-s/image (stepSimulation "
