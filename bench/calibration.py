@@ -8,12 +8,13 @@ factor:
 - object set: ``builtin`` (the default preset's sets: procedural household, blocks,
   pybullet household) / ``ocrtoc`` (the 20 OCRTOC visual meshes of ``../shared/data``,
   decomposed by our CoACD; skipped without ``../shared``) / ``meshes`` (pybullet's mug,
-  duck and bunny and the procedural mug, the issue's concave test objects);
+  duck and bunny and the procedural mug ``004-mug``, the issue's concave test objects);
 - mass rule: ``density`` (the sets' own densities; OCRTOC 500 kg/m³) / ``thesis`` (the
   thesis's rule for YCB objects: the YCB set's mass table, ``YCB_MASS_KG``; OCRTOC objects
   that are not YCB objects keep the density);
 - hull decomposition: ``bounded`` (``objects.coacd_refine``: fast, then fine, finer, finest until
-  p99 <= 2 mm / max <= 4 mm) / ``fast`` (the old default: ``coacd_refine: []``);
+  p99 <= 2 mm / max <= 4 mm, each candidate also tightened) / ``fast`` (the old default:
+  ``coacd_refine: []`` and ``hull_tighten: false``);
 - gripper friction: ``scenes.grasp_test.gripper_friction`` 1.0 (default) / 0.5.
 
 Per ablation, from the committed shards (``stages.dataset.dataset_stats.headline``, the
@@ -21,14 +22,15 @@ numbers of ``homegrasp stats``): visible grasps and positives per image, pr, out
 objects per m², images per m³; per object: visible records, positive rate and the
 ``pose_collides`` share of its tested orientations; the grasp test's physics cost per
 trial (``cpu_s.physics`` / ``grasp_test.physics_trials`` of the scene units' done records)
-and the objects' hull counts and deviations. The summary gives each factor's effect on pr
+and the objects' hull counts and deviations, per object with its ``objects.prepare`` CPU-s and
+CoACD decompositions / cache hits of this ablation's run (0 / 0 where the unit was not re-run). The summary gives each factor's effect on pr
 (ablation minus its base). One CoACD cache for all ablations (``--cache``), so a mesh is
 decomposed once per profile.
 
 Prints a JSON document and one summary line; ``--out FILE`` also writes the JSON there.
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/calibration.py [--scenes 2] [--only a,b]
-        [--cache DIR] [--data DIR] [--out FILE]
+        [--cache DIR] [--data DIR] [--out FILE] [--ocrtoc-names mug,bowl]
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ from homegrasp.registry import REGISTRY  # noqa: E402
 from homegrasp.schemas.config import load_config  # noqa: E402
 from homegrasp.schemas.outcomes import Outcome  # noqa: E402
 from homegrasp.stages.dataset.dataset_stats import compute_stats, headline  # noqa: E402
+from homegrasp.stages.scenes.scene_simulation import list_units  # noqa: E402
 
 STAGES = ["objects.prepare", "objects.grasps", "furniture.annotate", "scenes.simulate"]
 
@@ -84,7 +87,10 @@ FACTOR = {1: "mass rule", 2: "hull decomposition", 3: "gripper friction"}
 
 
 def _mesh_manifests(directory: Path) -> list[str]:
-    """pybullet's mug, duck and bunny and the procedural mug (the issue's concave objects)."""
+    """pybullet's mug, duck and bunny and the procedural mug (the issue's concave objects): four
+    objects, so that two scenes draw each of them (procedural-household's first 9 names hold one
+    mug, ``004-mug``, the built-in set's; with 90 its ten mugs filled the scenes and left the
+    pybullet meshes out)."""
     sets = {
         "cal-pybullet": {"name": "cal-pybullet",
                          "source": {"kind": "pybullet_data", "files": {"mug": "objects/mug.urdf", "duck": "duck_vhacd.urdf",
@@ -92,7 +98,7 @@ def _mesh_manifests(directory: Path) -> list[str]:
                          "scale": {"rule": "factor", "factor": 1.0, "factors": {"bunny": 0.06}},
                          "mass": {"rule": "density", "density": 400.0},
                          "split": {"rule": "explicit", "train": ["mug", "duck", "bunny"]}},
-        "cal-pmug": {"name": "cal-pmug", "source": {"kind": "builtin", "generator": "procedural-household", "count": 90},
+        "cal-pmug": {"name": "cal-pmug", "source": {"kind": "builtin", "generator": "procedural-household", "count": 9},
                      "scale": {"rule": "keep"}, "mass": {"rule": "density", "density": 500.0},
                      "exclude": ["*-box", "*-can", "*-bottle", "*-cup", "*-bowl", "*-plate", "*-tube", "*-tool"],
                      "split": {"rule": "hash", "fractions": [1.0, 0.0, 0.0]}},
@@ -100,18 +106,20 @@ def _mesh_manifests(directory: Path) -> list[str]:
     return write_set_manifests(directory, sets)
 
 
-def ablation_config(name: str, work: Path, scenes: int):
-    """The configuration of ablation ``name``: the default preset, train split, ``scenes`` scenes."""
+def ablation_config(name: str, work: Path, scenes: int, ocrtoc_names: list[str] | None = None):
+    """The configuration of ablation ``name``: the default preset, train split, ``scenes`` scenes
+    (``ocrtoc_names``: only these OCRTOC meshes; None: all 20)."""
     objects, mass, hulls, friction = ABLATIONS[name]
     obj: dict = {}
     if objects == "ocrtoc":
         rule = ({"rule": "table", "table": YCB_MASS_KG, "density": 500.0} if mass == "thesis"
                 else {"rule": "density", "density": 500.0})
-        obj = {"sets": [ocrtoc_visual_manifest(work / "sets" / mass, mass=rule)], "max_per_set": None}
+        obj = {"sets": [ocrtoc_visual_manifest(work / "sets" / mass, mass=rule, names=ocrtoc_names)], "max_per_set": None}
     elif objects == "meshes":
         obj = {"sets": _mesh_manifests(work / "sets" / "meshes"), "max_per_set": 8}
-    if hulls == "fast":
+    if hulls == "fast":  # the old default: the fast profile's hulls (or the source pieces) as they are
         obj["coacd_refine"] = []
+        obj["hull_tighten"] = False
     return load_config("default", overrides={
         "run": {"split": "train"}, "objects": obj,
         "scenes": {"scenes_per_split": {"train": scenes, "val": 0, "test": 0},
@@ -154,7 +162,19 @@ def physics_cost(root: Path) -> dict:
 
 def hull_summary(root: Path) -> dict:
     store = open_store(root)
-    recs = [read_object(store.unit_dir("objects.prepare", k)) for k in store.committed_keys("objects.prepare")]
+    keys = store.committed_keys("objects.prepare")
+    recs = [read_object(store.unit_dir("objects.prepare", k)) for k in keys]
+    done = store.done_records("objects.prepare")
+    per = {}
+    for k, r in zip(keys, recs):
+        c = done[k].counters if k in done else {}
+        d = r.hull_deviation
+        per[k] = {"n_hulls": r.n_hulls, "decomposition": r.decomposition,
+                  "p99_mm": round(1000 * d.p99_m, 2) if d else None, "max_mm": round(1000 * d.max_m, 2) if d else None,
+                  "prepare_cpu_s": round(c.get("cpu_s.total", 0.0), 2),
+                  "coacd_decompositions": int(c.get("coacd_decompositions", 0)),
+                  "coacd_cache_hits": int(c.get("coacd_cache_hits", 0)),
+                  "hull_notes": [n for n in r.notes if "hull" in n]}
     dev = [r.hull_deviation for r in recs if r.hull_deviation is not None]
     p99 = np.array([d.p99_m for d in dev]) * 1000
     mx = np.array([d.max_m for d in dev]) * 1000
@@ -163,7 +183,7 @@ def hull_summary(root: Path) -> dict:
             "p99_mm_median": round(float(np.median(p99)), 2) if len(p99) else None,
             "p99_mm_worst": round(float(p99.max()), 2) if len(p99) else None,
             "max_mm_worst": round(float(mx.max()), 2) if len(mx) else None,
-            "within_bound": int(np.sum((p99 <= 2.0) & (mx <= 4.0)))}
+            "within_bound": int(np.sum((p99 <= 2.0) & (mx <= 4.0))), "per_object": per}
 
 
 def _cpu_s() -> float:
@@ -171,7 +191,8 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int) -> dict:
+def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int,
+                 ocrtoc_names: list[str] | None = None) -> dict:
     """Build ablation ``name`` in the root of its object set (``data/<set>``) and measure it.
 
     The ablations of one object set share a root, run one after another: the engine re-runs
@@ -179,8 +200,14 @@ def run_ablation(name: str, work: Path, data: Path, cache: Path, scenes: int) ->
     of objects whose prepared files changed, for hulls and masses), so the furniture and the
     grasps of unchanged objects are computed once. Each ablation is measured right after
     its run."""
-    config = ablation_config(name, work, scenes)
+    config = ablation_config(name, work, scenes, ocrtoc_names)
     root = data / ABLATIONS[name][0]
+    if (root / "_homegrasp").is_dir():  # the statistics read every committed shard of the root
+        extra = sorted(set(open_store(root).committed_keys(SCENES_STAGE)) - set(list_units(config)))
+        if extra:
+            raise RuntimeError(f"{name}: {root} holds {len(extra)} scene unit(s) beyond --scenes {scenes} "
+                               f"({', '.join(extra[:3])}, ...) from an earlier run; their labels would be counted: "
+                               "run with the same --scenes or another --data")
     cpu, wall = _cpu_s(), time.perf_counter()
     report = run_stages_for_test(root, config, stages=STAGES, workers=1, cache_dir=cache, registry=REGISTRY)
     if report.failed:
@@ -213,6 +240,13 @@ def effects(results: dict[str, dict]) -> list[dict]:
     return out
 
 
+def _write(path: Path, result: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    tmp.replace(path)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=2, help="train scenes per ablation (the same for every ablation)")
@@ -220,7 +254,10 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=None, help="cache directory shared by the ablations")
     ap.add_argument("--data", type=Path, default=None, help="keep the roots (one per object set) here")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--ocrtoc-names", default=None,
+                    help="comma-separated OCRTOC names (default: all 20; fewer where the CoACD budget is short)")
     args = ap.parse_args()
+    ocrtoc_names = args.ocrtoc_names.split(",") if args.ocrtoc_names else None
     wanted = args.only.split(",") if args.only else list(ABLATIONS)
     unknown = sorted(set(wanted) - set(ABLATIONS))
     if unknown:
@@ -232,19 +269,20 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="hg-bench-calibration-"))
     data = args.data or work / "data"
     cache = args.cache or work / "cache"
-    results = {}
+    results: dict[str, dict] = {}
     for name in names:
-        results[name] = run_ablation(name, work, data, cache, args.scenes)
+        results[name] = run_ablation(name, work, data, cache, args.scenes, ocrtoc_names)
         s = results[name]["stats"]
         print(f"{name}: pr {s['pr']:.3f}, {s['visible_grasps_per_image']:.1f} visible / "
               f"{s['positives_per_image']:.1f} positive per image, {results[name]['cpu_s']} CPU-s",
               file=sys.stderr, flush=True)
-    result = {"scenes": args.scenes, "ablations": results, "effects": effects(results)}
-    text = json.dumps(result, indent=1)
-    print(text)
+        if args.out:  # after every ablation: a run stopped part-way keeps what it measured
+            _write(args.out, {"scenes": args.scenes, "ocrtoc_names": ocrtoc_names, "ablations": results,
+                              "effects": effects(results)})
+    result = {"scenes": args.scenes, "ocrtoc_names": ocrtoc_names, "ablations": results, "effects": effects(results)}
+    print(json.dumps(result, indent=1))
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+        _write(args.out, result)
     print("calibration: " + "; ".join(f"{n} pr {r['stats']['pr']:.3f}" for n, r in results.items())
           + " | " + "; ".join(f"{e['factor']} ({e['ablation']}) Δpr {e['d_pr']:+.3f}" for e in result["effects"]))
 
