@@ -164,3 +164,29 @@ def camera_inclination(T_world_cam: np.ndarray) -> np.ndarray:
     """
     T = np.asarray(T_world_cam, dtype=np.float64)
     return np.arccos(np.clip(-T[:, 2, 2], -1.0, 1.0))
+
+
+HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])  # wxyz: 180° about the grasp z-axis (the jaws swap, same grasp)
+
+
+def visible_first(quat: np.ndarray, tcp_cam: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """(n, 4) wxyz R_cam_grasp -> (n, 4) float32 wxyz of the same grasps with the closing axis x
+    pointing from the visible contact (of the two contacts TCP ∓ (w/2)·x the one nearer the camera,
+    the rule of ``stages.scenes.contact_projection.nearer_contact``) to the hidden one: R · Rz(180°)
+    where the stored x points the other way. The parallel-jaw grasp is symmetric about its approach axis, so this is
+    the same grasp; without it the x-axis sign at a pixel follows the order in which the grasp
+    sampler found the two contacts, which nothing in the image shows (eq. 5.3 scores R and
+    R · Rz(180°) as 90° apart, so a network would be asked to learn a coin flip). The GP-net+
+    training view (``training.views.gpnetplus_targets``) and the GP-net+ export
+    (``pipeline.io.export_gpnetplus``) both turn the stored rotations with it.
+    tcp_cam (n, 3) m camera frame; width (n,) m."""
+    quat = np.asarray(quat, dtype=np.float64).reshape(-1, 4)
+    if not len(quat):
+        return quat.astype(np.float32)
+    x = quat_to_matrix(quat)[:, :, 0]
+    half = 0.5 * np.asarray(width, dtype=np.float64).reshape(-1, 1) * x
+    tcp = np.asarray(tcp_cam, dtype=np.float64).reshape(-1, 3)
+    backwards = np.linalg.norm(tcp + half, axis=1) < np.linalg.norm(tcp - half, axis=1)
+    out = quat.copy()
+    out[backwards] = canonical_quat(quat_multiply(quat[backwards], HALF_TURN_Z))
+    return out.astype(np.float32)

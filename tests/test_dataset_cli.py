@@ -16,6 +16,7 @@ from homegrasp.pipeline.io.export_gpnetplus import count_gpnetplus_images, expor
 from homegrasp.pipeline.io.zarr_groups import read_group
 from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.config import load_config
+from homegrasp.schemas.conventions import quat_to_matrix, visible_first
 from homegrasp.schemas.gripper import GRIPPER_PRESETS
 from homegrasp.stages.dataset.dataset_stats import STATS_SIZE_PX, THESIS, calibration_rows, compute_stats, headline
 from homegrasp.stages.dataset.inspection import INSPECT_SIZE_PX, approach_segments, hand_segments, render_inspection
@@ -130,6 +131,7 @@ def test_export_round_trips_a_shard(root, tmp_path):
     K = np.asarray(g["images/intrinsics"][...])
     T = np.asarray(g["images/T_world_cam"][...])
     cols = {k: np.asarray(g[f"grasps/{k}"][...]) for k in ("uv", "tcp_cam", "width", "quat_cam", "eps_fc", "success")}
+    n_turned = n_kept = 0
     for m in range(4):
         ex = read_gpnetplus_image(out / "train", 4 + m)                     # train-00000 holds images 0-3
         assert ex["depth_image"].dtype == np.float32
@@ -146,7 +148,19 @@ def test_export_round_trips_a_shard(root, tmp_path):
         assert np.array_equal(rows[:, 2], tcp[:, 2])
         assert np.array_equal(rows[:, 3:5], cols["uv"][r].astype(np.float64))
         assert np.array_equal(rows[:, 5], cols["width"][r].astype(np.float64))
-        assert np.array_equal(rows[:, 6:10], cols["quat_cam"][r].astype(np.float64))
+        # the stored grasp, its closing axis turned (visible_first, as in the training view) to point from
+        # the visible contact to the hidden one: the same grasp, R or R · Rz(180°)
+        q_st, w = cols["quat_cam"][r].astype(np.float64), cols["width"][r].astype(np.float64)
+        R_st, R_ex = quat_to_matrix(q_st), quat_to_matrix(rows[:, 6:10])
+        turned = np.all(np.isclose(R_ex, R_st @ np.diag([-1.0, -1.0, 1.0]), atol=1e-6), axis=(1, 2))
+        kept = np.all(np.isclose(R_ex, R_st, atol=1e-6), axis=(1, 2))
+        assert np.all(turned ^ kept)
+        n_turned += int(turned.sum())
+        n_kept += int(kept.sum())
+        half = 0.5 * w[:, None] * R_ex[:, :, 0]
+        assert np.all(np.linalg.norm(tcp - half, axis=1) <= np.linalg.norm(tcp + half, axis=1))
+        assert np.array_equal(rows[:, 6:10], visible_first(q_st, tcp, w).astype(np.float64))
+        assert np.all(rows[:, 6] >= 0) and np.allclose(np.linalg.norm(rows[:, 6:10], axis=1), 1.0)
         assert np.array_equal(rows[:, 10], cols["eps_fc"][r].astype(np.float64))
         assert np.array_equal(rows[:, 11], cols["success"][r].astype(np.float64))
         world = tcp @ T[m, :3, :3].T + T[m, :3, 3]
@@ -155,6 +169,7 @@ def test_export_round_trips_a_shard(root, tmp_path):
         assert ex["im_stats"].tolist() == [2 + scene, 2]                  # train-00000 holds scenes 0-1
         with np.load(out / "train" / f"grasps_{4 + m:07d}.npz") as f:     # what the GP-net+ code does
             assert list(f.keys()) == ["arr_0"]
+    assert n_turned and n_kept                                              # both cases exercised
     # byte-identical on a second export
     out2 = tmp_path / "export2"
     export_dataset(root, out2)

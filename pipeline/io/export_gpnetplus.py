@@ -8,8 +8,10 @@ keys, then image rows), five files, each a zip holding the single array ``arr_0`
 - ``segmask_image_%07d.npz``  uint8 (H, W): 0 = nothing/floor/furniture, 1 … = object instances;
 - ``grasps_%07d.npz``         float64 (N, 12) rows ``[tcp_u, tcp_v, tcp_depth, contact_u, contact_v,
   width, qw, qx, qy, qz, metric, success]``: the TCP projected with the image's K and its
-  camera-frame depth, the visible contact pixel, the width (m), R_cam_grasp (wxyz, w ≥ 0), the
-  grasp-quality metric ε_FC and success 0/1;
+  camera-frame depth, the visible contact pixel, the width (m), R_cam_grasp (wxyz, w ≥ 0) with its
+  closing axis x pointing from the visible contact to the hidden one (the stored rotation turned by
+  ``schemas.conventions.visible_first``, as in the GP-net+ training view), the grasp-quality metric
+  ε_FC and success 0/1;
 - ``im_grasp_stats_%07d.npz`` float64 (N, 2) rows ``[tcp_depth, tcp_world_z]``;
 - ``im_stats_%07d.npz``       int64 (2,) ``[scene_index, number_of_objects]`` (scene index counted
   over the split's scenes in export order).
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from homegrasp.pipeline.store import open_store
-from homegrasp.schemas.conventions import project
+from homegrasp.schemas.conventions import project, visible_first
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 
 from .dataset_root import SCENES_STAGE, committed_shards
@@ -59,14 +61,16 @@ def gpnetplus_grasp_rows(K: np.ndarray, T_world_cam: np.ndarray, uv: np.ndarray,
     """The (N, 12) grasp rows and (N, 2) stats rows of one image (pure; see module docstring).
 
     K (3, 3) px; T_world_cam (4, 4); uv (N, 2) int contact pixel; tcp_cam (N, 3) m camera frame;
-    width (N,) m; quat_cam (N, 4) wxyz; eps_fc (N,); success (N,) bool.
+    width (N,) m; quat_cam (N, 4) wxyz as stored (turned here by ``visible_first``); eps_fc (N,);
+    success (N,) bool.
     """
     tcp = np.asarray(tcp_cam, dtype=np.float64).reshape(-1, 3)
     z = tcp[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         tcp_uv = project(tcp, K)
+    quat = visible_first(quat_cam, tcp, width).astype(np.float64).reshape(-1, 4)
     rows = np.column_stack([tcp_uv, z, np.asarray(uv, np.float64).reshape(-1, 2),
-                            np.asarray(width, np.float64), np.asarray(quat_cam, np.float64).reshape(-1, 4),
+                            np.asarray(width, np.float64), quat,
                             np.asarray(eps_fc, np.float64), np.asarray(success, np.float64)])
     world_z = (tcp @ T_world_cam[:3, :3].T + T_world_cam[:3, 3])[:, 2]
     return rows, np.column_stack([z, world_z])
