@@ -38,13 +38,17 @@ from pathlib import Path
 
 from homegrasp.pipeline.io.evaluation import read_eval_scene, read_trials
 from homegrasp.pipeline.store import open_store
+from homegrasp.schemas.config import load_config
 from homegrasp.stages.evaluation.metrics import metrics
 from homegrasp.stages.evaluation.proposers.base import proposer_slug
 from homegrasp.training.gpnetplus_model import load_validation_items, read_train_log
 from homegrasp.training.loader import GraspDataset
 
 BASELINES = ("oracle", "label-maps", "antipodal-depth")
-LABEL_MAPS = str(Path(__file__).with_name("label_maps.py")) + ":make_proposer"  # a perfectly trained GP-net+
+REPO = Path(__file__).resolve().parents[1]
+# a perfectly trained GP-net+, named relative to the repository (the evaluations run there): the
+# evaluation unit keys (proposer_slug hashes the spec) do not depend on where the repository sits
+LABEL_MAPS = "bench/label_maps.py:make_proposer"
 TRIALS_STAGE = "evaluation.trials"
 SCENES_STAGE = "evaluation.scenes"
 DATA_STAGES = "objects.prepare,objects.grasps,furniture.annotate,objects.select,scenes.simulate"  # no balanced views
@@ -62,11 +66,13 @@ class Budget:
     val_images: int = 8
     seed: int = 0
     val_split: str = "val"
+    subset_seed: int | None = 0   # the N images: the first N of a permutation of the train split (nested)
 
     def options(self) -> list[str]:
         return ["--steps", str(self.steps), "--batch", str(self.batch), "--crop", str(self.crop), "--widths",
                 self.widths, "--lr", str(self.lr), "--val-images", str(self.val_images), "--seed", str(self.seed),
-                "--val-split", self.val_split]
+                "--val-split", self.val_split,
+                *(["--subset-seed", str(self.subset_seed)] if self.subset_seed is not None else [])]
 
 
 def _cpu_s() -> float:
@@ -105,13 +111,22 @@ def train_images(data: Path) -> int:
 
 def make_data(root: Path, preset: str, images: int, val_scenes: int, workers: int, extra_sets: list[str],
               log: Path) -> dict:
-    """Grow ``ROOT/data-<preset>`` until its train split holds ``images`` images; returns its summary."""
+    """Grow ``ROOT/data-<preset>`` until its train split holds ``images`` images; returns its summary.
+    A tabletop preset (one with a ``tabletop`` section) has as many images as its objects, stable poses
+    and ``tabletop.images_per_pose`` give: its train and val splits are generated once each (the test
+    split's objects are sim-tabletop's, not generated)."""
     data = root / f"data-{preset}"
+    set_args = [a for s in extra_sets for a in ("--set", s)]
+    if load_config(preset).tabletop is not None:
+        cpu = sum(hg("run", "--preset", preset, "--out", str(data), "--split", split, "--workers", str(workers),
+                     "--stages", DATA_STAGES, *set_args, log=log) for split in ("train", "val"))
+        return {"root": str(data), "train_images": train_images(data),
+                "val_images": len(GraspDataset(str(data), "val")), "cpu_s_this_run": round(cpu, 1)}
     scenes, cpu = max(1, math.ceil(images / 60)), 0.0
     while True:
-        sets = [f"scenes.scenes_per_split={{train: {scenes}, val: {val_scenes}, test: 0}}", *extra_sets]
+        sets = [f"scenes.scenes_per_split={{train: {scenes}, val: {val_scenes}, test: 0}}"]
         cpu += hg("run", "--preset", preset, "--out", str(data), "--split", "all", "--workers", str(workers),
-                  "--stages", DATA_STAGES, *[a for s in sets for a in ("--set", s)], log=log)
+                  "--stages", DATA_STAGES, *[a for s in sets for a in ("--set", s)], *set_args, log=log)
         have = train_images(data)
         if have >= images or scenes >= 10 * max(1, math.ceil(images / 10)):
             break
@@ -229,17 +244,47 @@ def label_diagnostics(checkpoint: str, items: list[dict], threshold: float = 0.2
             "mean_width_error": float(np.mean(dw)) if dw else None, "images": len(items)}
 
 
+def repo_path(path: str | Path) -> str:
+    """``path`` relative to the repository when it lies inside it (the default ``--root``), else absolute: the
+    evaluations run in the repository, and a proposer's options are hashed into its unit keys."""
+    p = Path(path).resolve()
+    return str(p.relative_to(REPO)) if p.is_relative_to(REPO) else str(p)
+
+
+def attempt_geometry(logs: list) -> dict:
+    """Where the executed grasps are (world frame: the floor is z = 0): the TCP height above the floor
+    (median, 10th percentile and the share below 5 mm) and the approach inclination β (angle between the
+    approach axis and straight down, degrees), over the attempts that executed a proposal."""
+    import numpy as np
+
+    z, beta = [], []
+    for lg in logs:
+        for a in lg.attempts:
+            if a.proposal is None:
+                continue
+            T = np.asarray(a.T_world_cam) @ np.asarray(a.proposal.T_cam_grasp)
+            z.append(T[2, 3])
+            beta.append(np.degrees(np.arccos(np.clip(-T[2, 2], -1.0, 1.0))))
+    if not z:
+        return {"executed": 0}
+    z_mm = 1000 * np.asarray(z)
+    return {"executed": len(z), "tcp_height_mm_median": round(float(np.median(z_mm)), 1),
+            "tcp_height_mm_p10": round(float(np.percentile(z_mm, 10)), 1),
+            "tcp_below_5mm_share": round(float(np.mean(z_mm < 5.0)), 3),
+            "approach_beta_deg_median": round(float(np.median(beta)), 1)}
+
+
 def proposers(trained: dict[int, dict], untrained: dict) -> dict[str, tuple[str, dict]]:
     """label -> (proposer spec, options) of everything the bench evaluates, in the order it evaluates them
     (what the bar needs first: antipodal-depth and the largest N, then the untrained net, the oracle, the
     oracle's labels through the GP-net+ decoding (``label_maps.py``: a perfectly trained network) and the
     smaller N)."""
-    nets = {f"n{n}": ("gpnetplus", {"checkpoint": meta["checkpoint"]}) for n, meta in sorted(trained.items())}
+    nets = {f"n{n}": ("gpnetplus", {"checkpoint": repo_path(meta["checkpoint"])}) for n, meta in sorted(trained.items())}
     labels = sorted(nets, key=lambda k: -int(k[1:]))
     out: dict[str, tuple[str, dict]] = {"antipodal-depth": ("antipodal-depth", {})}
     if labels:
         out[labels[0]] = nets[labels[0]]
-    out["untrained"] = ("gpnetplus", {"checkpoint": untrained["checkpoint"]})
+    out["untrained"] = ("gpnetplus", {"checkpoint": repo_path(untrained["checkpoint"])})
     out["oracle"] = ("oracle", {})
     out["label-maps"] = (LABEL_MAPS, {})
     out.update({k: nets[k] for k in labels[1:]})
@@ -250,10 +295,12 @@ def evaluate(root: Path, setup: str, scenes: int, workers: int, props: dict[str,
              extra_sets: list[str]) -> dict:
     ev = root / f"eval-{setup}"
     cpu = 0.0
-    for spec, options in props.values():
-        opts = [a for k, v in options.items() for a in ("--option", f"{k}={v}")]
-        cpu += hg("evaluate", "--preset", f"sim-{setup}", "--proposer", spec, *opts, "--scenes", str(scenes),
-                  "--workers", str(workers), "--out", str(ev), *[a for s in extra_sets for a in ("--set", s)], log=log)
+    with contextlib.chdir(REPO):  # the proposer specs and checkpoints are named relative to the repository
+        for spec, options in props.values():
+            opts = [a for k, v in options.items() for a in ("--option", f"{k}={v}")]
+            cpu += hg("evaluate", "--preset", f"sim-{setup}", "--proposer", spec, *opts, "--scenes", str(scenes),
+                      "--workers", str(workers), "--out", str(ev), *[a for s in extra_sets for a in ("--set", s)],
+                      log=log)
     # every proposer on exactly the scenes of this bench (a root may hold more of some proposers)
     store = open_store(ev)
     scene_ids = [f"scene-{i:05d}" for i in range(scenes)]
@@ -278,6 +325,8 @@ def evaluate(root: Path, setup: str, scenes: int, workers: int, props: dict[str,
             "attempt_shares": m.attempt_shares, "failure_shares": m.failure_shares, "stop_reasons": m.stop_reasons,
             "proposals_per_view": (sum(a.n_proposals for a in attempts) / len(attempts)) if attempts else None,
             "attempts_per_scene": m.attempts / m.scenes if m.scenes else None,
+            "proposals_per_scene": sum(a.n_proposals for a in attempts) / m.scenes if m.scenes else None,
+            "geometry": attempt_geometry(logs),
             "by_group": {}}
         for g in sorted(set(groups.values())):
             gm = metrics([lg for lg in logs if groups.get(lg.scene_id) == g])

@@ -96,6 +96,50 @@ def test_labels_turn_the_closing_axis_to_point_from_the_visible_contact():
     assert np.allclose(tcps[0], tcps[1]) and np.linalg.norm(tcps[0] - tcp) < 0.003   # pixel centre vs contact
 
 
+def test_training_subsets_are_nested_and_spread_by_a_seeded_permutation():
+    from homegrasp.training.gpnetplus_model import image_order
+
+    assert image_order(7).tolist() == list(range(7))                       # no seed: the loader's order
+    a = image_order(1000, 0)
+    assert sorted(a.tolist()) == list(range(1000)) and np.array_equal(a, image_order(1000, 0))
+    assert not np.array_equal(a, image_order(1000, 1))
+    # the first 250 of a split sorted by object come from all over it, not from its first objects
+    assert a[:250].max() > 900 and a[:250].min() < 100
+
+
+def test_bench_unit_keys_do_not_depend_on_where_the_repository_sits(tmp_path):
+    """Two copies of the bench in two places name label-maps and the checkpoints under their default root
+    alike, so their evaluation units have the same keys (proposer_slug hashes spec and options)."""
+    import importlib.util
+    import shutil
+    import sys
+    from pathlib import Path
+
+    from homegrasp.stages.evaluation.proposers.base import proposer_slug
+
+    bench = Path(__file__).resolve().parents[1] / "bench"
+    slugs = []
+    for where in ("a", "b/deeper"):
+        copy = tmp_path / where / "repo" / "bench"
+        copy.mkdir(parents=True)
+        for name in ("learnability.py", "label_maps.py"):
+            shutil.copy(bench / name, copy / name)
+        spec = importlib.util.spec_from_file_location(f"learnability_{len(slugs)}", copy / "learnability.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod                     # the module's dataclasses look themselves up there
+        try:
+            spec.loader.exec_module(mod)
+        finally:
+            del sys.modules[spec.name]
+        root = copy / "results" / "learnability"
+        trained = {250: {"checkpoint": str(root / "train-p" / "n250" / "checkpoint.npz")}}
+        props = mod.proposers(trained, {"checkpoint": str(root / "train-p" / "untrained" / "checkpoint.npz")})
+        assert props["label-maps"][0] == "bench/label_maps.py:make_proposer"
+        assert props["n250"][1]["checkpoint"] == "bench/results/learnability/train-p/n250/checkpoint.npz"
+        slugs.append({k: proposer_slug(*v) for k, v in props.items()})
+    assert slugs[0] == slugs[1]
+
+
 def test_checkpoint_or_model_is_required():
     with pytest.raises(ValueError, match="exactly one of checkpoint"):
         load_proposer("gpnetplus")

@@ -199,31 +199,44 @@ def _batch_tensors(torch, samples: list[dict[str, np.ndarray]], device: str = "c
 IN_MEMORY_IMAGES = 2000  # up to this many training images are held in memory (~0.9 MB each), more are read per step
 
 
-class StreamedImages(Sequence):
-    """The first ``n`` images of a ``GraspDataset`` as ``CompactImage``s, read from the root on each access."""
+def image_order(n_images: int, subset_seed: int | None = None) -> np.ndarray:
+    """The order in which a split's ``n_images`` images enter a training set: the loader's order (sorted
+    shards, then image order) without ``subset_seed``, else a permutation drawn from it. The first N of
+    the order are the training set of size N, so the sets of a learning curve are nested; a permutation
+    spreads a small N over the split's objects (a tabletop split is sorted by object, so its first 250
+    images are a handful of objects)."""
+    if subset_seed is None:
+        return np.arange(n_images)
+    return np.random.default_rng([int(subset_seed), n_images]).permutation(n_images)
 
-    def __init__(self, ds: GraspDataset, n: int):
-        self.ds, self.n = ds, n
+
+class StreamedImages(Sequence):
+    """Images ``index`` of a ``GraspDataset`` as ``CompactImage``s, read from the root on each access."""
+
+    def __init__(self, ds: GraspDataset, index: np.ndarray):
+        self.ds, self.index = ds, np.asarray(index)
 
     def __len__(self) -> int:
-        return self.n
+        return len(self.index)
 
     def __getitem__(self, i):
-        if not 0 <= i < self.n:
+        if not 0 <= i < len(self.index):
             raise IndexError(i)
-        return compact_image(self.ds[int(i)])
+        return compact_image(self.ds[int(self.index[i])])
 
 
 def load_training_images(root: str, split: str, images: int | None = None, balanced: str | None = None,
-                         depth_range: tuple[float, float] = (0.2, 1.5)) -> Sequence[CompactImage]:
-    """The first ``images`` images (all: None) of ``split`` in the loader's order (sorted shards, then
-    image order) as ``CompactImage``s: the nested training sets of a learning curve. Held in memory up to
-    ``IN_MEMORY_IMAGES``, streamed from the root beyond."""
+                         depth_range: tuple[float, float] = (0.2, 1.5), subset_seed: int | None = None
+                         ) -> Sequence[CompactImage]:
+    """The first ``images`` images (all: None) of ``split`` in ``image_order`` (the loader's order, or
+    with ``subset_seed`` a seeded permutation of it) as ``CompactImage``s: the nested training sets of a
+    learning curve. Held in memory up to ``IN_MEMORY_IMAGES``, streamed from the root beyond."""
     ds = GraspDataset(root, split, balanced=balanced, depth_range=depth_range)
     n = len(ds) if images is None else min(images, len(ds))
+    index = image_order(len(ds), subset_seed)[:n]
     if n > IN_MEMORY_IMAGES:
-        return StreamedImages(ds, n)
-    return [compact_image(ds[i]) for i in range(n)]
+        return StreamedImages(ds, index)
+    return [compact_image(ds[int(i)]) for i in index]
 
 
 def load_validation_items(root: str, split: str, images: int, depth_range: tuple[float, float] = (0.2, 1.5)

@@ -92,6 +92,8 @@ def train_gpnetplus(
     balanced: Annotated[str | None, typer.Option(help="Only the images of this balanced view.")] = None,
     images: Annotated[int | None, typer.Option(help="Train on the first N images of the split (default all).",
                                                min=1)] = None,
+    subset_seed: Annotated[int | None, typer.Option(help="Take the first N images of a permutation drawn from this "
+                                                    "seed (nested over N) instead of the split's order.")] = None,
     steps: Annotated[int, typer.Option(help="Adam steps (0: the untrained network of --seed).", min=0)] = 600,
     batch: Annotated[int, typer.Option(help="Crops per step.", min=1)] = 8,
     crop: Annotated[int, typer.Option(help="Crop side (px, full resolution).", min=16)] = 160,
@@ -110,7 +112,7 @@ def train_gpnetplus(
     """Train the GP-net+ U-Net (training/gpnetplus_model.py) on ROOT and write an NPZ checkpoint
     for ``homegrasp evaluate --proposer gpnetplus --option checkpoint=FILE`` (needs PyTorch)."""
     try:
-        train_images = load_training_images(str(root), split, images, balanced)
+        train_images = load_training_images(str(root), split, images, balanced, subset_seed=subset_seed)
     except FileNotFoundError as exc:
         raise fail(exc) from None
     if not train_images:
