@@ -211,18 +211,18 @@ def image_order(n_images: int, subset_seed: int | None = None) -> np.ndarray:
 
 
 class StreamedImages(Sequence):
-    """Images ``index`` of a ``GraspDataset`` as ``CompactImage``s, read from the root on each access."""
+    """Images ``rows`` of a ``GraspDataset`` as ``CompactImage``s, read from the root on each access."""
 
-    def __init__(self, ds: GraspDataset, index: np.ndarray):
-        self.ds, self.index = ds, np.asarray(index)
+    def __init__(self, ds: GraspDataset, rows: np.ndarray):
+        self.ds, self.rows = ds, np.asarray(rows)
 
     def __len__(self) -> int:
-        return len(self.index)
+        return len(self.rows)
 
     def __getitem__(self, i):
-        if not 0 <= i < len(self.index):
+        if not 0 <= i < len(self.rows):
             raise IndexError(i)
-        return compact_image(self.ds[int(self.index[i])])
+        return compact_image(self.ds[int(self.rows[i])])
 
 
 def load_training_images(root: str, split: str, images: int | None = None, balanced: str | None = None,
