@@ -67,11 +67,12 @@ class Budget:
     seed: int = 0
     val_split: str = "val"
     subset_seed: int | None = 0   # the N images: the first N of a permutation of the train split (nested)
+    uniform_crops: float = 0.25   # share of crops anywhere in the image (training.augment)
 
     def options(self) -> list[str]:
         return ["--steps", str(self.steps), "--batch", str(self.batch), "--crop", str(self.crop), "--widths",
                 self.widths, "--lr", str(self.lr), "--val-images", str(self.val_images), "--seed", str(self.seed),
-                "--val-split", self.val_split,
+                "--val-split", self.val_split, "--uniform-crops", str(self.uniform_crops),
                 *(["--subset-seed", str(self.subset_seed)] if self.subset_seed is not None else [])]
 
 

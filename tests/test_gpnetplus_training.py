@@ -112,13 +112,29 @@ def test_training_sample_crops_around_grasps_and_keeps_labels():
     img = CompactImage(depth_mm=depth_mm, negative=neg, succ_uv=uv,
                        succ_quat=np.array([[1.0, 0.0, 0.0, 0.0]], np.float32),
                        succ_width=np.array([0.5], np.float32), grasp_uv=uv, cx=79.5)
-    cfg = AugmentConfig(crop_px=64, flip_probability=0.5, noise_sigma_px=0.0)
+    cfg = AugmentConfig(crop_px=64, flip_probability=0.5, noise_sigma_px=0.0, uniform_crop_probability=0.0)
     for _ in range(20):
         s = training_sample(img, cfg, (0.2, 1.5), rng)
         assert s["input"].shape == (3, 64, 64) and s["input"].dtype == np.uint8
         assert s["success"].sum() == 1                       # the crop always holds the grasp it is centred on
         v, u = np.argwhere(s["success"])[0]
         assert s["width"][v, u] == pytest.approx(0.5) and not s["negative"][v, u]
+
+
+def test_uniform_crops_reach_the_background_far_from_the_grasps():
+    """A share of the crops lies anywhere in the image (the far floor, the borders), the rest about a grasp."""
+    from homegrasp.training.augment import crop_window
+
+    img = CompactImage(depth_mm=np.full((480, 640), 900, np.uint16), negative=np.ones((480, 640), bool),
+                       succ_uv=np.array([[600, 40]], np.int32), succ_quat=np.array([[1.0, 0, 0, 0]], np.float32),
+                       succ_width=np.array([0.5], np.float32), grasp_uv=np.array([[600, 40]], np.int32), cx=319.5)
+    rng = np.random.default_rng(0)
+    about = [crop_window(img, (480, 640), 128, rng, 0.0) for _ in range(200)]
+    assert all(c0 <= 600 < c0 + 128 and r0 <= 40 < r0 + 128 for r0, c0, _, _ in about)
+    anywhere = [crop_window(img, (480, 640), 128, rng, 0.25) for _ in range(400)]
+    holds = np.array([c0 <= 600 < c0 + 128 and r0 <= 40 < r0 + 128 for r0, c0, _, _ in anywhere])
+    assert 0.15 < 1 - holds.mean() < 0.3                   # ~a quarter miss the grasp (a uniform crop rarely holds it)
+    assert min(c0 for _, c0, _, _ in anywhere) < 100 and max(r0 for r0, _, _, _ in anywhere) > 300
 
 
 def test_unet_maps_have_the_input_resolution_and_the_gpnetplus_ranges():

@@ -21,9 +21,14 @@ as sparse pixel lists) and draws each step's samples from it with ``training_sam
    to the floor, §3.2), a vertical flip would put gravity upwards. The columns that have no
    source (u' < c − (W − 1), 24 px at the SPEC intrinsics) become invalid depth without labels.
 3. **Crop** of ``crop_px`` × ``crop_px`` pixels at full resolution, centred on a labelled grasp
-   pixel (successful or failed, drawn uniformly, jittered by up to ±``crop_px``/4) or anywhere
-   when the image has no grasp: the network is fully convolutional, so a crop is a smaller
-   image with the same loss (a sum over its pixels, ``training.losses``).
+   pixel (successful or failed, drawn uniformly, jittered by up to ±``crop_px``/4), or, with
+   probability ``uniform_crop_probability`` and when the image has no grasp, anywhere in the image:
+   the network is fully convolutional, so a crop is a smaller image with the same loss (a sum over
+   its pixels, ``training.losses``). The uniform crops matter: crops only about the grasps never
+   show the background far from the objects (a tabletop image's floor at other depths, the image
+   borders), and a network trained on them alone gave 3.5 % of the far floor pixels (more than
+   128 px from an object) a confidence >= 0.29, so the proposer's best peaks lay on the floor
+   (gpnet-sim-tabletop, N = 1160, 1000 steps: the median of the top-5 peaks 179 px from any object).
 
 Frames: camera = OpenCV, pixel (u, v) = (column, row); quaternions wxyz R_cam_grasp, w >= 0.
 """
@@ -49,6 +54,7 @@ class AugmentConfig:
 
     crop_px: int = 192
     flip_probability: float = 0.5
+    uniform_crop_probability: float = 0.25   # a crop anywhere in the image instead of about a grasp
     noise_sigma_px: float = 0.125
     focal_px: float = 480.0       # the noise model's projector focal length (SPEC §4)
     baseline_m: float = 0.075
@@ -169,12 +175,13 @@ def dense_targets(img: CompactImage, shape: tuple[int, int], window: tuple[int, 
     return {"success": success, "negative": img.negative[r0:r0 + h, c0:c0 + w].copy(), "quat": quat, "width": width}
 
 
-def crop_window(img: CompactImage, shape: tuple[int, int], crop_px: int, rng: np.random.Generator
-                ) -> tuple[int, int, int, int]:
-    """(row0, col0, rows, cols) of a crop centred near a labelled grasp pixel (module docstring)."""
+def crop_window(img: CompactImage, shape: tuple[int, int], crop_px: int, rng: np.random.Generator,
+                uniform_probability: float = 0.0) -> tuple[int, int, int, int]:
+    """(row0, col0, rows, cols) of a crop centred near a labelled grasp pixel, or with probability
+    ``uniform_probability`` (and always without a grasp) anywhere in the image (module docstring)."""
     H, W = shape
     h, w = min(crop_px, H), min(crop_px, W)
-    if len(img.grasp_uv):
+    if len(img.grasp_uv) and not (uniform_probability > 0 and rng.random() < uniform_probability):
         u, v = img.grasp_uv[rng.integers(len(img.grasp_uv))]
         j = rng.integers(-(crop_px // 4), crop_px // 4 + 1, size=2)
         cu, cv = int(u) + int(j[0]), int(v) + int(j[1])
@@ -193,6 +200,6 @@ def training_sample(img: CompactImage, cfg: AugmentConfig, depth_range: tuple[fl
         depth = disparity_noise(depth, cfg.noise_sigma_px, cfg.focal_px, cfg.baseline_m, rng)
     if rng.random() < cfg.flip_probability:
         depth, img = flip_sample(depth, img)
-    r0, c0, h, w = window = crop_window(img, depth.shape, cfg.crop_px, rng)
+    r0, c0, h, w = window = crop_window(img, depth.shape, cfg.crop_px, rng, cfg.uniform_crop_probability)
     crop = depth[r0:r0 + h, c0:c0 + w]
     return {"input": depth_to_jet(crop, depth_range, channels_first=True), **dense_targets(img, depth.shape, window)}

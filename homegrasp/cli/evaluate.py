@@ -101,6 +101,8 @@ def train_gpnetplus(
     widths: Annotated[str, typer.Option(help="U-Net features per level, comma-separated.")] = "16,32,64,64",
     flip: Annotated[float, typer.Option(help="Probability of a mirror flip per crop.")] = 0.5,
     noise: Annotated[float, typer.Option(help="Disparity noise sigma (px) added per crop (0: none).")] = 0.125,
+    uniform_crops: Annotated[float, typer.Option(help="Share of crops drawn anywhere in the image (the rest about "
+                                                 "a labelled grasp).", min=0.0, max=1.0)] = 0.25,
     val_split: Annotated[str, typer.Option(help="Split of the validation loss.")] = "val",
     val_images: Annotated[int, typer.Option(help="Validation images (evenly spread over the split).",
                                             min=0)] = 16,
@@ -121,7 +123,8 @@ def train_gpnetplus(
     val_items = load_validation_items(str(root), val_split, val_images) if val_images else []
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, lr_final=lr / 10, seed=seed, threads=threads, device=device,
                       arch={"kind": "unet", "widths": [int(w) for w in widths.split(",")]},
-                      augment=AugmentConfig(crop_px=crop, flip_probability=flip, noise_sigma_px=noise))
+                      augment=AugmentConfig(crop_px=crop, flip_probability=flip, noise_sigma_px=noise,
+                                                  uniform_crop_probability=uniform_crops))
     net, train_log = train_network(train_images, val_items, cfg, echo=typer.echo)
     save_checkpoint(net, output)
     if log is not None:
