@@ -418,7 +418,9 @@ def main(argv: list[str] | None = None) -> dict:
     data = make_data(root, args.preset, ns[-1], args.val_scenes, args.workers, args.data_set, log)
     have = data["train_images"]
     ns = [n for n in ns if n <= have] or [have]
-    trained = {n: train(root, args.preset, Path(data["root"]), n, budget, args.device, log) for n in ns}
+    # the largest N first (the bar's): a bench cut short has it
+    trained = {n: train(root, args.preset, Path(data["root"]), n, budget, args.device, log) for n in reversed(ns)}
+    trained = dict(sorted(trained.items()))
     untrained = train(root, args.preset, Path(data["root"]), None, budget, args.device, log)
     props = proposers(trained, untrained)
     val_items = load_validation_items(data["root"], budget.val_split, 16)
