@@ -68,10 +68,11 @@ class Budget:
     val_split: str = "val"
     subset_seed: int | None = 0   # the N images: the first N of a permutation of the train split (nested)
     uniform_crops: float = 0.25   # share of crops anywhere in the image (training.augment)
+    norm: str = "batch"           # U-Net normalisation (training.gpnetplus_model.build_unet)
 
     def options(self) -> list[str]:
         return ["--steps", str(self.steps), "--batch", str(self.batch), "--crop", str(self.crop), "--widths",
-                self.widths, "--lr", str(self.lr), "--val-images", str(self.val_images), "--seed", str(self.seed),
+                self.widths, "--norm", self.norm, "--lr", str(self.lr), "--val-images", str(self.val_images), "--seed", str(self.seed),
                 "--val-split", self.val_split, "--uniform-crops", str(self.uniform_crops),
                 *(["--subset-seed", str(self.subset_seed)] if self.subset_seed is not None else [])]
 
@@ -146,7 +147,7 @@ def train(root: Path, preset: str, data: Path, n: int | None, budget: Budget, de
         args += ["--images", str(n), "--log", str(out / "log.json"), *budget.options()]
     else:
         args += ["--images", "1", "--steps", "0", "--val-images", "0", "--widths", budget.widths,
-                 "--seed", str(budget.seed)]
+                 "--norm", budget.norm, "--seed", str(budget.seed)]
     meta_path = out / "train.json"
     if meta_path.exists():
         meta = json.loads(meta_path.read_text())

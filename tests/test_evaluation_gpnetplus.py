@@ -172,7 +172,7 @@ def test_bench_trains_and_evaluates_on_its_code_path(tiny_dataset, tmp_path):
     assert train(tmp_path, "tiny", tiny_dataset, 6, budget, "cpu", log) == meta        # finished: skipped
     assert ckpt.stat().st_mtime_ns == mtime
     untrained = train(tmp_path, "tiny", tiny_dataset, None, budget, "cpu", log)
-    assert load_checkpoint(untrained["checkpoint"]).arch == {"kind": "unet", "widths": [8, 8]}
+    assert load_checkpoint(untrained["checkpoint"]).arch == {"kind": "unet", "widths": [8, 8], "norm": "batch"}
 
     item = GraspDataset(str(tiny_dataset), "train")[0]
     a, b = predict_maps(load_checkpoint(ckpt), item["input"]), predict_maps(load_checkpoint(ckpt), item["input"])

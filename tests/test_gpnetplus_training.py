@@ -137,6 +137,32 @@ def test_uniform_crops_reach_the_background_far_from_the_grasps():
     assert min(c0 for _, c0, _, _ in anywhere) < 100 and max(r0 for r0, _, _, _ in anywhere) > 300
 
 
+def test_batchnorm_unet_answers_a_crop_as_the_full_image():
+    """Trained on crops, run on full images: with BatchNorm (running statistics at evaluation) a pixel's
+    output depends only on its receptive field, so a crop gives the full image's maps inside it; GroupNorm
+    takes its statistics over the whole input, so the same pixels answer differently (the floor of a
+    tabletop image scored as grasps only in the full image)."""
+    torch = pytest.importorskip("torch")
+    from homegrasp.training.gpnetplus_model import build_network
+
+    torch.manual_seed(0)
+    x = torch.rand(1, 3, 96, 160)
+    x[..., 80:] *= 0.2                                     # not stationary: the crop's statistics differ
+    diffs = {}
+    for norm in ("batch", "group"):
+        net = build_network({"kind": "unet", "widths": [8, 8], "norm": norm})
+        if norm == "batch":                                # running statistics as after training
+            net.train()
+            with torch.no_grad():
+                net(torch.rand(4, 3, 64, 64))
+        net.eval()
+        with torch.no_grad():
+            full = net(x)[0]
+            crop = net(x[..., 16:80, 16:80])[0]            # offset and size multiples of 2^levels
+        diffs[norm] = float((crop[:, 16:48, 16:48] - full[:, 32:64, 32:64]).abs().max())
+    assert diffs["batch"] < 1e-5 and diffs["group"] > 1e-3, diffs
+
+
 def test_unet_maps_have_the_input_resolution_and_the_gpnetplus_ranges():
     torch = pytest.importorskip("torch")
     from homegrasp.training.gpnetplus_model import build_network

@@ -13,12 +13,19 @@ image. Output maps (per pixel of the input, camera frame, OpenCV):
 
 Architectures (``__arch__`` of a checkpoint, ``build_network``):
 
-- ``{"kind": "unet", "widths": [16, 32, 64, 64]}`` (the default): a U-Net. Level i is a 3 × 3
-  stride-2 convolution and a 3 × 3 convolution with ``widths[i]`` features (GroupNorm, ReLU), so the
+- ``{"kind": "unet", "widths": [16, 32, 64, 64], "norm": "batch"}`` (the default): a U-Net. Level i is
+  a 3 × 3 stride-2 convolution and a 3 × 3 convolution with ``widths[i]`` features (normalisation,
+  ReLU), so the
   deepest level sees the image at 1/16 of its resolution (a receptive field of ~200 px, an object
   and its surroundings at 0.5-1.5 m); the decoder upsamples (bilinear) and concatenates each skip
   level, back to 1/2 resolution, where a 1 × 1 convolution gives the 6 raw maps, upsampled
   (bilinear) to the input's resolution. Inputs are padded to a multiple of 2^levels.
+  ``norm``: ``"batch"`` (BatchNorm; evaluated with its running statistics, so a pixel's output
+  depends only on its receptive field, the same in a training crop and in the full image) or
+  ``"group"`` (GroupNorm, the checkpoints written before ``norm`` existed: its statistics are taken
+  over the whole input, so a network trained on 128 px crops answers differently on a 640 × 480
+  image; measured on gpnet-sim-tabletop val images: floor pixels scored >= 0.29 at 0 % as a 128 px
+  crop and at 70 % in the full image, the top proposals on the floor).
 - ``{"kind": "fcn", "channels": 16, "layers": 3}``: ``layers`` 3 × 3 convolutions at full resolution
   (checkpoints written before the U-Net; a receptive field of 2·layers + 1 px).
 
@@ -87,7 +94,10 @@ def build_fcn(channels: int = 16, layers: int = 3) -> Any:
     return GPNetPlusFCN()
 
 
-def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64)) -> Any:
+NORMS = ("batch", "group")
+
+
+def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64), norm: str = "group") -> Any:
     """The U-Net of the module docstring; forward maps (B, 3, H, W) float [0, 1] to (gc, quat, width)
     at (H, W)."""
     torch = _torch()
@@ -96,10 +106,12 @@ def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64)) -> Any:
     widths = [int(w) for w in widths]
     if not widths or min(widths) < 4:
         raise ValueError(f"U-Net widths must be at least 4 features per level, got {widths}")
+    if norm not in NORMS:
+        raise ValueError(f"unknown U-Net norm {norm!r} ({' | '.join(NORMS)})")
 
     def block(c_in: int, c_out: int, stride: int = 1):
-        return [nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1), nn.GroupNorm(min(8, c_out // 4), c_out),
-                nn.ReLU(inplace=True)]
+        layer = nn.BatchNorm2d(c_out) if norm == "batch" else nn.GroupNorm(min(8, c_out // 4), c_out)
+        return [nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1), layer, nn.ReLU(inplace=True)]
 
     class GPNetPlusUNet(nn.Module):
         def __init__(self) -> None:
@@ -112,7 +124,7 @@ def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64)) -> Any:
             self.up = nn.ModuleList(nn.Sequential(*block(widths[i + 1] + widths[i], widths[i]))
                                     for i in range(len(widths) - 2, -1, -1))
             self.head = nn.Conv2d(widths[0], 6, 1)
-            self.arch = {"kind": "unet", "widths": widths}
+            self.arch = {"kind": "unet", "widths": widths, "norm": norm}
 
         def forward(self, x):
             H, W = x.shape[-2:]
@@ -156,7 +168,7 @@ class TrainConfig:
     lr: float = 0.001
     lr_final: float = 0.0001
     seed: int = 0
-    arch: dict = field(default_factory=lambda: {"kind": "unet", "widths": [16, 32, 64, 64]})
+    arch: dict = field(default_factory=lambda: {"kind": "unet", "widths": [16, 32, 64, 64], "norm": "batch"})
     augment: AugmentConfig = AugmentConfig()
     depth_range: tuple[float, float] = (0.2, 1.5)
     val_points: int = 8

@@ -99,6 +99,8 @@ def train_gpnetplus(
     crop: Annotated[int, typer.Option(help="Crop side (px, full resolution).", min=16)] = 160,
     lr: Annotated[float, typer.Option(help="Initial learning rate (cosine decay to lr/10).")] = 0.001,
     widths: Annotated[str, typer.Option(help="U-Net features per level, comma-separated.")] = "16,32,64,64",
+    norm: Annotated[str, typer.Option(help="U-Net normalisation: batch (running statistics at evaluation: crops "
+                                      "and full images alike) | group (the earlier networks).")] = "batch",
     flip: Annotated[float, typer.Option(help="Probability of a mirror flip per crop.")] = 0.5,
     noise: Annotated[float, typer.Option(help="Disparity noise sigma (px) added per crop (0: none).")] = 0.125,
     uniform_crops: Annotated[float, typer.Option(help="Share of crops drawn anywhere in the image (the rest about "
@@ -122,7 +124,7 @@ def train_gpnetplus(
         raise typer.Exit(2)
     val_items = load_validation_items(str(root), val_split, val_images) if val_images else []
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, lr_final=lr / 10, seed=seed, threads=threads, device=device,
-                      arch={"kind": "unet", "widths": [int(w) for w in widths.split(",")]},
+                      arch={"kind": "unet", "widths": [int(w) for w in widths.split(",")], "norm": norm},
                       augment=AugmentConfig(crop_px=crop, flip_probability=flip, noise_sigma_px=noise,
                                                   uniform_crop_probability=uniform_crops))
     net, train_log = train_network(train_images, val_items, cfg, echo=typer.echo)
