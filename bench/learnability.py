@@ -199,7 +199,7 @@ def plot_train_log(tl: dict, path: Path, title: str) -> None:
 
 
 def label_diagnostics(checkpoint: str, items: list[dict], threshold: float = 0.29, nms_px: int = 11,
-                      top: int = 5) -> dict:
+                      top: int = 5, depth_range: tuple[float, float] = (0.2, 1.5)) -> dict:
     """What the network predicts on full validation images, against their labels: per image its ``top``
     best NMS peaks with ĝc >= ``threshold`` (the proposer's selection) sorted by where they fall (a
     successful grasp pixel within 2 px, a tested failure, background, an object pixel without a label);
@@ -223,7 +223,7 @@ def label_diagnostics(checkpoint: str, items: list[dict], threshold: float = 0.2
         gc_at["success"] += gc[succ].tolist()
         gc_at["failure"] += gc[fail].tolist()
         gc_at["background"] += gc[bg][:: max(1, int(bg.sum()) // 2000 or 1)].tolist()
-        g = np.where(it["depth"] > 0, gc, 0.0)
+        g = np.where((it["depth"] >= depth_range[0]) & (it["depth"] <= depth_range[1]), gc, 0.0)  # as the proposer
         pk = (g >= threshold) & (g == maximum_filter(g, size=nms_px, mode="constant"))
         v, u = np.nonzero(pk)
         peaks_per_image.append(len(v))

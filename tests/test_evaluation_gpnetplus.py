@@ -140,6 +140,27 @@ def test_bench_unit_keys_do_not_depend_on_where_the_repository_sits(tmp_path):
     assert slugs[0] == slugs[1]
 
 
+def test_pixels_outside_the_input_depth_range_are_not_proposed():
+    """The jet input gives every pixel beyond depth_range the colour of its end and training labels none of
+    them: the proposer decodes only pixels inside the range (a network scored the far floor highest)."""
+    from homegrasp.stages.evaluation.proposers.base import proposer_salt
+
+    K = np.array([[500.0, 0, 32], [0, 500.0, 24], [0, 0, 1]])
+    depth = np.full((48, 64), 0.6)
+    depth[:4] = 1.7                                        # the far floor at the top rows
+    gc = np.full((48, 64), 0.1)
+    gc[2, 10], gc[30, 40] = 0.9, 0.5
+    quat = np.zeros((4, 48, 64))
+    quat[0] = 1.0
+    width = np.full((48, 64), 0.5)
+    args = (gc, quat, width, depth, K, 0.08, 0.29, 11, 10)
+    assert len(proposals_from_maps(*args)) == 2            # without a range: the far pixel first
+    kept = proposals_from_maps(*args, depth_range=(0.2, 1.5))
+    assert len(kept) == 1 and kept[0].quality == pytest.approx(0.5)
+    assert '"version": 2' in proposer_salt("gpnetplus", {"checkpoint": "x.npz"})   # its trials re-run
+    assert "version" not in proposer_salt("oracle")                                # the others' do not
+
+
 def test_checkpoint_or_model_is_required():
     with pytest.raises(ValueError, match="exactly one of checkpoint"):
         load_proposer("gpnetplus")

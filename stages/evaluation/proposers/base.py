@@ -127,16 +127,21 @@ def _file_digest(path: Path) -> str:
 
 
 def proposer_salt(spec: str, options: dict[str, Any] | None = None) -> str:
-    """Fingerprint material of a proposer: spec, options, and the content of its plugin file and of
-    every option naming an existing file (e.g. a checkpoint), so editing one re-runs its trials."""
-    _, source = resolve_attribute(spec) if spec.split(":")[0].endswith(".py") else (None, None)
+    """Fingerprint material of a proposer: spec, options, the content of its plugin file and of
+    every option naming an existing file (e.g. a checkpoint), so editing one re-runs its trials, and
+    the factory's ``version`` where it declares one (a built-in proposer whose behaviour changed)."""
+    factory, source = resolve_attribute(spec) if spec.split(":")[0].endswith(".py") or spec in BUILTINS else (None, None)
     files = {}
     if source is not None:
         files["plugin"] = _file_digest(source)
     for key, value in sorted((options or {}).items()):
         if isinstance(value, str) and Path(value).is_file():
             files[key] = _file_digest(Path(value))
-    return json.dumps({"spec": spec, "options": options or {}, "files": files}, sort_keys=True)
+    salt: dict[str, Any] = {"spec": spec, "options": options or {}, "files": files}
+    version = getattr(factory, "version", None)
+    if version is not None:
+        salt["version"] = version
+    return json.dumps(salt, sort_keys=True)
 
 
 def validate_proposals(spec: str, proposals: Any) -> list[GraspProposal]:

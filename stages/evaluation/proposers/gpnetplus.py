@@ -6,7 +6,10 @@ module given as ``model="package.module:factory"`` (or ``file.py:factory``; defa
 image in [0, 1] to (gc, quat, width) maps: grasp confidence (B, H, W), R_cam_grasp quaternion
 wxyz (B, 4, H, W) and relative width ν = w / w_max (B, H, W) — the GP-net+ outputs.
 
-Maps to proposals (``proposals_from_maps``): pixels with valid depth and ĝc ≥ ``threshold`` (the
+Maps to proposals (``proposals_from_maps``): pixels with depth inside ``depth_range`` (the range the
+jet input encodes: nearer or farther pixels all have the colour of its end, carry no depth for the
+network, and have no label in training; a network left them free and scored the constant far floor
+at the top of sim-tabletop images highest) and ĝc ≥ ``threshold`` (the
 acceptance threshold γ, 0.29 in the thesis, §5.5.1) that are the maximum of their
 ``nms_px`` × ``nms_px`` window (non-maximum suppression), best ``max_proposals`` first. A pixel is
 the visible contact (as in the training labels, Algorithm 5.3): its de-projected point p, the
@@ -31,10 +34,15 @@ from .base import GraspProposal, Observation, ProposerError, resolve_attribute
 
 
 def proposals_from_maps(gc: np.ndarray, quat: np.ndarray, width: np.ndarray, depth: np.ndarray, K: np.ndarray,
-                        max_opening_m: float, threshold: float, nms_px: int, max_proposals: int) -> list[GraspProposal]:
+                        max_opening_m: float, threshold: float, nms_px: int, max_proposals: int,
+                        depth_range: tuple[float, float] | None = None) -> list[GraspProposal]:
     """gc (H, W), quat (4, H, W) wxyz R_cam_grasp, width (H, W) ν, depth (H, W) m (0 invalid), K (3, 3)
-    -> proposals (camera frame), best first (ties: row-major pixel order)."""
-    gc = np.where(depth > 0, np.nan_to_num(np.asarray(gc, dtype=np.float64)), 0.0)
+    -> proposals (camera frame), best first (ties: row-major pixel order). Only pixels with valid depth are
+    candidates, with ``depth_range`` (m) only those inside it."""
+    valid = depth > 0
+    if depth_range is not None:
+        valid &= (depth >= depth_range[0]) & (depth <= depth_range[1])
+    gc = np.where(valid, np.nan_to_num(np.asarray(gc, dtype=np.float64)), 0.0)
     peaks = (gc >= threshold) & (gc == maximum_filter(gc, size=nms_px, mode="constant"))
     v, u = np.nonzero(peaks)
     order = np.argsort(-gc[v, u], kind="stable")[:max_proposals]
@@ -60,6 +68,8 @@ def proposals_from_maps(gc: np.ndarray, quat: np.ndarray, width: np.ndarray, dep
 
 class GPNetPlusProposer:
     uses_simulator = False
+    # part of the trials' fingerprint (``base.proposer_salt``): 2 = only pixels inside depth_range are decoded
+    version = 2
 
     def __init__(self, checkpoint: str | None = None, model: str | None = None, threshold: float = 0.29,
                  nms_px: int = 11, max_proposals: int = 50, depth_range: tuple[float, float] = (0.2, 1.5),
@@ -84,4 +94,4 @@ class GPNetPlusProposer:
                 raise ValueError("gpnetplus with guided=True needs the segmentation")
             gc = np.where(obs.segmentation >= SEG_FIRST_OBJECT, gc, 0.0)
         return proposals_from_maps(gc, quat, width, obs.depth, obs.K, obs.gripper.max_opening_m, self.threshold,
-                                   self.nms_px, self.max_proposals)
+                                   self.nms_px, self.max_proposals, self.depth_range)
