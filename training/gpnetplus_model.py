@@ -13,12 +13,19 @@ image. Output maps (per pixel of the input, camera frame, OpenCV):
 
 Architectures (``__arch__`` of a checkpoint, ``build_network``):
 
-- ``{"kind": "unet", "widths": [16, 32, 64, 64]}`` (the default): a U-Net. Level i is a 3 × 3
-  stride-2 convolution and a 3 × 3 convolution with ``widths[i]`` features (GroupNorm, ReLU), so the
+- ``{"kind": "unet", "widths": [16, 32, 64, 64], "norm": "batch"}`` (the default): a U-Net. Level i is
+  a 3 × 3 stride-2 convolution and a 3 × 3 convolution with ``widths[i]`` features (normalisation,
+  ReLU), so the
   deepest level sees the image at 1/16 of its resolution (a receptive field of ~200 px, an object
   and its surroundings at 0.5-1.5 m); the decoder upsamples (bilinear) and concatenates each skip
   level, back to 1/2 resolution, where a 1 × 1 convolution gives the 6 raw maps, upsampled
   (bilinear) to the input's resolution. Inputs are padded to a multiple of 2^levels.
+  ``norm``: ``"batch"`` (BatchNorm; evaluated with its running statistics, so a pixel's output
+  depends only on its receptive field, the same in a training crop and in the full image) or
+  ``"group"`` (GroupNorm, the checkpoints written before ``norm`` existed: its statistics are taken
+  over the whole input, so a network trained on 128 px crops answers differently on a 640 × 480
+  image; measured on gpnet-sim-tabletop val images: floor pixels scored >= 0.29 at 0 % as a 128 px
+  crop and at 70 % in the full image, the top proposals on the floor).
 - ``{"kind": "fcn", "channels": 16, "layers": 3}``: ``layers`` 3 × 3 convolutions at full resolution
   (checkpoints written before the U-Net; a receptive field of 2·layers + 1 px).
 
@@ -87,7 +94,10 @@ def build_fcn(channels: int = 16, layers: int = 3) -> Any:
     return GPNetPlusFCN()
 
 
-def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64)) -> Any:
+NORMS = ("batch", "group")
+
+
+def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64), norm: str = "group") -> Any:
     """The U-Net of the module docstring; forward maps (B, 3, H, W) float [0, 1] to (gc, quat, width)
     at (H, W)."""
     torch = _torch()
@@ -96,10 +106,12 @@ def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64)) -> Any:
     widths = [int(w) for w in widths]
     if not widths or min(widths) < 4:
         raise ValueError(f"U-Net widths must be at least 4 features per level, got {widths}")
+    if norm not in NORMS:
+        raise ValueError(f"unknown U-Net norm {norm!r} ({' | '.join(NORMS)})")
 
     def block(c_in: int, c_out: int, stride: int = 1):
-        return [nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1), nn.GroupNorm(min(8, c_out // 4), c_out),
-                nn.ReLU(inplace=True)]
+        layer = nn.BatchNorm2d(c_out) if norm == "batch" else nn.GroupNorm(min(8, c_out // 4), c_out)
+        return [nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1), layer, nn.ReLU(inplace=True)]
 
     class GPNetPlusUNet(nn.Module):
         def __init__(self) -> None:
@@ -112,7 +124,7 @@ def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64)) -> Any:
             self.up = nn.ModuleList(nn.Sequential(*block(widths[i + 1] + widths[i], widths[i]))
                                     for i in range(len(widths) - 2, -1, -1))
             self.head = nn.Conv2d(widths[0], 6, 1)
-            self.arch = {"kind": "unet", "widths": widths}
+            self.arch = {"kind": "unet", "widths": widths, "norm": norm}
 
         def forward(self, x):
             H, W = x.shape[-2:]
@@ -156,7 +168,7 @@ class TrainConfig:
     lr: float = 0.001
     lr_final: float = 0.0001
     seed: int = 0
-    arch: dict = field(default_factory=lambda: {"kind": "unet", "widths": [16, 32, 64, 64]})
+    arch: dict = field(default_factory=lambda: {"kind": "unet", "widths": [16, 32, 64, 64], "norm": "batch"})
     augment: AugmentConfig = AugmentConfig()
     depth_range: tuple[float, float] = (0.2, 1.5)
     val_points: int = 8
@@ -199,31 +211,44 @@ def _batch_tensors(torch, samples: list[dict[str, np.ndarray]], device: str = "c
 IN_MEMORY_IMAGES = 2000  # up to this many training images are held in memory (~0.9 MB each), more are read per step
 
 
-class StreamedImages(Sequence):
-    """The first ``n`` images of a ``GraspDataset`` as ``CompactImage``s, read from the root on each access."""
+def image_order(n_images: int, subset_seed: int | None = None) -> np.ndarray:
+    """The order in which a split's ``n_images`` images enter a training set: the loader's order (sorted
+    shards, then image order) without ``subset_seed``, else a permutation drawn from it. The first N of
+    the order are the training set of size N, so the sets of a learning curve are nested; a permutation
+    spreads a small N over the split's objects (a tabletop split is sorted by object, so its first 250
+    images are a handful of objects)."""
+    if subset_seed is None:
+        return np.arange(n_images)
+    return np.random.default_rng([int(subset_seed), n_images]).permutation(n_images)
 
-    def __init__(self, ds: GraspDataset, n: int):
-        self.ds, self.n = ds, n
+
+class StreamedImages(Sequence):
+    """Images ``rows`` of a ``GraspDataset`` as ``CompactImage``s, read from the root on each access."""
+
+    def __init__(self, ds: GraspDataset, rows: np.ndarray):
+        self.ds, self.rows = ds, np.asarray(rows)
 
     def __len__(self) -> int:
-        return self.n
+        return len(self.rows)
 
     def __getitem__(self, i):
-        if not 0 <= i < self.n:
+        if not 0 <= i < len(self.rows):
             raise IndexError(i)
-        return compact_image(self.ds[int(i)])
+        return compact_image(self.ds[int(self.rows[i])])
 
 
 def load_training_images(root: str, split: str, images: int | None = None, balanced: str | None = None,
-                         depth_range: tuple[float, float] = (0.2, 1.5)) -> Sequence[CompactImage]:
-    """The first ``images`` images (all: None) of ``split`` in the loader's order (sorted shards, then
-    image order) as ``CompactImage``s: the nested training sets of a learning curve. Held in memory up to
-    ``IN_MEMORY_IMAGES``, streamed from the root beyond."""
+                         depth_range: tuple[float, float] = (0.2, 1.5), subset_seed: int | None = None
+                         ) -> Sequence[CompactImage]:
+    """The first ``images`` images (all: None) of ``split`` in ``image_order`` (the loader's order, or
+    with ``subset_seed`` a seeded permutation of it) as ``CompactImage``s: the nested training sets of a
+    learning curve. Held in memory up to ``IN_MEMORY_IMAGES``, streamed from the root beyond."""
     ds = GraspDataset(root, split, balanced=balanced, depth_range=depth_range)
     n = len(ds) if images is None else min(images, len(ds))
+    index = image_order(len(ds), subset_seed)[:n]
     if n > IN_MEMORY_IMAGES:
-        return StreamedImages(ds, n)
-    return [compact_image(ds[i]) for i in range(n)]
+        return StreamedImages(ds, index)
+    return [compact_image(ds[int(i)]) for i in index]
 
 
 def load_validation_items(root: str, split: str, images: int, depth_range: tuple[float, float] = (0.2, 1.5)

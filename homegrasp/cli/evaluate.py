@@ -92,13 +92,19 @@ def train_gpnetplus(
     balanced: Annotated[str | None, typer.Option(help="Only the images of this balanced view.")] = None,
     images: Annotated[int | None, typer.Option(help="Train on the first N images of the split (default all).",
                                                min=1)] = None,
+    subset_seed: Annotated[int | None, typer.Option(help="Take the first N images of a permutation drawn from this "
+                                                    "seed (nested over N) instead of the split's order.")] = None,
     steps: Annotated[int, typer.Option(help="Adam steps (0: the untrained network of --seed).", min=0)] = 600,
     batch: Annotated[int, typer.Option(help="Crops per step.", min=1)] = 8,
     crop: Annotated[int, typer.Option(help="Crop side (px, full resolution).", min=16)] = 160,
     lr: Annotated[float, typer.Option(help="Initial learning rate (cosine decay to lr/10).")] = 0.001,
     widths: Annotated[str, typer.Option(help="U-Net features per level, comma-separated.")] = "16,32,64,64",
+    norm: Annotated[str, typer.Option(help="U-Net normalisation: batch (running statistics at evaluation: crops "
+                                      "and full images alike) | group (the earlier networks).")] = "batch",
     flip: Annotated[float, typer.Option(help="Probability of a mirror flip per crop.")] = 0.5,
     noise: Annotated[float, typer.Option(help="Disparity noise sigma (px) added per crop (0: none).")] = 0.125,
+    uniform_crops: Annotated[float, typer.Option(help="Share of crops drawn anywhere in the image (the rest about "
+                                                 "a labelled grasp).", min=0.0, max=1.0)] = 0.25,
     val_split: Annotated[str, typer.Option(help="Split of the validation loss.")] = "val",
     val_images: Annotated[int, typer.Option(help="Validation images (evenly spread over the split).",
                                             min=0)] = 16,
@@ -110,7 +116,7 @@ def train_gpnetplus(
     """Train the GP-net+ U-Net (training/gpnetplus_model.py) on ROOT and write an NPZ checkpoint
     for ``homegrasp evaluate --proposer gpnetplus --option checkpoint=FILE`` (needs PyTorch)."""
     try:
-        train_images = load_training_images(str(root), split, images, balanced)
+        train_images = load_training_images(str(root), split, images, balanced, subset_seed=subset_seed)
     except FileNotFoundError as exc:
         raise fail(exc) from None
     if not train_images:
@@ -118,8 +124,9 @@ def train_gpnetplus(
         raise typer.Exit(2)
     val_items = load_validation_items(str(root), val_split, val_images) if val_images else []
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, lr_final=lr / 10, seed=seed, threads=threads, device=device,
-                      arch={"kind": "unet", "widths": [int(w) for w in widths.split(",")]},
-                      augment=AugmentConfig(crop_px=crop, flip_probability=flip, noise_sigma_px=noise))
+                      arch={"kind": "unet", "widths": [int(w) for w in widths.split(",")], "norm": norm},
+                      augment=AugmentConfig(crop_px=crop, flip_probability=flip, noise_sigma_px=noise,
+                                                  uniform_crop_probability=uniform_crops))
     net, train_log = train_network(train_images, val_items, cfg, echo=typer.echo)
     save_checkpoint(net, output)
     if log is not None:
