@@ -105,7 +105,8 @@ def test_two_processes_wanting_one_decomposition_run_coacd_once(tmp_path, monkey
 
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     mesh_file = _l_shape_manifest(tmp_path).with_name("ell.stl")
-    ctx = mp.get_context("fork")
+    # spawn, as the engine's pool: a fork of this (threaded) test process can deadlock in CoACD
+    ctx = mp.get_context("spawn")
     barrier = ctx.Manager().Barrier(2)
     with ProcessPoolExecutor(2, mp_context=ctx) as pool:
         runs = [f.result() for f in [pool.submit(_decompose_after, barrier, str(mesh_file), str(tmp_path / "c"))
