@@ -252,6 +252,20 @@ def _min_distance(model: BoxGripper | ConvexGripper, T: np.ndarray, obstacle: Ob
     return out
 
 
+class _PosedShapes:
+    """``shape_poses(shape, T)`` of each shape ``PrefilterModels.get`` hands out, computed on first
+    use: a call tests the same poses ``T`` against every obstacle of the scene."""
+
+    def __init__(self, T: np.ndarray):
+        self.T = T
+        self._poses: dict[int, np.ndarray] = {}  # id(shape) -> (m, S, 4, 4)
+
+    def __call__(self, shape) -> np.ndarray:
+        if id(shape) not in self._poses:
+            self._poses[id(shape)] = shape_poses(shape, self.T)
+        return self._poses[id(shape)]
+
+
 def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, scene: SceneObstacles,
                   owners: np.ndarray | None = None) -> np.ndarray:
     """Which poses put the ``kind`` shape into any obstacle (optionally only those of ``owners``)?
@@ -261,13 +275,7 @@ def collides_with(models: PrefilterModels, kind: str, T_world_tcp: np.ndarray, s
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     hit = np.zeros(len(T), dtype=bool)
     tol = models.tolerance_m
-    posed: dict[int, np.ndarray] = {}  # id(shape) -> its (m, S, 4, 4) poses at every T, computed once
-
-    def shape_poses_of(model) -> np.ndarray:
-        if id(model) not in posed:
-            posed[id(model)] = shape_poses(model, T)
-        return posed[id(model)]
-
+    shape_poses_of = _PosedShapes(T)
     for obstacle, who, margin, r_grip in zip(scene.obstacles, scene.owner, scene.margin, scene.rounding):
         if owners is not None and who not in owners:
             continue
@@ -350,13 +358,11 @@ def closing_volume_owners(models: PrefilterModels, T_world_tcp: np.ndarray, scen
     """
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     out: list[set[int]] = [set() for _ in range(len(T))]
-    posed: dict[int, np.ndarray] = {}  # id(shape) -> its poses at every T, computed once
+    shape_poses_of = _PosedShapes(T)
     for obstacle, who, margin in zip(scene.obstacles, scene.owner, scene.margin):
         if who < 0:
             continue
         shape = models.get("closing", margin)
-        if id(shape) not in posed:
-            posed[id(shape)] = shape_poses(shape, T)
-        for i in np.flatnonzero(posed_shapes_collide(shape, posed[id(shape)], obstacle)):
+        for i in np.flatnonzero(posed_shapes_collide(shape, shape_poses_of(shape), obstacle)):
             out[i].add(int(who))
     return out

@@ -112,15 +112,8 @@ class Contacts:
     def bodies_within_both(self, near: float, deep: float) -> tuple[set[int], set[int]]:
         """(``bodies_within(near)``, ``bodies_within(deep)``) in one pass over the rows (a grasp
         trial's lift asks for both every step)."""
-        a: set[int] = set()
-        b: set[int] = set()
-        for r in self._rows:
-            d = r[8]
-            if d < near:
-                a.add(r[2])
-            if d < deep:
-                b.add(r[2])
-        return a, b
+        a, b = self.links_within_both(near, deep)
+        return {body for _, body in a}, {body for _, body in b}
 
     def links_within_both(self, near: float, deep: float) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
         """(``links_within(near)``, ``links_within(deep)``) in one pass over the rows."""
