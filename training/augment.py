@@ -21,8 +21,8 @@ as sparse pixel lists) and draws each step's samples from it with ``training_sam
    to the floor, §3.2), a vertical flip would put gravity upwards. The columns that have no
    source (u' < c − (W − 1), 24 px at the SPEC intrinsics) become invalid depth without labels.
 3. **Crop** of ``crop_px`` × ``crop_px`` pixels at full resolution, centred on a labelled grasp
-   pixel (successful or failed, drawn uniformly, jittered by up to ±``crop_px``/4), or, with
-   probability ``uniform_crop_probability`` and when the image has no grasp, anywhere in the image:
+   pixel (successful or failed, drawn uniformly, jittered by up to ±``crop_px``/4), or anywhere in
+   the image with probability ``uniform_crop_probability`` (and always when the image has no grasp):
    the network is fully convolutional, so a crop is a smaller image with the same loss (a sum over
    its pixels, ``training.losses``). The uniform crops matter: crops only about the grasps never
    show the background far from the objects (a tabletop image's floor at other depths, the image

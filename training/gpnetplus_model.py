@@ -99,7 +99,8 @@ NORMS = ("batch", "group")
 
 def build_unet(widths: tuple[int, ...] | list[int] = (16, 32, 64, 64), norm: str = "group") -> Any:
     """The U-Net of the module docstring; forward maps (B, 3, H, W) float [0, 1] to (gc, quat, width)
-    at (H, W)."""
+    at (H, W). ``norm`` defaults to ``"group"`` so that an ``__arch__`` written before ``norm`` existed
+    loads as the network it was; new networks are built with ``TrainConfig.arch``'s ``"batch"``."""
     torch = _torch()
     nn: Any = torch.nn
     F: Any = torch.nn.functional
