@@ -17,7 +17,8 @@ the dataset and the evaluations are engine roots, so their committed units are s
 4. **report**: one JSON line and one summary line: GSR, CR, VCR, Γ with 95 % bootstrap CIs per N
    and per baseline, outcome shares, proposals per attempt, stop reasons, training CPU-s per N,
    and ``bar_met``: at the largest N on sim-tabletop the trained network's GSR CI lies entirely
-   above antipodal-depth's. ``ROOT/learnability.json`` and ``ROOT/learning_curve.png`` keep them.
+   above antipodal-depth's; ``bar_met_with_depth_check`` the same with both run with the depth
+   collision check (``--depth-check-thickness``: the ``+check`` rows, the untrained net's too). ``ROOT/learnability.json`` and ``ROOT/learning_curve.png`` keep them.
 
 Defaults fit a 2-core machine (the smallest N's bench in well under 90 minutes of CPU):
 
@@ -41,10 +42,12 @@ from homegrasp.pipeline.store import open_store
 from homegrasp.schemas.config import load_config
 from homegrasp.stages.evaluation.metrics import metrics
 from homegrasp.stages.evaluation.proposers.base import proposer_slug
+from homegrasp.stages.evaluation.proposers.depth_collision import THICKNESS_M
 from homegrasp.training.gpnetplus_model import load_validation_items, read_train_log
 from homegrasp.training.loader import GraspDataset
 
 BASELINES = ("oracle", "label-maps", "antipodal-depth")
+CHECKED = "+check"  # label suffix of a proposer run with the depth collision check (``depth_check``)
 REPO = Path(__file__).resolve().parents[1]
 # a perfectly trained GP-net+, named relative to the repository (the evaluations run there): the
 # evaluation unit keys (proposer_slug hashes the spec) do not depend on where the repository sits
@@ -276,17 +279,24 @@ def attempt_geometry(logs: list) -> dict:
             "approach_beta_deg_median": round(float(np.median(beta)), 1)}
 
 
-def proposers(trained: dict[int, dict], untrained: dict) -> dict[str, tuple[str, dict]]:
+def proposers(trained: dict[int, dict], untrained: dict, thickness_m: float | None = THICKNESS_M
+              ) -> dict[str, tuple[str, dict]]:
     """label -> (proposer spec, options) of everything the bench evaluates, in the order it evaluates them
     (what the bar needs first: antipodal-depth and the largest N, then the untrained net, the oracle, the
     oracle's labels through the GP-net+ decoding (``label_maps.py``: a perfectly trained network) and the
-    smaller N)."""
+    smaller N). With ``thickness_m`` also antipodal-depth, the largest N and the untrained net with the
+    depth collision check (``<label>+check``: ``depth_check`` at that thickness, the same for all three)."""
     nets = {f"n{n}": ("gpnetplus", {"checkpoint": repo_path(meta["checkpoint"])}) for n, meta in sorted(trained.items())}
     labels = sorted(nets, key=lambda k: -int(k[1:]))
     out: dict[str, tuple[str, dict]] = {"antipodal-depth": ("antipodal-depth", {})}
     if labels:
         out[labels[0]] = nets[labels[0]]
     out["untrained"] = ("gpnetplus", {"checkpoint": repo_path(untrained["checkpoint"])})
+    if thickness_m is not None:
+        check = {"depth_check": True, "depth_check_thickness_m": float(thickness_m)}
+        for label in ["antipodal-depth", *labels[:1], "untrained"]:
+            spec, options = out[label]
+            out[f"{label}{CHECKED}"] = (spec, {**options, **check})
     out["oracle"] = ("oracle", {})
     out["label-maps"] = (LABEL_MAPS, {})
     out.update({k: nets[k] for k in labels[1:]})
@@ -337,9 +347,10 @@ def evaluate(root: Path, setup: str, scenes: int, workers: int, props: dict[str,
     return out
 
 
-def bar(tabletop: dict, largest: str) -> bool | None:
-    """GSR CI of the largest N entirely above antipodal-depth's (None when either is undefined)."""
-    net, base = tabletop.get(largest), tabletop.get("antipodal-depth")
+def bar(tabletop: dict, largest: str, suffix: str = "") -> bool | None:
+    """GSR CI of the largest N entirely above antipodal-depth's (None when either is undefined); with
+    ``suffix`` (``CHECKED``) both as run with the depth collision check."""
+    net, base = tabletop.get(largest + suffix), tabletop.get("antipodal-depth" + suffix)
     if not net or not base or None in (net["gsr"]["ci"][0], base["gsr"]["ci"][1]):
         return None
     return bool(net["gsr"]["ci"][0] > base["gsr"]["ci"][1])
@@ -365,7 +376,13 @@ def plot_curve(result: dict, path: Path) -> None:
                 lo = [p[1]["value"] - p[1]["ci"][0] for p in pts]
                 hi = [p[1]["ci"][1] - p[1]["value"] for p in pts]
                 ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label="GP-net+ (trained)")
-            for label, colour in (("antipodal-depth", "tab:red"), ("oracle", "tab:green"), ("label-maps", "tab:olive"), ("untrained", "tab:grey")):
+            checked = [(n, ev[f"n{n}{CHECKED}"][metric]) for n in ns
+                       if ev.get(f"n{n}{CHECKED}") and ev[f"n{n}{CHECKED}"][metric]["value"] is not None]
+            for n, e in checked:
+                ax.errorbar([n], [e["value"]], yerr=[[e["value"] - e["ci"][0]], [e["ci"][1] - e["value"]]], marker="s",
+                            capsize=3, color="tab:purple", label="GP-net+ (trained) + depth check")
+            for label, colour in (("antipodal-depth", "tab:red"), ("antipodal-depth" + CHECKED, "tab:pink"),
+                                  ("oracle", "tab:green"), ("label-maps", "tab:olive"), ("untrained", "tab:grey")):
                 e = ev.get(label)
                 if e and e[metric]["value"] is not None:
                     ax.axhline(e[metric]["value"], color=colour, label=label)
@@ -410,6 +427,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=Budget.seed)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="Where the network trains.")
+    ap.add_argument("--depth-check-thickness", type=float, default=THICKNESS_M,
+                    help="Also evaluate antipodal-depth, the largest N and the untrained net with the depth "
+                         "collision check at this thickness (m; the '+check' rows); a negative value: not.")
     args = ap.parse_args(argv)
     root = args.root.resolve()
     root.mkdir(parents=True, exist_ok=True)
@@ -423,10 +443,10 @@ def main(argv: list[str] | None = None) -> dict:
     trained = {n: train(root, args.preset, Path(data["root"]), n, budget, args.device, log) for n in reversed(ns)}
     trained = dict(sorted(trained.items()))
     untrained = train(root, args.preset, Path(data["root"]), None, budget, args.device, log)
-    props = proposers(trained, untrained)
+    props = proposers(trained, untrained, args.depth_check_thickness if args.depth_check_thickness >= 0 else None)
     val_items = load_validation_items(data["root"], budget.val_split, 16)
     diagnostics = {label: label_diagnostics(opts["checkpoint"], val_items)
-                   for label, (spec, opts) in props.items() if spec == "gpnetplus"}
+                   for label, (spec, opts) in props.items() if spec == "gpnetplus" and not label.endswith(CHECKED)}
     result: dict = {"preset": args.preset, "images": ns, "budget": budget.__dict__, "device": args.device,
                     "data": data, "evaluation": {}, "val_diagnostics": diagnostics,
                     "training": {f"n{n}": {k: m.get(k) for k in ("cpu_s_train_loop", "cpu_s_process", "epochs",
@@ -439,19 +459,23 @@ def main(argv: list[str] | None = None) -> dict:
         result["evaluation"][setup] = evaluate(root, setup, n_scenes, args.workers, props, log, extra)
     tt = result["evaluation"].get("tabletop", {})
     result["bar_met"] = bar(tt, f"n{ns[-1]}") if tt else None
+    result["bar_met_with_depth_check"] = bar(tt, f"n{ns[-1]}", CHECKED) if tt else None
     (root / "learnability.json").write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
     plot_curve(result, root / "learning_curve.png")
     print(json.dumps(result, sort_keys=True))
     parts = []
     for setup, ev in result["evaluation"].items():
         cols = [f"{label} GSR {_fmt(ev.get(label), 'gsr')} CR {_fmt(ev.get(label), 'cr')} "
-                f"Γ {_fmt(ev.get(label), 'fitness')}" for label in [*BASELINES, "untrained", *[f"n{n}" for n in ns]]]
+                f"Γ {_fmt(ev.get(label), 'fitness')}" for label in [*BASELINES, "untrained", *[f"n{n}" for n in ns],
+                                                                    *[k for k in ev if k.endswith(CHECKED)]]
+                if ev.get(label) is not None]
         parts.append(f"sim-{setup}: " + "; ".join(cols))
     cpu = ", ".join(f"N={n}: {m.get('cpu_s_train_loop')} CPU-s" for n, m in trained.items())
     diag = ", ".join(f"{k}: {v['top_peaks_at']['success']:.2f} of top peaks on successes, a = "
                      f"{v['mean_angular_distance'] if v['mean_angular_distance'] is None else round(v['mean_angular_distance'], 2)}"
                      for k, v in diagnostics.items())
-    print("learnability: " + " | ".join(parts) + f" | training {cpu} | val {diag} | bar_met {result['bar_met']}")
+    print("learnability: " + " | ".join(parts) + f" | training {cpu} | val {diag} | bar_met {result['bar_met']}"
+          f" | with the depth check {result['bar_met_with_depth_check']}")
     return result
 
 

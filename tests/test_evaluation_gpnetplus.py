@@ -203,8 +203,11 @@ def test_bench_trains_and_evaluates_on_its_code_path(tiny_dataset, tmp_path):
     assert diag["success_pixels"] == int(item["success"].sum())
 
     props = proposers({6: meta}, untrained)
-    assert set(props) == {"oracle", "label-maps", "antipodal-depth", "untrained", "n6"}
-    one = {"n6": ("gpnetplus", {**props["n6"][1], "threshold": 0.0})}   # 30 steps: accept any confidence
+    assert set(props) == {"oracle", "label-maps", "antipodal-depth", "untrained", "n6",
+                          "antipodal-depth+check", "n6+check", "untrained+check"}
+    assert props["n6+check"] == ("gpnetplus", {**props["n6"][1], "depth_check": True, "depth_check_thickness_m": 0.03})
+    # 30 steps: accept any confidence; the checkpoint as the bench runs it, and with the depth check
+    one = {k: ("gpnetplus", {**props[k][1], "threshold": 0.0}) for k in ("n6", "n6+check")}
     small = ["objects.sets=[pybullet-household]", "objects.max_per_set=3", "grasps.target_count=30",
              "evaluation.object_split=all", "evaluation.objects_per_scene=[3]"]
     ev = evaluate(tmp_path, "tabletop", 1, 1, one, log, small)
@@ -212,3 +215,6 @@ def test_bench_trains_and_evaluates_on_its_code_path(tiny_dataset, tmp_path):
     assert r["slug"].startswith("gpnetplus-") and r["scenes"] == 1 and r["attempts"] >= 1
     assert r["proposals_per_view"] > 0 and sum(r["attempt_shares"].values()) == pytest.approx(1.0)
     assert r["gsr"]["value"] is not None
+    c = ev["n6+check"]
+    assert c["slug"] != r["slug"] and c["scenes"] == 1       # its own units, on the same scene
+    assert c["attempts"] == 0 or sum(c["attempt_shares"].values()) == pytest.approx(1.0)

@@ -21,6 +21,9 @@ A lower bound every learned model must beat (a small GPD-style sampler, no learn
 4. Quality: antipodality of the interval's two end points, 0.5 (max(0, -n₁·x) + max(0, n₂·x)),
    minus ``width_penalty`` × width / max opening (narrow grips are safer), plus 0.2 × depth / grasp_depth_m.
 
+With ``depth_check`` a candidate whose open hand or approach would run into the observed depth is
+dropped (``depth_collision.collision_free``, the check ``gpnetplus`` has too; off by default).
+
 Everything is vectorised per seed; randomness only from ``rng``.
 """
 
@@ -33,6 +36,7 @@ from homegrasp.schemas.conventions import deproject
 from homegrasp.schemas.outcomes import SEG_FIRST_OBJECT
 
 from .base import GraspProposal, Observation
+from .depth_collision import THICKNESS_M, collision_free
 
 
 def point_image(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -99,13 +103,15 @@ class AntipodalDepthProposer:
     def __init__(self, n_seeds: int = 120, n_angles: int = 8, guided: bool = True, grasp_depth_m: float = 0.02,
                  clearance_m: float = 0.008, min_depth_m: float = 0.005, gap_m: float = 0.008, max_jump_m: float = 0.01, stride: int = 2,
                  max_proposals: int = 50, normal_radius_m: float = 0.012, width_penalty: float = 0.5,
-                 max_upward: float = 0.0):
+                 max_upward: float = 0.0, depth_check: bool = False,
+                 depth_check_thickness_m: float = THICKNESS_M):
         self.n_seeds, self.n_angles, self.guided = int(n_seeds), int(n_angles), bool(guided)
         self.uses_segmentation = self.guided
         self.grasp_depth_m, self.clearance_m, self.gap_m = float(grasp_depth_m), float(clearance_m), float(gap_m)
         self.max_jump_m, self.stride, self.max_proposals = float(max_jump_m), int(stride), int(max_proposals)
         self.normal_radius_m, self.min_depth_m = float(normal_radius_m), float(min_depth_m)
         self.width_penalty, self.max_upward = float(width_penalty), float(max_upward)
+        self.depth_check, self.depth_check_thickness_m = bool(depth_check), float(depth_check_thickness_m)
 
     def propose(self, obs: Observation, rng: np.random.Generator) -> list[GraspProposal]:
         g = obs.gripper
@@ -180,4 +186,6 @@ class AntipodalDepthProposer:
                 out.append(GraspProposal(T_cam_grasp=T, width_m=float(width),
                                          quality=score - self.width_penalty * width / g.max_opening_m + 0.2 * depth / self.grasp_depth_m))
         out.sort(key=lambda q: -q.quality)
+        if self.depth_check:
+            out = collision_free(out, obs.depth, obs.K, g, self.max_proposals, thickness_m=self.depth_check_thickness_m)
         return out[:self.max_proposals]

@@ -17,7 +17,10 @@ closing axis x of the predicted rotation and the width w = ν w_max put the TCP 
 pointing from the visible contact to the hidden one as in the labels (``training.views.visible_first``);
 a predicted x that would put the hidden contact p + w x nearer the camera than p is read as the same
 grasp turned 180° about its approach axis. With ``guided`` the confidence of non-object pixels is set to 0 (the thesis gave GP-net this
-grasp guiding, not GP-net+).
+grasp guiding, not GP-net+). With ``depth_check`` every decoded peak whose hand or approach would
+run into the observed depth is dropped before the best ``max_proposals`` are kept
+(``depth_collision.collision_free``: what a robot's planner does with the sensor's point cloud; off by
+default, as the thesis's simulated runs had no such check).
 """
 
 from __future__ import annotations
@@ -31,14 +34,15 @@ from homegrasp.training.colormap import depth_to_jet
 from homegrasp.training.gpnetplus_model import load_checkpoint, predict_maps
 
 from .base import GraspProposal, Observation, ProposerError, resolve_attribute
+from .depth_collision import THICKNESS_M, collision_free
 
 
 def proposals_from_maps(gc: np.ndarray, quat: np.ndarray, width: np.ndarray, depth: np.ndarray, K: np.ndarray,
-                        max_opening_m: float, threshold: float, nms_px: int, max_proposals: int,
+                        max_opening_m: float, threshold: float, nms_px: int, max_proposals: int | None,
                         depth_range: tuple[float, float] | None = None) -> list[GraspProposal]:
     """gc (H, W), quat (4, H, W) wxyz R_cam_grasp, width (H, W) ν, depth (H, W) m (0 invalid), K (3, 3)
-    -> proposals (camera frame), best first (ties: row-major pixel order). Only pixels with valid depth are
-    candidates, with ``depth_range`` (m) only those inside it."""
+    -> proposals (camera frame), best first (ties: row-major pixel order); ``max_proposals`` None: every peak.
+    Only pixels with valid depth are candidates, with ``depth_range`` (m) only those inside it."""
     valid = depth > 0
     if depth_range is not None:
         valid &= (depth >= depth_range[0]) & (depth <= depth_range[1])
@@ -73,7 +77,8 @@ class GPNetPlusProposer:
 
     def __init__(self, checkpoint: str | None = None, model: str | None = None, threshold: float = 0.29,
                  nms_px: int = 11, max_proposals: int = 50, depth_range: tuple[float, float] = (0.2, 1.5),
-                 guided: bool = False):
+                 guided: bool = False, depth_check: bool = False,
+                 depth_check_thickness_m: float = THICKNESS_M):
         if (checkpoint is None) == (model is None):
             raise ProposerError("gpnetplus needs exactly one of checkpoint=<file.npz> or model=<module:factory>")
         if checkpoint is not None:
@@ -85,6 +90,7 @@ class GPNetPlusProposer:
         self.threshold, self.nms_px, self.max_proposals = float(threshold), int(nms_px), int(max_proposals)
         self.depth_range = (float(depth_range[0]), float(depth_range[1]))
         self.guided = bool(guided)
+        self.depth_check, self.depth_check_thickness_m = bool(depth_check), float(depth_check_thickness_m)
         self.uses_segmentation = self.guided
 
     def propose(self, obs: Observation, rng: np.random.Generator) -> list[GraspProposal]:
@@ -93,5 +99,10 @@ class GPNetPlusProposer:
             if obs.segmentation is None:
                 raise ValueError("gpnetplus with guided=True needs the segmentation")
             gc = np.where(obs.segmentation >= SEG_FIRST_OBJECT, gc, 0.0)
-        return proposals_from_maps(gc, quat, width, obs.depth, obs.K, obs.gripper.max_opening_m, self.threshold,
-                                   self.nms_px, self.max_proposals, self.depth_range)
+        if not self.depth_check:
+            return proposals_from_maps(gc, quat, width, obs.depth, obs.K, obs.gripper.max_opening_m, self.threshold,
+                                       self.nms_px, self.max_proposals, self.depth_range)
+        peaks = proposals_from_maps(gc, quat, width, obs.depth, obs.K, obs.gripper.max_opening_m, self.threshold,
+                                    self.nms_px, None, self.depth_range)
+        return collision_free(peaks, obs.depth, obs.K, obs.gripper, self.max_proposals,
+                              thickness_m=self.depth_check_thickness_m)
