@@ -23,7 +23,8 @@ Parts (``--part``):
   Every pybullet call is timed as well (``pybullet_all_cpu_s_per_image``, by function): the
   engine work our code asks for beyond the floor (contact queries, ray tests, loading bodies,
   restoring states, the drop's own steps). With ``cost``: ``floor_ratio`` = the cost part's
-  CPU-s per image over the floor's (issue 21 item 7: ≤ 1.25).
+  CPU-s per image over the floor's (issue 21 item 7: ≤ 1.25), and ``engine_ratio`` = the same over
+  all pybullet CPU per image (the drop's steps, contact queries, loading, ... as well).
 - ``scaling``: the same scenes with 1 and 2 local workers and a private Ray instance of 2
   CPUs: wall-clock throughput of the stage (images/s, from the run log), efficiency =
   throughput_k / (k × throughput_1), the per-unit overhead of each executor
@@ -483,6 +484,10 @@ def main() -> None:
     # (stage CPU per image) / (pybullet CPU per image) of the same run (issue 21 item 7)
     if "cost" in result and "floor" in result and result["floor"]["floor_cpu_s_per_image"]:
         result["floor_ratio"] = round(result["cost"]["cpu_s_per_image"] / result["floor"]["floor_cpu_s_per_image"], 3)
+        # over all the engine's CPU (every pybullet call the stage makes, the drop's steps included)
+        if result["floor"].get("pybullet_all_cpu_s_per_image"):
+            result["engine_ratio"] = round(result["cost"]["cpu_s_per_image"]
+                                           / result["floor"]["pybullet_all_cpu_s_per_image"], 3)
     text = json.dumps(result, indent=1, sort_keys=True)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -498,7 +503,9 @@ def main() -> None:
         f = result["floor"]
         parts.append(f"engine floor {f['floor_cpu_s_per_image']} CPU-s/image (stepSimulation "
                      f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})"
-                     + (f"; stage / floor {result['floor_ratio']}" if "floor_ratio" in result else ""))
+                     + (f"; stage / floor {result['floor_ratio']}" if "floor_ratio" in result else "")
+                     + (f"; stage / all pybullet CPU ({f['pybullet_all_cpu_s_per_image']}) {result['engine_ratio']}"
+                        if "engine_ratio" in result else ""))
     if "scaling" in result:
         s = result["scaling"]
         parts.append("scaling " + ", ".join(f"{k} eff {v['efficiency']} ({v['overhead_s_per_unit']} s/unit overhead; "
