@@ -221,17 +221,32 @@ class RetreatWatch:
         self._freed = False
 
     def hit(self) -> bool:
-        """A retreat collision after the last step."""
-        target, gbody = self._target, self._gbody
-        pads, parts = self._grip.pads_and_parts(self._calls.contacts(gbody), self._touch, self._deep)
-        self._excused_pads &= pads
-        hit = {(part, b) for part, b in parts if b != target} - self._excused_pads
-        t_near, t_hit = self._calls.contacts(target).bodies_within_both(self._touch, self._deep)
+        """A retreat collision after the last step.
+
+        The same answer as testing every rule on both bodies' full contact sets, asking less
+        where the answer is already known: with no pad excused, every gripper part deeper than
+        the tolerance into a body other than the target is a hit; once the target has come
+        free, any body but the gripper deeper than the tolerance into it is one. After a hit the
+        lift ends (or, in the reference design, stops watching), so the target's contacts and
+        whether it came free are not asked for then."""
+        target, gbody, deep = self._target, self._gbody, self._deep
+        contacts = self._calls.contacts(gbody)
+        if self._excused_pads:
+            pads, parts = self._grip.pads_and_parts(contacts, self._touch, deep)
+            self._excused_pads &= pads
+            if any(b != target and (part, b) not in self._excused_pads for part, b in parts):
+                return True
+        elif contacts.any_within(deep, other_than=target):
+            return True
+        on_target = self._calls.contacts(target)
+        if self._freed:
+            return on_target.any_within(deep, other_than=gbody)
+        t_near, t_hit = on_target.bodies_within_both(self._touch, deep)
         t_near.discard(gbody)
         t_hit.discard(gbody)
         if not t_near:
             self._freed = True
-        return bool(hit or (t_hit - self._excused_target) or (self._freed and t_hit))
+        return bool((t_hit - self._excused_target) or (self._freed and t_hit))
 
 
 def lift(tw: TrialWorld, target: int, T_world_tcp: np.ndarray, watch: bool) -> tuple[int | None, int]:

@@ -109,11 +109,26 @@ class Contacts:
         """(link of body A, other body) of the rows closer than ``distance`` (m); link -1 is the base."""
         return {(r[3], r[2]) for r in self._rows if r[8] < distance}
 
+    def any_within(self, distance: float, other_than: int) -> bool:
+        """Is any body but ``other_than`` closer than ``distance`` (m)? (``bodies_within(distance)
+        - {other_than}`` is not empty; stops at the first such row.)"""
+        for r in self._rows:
+            if r[8] < distance and r[2] != other_than:
+                return True
+        return False
+
     def bodies_within_both(self, near: float, deep: float) -> tuple[set[int], set[int]]:
         """(``bodies_within(near)``, ``bodies_within(deep)``) in one pass over the rows (a grasp
         trial's lift asks for both every step)."""
-        a, b = self.links_within_both(near, deep)
-        return {body for _, body in a}, {body for _, body in b}
+        a: set[int] = set()
+        b: set[int] = set()
+        for r in self._rows:
+            d = r[8]
+            if d < near:
+                a.add(r[2])
+            if d < deep:
+                b.add(r[2])
+        return a, b
 
     def links_within_both(self, near: float, deep: float) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
         """(``links_within(near)``, ``links_within(deep)``) in one pass over the rows."""
