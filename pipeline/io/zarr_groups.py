@@ -49,7 +49,10 @@ def _coerce(path: str, spec: ArraySpec, value: Any, sizes: dict[str, int]) -> np
                 raise LayoutError(f"{path}: dimension {dim} must be {want}, got {got}")
         elif sizes.setdefault(want, got) != got:
             raise LayoutError(f"{path}: dimension {want!r} is {sizes[want]} elsewhere, got {got}")
-    if not spec.allow_nan and arr.dtype.kind == "f" and arr.size and not np.isfinite(arr).all():
+    # All finite iff the smallest and the largest value are (min and max propagate NaN): two
+    # reductions instead of a bool array per image.
+    if not spec.allow_nan and arr.dtype.kind == "f" and arr.size and not (np.isfinite(arr.min())
+                                                                         and np.isfinite(arr.max())):
         raise LayoutError(f"{path}: contains NaN or inf")
     return arr
 

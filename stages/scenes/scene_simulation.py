@@ -28,7 +28,6 @@ it never becomes a note in a committed shard.
 from __future__ import annotations
 
 import time
-import zlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -36,6 +35,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from numcodecs import LZ4
 
 from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.io.objects import GraspTable, read_grasps, read_hulls, read_object
@@ -71,6 +71,9 @@ GRASPS_STAGE = "objects.grasps"
 FURNITURE_STAGE = "furniture.annotate"
 CLEAN, NOISY, SEGMENTATION = "images/depth_clean", "images/depth_noisy", "images/segmentation"
 _NO_SEGMENTATION = np.zeros((0, 0), dtype=np.uint16)  # a view whose segmentation went to the shard writer
+# Packs a rendered view's uint16 segmentation while the scene's other views render (~100x
+# smaller; LZ4: ~0.1 ms per 640x480 image each way, zlib level 1 took ~1 ms). Not stored.
+_SEGMENTATION_PACKER = LZ4(acceleration=1)
 STEPS = ("drop", "render", "noise", "prefilter", "world_build", "physics", "visibility", "projection", "write")
 
 
@@ -513,7 +516,7 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
             notes.append("EGL renderer unavailable: rendered with TinyRenderer")
         render_stats: dict[str, int] = {}
         seen: set[int] = set()       # instances some view shows
-        packed: list[bytes] = []     # with ``images``: the views' segmentations, zlib-packed (~100x) until written
+        packed: list[bytes] = []     # with ``images``: the views' segmentations, LZ4-packed (~100x) until written
         pack_s = [0.0]
 
         def keep(v: View) -> View:
@@ -522,7 +525,7 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
             if images is None:
                 return v
             t0 = time.process_time()
-            packed.append(zlib.compress(np.ascontiguousarray(v.segmentation, dtype=np.uint16).tobytes(), 1))
+            packed.append(_SEGMENTATION_PACKER.encode(np.ascontiguousarray(v.segmentation, dtype=np.uint16)))
             pack_s[0] += time.process_time() - t0
             return replace(v, segmentation=_NO_SEGMENTATION)
 
@@ -546,7 +549,8 @@ def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list
             # pose and clean depth, which the visibility test and the projection read).
             with _cpu(ctx, "write"):
                 for v, seg in zip(views, packed, strict=True):
-                    images.add_image(SEGMENTATION, np.frombuffer(zlib.decompress(seg), np.uint16).reshape(v.depth.shape))
+                    images.add_image(SEGMENTATION, np.frombuffer(_SEGMENTATION_PACKER.decode(seg), np.uint16)
+                                     .reshape(v.depth.shape))
                     images.add_image(CLEAN, v.depth)
             packed.clear()
         noisy: list[np.ndarray] = []
