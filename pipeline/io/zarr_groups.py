@@ -57,6 +57,15 @@ def _coerce(path: str, spec: ArraySpec, value: Any, sizes: dict[str, int]) -> np
     return arr
 
 
+def _all_images_nonzero(block: np.ndarray) -> bool:
+    """Does every image of the (n, H, W) ``block`` have a bit set (is none all zero bytes, the
+    fill value zarr leaves out; -0.0 has a bit set)?"""
+    flat = block.reshape(len(block), -1)
+    size = flat.dtype.itemsize
+    bits = flat.view(f"u{size}") if size in (1, 2, 4, 8) else flat.view(np.uint8)
+    return bool(bits.any(axis=1).all())
+
+
 def is_image_stack(spec: ArraySpec) -> bool:
     return len(spec.shape) == 3 and spec.shape[0] == "n_images"
 
@@ -164,7 +173,13 @@ class GroupWriter:
                                               n_images=total if total is not None else end)
         else:
             self._arrays[path].resize((end, *block.shape[1:]))
-        self._arrays[path][start:end] = block
+        target = self._arrays[path]
+        if _all_images_nonzero(block):
+            # zarr omits a chunk that equals the fill value (0), testing every chunk and the whole
+            # shard bit by bit before it encodes; none is all zero here, so the test can be
+            # skipped (the same bytes, ~2 ms less per 16-image block of depth).
+            target = target.with_config({"write_empty_chunks": True})
+        target[start:end] = block
         self._written[path] = end
         self._pending[path] = []
 
