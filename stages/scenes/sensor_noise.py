@@ -139,14 +139,16 @@ def accepted_dots(disp: np.ndarray, valid: np.ndarray, dots: np.ndarray, cfg: No
     # Second test, only at candidate centres: for each window offset find the candidates whose
     # neighbour there is a valid dot (about one in nine), and test only those (flat indices
     # into the zero-padded images; a candidate meets each offset once, so the counts add up).
+    # The neighbour at offset (dr, dc) of the window whose first pixel is ``first`` is
+    # first + (dr + c)·wp + (dc + c): read it through a view starting there.
     dr, dc, r2 = _window_offsets(k)
     weight = 1.0 / np.where(r2 == 0, 1.0, 1.44 * r2)
     inliers = np.zeros(len(flat), dtype=np.int32)
-    nb = np.empty_like(centre)
+    first = centre - (c * wp + c)
     for o in range(len(dr)):
-        np.add(centre, dr[o] * wp + dc[o], out=nb)
-        at = np.flatnonzero(np.take(pad_dv, nb))
-        inliers[at[np.abs(np.take(pad_disp, nb[at]) - m[at]) * weight[o] < cfg.deviation_threshold]] += 1
+        s = (dr[o] + c) * wp + (dc[o] + c)
+        at = np.flatnonzero(np.take(pad_dv[s:], first))
+        inliers[at[np.abs(np.take(pad_disp[s:], first[at]) - m[at]) * weight[o] < cfg.deviation_threshold]] += 1
     centre = centre[inliers > need]
     return AcceptedDots(centre=centre, value=quantise(np.take(pad_disp, centre), cfg.disparity_quantum_px),
                         shape=(h, w), pad=c)
