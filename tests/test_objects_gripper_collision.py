@@ -49,3 +49,41 @@ def test_mesh_obstacle_and_merge():
     T = np.stack([make_transform(np.eye(3), [0, 0, z]) for z in (0.0, -0.19)])
     assert poses_collide(g, T, 0.08, floor).tolist() == [False, True]
     assert poses_collide(g, _poses([0.02]), 0.08, both).tolist() == [True]
+
+
+def test_box_separation_pretest_only_skips_pairs_fcl_finds_apart():
+    """``_boxes_separated`` is a pre-test: every oriented box it calls apart from an axis-aligned
+    box is farther than the slack from it by fcl's distance, and no such pair collides."""
+    import fcl
+    from scipy.spatial.transform import Rotation
+
+    from homegrasp.stages.sim.gripper_collision import SEPARATION_SLACK_M, _boxes_separated
+
+    rng = np.random.default_rng(4)
+    n = 400
+    R = Rotation.random(n, random_state=5).as_matrix()
+    half = rng.uniform(0.002, 0.05, (n, 3))
+    lo = rng.uniform(-0.05, 0.0, (n, 3))
+    hi = lo + rng.uniform(0.001, 0.08, (n, 3))
+    centre = rng.uniform(-0.12, 0.12, (n, 3))
+    apart = _boxes_separated(R, centre, half, lo, hi)
+    assert 0 < apart.sum() < n
+    request = fcl.CollisionRequest()
+    for i in np.flatnonzero(apart):
+        a = fcl.CollisionObject(fcl.Box(*(2.0 * half[i])), fcl.Transform(R[i], centre[i]))
+        b = fcl.CollisionObject(fcl.Box(*(hi[i] - lo[i])), fcl.Transform(0.5 * (lo[i] + hi[i])))
+        assert not fcl.collide(a, b, request, fcl.CollisionResult())
+        assert fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult()) > SEPARATION_SLACK_M
+    # with and without the pre-test, the gripper's answers at poses around a cube are the same
+    from homegrasp.stages.sim.gripper_collision import _shapes_collide, box_poses
+
+    gripper = box_gripper(GRIPPER_PRESETS["pal"])
+    cube = obstacle_from_hulls([CUBE.vertices])
+    T = np.stack([make_transform(r, t) for r, t in zip(Rotation.random(300, random_state=6).as_matrix(),
+                                                      rng.uniform(-0.12, 0.12, (300, 3)))])
+    poses = box_poses(gripper, T, gripper.spec.max_opening_m)
+    radius = np.linalg.norm(gripper.half_extents, axis=1)
+    with_test = _shapes_collide(gripper.objects, radius, poses, cube, gripper.half_extents)
+    without = _shapes_collide(gripper.objects, radius, poses, cube)
+    assert 0 < with_test.sum() < len(T)
+    np.testing.assert_array_equal(with_test, without)

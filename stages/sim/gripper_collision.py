@@ -192,14 +192,37 @@ def poses_collide(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndar
     """
     T = np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4)
     poses = box_poses(gripper, T, opening_m)
-    return _shapes_collide(gripper.objects, np.linalg.norm(gripper.half_extents, axis=1), poses, obstacle)
+    return _shapes_collide(gripper.objects, np.linalg.norm(gripper.half_extents, axis=1), poses, obstacle,
+                           gripper.half_extents)
+
+
+# A shape and a part whose boxes are this far apart along a separating axis (m) are not handed
+# to fcl: far above fcl's own collision tolerances (~1e-6 m), so fcl could not report them.
+SEPARATION_SLACK_M = 1e-4
+
+
+def _boxes_separated(R: np.ndarray, centre: np.ndarray, half: np.ndarray, lo: np.ndarray,
+                     hi: np.ndarray) -> np.ndarray:
+    """(t,) bool: is the oriented box (rotation R (t, 3, 3), centre (t, 3), half extents (t, 3);
+    obstacle frame, m) farther than ``SEPARATION_SLACK_M`` from the axis-aligned box [lo, hi]
+    ((t, 3) each) along one of the six face normals? Then no shape inside the first box meets
+    anything inside the second (separating axes; the nine edge-pair axes are not tried, so a
+    False only means "may meet")."""
+    a = 0.5 * (hi - lo)
+    d = centre - 0.5 * (lo + hi)
+    absR = np.abs(R)
+    on_world = np.abs(d) > np.einsum("tij,tj->ti", absR, half) + a + SEPARATION_SLACK_M
+    on_box = np.abs(np.einsum("tji,tj->ti", R, d)) > half + np.einsum("tji,tj->ti", absR, a) + SEPARATION_SLACK_M
+    return on_world.any(axis=1) | on_box.any(axis=1)
 
 
 def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, poses: np.ndarray,
-                    obstacle: Obstacle) -> np.ndarray:
+                    obstacle: Obstacle, half_extents: np.ndarray | None = None) -> np.ndarray:
     """(n,) bool: does any of the gripper's shapes (``objects``, each centred on its own origin
-    with bounding radius ``radius`` (S,)) posed at ``poses`` (n, S, 4, 4, obstacle frame)
-    touch any part of ``obstacle``?"""
+    with bounding radius ``radius`` (S,) and, when given, inside the box of ``half_extents``
+    (S, 3) about it) posed at ``poses`` (n, S, 4, 4, obstacle frame) touch any part of
+    ``obstacle``? The pre-tests only skip pairs fcl would find apart, so the answers are
+    fcl's."""
     n = len(poses)
     # Bounding-sphere pre-test per shape: shapes whose sphere misses the obstacle AABB
     # cannot collide, which skips fcl for most poses far from the obstacle.
@@ -217,8 +240,15 @@ def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, 
         c = centre[block][:, :, None, :]                                          # (m, S, 1, 3)
         gap_p = np.maximum(0.0, np.maximum(part_lo[None, None] - c, c - part_hi[None, None]))
         near_p = np.linalg.norm(gap_p, axis=-1) <= radius[None, :, None]          # (m, S, P)
+        pairs = np.nonzero(near_p)                                                # by pose, shape, part
+        if half_extents is not None and len(pairs[0]):
+            # the shape's box against the part's box, oriented: most sphere-passing pairs are apart
+            at, bs, ps = block[pairs[0]], pairs[1], pairs[2]
+            T_ab = poses[at, bs]
+            apart = _boxes_separated(T_ab[:, :3, :3], T_ab[:, :3, 3], half_extents[bs], part_lo[ps], part_hi[ps])
+            pairs = tuple(a[~apart] for a in pairs)
         posed = None
-        for j, b, p in zip(*(a.tolist() for a in np.nonzero(near_p))):           # by pose, shape, part
+        for j, b, p in zip(*(a.tolist() for a in pairs)):
             i = int(block[j])
             if hit[i]:
                 continue
@@ -240,11 +270,12 @@ class ConvexGripper:
     centers: np.ndarray
     radius: np.ndarray
     objects: tuple[fcl.CollisionObject, ...]
+    half_extents: np.ndarray | None = None  # (S, 3) each piece's largest |coordinate| about its centre (m)
 
 
 def convex_gripper(pieces: Sequence[np.ndarray], opening_m: float) -> ConvexGripper:
     """fcl shapes of convex pieces: (k_i, 3) vertex arrays in the TCP frame (m), the hand at ``opening_m``."""
-    centers, radius, objects = [], [], []
+    centers, radius, half, objects = [], [], [], []
     for verts in pieces:
         v = np.ascontiguousarray(verts, dtype=np.float64)
         c = 0.5 * (v.min(axis=0) + v.max(axis=0))
@@ -252,8 +283,9 @@ def convex_gripper(pieces: Sequence[np.ndarray], opening_m: float) -> ConvexGrip
         objects.append(fcl.CollisionObject(geom, fcl.Transform()))
         centers.append(c)
         radius.append(float(np.linalg.norm(used, axis=1).max()))
+        half.append(np.abs(used).max(axis=0))
     return ConvexGripper(opening_m=float(opening_m), centers=np.array(centers), radius=np.array(radius),
-                         objects=tuple(objects))
+                         objects=tuple(objects), half_extents=np.array(half))
 
 
 def piece_poses(gripper: ConvexGripper, T_obs_tcp: np.ndarray) -> np.ndarray:
@@ -272,7 +304,8 @@ def pieces_collide(gripper: ConvexGripper, T_obs_tcp: np.ndarray, obstacle: Obst
     """``poses_collide`` for convex pieces: (n,) bool, True where any piece of ``gripper``
     (``convex_gripper``) at the TCP poses ``T_obs_tcp`` (n, 4, 4, obstacle frame, m)
     touches or penetrates any part of ``obstacle``."""
-    return _shapes_collide(gripper.objects, gripper.radius, piece_poses(gripper, T_obs_tcp), obstacle)
+    return _shapes_collide(gripper.objects, gripper.radius, piece_poses(gripper, T_obs_tcp), obstacle,
+                           gripper.half_extents)
 
 
 def shape_poses(gripper: BoxGripper | ConvexGripper, T_obs_tcp: np.ndarray) -> np.ndarray:
@@ -297,4 +330,4 @@ def posed_shapes_collide(gripper: BoxGripper | ConvexGripper, poses: np.ndarray,
     Every pose's shapes are placed row by row, so a subset of the rows gives the same answers."""
     radius = np.linalg.norm(gripper.half_extents, axis=1) if isinstance(gripper, BoxGripper) else gripper.radius
     return _shapes_collide(gripper.objects, radius, np.asarray(poses, dtype=np.float64).reshape(-1, len(radius), 4, 4),
-                           obstacle)
+                           obstacle, gripper.half_extents)
