@@ -167,11 +167,13 @@ def fill_from_dots(acc: AcceptedDots, values: np.ndarray, background: float, cfg
     # highest lets the last write win (one offset never writes a pixel twice).
     order = np.lexsort((dc, dr, r2))  # priority: r2 ascending, then the centre p + (dr, dc) row-major
     out = np.zeros((h + 2 * c) * wp) if background == 0.0 else np.full((h + 2 * c) * wp, background)
+    # The pixel p reached from centre q is q - (dr, dc) for the offset (dr, dc) of q from p, i.e.
+    # first + (c - dr)·wp + (c - dc) with ``first`` = q - (c, c): written through a view starting there.
+    first = acc.centre - (c * wp + c)
     for o in order[::-1]:
         if r2[o] > cfg.fill_radius_sq:
             continue
-        # the pixel p reached from centre q is q - (dr, dc) for the offset (dr, dc) of q from p
-        out[acc.centre - (dr[o] * wp + dc[o])] = values
+        out[(c - dr[o]) * wp + (c - dc[o]):][first] = values
     return out.reshape(h + 2 * c, wp)[c:c + h, c:c + w]
 
 
