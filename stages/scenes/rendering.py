@@ -78,9 +78,12 @@ def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
     P = projection_matrix_gl(K, width, height, cfg.near_m, cfg.far_m, world.renderer_in_use)
     zbuf, seg = world.camera_image(invert_transform(T_world_cam @ _T_GL_CV), P, width, height)
     n, f = cfg.near_m, cfg.far_m
-    # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection.
-    depth = f * n / (f - (f - n) * zbuf)
     empty = (seg < 0) | (zbuf >= 1.0 - FAR_PLANE_SLACK)
+    # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection:
+    # depth = f·n / (f - (f - n)·zbuf), computed in place in the buffer (a fresh array).
+    depth = np.multiply(f - n, zbuf, out=zbuf)
+    np.subtract(f, depth, out=depth)
+    np.divide(f * n, depth, out=depth)
     depth[empty] = 0.0
     return depth.astype(np.float32), segment_values(seg, empty, segment_of_body)
 
@@ -97,7 +100,9 @@ def segment_values(body_ids: np.ndarray, empty: np.ndarray, segment_of_body: dic
         raise ValueError(f"pybullet body ids are >= 0, got {int(keys[0])}")
     table = np.full(int(keys[-1]) + 3, SEG_EMPTY, dtype=np.uint16)
     table[keys + 1] = [segment_of_body[int(k)] for k in keys]
-    out = table[np.clip(body_ids, -1, keys[-1] + 1) + 1]
+    index = np.clip(body_ids, -1, keys[-1] + 1)
+    index += 1
+    out = table[index]
     out[empty] = SEG_EMPTY
     return out
 
