@@ -187,9 +187,10 @@ def close(tw: TrialWorld, target: int, T_world_tcp: np.ndarray,
     open_m, closed_m, stall_v, stall_n = grip.max_opening_m, cfg.closed_opening_m, cfg.stall_speed_m_s, \
         tw.steps.stall
     stalled = 0
+    step, pad_states = calls.step, grip.pad_states  # looked up once: the loop runs every physics step
     for s in range(n):
-        calls.step()
-        q0, q1, v0, v1 = grip.pad_states()
+        step()
+        q0, q1, v0, v1 = pad_states()
         if open_m - (q0 + q1) < closed_m:  # shut
             moved = np.linalg.norm(w.pose(target)[:3, 3] - p_target0)
             empty = moved < cfg.moved_target_m and not lift_path_collides(T_world_tcp)
@@ -260,10 +261,11 @@ def lift(tw: TrialWorld, target: int, T_world_tcp: np.ndarray, watch: bool) -> t
     x, y, z0 = (float(v) for v in T_world_tcp[:3, 3])
     quat = grip.drive_quaternion(T_world_tcp)
     label: int | None = None
+    drive, step, lift_m = grip.drive_position, calls.step, cfg.lift_distance_m  # looked up once per lift
     for s in range(1, n + 1):
         # The same numbers as T_s = T_world_tcp with T_s[2, 3] += (s / n) * lift.
-        grip.drive_position([x, y, z0 + (s / n) * cfg.lift_distance_m], quat)
-        calls.step()
+        drive([x, y, z0 + (s / n) * lift_m], quat)
+        step()
         if watch and rule.hit():
             if not cfg.reference_mode:
                 return Outcome.RETREAT_COLLIDES, s
@@ -274,9 +276,9 @@ def lift(tw: TrialWorld, target: int, T_world_tcp: np.ndarray, watch: bool) -> t
 def hold(tw: TrialWorld) -> int:
     """Hold the gripper still at the top for ``steps.hold`` steps; it decides nothing (the
     judge reads the contacts after it). Returns the steps."""
-    calls = tw.world.calls
+    step = tw.world.calls.step
     for _ in range(tw.steps.hold):
-        calls.step()
+        step()
     return tw.steps.hold
 
 
