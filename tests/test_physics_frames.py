@@ -165,3 +165,17 @@ def test_gripper_base_frame_is_its_inertial_frame():
             T = _random_pose(np.random.default_rng(1), 0.5)
             g.teleport(T)
             assert np.allclose(g.tcp_pose(), T, atol=1e-9)
+
+
+def test_batched_quaternions_are_those_of_each_pose():
+    """``rotations_to_quats`` of a stack gives, bit for bit, what ``matrix_to_pose`` gives for each
+    rotation alone (the grasp tester converts a batch's rotations in one call), also for
+    matrices that scipy orthonormalises first."""
+    from homegrasp.stages.sim.physics import matrix_to_pose, rotations_to_quats
+
+    R = Rotation.random(500, random_state=3).as_matrix()
+    R[:50] += np.random.default_rng(4).normal(0.0, 1e-7, (50, 3, 3))  # not orthogonal within 1e-12
+    batch = rotations_to_quats(R)
+    for r, q in zip(R, batch, strict=True):
+        assert np.array(q).tobytes() == np.array(matrix_to_pose(make_transform(r, np.zeros(3)))[1]).tobytes()
+    assert rotations_to_quats(np.zeros((0, 3, 3))) == []

@@ -246,6 +246,8 @@ class GraspTester:
                     counters["worlds_built"] = 1
                     cpu["world_build"] = time.process_time() - t_build
         todo = todo[run[todo[:, 0]]] if len(todo) else todo
+        if len(todo):
+            self.gripper.prepare_rotations(poses[todo[:, 0], todo[:, 1]])  # one conversion for all trials
         try:
             for g, o in todo:
                 code, steps = self.trial(instance, poses[g, o], float(widths[g]))

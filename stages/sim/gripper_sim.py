@@ -31,7 +31,7 @@ from homegrasp.pipeline.io.meshes import write_obj
 from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.tolerances import MIN_OPENING_RATE
 from homegrasp.stages.sim.gripper_model import GripperModel
-from homegrasp.stages.sim.physics import Contacts, PhysicsWorld, matrix_to_pose
+from homegrasp.stages.sim.physics import Contacts, PhysicsWorld, matrix_to_pose, rotations_to_quats
 
 PALM_MASS_KG = 0.3
 FINGER_MASS_KG = 0.05
@@ -110,6 +110,20 @@ class _CarriedBody:
         self._joint_states = self.world.calls.joint_states
         self._drive_rotation: bytes = b""
         self._drive_quat: list[float] = [0.0, 0.0, 0.0, 1.0]
+        self._prepared: dict[bytes, list[float]] = {}  # TCP rotation bytes -> drive quaternion
+
+    def _drive_rotations(self, R_world_tcp: np.ndarray) -> np.ndarray:
+        """(m, 3, 3) the rotations whose quaternions ``drive_quaternion`` sends for the TCP
+        rotations (m, 3, 3)."""
+        raise NotImplementedError
+
+    def prepare_rotations(self, T_world_tcp: np.ndarray) -> None:
+        """Convert the rotations of the (m, 4, 4) TCP poses the next trials teleport to and drive
+        with in one batch (``rotations_to_quats``: the numbers ``drive_quaternion`` would compute
+        for each); replaces the previous batch."""
+        T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
+        quats = rotations_to_quats(self._drive_rotations(T[:, :3, :3]))
+        self._prepared = {R.tobytes(): q for R, q in zip(T[:, :3, :3], quats, strict=True)}
 
 
 class GripperBody(_CarriedBody):
@@ -159,8 +173,13 @@ class GripperBody(_CarriedBody):
         T = np.asarray(T_world_tcp, dtype=np.float64)
         key = T[:3, :3].tobytes()
         if key != self._drive_rotation:
-            self._drive_rotation, self._drive_quat = key, matrix_to_pose(T)[1]
+            quat = self._prepared.get(key)
+            self._drive_rotation, self._drive_quat = key, matrix_to_pose(T)[1] if quat is None else quat
         return self._drive_quat
+
+    def _drive_rotations(self, R_world_tcp: np.ndarray) -> np.ndarray:
+        """The box gripper's base frame is its TCP frame: the TCP rotations themselves."""
+        return R_world_tcp
 
     def drive_position(self, position: list[float], quat_xyzw: list[float]) -> None:
         """Move the constraint target to a position list and a quaternion from
@@ -373,9 +392,14 @@ class RobotGripperBody(_CarriedBody):
             R = T[:3, :3]
             self._drive_rotation = key
             self._drive_offset = R @ self._T_tcp_root[:3, 3]
-            self._drive_quat = matrix_to_pose(np.block([[R @ self._T_tcp_root[:3, :3], np.zeros((3, 1))],
-                                                        [np.zeros((1, 3)), np.ones((1, 1))]]))[1]
+            quat = self._prepared.get(key)
+            self._drive_quat = quat if quat is not None else rotations_to_quats(self._drive_rotations(R[None]))[0]
         return self._drive_quat
+
+    def _drive_rotations(self, R_world_tcp: np.ndarray) -> np.ndarray:
+        """The root's rotations: each TCP rotation times the TCP-to-root rotation (one product
+        per pose, as the root's pose is computed)."""
+        return np.stack([R @ self._T_tcp_root[:3, :3] for R in R_world_tcp])
 
     def drive_position(self, position: list[float], quat_xyzw: list[float]) -> None:
         """Move the constraint target: the TCP to ``position`` with the rotation of the last
