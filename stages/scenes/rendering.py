@@ -84,7 +84,7 @@ def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
     depth = np.multiply(f - n, zbuf, out=zbuf)
     np.subtract(f, depth, out=depth)
     np.divide(f * n, depth, out=depth)
-    depth[empty] = 0.0
+    np.putmask(depth, empty, 0.0)
     return depth.astype(np.float32), segment_values(seg, empty, segment_of_body)
 
 
@@ -100,10 +100,11 @@ def segment_values(body_ids: np.ndarray, empty: np.ndarray, segment_of_body: dic
         raise ValueError(f"pybullet body ids are >= 0, got {int(keys[0])}")
     table = np.full(int(keys[-1]) + 3, SEG_EMPTY, dtype=np.uint16)
     table[keys + 1] = [segment_of_body[int(k)] for k in keys]
-    index = np.clip(body_ids, -1, keys[-1] + 1)
+    index = np.empty(body_ids.shape, dtype=np.int32)  # ids clipped to [-1, largest + 1] fit
+    np.clip(body_ids, -1, keys[-1] + 1, out=index)
     index += 1
     out = table[index]
-    out[empty] = SEG_EMPTY
+    np.putmask(out, empty, SEG_EMPTY)
     return out
 
 
