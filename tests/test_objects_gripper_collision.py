@@ -83,7 +83,33 @@ def test_box_separation_pretest_only_skips_pairs_fcl_finds_apart():
                                                       rng.uniform(-0.12, 0.12, (300, 3)))])
     poses = box_poses(gripper, T, gripper.spec.max_opening_m)
     radius = np.linalg.norm(gripper.half_extents, axis=1)
-    with_test = _shapes_collide(gripper.objects, radius, poses, cube, gripper.half_extents)
+    with_test = _shapes_collide(gripper.objects, radius, poses, cube, gripper.half_extents, solid_boxes=True)
     without = _shapes_collide(gripper.objects, radius, poses, cube)
     assert 0 < with_test.sum() < len(T)
     np.testing.assert_array_equal(with_test, without)
+
+
+def test_box_corner_inside_pretest_only_decides_pairs_fcl_finds_colliding():
+    """``_box_corner_inside`` decides a collision without fcl: every oriented box it calls inside
+    a convex hull (a corner deeper than the slack) collides with it by fcl; a mesh part is
+    never decided so (fcl only sees its surface)."""
+    import fcl
+    from scipy.spatial.transform import Rotation
+
+    from homegrasp.stages.sim.gripper_collision import _box_corner_inside, merge_obstacles
+
+    rng = np.random.default_rng(8)
+    hull = obstacle_from_hulls([trimesh.creation.icosphere(subdivisions=1, radius=0.04).vertices])
+    mesh = obstacle_from_mesh(CUBE.vertices, CUBE.faces)
+    both = merge_obstacles(hull, mesh)
+    n = 400
+    R = Rotation.random(n, random_state=9).as_matrix()
+    half = rng.uniform(0.002, 0.03, (n, 3))
+    centre = rng.uniform(-0.07, 0.07, (n, 3))
+    inside = _box_corner_inside(R, centre, half, np.broadcast_to(both.part_planes[0], (n, *both.part_planes[0].shape)))
+    assert 0 < inside.sum() < n
+    request = fcl.CollisionRequest()
+    for i in np.flatnonzero(inside):
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * half[i])), fcl.Transform(R[i], centre[i]))
+        assert fcl.collide(box, both.objects[0], request, fcl.CollisionResult())
+    assert not _box_corner_inside(R, centre, half, np.broadcast_to(both.part_planes[1], (n, *both.part_planes[1].shape))).any()

@@ -68,6 +68,9 @@ class Obstacle:
     hi: np.ndarray
     part_lo: np.ndarray | None = None  # (P, 3) per-part bounds, same order as ``objects``
     part_hi: np.ndarray | None = None
+    # (P, K, 4) per-part outward face planes (n, d) in the obstacle frame, n·x + d <= 0 inside
+    # a convex part, padded with (0, 0, 0, -inf); a mesh part (no solid inside) is all +inf.
+    part_planes: np.ndarray | None = None
 
 
 def box_gripper(spec: GripperSpec) -> BoxGripper:
@@ -94,15 +97,39 @@ def _transform_points(T: np.ndarray | None, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
-def _fcl_convex(v: np.ndarray) -> tuple[fcl.Convex, np.ndarray]:
-    """The fcl convex hull of the (k, 3) float64 points ``v``, and its (h, 3) vertices."""
+def _fcl_convex(v: np.ndarray) -> tuple[fcl.Convex, np.ndarray, np.ndarray]:
+    """The fcl convex hull of the (k, 3) float64 points ``v``, its (h, 3) vertices and its (f, 4)
+    outward face planes (n, d), n·x + d <= 0 inside."""
     hull = ConvexHull(v)
     used = np.unique(hull.simplices)
     remap = np.full(len(v), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     tris = remap[hull.simplices]
     faces = np.hstack([np.full((len(tris), 1), 3, dtype=np.int64), tris]).ravel()
-    return fcl.Convex(v[used], len(tris), faces), v[used]
+    return fcl.Convex(v[used], len(tris), faces), v[used], hull.equations
+
+
+def _transform_planes(T: np.ndarray | None, planes: np.ndarray) -> np.ndarray:
+    """(f, 4) planes n·x + d of the part frame in the frame ``T`` (4, 4) maps the part into."""
+    if T is None:
+        return planes
+    T = np.asarray(T, dtype=np.float64)
+    n = planes[:, :3] @ T[:3, :3].T
+    return np.concatenate([n, (planes[:, 3] - n @ T[:3, 3])[:, None]], axis=1)
+
+
+def _padded_planes(planes: Sequence[np.ndarray | None]) -> np.ndarray:
+    """(P, K, 4) from each part's (f_i, 4) planes (None: a mesh part, all +inf), padded with
+    planes that bind nothing (0, 0, 0, -inf)."""
+    k = max([len(p) for p in planes if p is not None], default=1)
+    out = np.zeros((len(planes), k, 4))
+    out[:, :, 3] = -np.inf
+    for i, p in enumerate(planes):
+        if p is None:
+            out[i, :, 3] = np.inf
+        else:
+            out[i, :len(p)] = p
+    return out
 
 
 def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | None = None) -> Obstacle:
@@ -114,18 +141,21 @@ def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | No
     """
     objects = []
     all_pts = []
+    planes = []
     for verts in hulls:
         v = np.ascontiguousarray(verts, dtype=np.float64)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
             raise ValueError(f"a hull needs (k>=4, 3) vertices, got {v.shape}")
-        geom, used = _fcl_convex(v)
+        geom, used, eq = _fcl_convex(v)
         objects.append(fcl.CollisionObject(geom, _pose(T_obs_part)))
         all_pts.append(_transform_points(T_obs_part, used))
+        planes.append(_transform_planes(T_obs_part, eq))
     if not objects:
         raise ValueError("obstacle_from_hulls needs at least one hull")
     pts = np.concatenate(all_pts)
     return Obstacle(objects=tuple(objects), lo=pts.min(axis=0), hi=pts.max(axis=0),
-                    part_lo=np.array([p.min(axis=0) for p in all_pts]), part_hi=np.array([p.max(axis=0) for p in all_pts]))
+                    part_lo=np.array([p.min(axis=0) for p in all_pts]), part_hi=np.array([p.max(axis=0) for p in all_pts]),
+                    part_planes=_padded_planes(planes))
 
 
 def obstacle_from_mesh(vertices: np.ndarray, faces: np.ndarray, T_obs_part: np.ndarray | None = None) -> Obstacle:
@@ -145,7 +175,7 @@ def obstacle_from_mesh(vertices: np.ndarray, faces: np.ndarray, T_obs_part: np.n
     pts = _transform_points(T_obs_part, v)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     return Obstacle(objects=(fcl.CollisionObject(bvh, _pose(T_obs_part)),), lo=lo, hi=hi,
-                    part_lo=lo[None], part_hi=hi[None])
+                    part_lo=lo[None], part_hi=hi[None], part_planes=_padded_planes([None]))
 
 
 def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
@@ -157,7 +187,13 @@ def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
     hi = np.max([ob.hi for ob in obstacles], axis=0)
     part_lo = np.concatenate([ob.part_lo for ob in obstacles])
     part_hi = np.concatenate([ob.part_hi for ob in obstacles])
-    return Obstacle(objects=objects, lo=lo, hi=hi, part_lo=part_lo, part_hi=part_hi)
+    planes: list[np.ndarray | None] = []
+    for ob in obstacles:
+        if ob.part_planes is None:
+            planes.extend([None] * len(ob.objects))
+        else:  # drop each part's padding again
+            planes.extend([None if p[0, 3] == np.inf else p[np.isfinite(p[:, 3])] for p in ob.part_planes])
+    return Obstacle(objects=objects, lo=lo, hi=hi, part_lo=part_lo, part_hi=part_hi, part_planes=_padded_planes(planes))
 
 
 def box_poses(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
@@ -193,7 +229,7 @@ def poses_collide(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndar
     T = np.asarray(T_obs_tcp, dtype=np.float64).reshape(-1, 4, 4)
     poses = box_poses(gripper, T, opening_m)
     return _shapes_collide(gripper.objects, np.linalg.norm(gripper.half_extents, axis=1), poses, obstacle,
-                           gripper.half_extents)
+                           gripper.half_extents, solid_boxes=True)
 
 
 # A shape and a part whose boxes are this far apart along a separating axis (m) are not handed
@@ -216,13 +252,33 @@ def _boxes_separated(R: np.ndarray, centre: np.ndarray, half: np.ndarray, lo: np
     return on_world.any(axis=1) | on_box.any(axis=1)
 
 
+_BOX_CORNERS = np.array([[i, j, k] for i in (-1.0, 1.0) for j in (-1.0, 1.0) for k in (-1.0, 1.0)])
+
+
+def _box_corner_inside(R: np.ndarray, centre: np.ndarray, half: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """(t,) bool: is a corner of the oriented box (rotation R (t, 3, 3), centre (t, 3), half
+    extents (t, 3); obstacle frame, m) deeper than ``SEPARATION_SLACK_M`` inside the convex part
+    of face planes ``planes`` (t, K, 4) (``Obstacle.part_planes``)? Then the solid box and the
+    part overlap by far more than fcl's tolerances: fcl reports them colliding."""
+    out = np.zeros(len(R), dtype=bool)
+    for s in range(0, len(R), 1024):  # blocks bound the (t, 8, K) array
+        sl = slice(s, s + 1024)
+        corners = (_BOX_CORNERS[None] * half[sl, None, :]) @ R[sl].transpose(0, 2, 1) + centre[sl, None, :]
+        depth = corners @ planes[sl, :, :3].transpose(0, 2, 1)                   # (t, 8, K)
+        depth += planes[sl, None, :, 3]
+        out[sl] = (depth.max(axis=2) < -SEPARATION_SLACK_M).any(axis=1)
+    return out
+
+
 def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, poses: np.ndarray,
-                    obstacle: Obstacle, half_extents: np.ndarray | None = None) -> np.ndarray:
+                    obstacle: Obstacle, half_extents: np.ndarray | None = None,
+                    solid_boxes: bool = False) -> np.ndarray:
     """(n,) bool: does any of the gripper's shapes (``objects``, each centred on its own origin
     with bounding radius ``radius`` (S,) and, when given, inside the box of ``half_extents``
     (S, 3) about it) posed at ``poses`` (n, S, 4, 4, obstacle frame) touch any part of
-    ``obstacle``? The pre-tests only skip pairs fcl would find apart, so the answers are
-    fcl's."""
+    ``obstacle``? ``solid_boxes``: the shapes are those boxes (a ``BoxGripper``). The pre-tests
+    only skip pairs fcl would find apart, or decide pairs fcl would find colliding, so the
+    answers are fcl's."""
     n = len(poses)
     # Bounding-sphere pre-test per shape: shapes whose sphere misses the obstacle AABB
     # cannot collide, which skips fcl for most poses far from the obstacle.
@@ -247,6 +303,12 @@ def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, 
             T_ab = poses[at, bs]
             apart = _boxes_separated(T_ab[:, :3, :3], T_ab[:, :3, 3], half_extents[bs], part_lo[ps], part_hi[ps])
             pairs = tuple(a[~apart] for a in pairs)
+            if solid_boxes and obstacle.part_planes is not None and len(pairs[0]):
+                # a box corner well inside a convex part: a collision without asking fcl
+                at, bs, ps = block[pairs[0]], pairs[1], pairs[2]
+                T_ab = poses[at, bs]
+                hit[at[_box_corner_inside(T_ab[:, :3, :3], T_ab[:, :3, 3], half_extents[bs],
+                                          obstacle.part_planes[ps])]] = True
         posed = None
         for j, b, p in zip(*(a.tolist() for a in pairs)):
             i = int(block[j])
@@ -279,7 +341,7 @@ def convex_gripper(pieces: Sequence[np.ndarray], opening_m: float) -> ConvexGrip
     for verts in pieces:
         v = np.ascontiguousarray(verts, dtype=np.float64)
         c = 0.5 * (v.min(axis=0) + v.max(axis=0))
-        geom, used = _fcl_convex(v - c)
+        geom, used, _ = _fcl_convex(v - c)
         objects.append(fcl.CollisionObject(geom, fcl.Transform()))
         centers.append(c)
         radius.append(float(np.linalg.norm(used, axis=1).max()))
@@ -330,4 +392,4 @@ def posed_shapes_collide(gripper: BoxGripper | ConvexGripper, poses: np.ndarray,
     Every pose's shapes are placed row by row, so a subset of the rows gives the same answers."""
     radius = np.linalg.norm(gripper.half_extents, axis=1) if isinstance(gripper, BoxGripper) else gripper.radius
     return _shapes_collide(gripper.objects, radius, np.asarray(poses, dtype=np.float64).reshape(-1, len(radius), 4, 4),
-                           obstacle, gripper.half_extents)
+                           obstacle, gripper.half_extents, solid_boxes=isinstance(gripper, BoxGripper))
