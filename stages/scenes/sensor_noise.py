@@ -213,12 +213,13 @@ def final_quantisation(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Gener
     denom += 0.5
     np.round(denom, out=denom)
     ok &= denom > 0
-    # C / denom / 100 at every pixel (denom <= 0 only where it is not kept), then 0 where not ok:
-    # the same numbers as dividing at the ok pixels only, without a masked division.
-    with np.errstate(divide="ignore"):
-        np.divide(cfg.final_constant, denom, out=denom)
+    # C / denom / 100 at every pixel, then 0 where not ok: the same numbers as dividing at the
+    # ok pixels only. Where ok, denom is a whole number >= 1, so max(denom, 1) leaves it and
+    # makes every other quotient finite and positive, which times 0 (not ok) is +0.0.
+    np.maximum(denom, 1.0, out=denom)
+    np.divide(cfg.final_constant, denom, out=denom)
     denom /= 100.0
-    out = np.where(ok, denom, 0.0)
+    out = np.multiply(denom, ok, out=denom)
     return out
 
 
