@@ -104,6 +104,8 @@ def segment_values(body_ids: np.ndarray, empty: np.ndarray, segment_of_body: dic
     np.clip(body_ids, -1, keys[-1] + 1, out=index)
     index += 1
     out = table[index]
+    if SEG_EMPTY == 0:  # SEG_EMPTY where empty: the integers times the 0/1 mask (exact, no masked write)
+        return np.multiply(out, ~empty, out=out)
     np.putmask(out, empty, SEG_EMPTY)
     return out
 
