@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from homegrasp.schemas.config.scenes import NoiseConfig
-from homegrasp.stages.scenes.sensor_noise import _window_count, _window_sum, dot_pattern, filter_disparity, kinect_noise
+from homegrasp.stages.scenes.sensor_noise import (
+    _window_count,
+    _window_sum,
+    dot_pattern,
+    filter_disparity,
+    final_quantisation,
+    kinect_noise,
+)
 
 H, W = 120, 160
 
@@ -113,3 +120,22 @@ def test_window_counts_from_the_summed_area_table_equal_the_box_filter_sums():
     for shape, k in (((30, 34), 9), ((17, 5), 9), ((40, 41), 5)):
         mask = rng.random(shape) < 0.3
         np.testing.assert_array_equal(_window_count(mask, k), _window_sum(mask.astype(np.float64), k))
+
+
+def test_final_quantisation_equals_the_masked_formula_bit_for_bit(cfg):
+    """The in-place step 5 gives the numbers of SPEC's formula evaluated at the valid pixels only,
+    also for depths it never gets from the filter (NaN, inf, negative, below 5 mm)."""
+    rng = np.random.default_rng(12)
+    depth = rng.uniform(0.0, 12.0, (H, W))
+    depth[rng.random(depth.shape) < 0.2] = 0.0
+    depth[0, :5] = [np.nan, np.inf, -1.0, 1e-9, 0.004]
+    noise = np.random.default_rng(3).normal(0.0, 1.0, size=depth.shape)
+    with np.errstate(invalid="ignore"):
+        z = np.round(100.0 * depth)
+        ok = z > 0
+        denom = np.round(cfg.final_constant / np.where(ok, z, 1.0) + noise * cfg.final_sigma + 0.5)
+        ok &= denom > 0
+        expected = np.zeros(depth.shape)
+        expected[ok] = cfg.final_constant / denom[ok] / 100.0
+        got = final_quantisation(depth, cfg, np.random.default_rng(3))
+    assert got.tobytes() == expected.tobytes()

@@ -206,17 +206,17 @@ def final_quantisation(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Gener
     np.round(z_cm, out=z_cm)
     ok = z_cm > 0
     # In place, the operations of C / where(ok, z, 1) + noise·σ + 0.5, rounded (z_cm holds whole
-    # centimetres, so where(ok, z, 1) = max(z, 1)).
-    denom = np.maximum(z_cm, 1.0, out=z_cm)
+    # centimetres, so where(ok, z, 1) = fmax(z, 1), NaN included).
+    denom = np.fmax(z_cm, 1.0, out=z_cm)
     np.divide(cfg.final_constant, denom, out=denom)
     denom += np.multiply(noise, cfg.final_sigma, out=noise)
     denom += 0.5
     np.round(denom, out=denom)
     ok &= denom > 0
     # C / denom / 100 at every pixel, then 0 where not ok: the same numbers as dividing at the
-    # ok pixels only. Where ok, denom is a whole number >= 1, so max(denom, 1) leaves it and
-    # makes every other quotient finite and positive, which times 0 (not ok) is +0.0.
-    np.maximum(denom, 1.0, out=denom)
+    # ok pixels only. Where ok, denom is a whole number >= 1, so fmax(denom, 1) leaves it and
+    # makes every other quotient finite and positive (NaN included), which times 0 (not ok) is +0.0.
+    np.fmax(denom, 1.0, out=denom)
     np.divide(cfg.final_constant, denom, out=denom)
     denom /= 100.0
     out = np.multiply(denom, ok, out=denom)
