@@ -94,6 +94,11 @@ MIN_SHELL_VOLUME_M3 = 1e-15
 # Narrowest grasp width kept by the antipodal sampler (m): 0.1 mm, two contacts on one face.
 MIN_GRASP_WIDTH_M = 1e-4
 
+# The gripper-collision pre-tests' margin (m): a shape and a part whose boxes are this far apart
+# along a separating axis, or a box corner this deep inside a convex part, are decided without
+# fcl; 0.1 mm is far above fcl's own collision tolerances (~1e-6 m), so fcl would agree.
+SEPARATION_SLACK_M = 1e-4
+
 # ---------------------------------------------------------------- images
 
 # Depth-buffer value of the far plane: pybullet writes 1.0 where nothing was drawn; values above

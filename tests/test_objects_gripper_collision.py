@@ -57,7 +57,8 @@ def test_box_separation_pretest_only_skips_pairs_fcl_finds_apart():
     import fcl
     from scipy.spatial.transform import Rotation
 
-    from homegrasp.stages.sim.gripper_collision import SEPARATION_SLACK_M, _boxes_separated
+    from homegrasp.schemas.tolerances import SEPARATION_SLACK_M
+    from homegrasp.stages.sim.gripper_collision import _boxes_separated
 
     rng = np.random.default_rng(4)
     n = 400

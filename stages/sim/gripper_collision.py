@@ -40,6 +40,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.tolerances import SEPARATION_SLACK_M
 
 __all__ = ["BoxGripper", "Obstacle", "box_gripper", "obstacle_from_hulls", "obstacle_from_mesh",
            "merge_obstacles", "poses_collide", "ConvexGripper", "convex_gripper", "pieces_collide",
@@ -232,9 +233,6 @@ def poses_collide(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndar
                            gripper.half_extents, solid_boxes=True)
 
 
-# A shape and a part whose boxes are this far apart along a separating axis (m) are not handed
-# to fcl: far above fcl's own collision tolerances (~1e-6 m), so fcl could not report them.
-SEPARATION_SLACK_M = 1e-4
 
 
 def _boxes_separated(R: np.ndarray, centre: np.ndarray, half: np.ndarray, lo: np.ndarray,
