@@ -187,9 +187,10 @@ def close(tw: TrialWorld, target: int, T_world_tcp: np.ndarray,
     open_m, closed_m, stall_v, stall_n = grip.max_opening_m, cfg.closed_opening_m, cfg.stall_speed_m_s, \
         tw.steps.stall
     stalled = 0
+    step, pad_states = calls.step, grip.pad_states  # looked up once: the loop runs every physics step
     for s in range(n):
-        calls.step()
-        q0, q1, v0, v1 = grip.pad_states()
+        step()
+        q0, q1, v0, v1 = pad_states()
         if open_m - (q0 + q1) < closed_m:  # shut
             moved = np.linalg.norm(w.pose(target)[:3, 3] - p_target0)
             empty = moved < cfg.moved_target_m and not lift_path_collides(T_world_tcp)
@@ -221,17 +222,32 @@ class RetreatWatch:
         self._freed = False
 
     def hit(self) -> bool:
-        """A retreat collision after the last step."""
-        target, gbody = self._target, self._gbody
-        pads, parts = self._grip.pads_and_parts(self._calls.contacts(gbody), self._touch, self._deep)
-        self._excused_pads &= pads
-        hit = {(part, b) for part, b in parts if b != target} - self._excused_pads
-        t_near, t_hit = self._calls.contacts(target).bodies_within_both(self._touch, self._deep)
+        """A retreat collision after the last step.
+
+        The same answer as testing every rule on both bodies' full contact sets, asking less
+        where the answer is already known: with no pad excused, every gripper part deeper than
+        the tolerance into a body other than the target is a hit; once the target has come
+        free, any body but the gripper deeper than the tolerance into it is one. After a hit the
+        lift ends (or, in the reference design, stops watching), so the target's contacts and
+        whether it came free are not asked for then."""
+        target, gbody, deep = self._target, self._gbody, self._deep
+        contacts = self._calls.contacts(gbody)
+        if self._excused_pads:
+            pads, parts = self._grip.pads_and_parts(contacts, self._touch, deep)
+            self._excused_pads &= pads
+            if any(b != target and (part, b) not in self._excused_pads for part, b in parts):
+                return True
+        elif contacts.any_within(deep, other_than=target):
+            return True
+        on_target = self._calls.contacts(target)
+        if self._freed:
+            return on_target.any_within(deep, other_than=gbody)
+        t_near, t_hit = on_target.bodies_within_both(self._touch, deep)
         t_near.discard(gbody)
         t_hit.discard(gbody)
         if not t_near:
             self._freed = True
-        return bool(hit or (t_hit - self._excused_target) or (self._freed and t_hit))
+        return bool((t_hit - self._excused_target) or (self._freed and t_hit))
 
 
 def lift(tw: TrialWorld, target: int, T_world_tcp: np.ndarray, watch: bool) -> tuple[int | None, int]:
@@ -245,10 +261,11 @@ def lift(tw: TrialWorld, target: int, T_world_tcp: np.ndarray, watch: bool) -> t
     x, y, z0 = (float(v) for v in T_world_tcp[:3, 3])
     quat = grip.drive_quaternion(T_world_tcp)
     label: int | None = None
+    drive, step, lift_m = grip.drive_position, calls.step, cfg.lift_distance_m  # looked up once per lift
     for s in range(1, n + 1):
         # The same numbers as T_s = T_world_tcp with T_s[2, 3] += (s / n) * lift.
-        grip.drive_position([x, y, z0 + (s / n) * cfg.lift_distance_m], quat)
-        calls.step()
+        drive([x, y, z0 + (s / n) * lift_m], quat)
+        step()
         if watch and rule.hit():
             if not cfg.reference_mode:
                 return Outcome.RETREAT_COLLIDES, s
@@ -259,9 +276,9 @@ def lift(tw: TrialWorld, target: int, T_world_tcp: np.ndarray, watch: bool) -> t
 def hold(tw: TrialWorld) -> int:
     """Hold the gripper still at the top for ``steps.hold`` steps; it decides nothing (the
     judge reads the contacts after it). Returns the steps."""
-    calls = tw.world.calls
+    step = tw.world.calls.step
     for _ in range(tw.steps.hold):
-        calls.step()
+        step()
     return tw.steps.hold
 
 

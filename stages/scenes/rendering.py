@@ -78,10 +78,19 @@ def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
     P = projection_matrix_gl(K, width, height, cfg.near_m, cfg.far_m, world.renderer_in_use)
     zbuf, seg = world.camera_image(invert_transform(T_world_cam @ _T_GL_CV), P, width, height)
     n, f = cfg.near_m, cfg.far_m
-    # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection.
-    depth = f * n / (f - (f - n) * zbuf)
     empty = (seg < 0) | (zbuf >= 1.0 - FAR_PLANE_SLACK)
-    depth[empty] = 0.0
+    # With no buffer value above 1 (nor NaN: max propagates it) every depth below is finite and
+    # positive, so zeroing the empty pixels by multiplying with the mask is exact.
+    in_range = bool(zbuf.max(initial=0.0) <= 1.0)
+    # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection:
+    # depth = f·n / (f - (f - n)·zbuf), computed in place in the buffer (a fresh array).
+    depth = np.multiply(f - n, zbuf, out=zbuf)
+    np.subtract(f, depth, out=depth)
+    np.divide(f * n, depth, out=depth)
+    if in_range:
+        np.multiply(depth, ~empty, out=depth)
+    else:
+        np.putmask(depth, empty, 0.0)
     return depth.astype(np.float32), segment_values(seg, empty, segment_of_body)
 
 
@@ -97,8 +106,13 @@ def segment_values(body_ids: np.ndarray, empty: np.ndarray, segment_of_body: dic
         raise ValueError(f"pybullet body ids are >= 0, got {int(keys[0])}")
     table = np.full(int(keys[-1]) + 3, SEG_EMPTY, dtype=np.uint16)
     table[keys + 1] = [segment_of_body[int(k)] for k in keys]
-    out = table[np.clip(body_ids, -1, keys[-1] + 1) + 1]
-    out[empty] = SEG_EMPTY
+    index = np.empty(body_ids.shape, dtype=np.int32)  # ids clipped to [-1, largest + 1] fit
+    np.clip(body_ids, -1, keys[-1] + 1, out=index)
+    index += 1
+    out = table[index]
+    if SEG_EMPTY == 0:  # SEG_EMPTY where empty: the integers times the 0/1 mask (exact, no masked write)
+        return np.multiply(out, ~empty, out=out)
+    np.putmask(out, empty, SEG_EMPTY)
     return out
 
 

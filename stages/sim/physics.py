@@ -87,6 +87,14 @@ def matrix_to_pose(T: np.ndarray) -> tuple[list[float], list[float]]:
     return T[:3, 3].tolist(), q.tolist()
 
 
+def rotations_to_quats(R: np.ndarray) -> list[list[float]]:
+    """(m, 3, 3) rotations -> m pybullet xyzw quaternion lists, each the numbers ``matrix_to_pose``
+    gives for that rotation (``matrix_to_quat`` of a stack converts each matrix as it converts
+    it alone), in one call (~50 µs saved per matrix)."""
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    return wxyz_to_xyzw(matrix_to_quat(R)).tolist() if len(R) else []
+
+
 class Contacts:
     """The contact rows of one body A after the last step or collision detection
     (``getContactPoints(bodyA=a)``), kept as pybullet returns them and read only here.
@@ -109,11 +117,26 @@ class Contacts:
         """(link of body A, other body) of the rows closer than ``distance`` (m); link -1 is the base."""
         return {(r[3], r[2]) for r in self._rows if r[8] < distance}
 
+    def any_within(self, distance: float, other_than: int) -> bool:
+        """Is any body but ``other_than`` closer than ``distance`` (m)? (``bodies_within(distance)
+        - {other_than}`` is not empty; stops at the first such row.)"""
+        for r in self._rows:
+            if r[8] < distance and r[2] != other_than:
+                return True
+        return False
+
     def bodies_within_both(self, near: float, deep: float) -> tuple[set[int], set[int]]:
         """(``bodies_within(near)``, ``bodies_within(deep)``) in one pass over the rows (a grasp
         trial's lift asks for both every step)."""
-        a, b = self.links_within_both(near, deep)
-        return {body for _, body in a}, {body for _, body in b}
+        a: set[int] = set()
+        b: set[int] = set()
+        for r in self._rows:
+            d = r[8]
+            if d < near:
+                a.add(r[2])
+            if d < deep:
+                b.add(r[2])
+        return a, b
 
     def links_within_both(self, near: float, deep: float) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
         """(``links_within(near)``, ``links_within(deep)``) in one pass over the rows."""
