@@ -14,12 +14,12 @@ camera frame (grasp frame: x closing axis, z approach). Matrices are nested list
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 from .outcomes import OUTCOME_NAMES
-from .shard import Removal
+from .shard import Removal, SceneDraw
 
 EVAL_SCHEMA_VERSION = "1"
 
@@ -56,6 +56,16 @@ class EvalScene(_Record):
     workspace_center: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0],
                                           description="Tabletop: centre of the square workspace (world, m).")
     failed: str | None = None
+    redraws: list[SceneDraw] = Field([], description="The earlier draws whose drop left no object, in order "
+                                                     "(empty: the scene's first draw built it).")
+
+    @model_serializer(mode="wrap")
+    def _without_empty_redraws(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # A scene built by its first draw is written exactly as before re-draws existed.
+        data = handler(self)
+        if not self.redraws:
+            data.pop("redraws", None)
+        return data
 
 
 class Proposal(_Record):

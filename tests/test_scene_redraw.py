@@ -7,6 +7,7 @@
 - A scene whose first draw builds is written byte-for-byte as before (no ``redraws`` key).
 - ``scenes.drop_redraws`` at its default keeps the units' fingerprints; another value
   changes them.
+- The evaluation harness's scenes (``evaluation.scenes``) are re-drawn the same way.
 """
 
 from __future__ import annotations
@@ -15,15 +16,19 @@ import json
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from test_scenes_stage import _context, _inputs, _site
 
 from homegrasp.pipeline.engine import Planner
 from homegrasp.pipeline.io.shards import open_shard, read_shard_attrs, write_shard
 from homegrasp.pipeline.seeding import derive_entropy
+from homegrasp.pipeline.stage import UnitRejected
 from homegrasp.pipeline.store import open_store
 from homegrasp.registry import REGISTRY
 from homegrasp.schemas.config import load_config
 from homegrasp.schemas.shard import SceneDraw, SceneRecord, ShardAttrs
+from homegrasp.stages.evaluation.eval_scenes import drop_eval_scene
+from homegrasp.stages.evaluation.eval_scenes import unit_salts as eval_unit_salts
 from homegrasp.stages.scenes.rendering import intrinsics
 from homegrasp.stages.scenes.scene_simulation import NAME, build_scene, shard_arrays
 
@@ -111,3 +116,33 @@ def test_drop_redraws_at_its_default_keeps_the_unit_fingerprints(tmp_path):
     assert expected(load_config("tiny", overrides={"scenes": {"drop_redraws": 3}})) == default
     other = expected(load_config("tiny", overrides={"scenes": {"drop_redraws": 5}}))
     assert other.keys() == default.keys() and all(other[k] != default[k] for k in default)
+
+
+def test_an_empty_first_drop_of_an_evaluation_scene_is_redrawn_and_recorded(tmp_path):
+    config = load_config("tiny", overrides={"evaluation": {"setup": "domestic"}})
+    ctx = _context(tmp_path, config, key="scene-00000")
+    site, first = _site(tmp_path), ctx.rng
+
+    def forced(r: np.random.Generator):  # only the first draw's generator drops beside the table
+        return _beside_the_table(r) if r is first else site.sample_position(r)
+
+    args = (site.model, "test-table", 2.0, _inputs(tmp_path).objects)
+    rest = (site.contains, config.scenes.drop, {0: 0.72}, np.zeros(3))
+    scene = drop_eval_scene(ctx, *args, forced, *rest, first)
+    assert scene.objects and len(scene.redraws) == 1 and ctx.counters["scenes.redraws"] == 1
+    assert scene.redraws[0].draw == 0 and scene.redraws[0].seed_entropy == [int(w) for w in ctx.seed_entropy]
+    assert all(r.reason == "left_workspace" for r in scene.redraws[0].removals)
+    assert scene.seed_entropy == [int(w) for w in derive_entropy(ctx.seed_entropy, "scene-00000", "redraw", 1)]
+    # the recorded generator rebuilds the same scene by its first draw
+    again = drop_eval_scene(_context(tmp_path, config, key="scene-00000"), *args, site.sample_position, *rest,
+                            ctx.child_rng("scene-00000", "redraw", 1))
+    assert not again.redraws and [o.T_world_obj for o in again.objects] == [o.T_world_obj for o in scene.objects]
+    assert "redraws" not in again.model_dump(mode="json") and "redraws" in scene.model_dump(mode="json")
+    # every draw empty: the unit is rejected after the bounded re-draws, with the reasons
+    with pytest.raises(UnitRejected, match=r"every dropped object was removed in 4 draw\(s\) \(left_workspace\)"):
+        drop_eval_scene(_context(tmp_path, config, key="scene-00000"), *args, _beside_the_table, *rest,
+                        np.random.default_rng(0))
+    # the default keeps the stage's fingerprints, another count changes them
+    assert eval_unit_salts(config) == {}
+    assert eval_unit_salts(load_config("tiny", overrides={"evaluation": {"setup": "domestic", "n_scenes": 2},
+                                                          "scenes": {"drop_redraws": 1}}))

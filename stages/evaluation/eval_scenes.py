@@ -23,10 +23,13 @@ import numpy as np
 
 from homegrasp.pipeline.io.evaluation import PLANE_URDF, SCENE_FILE, read_eval_scene, write_eval_scene, write_plane_urdf
 from homegrasp.pipeline.io.furniture import read_annotation
+from homegrasp.pipeline.seeding import derive_entropy
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import SPLITS, HomegraspConfig
 from homegrasp.schemas.config.evaluation import EvaluationConfig
+from homegrasp.schemas.config.scenes import DEFAULT_DROP_REDRAWS
 from homegrasp.schemas.evaluation import EvalObject, EvalScene
+from homegrasp.schemas.shard import SceneDraw
 from homegrasp.schemas.tolerances import ROTATION_ATOL
 from homegrasp.stages.scenes.scene_drop import DropWorld, drop_objects
 from homegrasp.stages.scenes.scene_simulation import (
@@ -140,25 +143,49 @@ def run_unit(ctx: UnitContext) -> None:
         model, furniture_id, lambda_o = site.model, fkey, site.lambda_o
         sample_position, contains = site.sample_position, site.contains
         heights = {i: float(w.height) for i, w in enumerate(ann.workspaces)}
-    try:
-        dw = DropWorld(model, drop_cfg, renderer=ctx.config.scenes.render.renderer)
-    except PhysicsError as exc:
-        raise UnitRejected(f"furniture {furniture_id} does not load: {exc}") from None
-    with dw:
-        drop = drop_objects(dw, ctx.key, model, lambda_o, objs.objects, sample_position, contains, drop_cfg, rng)
+    scene = drop_eval_scene(ctx, model, furniture_id, lambda_o, objs.objects, sample_position, contains, drop_cfg,
+                            heights, center, rng)
+    ctx.count("objects", len(scene.objects))
+    write_eval_scene(ctx.out_dir, scene)
+
+
+def drop_eval_scene(ctx: UnitContext, model: FurnitureModel, furniture_id: str, lambda_o: float, candidates,
+                    sample_position, contains, drop_cfg, heights: dict[int, float], center: np.ndarray,
+                    rng: np.random.Generator) -> EvalScene:
+    """The settled evaluation scene of unit ``ctx.key``: objects dropped on ``model`` (Alg. 5.1's drop).
+
+    A drop that leaves no object (a physics outcome, not bad input) is drawn again on the same
+    support, at most ``scenes.drop_redraws`` times, as the dataset's scenes are
+    (``scene_simulation.build_scene``): draw a >= 1 uses ``ctx.child_rng(key, "redraw", a)``, the
+    earlier draws are recorded (``EvalScene.redraws``) and counted (``scenes.redraws``). A scene whose
+    first draw leaves an object is written exactly as before re-draws existed."""
+    ev = ctx.config.evaluation
     entropy = [int(w) for w in ctx.seed_entropy]
-    objects = [EvalObject(instance=o.instance, object_id=o.object_id, scale=o.scale,
-                          T_world_obj=np.asarray(o.T_world_obj).tolist(), workspace_index=o.workspace_index,
-                          workspace_height_m=heights.get(o.workspace_index, 0.0))
-               for o in drop.scene.objects]
-    if not objects:
-        reasons = ", ".join(sorted({r.reason for r in drop.removals})) or "none placed"
-        raise UnitRejected(f"scene {ctx.key}: every dropped object was removed ({reasons})")
-    ctx.count("objects", len(objects))
-    write_eval_scene(ctx.out_dir, EvalScene(
-        scene_id=ctx.key, setup=ev.setup, split=ev.object_split, furniture_id=furniture_id, seed_entropy=entropy,
-        n_objects_requested=drop.n_requested, objects=objects, removals=drop.removals,
-        workspace_center=center.tolist()))
+    earlier: list[SceneDraw] = []
+    for draw in range(ctx.config.scenes.drop_redraws + 1):
+        if draw:
+            words = (ctx.key, "redraw", draw)
+            entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, *words)]
+            rng = ctx.child_rng(*words)
+            ctx.count("scenes.redraws", 1)
+        try:
+            dw = DropWorld(model, drop_cfg, renderer=ctx.config.scenes.render.renderer)
+        except PhysicsError as exc:
+            raise UnitRejected(f"furniture {furniture_id} does not load: {exc}") from None
+        with dw:
+            drop = drop_objects(dw, ctx.key, model, lambda_o, candidates, sample_position, contains, drop_cfg, rng)
+        objects = [EvalObject(instance=o.instance, object_id=o.object_id, scale=o.scale,
+                              T_world_obj=np.asarray(o.T_world_obj).tolist(), workspace_index=o.workspace_index,
+                              workspace_height_m=heights.get(o.workspace_index, 0.0))
+                   for o in drop.scene.objects]
+        if objects:
+            return EvalScene(scene_id=ctx.key, setup=ev.setup, split=ev.object_split, furniture_id=furniture_id,
+                             seed_entropy=entropy, n_objects_requested=drop.n_requested, objects=objects,
+                             removals=drop.removals, workspace_center=np.asarray(center).tolist(), redraws=earlier)
+        earlier.append(SceneDraw(draw=draw, seed_entropy=entropy, n_objects_requested=drop.n_requested,
+                                 removals=list(drop.removals)))
+    reasons = ", ".join(sorted({r.reason for d in earlier for r in d.removals})) or "none placed"
+    raise UnitRejected(f"scene {ctx.key}: every dropped object was removed in {len(earlier)} draw(s) ({reasons})")
 
 
 def check_scene_unit(unit_dir: Path, data: dict, ctx) -> list[tuple[str, object, str]]:
@@ -178,6 +205,14 @@ def check_scene_unit(unit_dir: Path, data: dict, ctx) -> list[tuple[str, object,
     return out
 
 
+def unit_salts(config: HomegraspConfig) -> dict[str, str]:
+    """``scenes.drop_redraws`` enters the units' fingerprints only when it differs from its default
+    (with it, a scene unit keeps the fingerprint it had before re-draws existed)."""
+    if config.scenes.drop_redraws == DEFAULT_DROP_REDRAWS:
+        return {}
+    return {k: f"drop_redraws={config.scenes.drop_redraws}" for k in scene_keys(config)}
+
+
 STAGE = Stage(
     name=NAME,
     inputs=(OBJECTS_STAGE, GRASPS_STAGE, FURNITURE_STAGE),
@@ -189,6 +224,7 @@ STAGE = Stage(
     version="1",
     list_units=scene_keys,
     run_unit=run_unit,
+    unit_salts=unit_salts,
     checks=(check_scene_unit,),
     description="Evaluation scenes (SPEC §10): tabletop piles on a 0.30 m square or domestic drops on test furniture.",
 )
