@@ -482,6 +482,12 @@ def main() -> None:
         if env:
             shutil.rmtree(Path(env["RAY_AUTH_TOKEN_PATH"]).parent, ignore_errors=True)
     # (stage CPU per image) / (pybullet CPU per image) of the same run (issue 21 item 7)
+    if "floor" in result and result["floor"]["floor_cpu_s_per_image"] and result["floor"]["cpu_s_per_image"]:
+        # both figures from the floor part's one process (its stage counters include the timing wrappers)
+        f = result["floor"]
+        f["floor_ratio_in_process"] = round(f["cpu_s_per_image"] / f["floor_cpu_s_per_image"], 3)
+        if f.get("pybullet_all_cpu_s_per_image"):
+            f["engine_ratio_in_process"] = round(f["cpu_s_per_image"] / f["pybullet_all_cpu_s_per_image"], 3)
     if "cost" in result and "floor" in result and result["floor"]["floor_cpu_s_per_image"]:
         result["floor_ratio"] = round(result["cost"]["cpu_s_per_image"] / result["floor"]["floor_cpu_s_per_image"], 3)
         # over all the engine's CPU (every pybullet call the stage makes, the drop's steps included)
@@ -504,6 +510,7 @@ def main() -> None:
         parts.append(f"engine floor {f['floor_cpu_s_per_image']} CPU-s/image (stepSimulation "
                      f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})"
                      + (f"; stage / floor {result['floor_ratio']}" if "floor_ratio" in result else "")
+                     + (f" (in the floor's process {f['floor_ratio_in_process']})" if "floor_ratio_in_process" in f else "")
                      + (f"; stage / all pybullet CPU ({f['pybullet_all_cpu_s_per_image']}) {result['engine_ratio']}"
                         if "engine_ratio" in result else ""))
     if "scaling" in result:
