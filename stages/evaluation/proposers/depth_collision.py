@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from homegrasp.schemas.gripper import GripperSpec
+from homegrasp.schemas.tolerances import IN_FRONT_M
 
 from .base import GraspProposal
 
@@ -56,7 +57,7 @@ def occupied_samples(depth: np.ndarray, K: np.ndarray, T_cam_grasp: np.ndarray, 
     and less than ``thickness_m``: inside a seen object (or the support), as far as one view can tell."""
     p = samples @ T_cam_grasp[:3, :3].T + T_cam_grasp[:3, 3]
     z = p[:, 2]
-    front = z > 1e-6
+    front = z > IN_FRONT_M
     h, w = depth.shape
     u = np.full(len(p), -1, dtype=np.int64)
     v = np.full(len(p), -1, dtype=np.int64)
