@@ -14,12 +14,12 @@ camera frame (grasp frame: x closing axis, z approach). Matrices are nested list
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
+from pydantic import BaseModel, ConfigDict, Field
 
 from .outcomes import OUTCOME_NAMES
-from .shard import Removal, SceneDraw
+from .shard import OmitsEmptyRedraws, Removal, SceneDraw
 
 EVAL_SCHEMA_VERSION = "1"
 
@@ -41,7 +41,7 @@ class EvalObject(_Record):
     workspace_height_m: float = Field(description="Height of the workspace the object was dropped on (world z, m).")
 
 
-class EvalScene(_Record):
+class EvalScene(_Record, OmitsEmptyRedraws):
     """One evaluation scene (one ``evaluation.scenes`` unit); ``failed`` names why it could not be built."""
 
     schema_version: str = EVAL_SCHEMA_VERSION
@@ -58,14 +58,6 @@ class EvalScene(_Record):
     failed: str | None = None
     redraws: list[SceneDraw] = Field([], description="The earlier draws whose drop left no object, in order "
                                                      "(empty: the scene's first draw built it).")
-
-    @model_serializer(mode="wrap")
-    def _without_empty_redraws(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        # A scene built by its first draw is written exactly as before re-draws existed.
-        data = handler(self)
-        if not self.redraws:
-            data.pop("redraws", None)
-        return data
 
 
 class Proposal(_Record):

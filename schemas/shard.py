@@ -43,7 +43,19 @@ class SceneDraw(BaseModel):
     removals: list[Removal]
 
 
-class SceneRecord(BaseModel):
+class OmitsEmptyRedraws(BaseModel):
+    """A record with a ``redraws`` list (``SceneDraw``) that is left out of its JSON when empty, so a
+    scene built by its first draw is written exactly as before re-draws existed."""
+
+    @model_serializer(mode="wrap")
+    def _without_empty_redraws(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        data = handler(self)
+        if not getattr(self, "redraws", None):
+            data.pop("redraws", None)
+        return data
+
+
+class SceneRecord(OmitsEmptyRedraws):
     """Per-scene metadata, stored in the ``scenes`` group attributes as a list."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -59,14 +71,6 @@ class SceneRecord(BaseModel):
     notes: list[str] = []
     redraws: list[SceneDraw] = Field([], description="The earlier draws whose drop left no object, in order "
                                                      "(empty: the scene's first draw built it).")
-
-    @model_serializer(mode="wrap")
-    def _without_empty_redraws(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        # A scene built by its first draw is written exactly as before re-draws existed.
-        data = handler(self)
-        if not self.redraws:
-            data.pop("redraws", None)
-        return data
 
 
 class ShardAttrs(BaseModel):
