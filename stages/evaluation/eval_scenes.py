@@ -23,7 +23,6 @@ import numpy as np
 
 from homegrasp.pipeline.io.evaluation import PLANE_URDF, SCENE_FILE, read_eval_scene, write_eval_scene, write_plane_urdf
 from homegrasp.pipeline.io.furniture import read_annotation
-from homegrasp.pipeline.seeding import derive_entropy
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import SPLITS, HomegraspConfig
 from homegrasp.schemas.config.evaluation import EvaluationConfig
@@ -37,6 +36,7 @@ from homegrasp.stages.scenes.scene_simulation import (
     GRASPS_STAGE,
     OBJECTS_STAGE,
     SplitInputs,
+    drop_draws,
     furniture_site,
     split_inputs,
 )
@@ -160,20 +160,15 @@ def drop_eval_scene(ctx: UnitContext, model: FurnitureModel, furniture_id: str, 
     earlier draws are recorded (``EvalScene.redraws``) and counted (``scenes.redraws``). A scene whose
     first draw leaves an object is written exactly as before re-draws existed."""
     ev = ctx.config.evaluation
-    entropy = [int(w) for w in ctx.seed_entropy]
-    earlier: list[SceneDraw] = []
-    for draw in range(ctx.config.scenes.drop_redraws + 1):
-        if draw:
-            words = (ctx.key, "redraw", draw)
-            entropy = [int(w) for w in derive_entropy(ctx.seed_entropy, *words)]
-            rng = ctx.child_rng(*words)
-            ctx.count("scenes.redraws", 1)
+    draws: list[SceneDraw] = []
+    for draw, entropy, draw_rng in drop_draws(ctx, ctx.key, [int(w) for w in ctx.seed_entropy], rng):
         try:
             dw = DropWorld(model, drop_cfg, renderer=ctx.config.scenes.render.renderer)
         except PhysicsError as exc:
             raise UnitRejected(f"furniture {furniture_id} does not load: {exc}") from None
         with dw:
-            drop = drop_objects(dw, ctx.key, model, lambda_o, candidates, sample_position, contains, drop_cfg, rng)
+            drop = drop_objects(dw, ctx.key, model, lambda_o, candidates, sample_position, contains, drop_cfg,
+                                draw_rng)
         objects = [EvalObject(instance=o.instance, object_id=o.object_id, scale=o.scale,
                               T_world_obj=np.asarray(o.T_world_obj).tolist(), workspace_index=o.workspace_index,
                               workspace_height_m=heights.get(o.workspace_index, 0.0))
@@ -181,11 +176,13 @@ def drop_eval_scene(ctx: UnitContext, model: FurnitureModel, furniture_id: str, 
         if objects:
             return EvalScene(scene_id=ctx.key, setup=ev.setup, split=ev.object_split, furniture_id=furniture_id,
                              seed_entropy=entropy, n_objects_requested=drop.n_requested, objects=objects,
-                             removals=drop.removals, workspace_center=np.asarray(center).tolist(), redraws=earlier)
-        earlier.append(SceneDraw(draw=draw, seed_entropy=entropy, n_objects_requested=drop.n_requested,
-                                 removals=list(drop.removals)))
-    reasons = ", ".join(sorted({r.reason for d in earlier for r in d.removals})) or "none placed"
-    raise UnitRejected(f"scene {ctx.key}: every dropped object was removed in {len(earlier)} draw(s) ({reasons})")
+                             removals=drop.removals, workspace_center=np.asarray(center).tolist(), redraws=draws)
+        draws.append(SceneDraw(draw=draw, seed_entropy=entropy, n_objects_requested=drop.n_requested,
+                               removals=list(drop.removals)))
+        if draw == ctx.config.scenes.drop_redraws:
+            break
+    reasons = ", ".join(sorted({r.reason for d in draws for r in d.removals})) or "none placed"
+    raise UnitRejected(f"scene {ctx.key}: every dropped object was removed in {len(draws)} draw(s) ({reasons})")
 
 
 def check_scene_unit(unit_dir: Path, data: dict, ctx) -> list[tuple[str, object, str]]:

@@ -477,21 +477,31 @@ def build_scene(ctx: UnitContext, scene_id: str, split: str, entropy: list[int],
     recorded (``SceneRecord.redraws``) and counted (``scenes.redraws``); the record's
     ``seed_entropy`` is that of the draw that built the scene. A scene whose first draw
     succeeds is built, and written, exactly as without re-draws."""
-    out = _build_scene_once(ctx, scene_id, split, entropy, site, inputs, rng, images)
     earlier: list[SceneDraw] = []
-    for draw in range(1, ctx.config.scenes.drop_redraws + 1):
-        if not out.empty_drop:
+    last = ctx.config.scenes.drop_redraws
+    for draw, draw_entropy, draw_rng in drop_draws(ctx, scene_id, entropy, rng):
+        out = _build_scene_once(ctx, scene_id, split, draw_entropy, site, inputs, draw_rng, images)
+        if not out.empty_drop or draw == last:
             break
-        earlier.append(SceneDraw(draw=draw - 1, seed_entropy=list(out.record.seed_entropy),
+        earlier.append(SceneDraw(draw=draw, seed_entropy=list(out.record.seed_entropy),
                                  n_objects_requested=out.record.n_objects_requested,
                                  removals=list(out.record.removals)))
-        ctx.count("scenes.redraws", 1)
-        words = (scene_id, "redraw", draw)
-        out = _build_scene_once(ctx, scene_id, split, [int(w) for w in derive_entropy(ctx.seed_entropy, *words)],
-                                site, inputs, ctx.child_rng(*words), images)
     if earlier:
         out.record = out.record.model_copy(update={"redraws": earlier})
     return out
+
+
+def drop_draws(ctx: UnitContext, scene_id: str, entropy: list[int], rng: np.random.Generator
+               ) -> Iterator[tuple[int, list[int], np.random.Generator]]:
+    """The draws of a scene whose drop may leave nothing: (draw, seed entropy words, generator),
+    draw 0 the scene's own (``entropy``, ``rng``), then up to ``scenes.drop_redraws`` re-draws a
+    with ``ctx.child_rng(scene_id, "redraw", a)``, each counted (``scenes.redraws``) when the
+    caller asks for it. Dataset and evaluation scenes both draw again this way."""
+    yield 0, entropy, rng
+    for draw in range(1, ctx.config.scenes.drop_redraws + 1):
+        ctx.count("scenes.redraws", 1)
+        words = (scene_id, "redraw", draw)
+        yield draw, [int(w) for w in derive_entropy(ctx.seed_entropy, *words)], ctx.child_rng(*words)
 
 
 def _build_scene_once(ctx: UnitContext, scene_id: str, split: str, entropy: list[int], site: SceneSite,
