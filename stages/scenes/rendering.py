@@ -79,18 +79,12 @@ def render(world: PhysicsWorld, T_world_cam: np.ndarray, cfg: RenderConfig,
     zbuf, seg = world.camera_image(invert_transform(T_world_cam @ _T_GL_CV), P, width, height)
     n, f = cfg.near_m, cfg.far_m
     empty = (seg < 0) | (zbuf >= 1.0 - FAR_PLANE_SLACK)
-    # With no buffer value above 1 (nor NaN: max propagates it) every depth below is finite and
-    # positive, so zeroing the empty pixels by multiplying with the mask is exact.
-    in_range = bool(zbuf.max(initial=0.0) <= 1.0)
     # The GL depth buffer stores non-linear window depth in [0, 1]; invert the projection:
     # depth = f·n / (f - (f - n)·zbuf), computed in place in the buffer (a fresh array).
     depth = np.multiply(f - n, zbuf, out=zbuf)
     np.subtract(f, depth, out=depth)
     np.divide(f * n, depth, out=depth)
-    if in_range:
-        np.multiply(depth, ~empty, out=depth)
-    else:
-        np.putmask(depth, empty, 0.0)
+    np.putmask(depth, empty, 0.0)
     return depth.astype(np.float32), segment_values(seg, empty, segment_of_body)
 
 

@@ -233,8 +233,6 @@ def poses_collide(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndar
                            gripper.half_extents, solid_boxes=True)
 
 
-
-
 def _boxes_separated(R: np.ndarray, centre: np.ndarray, half: np.ndarray, lo: np.ndarray,
                      hi: np.ndarray) -> np.ndarray:
     """(t,) bool: is the oriented box (rotation R (t, 3, 3), centre (t, 3), half extents (t, 3);
