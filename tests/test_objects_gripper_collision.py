@@ -114,3 +114,36 @@ def test_box_corner_inside_pretest_only_decides_pairs_fcl_finds_colliding():
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half[i])), fcl.Transform(R[i], centre[i]))
         assert fcl.collide(box, both.objects[0], request, fcl.CollisionResult())
     assert not _box_corner_inside(R, centre, half, np.broadcast_to(both.part_planes[1], (n, *both.part_planes[1].shape))).any()
+
+
+def test_pretests_give_fcls_answers_on_a_concave_compound():
+    """Both pre-tests (boxes apart, a box corner deep inside a convex part) on pybullet's duck, a
+    concave shape of five V-HACD pieces, with the box gripper and with convex pieces: the answers at
+    poses all around and into it are exactly those of fcl alone."""
+    import os
+
+    import pybullet_data
+    from scipy.spatial.transform import Rotation
+
+    from homegrasp.stages.sim.gripper_collision import _shapes_collide, box_poses, convex_gripper, piece_poses
+
+    duck = trimesh.load(os.path.join(pybullet_data.getDataPath(), "duck_vhacd.obj"), force="mesh")
+    pieces = [p.vertices * 0.06 for p in duck.split(only_watertight=False)]   # ~10 cm long, as in the URDF
+    assert len(pieces) == 5
+    obstacle = obstacle_from_hulls(pieces)
+    rng = np.random.default_rng(11)
+    centre = 0.5 * (obstacle.lo + obstacle.hi)
+    T = np.stack([make_transform(r, centre + t) for r, t in zip(Rotation.random(300, random_state=12).as_matrix(),
+                                                               rng.uniform(-0.12, 0.12, (300, 3)))])
+    boxes = box_gripper(GRIPPER_PRESETS["pal"])
+    poses = box_poses(boxes, T, boxes.spec.max_opening_m)
+    radius = np.linalg.norm(boxes.half_extents, axis=1)
+    with_tests = _shapes_collide(boxes.objects, radius, poses, obstacle, boxes.half_extents, solid_boxes=True)
+    assert 0 < with_tests.sum() < len(T)
+    np.testing.assert_array_equal(with_tests, _shapes_collide(boxes.objects, radius, poses, obstacle))
+    convex = convex_gripper([b.vertices for b in (trimesh.creation.box((0.01, 0.05, 0.11)),
+                                                  trimesh.creation.box((0.11, 0.06, 0.04)))], 0.08)
+    cposes = piece_poses(convex, T)
+    with_tests = _shapes_collide(convex.objects, convex.radius, cposes, obstacle, convex.half_extents)
+    assert 0 < with_tests.sum() < len(T)
+    np.testing.assert_array_equal(with_tests, _shapes_collide(convex.objects, convex.radius, cposes, obstacle))
