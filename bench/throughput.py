@@ -20,9 +20,10 @@ Parts (``--part``):
   (grasp trials, ``BoundCalls.step``) and ``getCameraImage`` (renders, the world's
   ``camera_image``: the call plus ~0.3 ms reshaping its buffers) timed: what the engine itself
   costs per image, below which no change of our code can go with the labels and images unchanged.
-  Every pybullet call is timed as well (``pybullet_all_cpu_s_per_image``, by function): the
-  engine work our code asks for beyond the floor (contact queries, ray tests, loading bodies,
-  restoring states, the drop's own steps). With ``cost``: ``floor_ratio`` = the cost part's
+  Only these two calls are timed in that run, so the stage's own counters of the same process
+  give ``floor_ratio_in_process``. A second run times every pybullet call
+  (``pybullet_all_cpu_s_per_image``, by function): the engine work our code asks for beyond the
+  floor (contact queries, ray tests, loading bodies, restoring states, the drop's own steps). With ``cost``: ``floor_ratio`` = the cost part's
   CPU-s per image over the floor's (issue 21 item 7: ≤ 1.25), and ``engine_ratio`` = the same over
   all pybullet CPU per image (the drop's steps, contact queries, loading, ... as well).
 - ``scaling``: the same scenes with 1 and 2 local workers and a private Ray instance of 2
@@ -305,15 +306,40 @@ def bench_leak(inputs_root: Path, work: Path, over: dict, env: dict) -> dict:
 
 
 def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
-    """The same scenes as ``cost``, run in this process with the engine calls timed: the CPU
-    spent inside pybullet's ``stepSimulation`` during the grasp trials (``BoundCalls.step``) and
-    inside the renderer's ``getCameraImage`` (``PhysicsWorld.camera_image``, which adds ~0.3 ms
-    per 640 × 480 image reshaping the buffers). With the labels and images unchanged, no change
-    to our own code can bring those steps below these figures."""
+    """The same scenes as ``cost``, run twice in this process with the engine calls timed.
+
+    First pass, the floor: the CPU spent inside pybullet's ``stepSimulation`` during the grasp
+    trials (``BoundCalls.step``) and inside the renderer's ``getCameraImage``
+    (``PhysicsWorld.camera_image``, which adds ~0.3 ms per 640 × 480 image reshaping the
+    buffers). With the labels and images unchanged, no change to our own code can bring those
+    steps below these figures. Only these two calls are wrapped (~1 µs per call), so the stage's
+    own CPU counters of this pass compare with the floor in one process (``floor_ratio_in_process``).
+
+    Second pass: every pybullet call timed (``pybullet_all_cpu_s_per_image``, by function), the
+    engine work our code asks for beyond the floor's two calls (contact queries, ray tests,
+    loading, state restores, the drop's own steps). Its wrappers cost our code ~2 µs per call,
+    so ``engine_ratio_in_process`` divides the first pass's stage CPU by it."""
     import time as _time
 
     from homegrasp.cli.app import app
     from homegrasp.stages.sim.physics import BoundCalls, PhysicsWorld
+
+    def run_stage(name: str) -> dict:
+        root = work / name
+        if root.exists():
+            shutil.rmtree(root)
+        shutil.copytree(inputs_root, root, symlinks=True)
+        cfg_path = work / f"{name}.yaml"
+        cfg_path.write_text(yaml.safe_dump(over))
+        try:
+            app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
+                 "--stages", STAGE, "--workers", "1"], standalone_mode=False)
+        except SystemExit as exc:  # exit 1: some scenes could not be built (counted by ``cost``)
+            if exc.code not in (0, 1, None):
+                raise
+        recs = LocalStore(root).done_records(STAGE)
+        shutil.rmtree(root, ignore_errors=True)
+        return recs
 
     engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0}
     bound_step = BoundCalls.step  # the grasp trials' per-step call (drops and settling use PhysicsWorld.step)
@@ -333,12 +359,18 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             engine["render_s"] += _time.process_time() - t0
             engine["renders"] += 1
 
-    # Every other pybullet call too (contact queries, ray tests, loading, state restores, the
-    # drop's steps, ...): engine work outside the floor's two calls, which our code chooses to
-    # make. Each call's CPU is counted once, by the outermost pybullet function. The calls go
-    # through a world's BulletClient (its __getattr__ binds the client id) or through the
-    # partials ``BoundCalls`` binds once per world; both are wrapped, the module is not (the
-    # client binds the id only for builtins).
+    BoundCalls.step = timed_step  # type: ignore[method-assign]
+    PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
+    try:
+        recs = run_stage("floor")
+    finally:
+        BoundCalls.step = bound_step  # type: ignore[method-assign]
+        PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
+
+    # Every pybullet call: each call's CPU is counted once, by the outermost pybullet function.
+    # The calls go through a world's BulletClient (its __getattr__ binds the client id) or
+    # through the partials ``BoundCalls`` binds once per world; both are wrapped, the module is
+    # not (the client binds the id only for builtins).
     import functools
 
     from pybullet_utils.bullet_client import BulletClient
@@ -373,33 +405,20 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             if isinstance(fn, functools.partial):
                 setattr(calls, slot, timed(fn.func.__name__, fn))
 
-    root = work / "floor"
-    if root.exists():
-        shutil.rmtree(root)
-    shutil.copytree(inputs_root, root, symlinks=True)
-    cfg_path = work / "floor.yaml"
-    cfg_path.write_text(yaml.safe_dump(over))
-    BoundCalls.step = timed_step  # type: ignore[method-assign]
-    PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
     BulletClient.__getattr__ = timed_getattr  # type: ignore[method-assign]
     BoundCalls.__init__ = timed_bound_init  # type: ignore[method-assign]
     try:
-        try:
-            app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
-                 "--stages", STAGE, "--workers", "1"], standalone_mode=False)
-        except SystemExit as exc:  # exit 1: some scenes could not be built (counted by ``cost``)
-            if exc.code not in (0, 1, None):
-                raise
+        recs_all = run_stage("engine")
     finally:
-        BoundCalls.step = bound_step  # type: ignore[method-assign]
-        PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
         BulletClient.__getattr__ = client_getattr  # type: ignore[method-assign]
         BoundCalls.__init__ = bound_init  # type: ignore[method-assign]
-    recs = LocalStore(root).done_records(STAGE)
     images = _sum(recs, "images")
-    shutil.rmtree(root, ignore_errors=True)
+    images_all = _sum(recs_all, "images")
+    if images != images_all or {k: r.digest for k, r in recs.items()} != {k: r.digest for k, r in recs_all.items()}:
+        raise RuntimeError("the floor's two passes produced different units: the timing changed what was computed")
     per = lambda x: round(x / images, 4) if images else None  # noqa: E731
     return {"images": int(images), "cpu_s_per_image": per(_sum(recs, "cpu_s.total")),
+            "cpu_s_per_image_all_calls_timed": per(_sum(recs_all, "cpu_s.total")),
             "physics_cpu_s_per_image": per(_sum(recs, "cpu_s.physics")),
             "engine_step_cpu_s_per_image": per(engine["step_s"]), "engine_steps": engine["steps"],
             "engine_step_ms": round(1000 * engine["step_s"] / engine["steps"], 4) if engine["steps"] else None,
@@ -483,7 +502,7 @@ def main() -> None:
             shutil.rmtree(Path(env["RAY_AUTH_TOKEN_PATH"]).parent, ignore_errors=True)
     # (stage CPU per image) / (pybullet CPU per image) of the same run (issue 21 item 7)
     if "floor" in result and result["floor"]["floor_cpu_s_per_image"] and result["floor"]["cpu_s_per_image"]:
-        # both figures from the floor part's one process (its stage counters include the timing wrappers)
+        # both figures from the floor part's process (the stage's counters of its first pass)
         f = result["floor"]
         f["floor_ratio_in_process"] = round(f["cpu_s_per_image"] / f["floor_cpu_s_per_image"], 3)
         if f.get("pybullet_all_cpu_s_per_image"):
