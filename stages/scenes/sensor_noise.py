@@ -201,7 +201,7 @@ def filter_disparity(disp: np.ndarray, valid: np.ndarray, dots: np.ndarray, cfg:
 def final_quantisation(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
     """Step 5: z = round(100·depth) cm; noisy = C / round(C / z + N(0,1)·σ + 0.5) / 100 m; 0 stays 0.
     (H, W) float64 depth (m, 0 = invalid) in and out."""
-    noise = rng.normal(0.0, 1.0, size=depth.shape)
+    noise = rng.standard_normal(size=depth.shape)  # the numbers of rng.normal(0, 1): loc + scale · z
     z_cm = np.multiply(100.0, depth)
     np.round(z_cm, out=z_cm)
     ok = z_cm > 0
@@ -234,7 +234,10 @@ def kinect_noise(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) 
         return depth.copy()
     dots = dot_pattern(depth.shape, cfg.dot_fraction, rng)
     h, w = depth.shape
-    shifts = rng.normal(0.0, cfg.jitter_sigma_px, size=(2, h, w))
+    # rng.normal(0, σ) draws z and returns 0 + σ·z: the same draws, scaled in place (+0.0 vs -0.0
+    # of a zero draw aside, which adding the pixel grid removes).
+    shifts = rng.standard_normal(size=(2, h, w))
+    shifts *= cfg.jitter_sigma_px
     # One set of sample positions for both resamplings (shifts is not needed after them).
     maps = remap_maps(depth.shape, shifts, overwrite_shifts=True)
     jittered = remap_bilinear(depth, shifts, maps).astype(np.float64)
