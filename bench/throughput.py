@@ -20,8 +20,9 @@ Parts (``--part``):
   (grasp trials, ``BoundCalls.step``) and ``getCameraImage`` (renders, the world's
   ``camera_image``: the call plus ~0.3 ms reshaping its buffers) timed: what the engine itself
   costs per image, below which no change of our code can go with the labels and images unchanged.
-  Only these two calls are timed in that run, so the stage's own counters of the same process
-  give ``floor_ratio_in_process``. A second run times every pybullet call
+  Only these two calls (and ``PhysicsWorld.step``, the drop's and the trial worlds' settling,
+  engine steps the bytes fix as much as the trials': ``floor_with_settling_*``) are timed in that
+  run, so the stage's own counters of the same process give ``floor_ratio_in_process``. A second run times every pybullet call
   (``pybullet_all_cpu_s_per_image``, by function): the engine work our code asks for beyond the
   floor (contact queries, ray tests, loading bodies, restoring states, the drop's own steps). With ``cost``: ``floor_ratio`` = the cost part's
   CPU-s per image over the floor's (issue 21 item 7: ≤ 1.25), and ``engine_ratio`` = the same over
@@ -312,8 +313,11 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     trials (``BoundCalls.step``) and inside the renderer's ``getCameraImage``
     (``PhysicsWorld.camera_image``, which adds ~0.3 ms per 640 × 480 image reshaping the
     buffers). With the labels and images unchanged, no change to our own code can bring those
-    steps below these figures. Only these two calls are wrapped (~1 µs per call), so the stage's
-    own CPU counters of this pass compare with the floor in one process (``floor_ratio_in_process``).
+    steps below these figures. Only these two calls are wrapped (~1 µs per call), and
+    ``PhysicsWorld.step`` (the drop's settling and the trial worlds' settling before their
+    trials: engine steps whose results the object poses, so the images and labels, depend on), so
+    the stage's own CPU counters of this pass compare with the floor in one process
+    (``floor_ratio_in_process``, ``floor_with_settling_ratio_in_process``).
 
     Second pass: every pybullet call timed (``pybullet_all_cpu_s_per_image``, by function), the
     engine work our code asks for beyond the floor's two calls (contact queries, ray tests,
@@ -341,15 +345,24 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
         shutil.rmtree(root, ignore_errors=True)
         return recs
 
-    engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0}
+    engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0, "settle_s": 0.0, "settle_steps": 0}
     bound_step = BoundCalls.step  # the grasp trials' per-step call (drops and settling use PhysicsWorld.step)
     camera_image = PhysicsWorld.camera_image  # getCameraImage and the reshape of its buffers
+    world_step = PhysicsWorld.step  # the drop's settling and the trial world's settling, n steps a call
 
     def timed_step(calls):
         t0 = _time.process_time()
         bound_step(calls)
         engine["step_s"] += _time.process_time() - t0
         engine["steps"] += 1
+
+    def timed_world_step(world, n=1):
+        t0 = _time.process_time()
+        try:
+            return world_step(world, n)
+        finally:
+            engine["settle_s"] += _time.process_time() - t0
+            engine["settle_steps"] += int(n)
 
     def timed_camera_image(world, *args, **kwargs):
         t0 = _time.process_time()
@@ -361,11 +374,13 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
 
     BoundCalls.step = timed_step  # type: ignore[method-assign]
     PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
+    PhysicsWorld.step = timed_world_step  # type: ignore[method-assign]
     try:
         recs = run_stage("floor")
     finally:
         BoundCalls.step = bound_step  # type: ignore[method-assign]
         PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
+        PhysicsWorld.step = world_step  # type: ignore[method-assign]
 
     # Every pybullet call: each call's CPU is counted once, by the outermost pybullet function.
     # The calls go through a world's BulletClient (its __getattr__ binds the client id) or
@@ -425,6 +440,9 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             "render_cpu_s_per_image": per(_sum(recs, "cpu_s.render")),
             "engine_render_cpu_s_per_image": per(engine["render_s"]), "engine_renders": engine["renders"],
             "floor_cpu_s_per_image": per(engine["step_s"] + engine["render_s"]),
+            # the drop's and the trial worlds' settling steps (fixed by the bytes as much as the trials')
+            "engine_settle_cpu_s_per_image": per(engine["settle_s"]), "engine_settle_steps": engine["settle_steps"],
+            "floor_with_settling_cpu_s_per_image": per(engine["step_s"] + engine["render_s"] + engine["settle_s"]),
             "pybullet_all_cpu_s_per_image": per(sum(by_call.values())),
             "pybullet_cpu_s_per_image_by_call": {k: per(v) for k, v in sorted(by_call.items(), key=lambda kv: -kv[1])
                                                  if v >= 0.001 * images}}
@@ -505,6 +523,8 @@ def main() -> None:
         # both figures from the floor part's process (the stage's counters of its first pass)
         f = result["floor"]
         f["floor_ratio_in_process"] = round(f["cpu_s_per_image"] / f["floor_cpu_s_per_image"], 3)
+        f["floor_with_settling_ratio_in_process"] = round(f["cpu_s_per_image"]
+                                                          / f["floor_with_settling_cpu_s_per_image"], 3)
         if f.get("pybullet_all_cpu_s_per_image"):
             f["engine_ratio_in_process"] = round(f["cpu_s_per_image"] / f["pybullet_all_cpu_s_per_image"], 3)
     if "cost" in result and "floor" in result and result["floor"]["floor_cpu_s_per_image"]:
@@ -529,7 +549,9 @@ def main() -> None:
         parts.append(f"engine floor {f['floor_cpu_s_per_image']} CPU-s/image (stepSimulation "
                      f"{f['engine_step_cpu_s_per_image']}, getCameraImage {f['engine_render_cpu_s_per_image']})"
                      + (f"; stage / floor {result['floor_ratio']}" if "floor_ratio" in result else "")
-                     + (f" (in the floor's process {f['floor_ratio_in_process']})" if "floor_ratio_in_process" in f else "")
+                     + (f" (in the floor's process {f['floor_ratio_in_process']}; with the drop's and settling's "
+                        f"steps {f['floor_with_settling_cpu_s_per_image']}: "
+                        f"{f['floor_with_settling_ratio_in_process']})" if "floor_ratio_in_process" in f else "")
                      + (f"; stage / all pybullet CPU ({f['pybullet_all_cpu_s_per_image']}) {result['engine_ratio']}"
                         if "engine_ratio" in result else ""))
     if "scaling" in result:
