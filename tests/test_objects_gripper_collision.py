@@ -90,14 +90,16 @@ def test_box_separation_pretest_only_skips_pairs_fcl_finds_apart():
     np.testing.assert_array_equal(with_test, without)
 
 
-def test_box_corner_inside_pretest_only_decides_pairs_fcl_finds_colliding():
-    """``_box_corner_inside`` decides a collision without fcl: every oriented box it calls inside
-    a convex hull (a corner deeper than the slack) collides with it by fcl; a mesh part is
-    never decided so (fcl only sees its surface)."""
+def test_box_against_faces_decides_only_what_fcl_finds():
+    """``_box_against_faces`` decides pairs without fcl: every oriented box it calls inside a
+    convex hull (a corner deeper than the slack) collides with it by fcl, every box it calls
+    apart (all corners beyond the slack outside one face plane) is farther than the slack by
+    fcl's distance; a mesh part (fcl only sees its surface) is never decided."""
     import fcl
     from scipy.spatial.transform import Rotation
 
-    from homegrasp.stages.sim.gripper_collision import _box_corner_inside, merge_obstacles
+    from homegrasp.schemas.tolerances import SEPARATION_SLACK_M
+    from homegrasp.stages.sim.gripper_collision import _box_against_faces, merge_obstacles
 
     rng = np.random.default_rng(8)
     hull = obstacle_from_hulls([trimesh.creation.icosphere(subdivisions=1, radius=0.04).vertices])
@@ -107,17 +109,25 @@ def test_box_corner_inside_pretest_only_decides_pairs_fcl_finds_colliding():
     R = Rotation.random(n, random_state=9).as_matrix()
     half = rng.uniform(0.002, 0.03, (n, 3))
     centre = rng.uniform(-0.07, 0.07, (n, 3))
-    inside = _box_corner_inside(R, centre, half, np.broadcast_to(both.part_planes[0], (n, *both.part_planes[0].shape)))
-    assert 0 < inside.sum() < n
+    parts = np.zeros(n, dtype=np.int64)
+    inside, apart = _box_against_faces(R, centre, half, both.part_planes, parts)
+    assert 0 < inside.sum() < n and 0 < apart.sum() < n and not (inside & apart).any()
     request = fcl.CollisionRequest()
-    for i in np.flatnonzero(inside):
+    for i in np.flatnonzero(inside | apart):
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half[i])), fcl.Transform(R[i], centre[i]))
-        assert fcl.collide(box, both.objects[0], request, fcl.CollisionResult())
-    assert not _box_corner_inside(R, centre, half, np.broadcast_to(both.part_planes[1], (n, *both.part_planes[1].shape))).any()
+        assert fcl.collide(box, both.objects[0], request, fcl.CollisionResult()) == bool(inside[i])
+        if apart[i]:
+            assert fcl.distance(box, both.objects[0], fcl.DistanceRequest(), fcl.DistanceResult()) > SEPARATION_SLACK_M
+    # the pairs of one call may mix parts: each pair is tested against its own part's faces only
+    mixed = rng.integers(0, 2, n)
+    inside_m, apart_m = _box_against_faces(R, centre, half, both.part_planes, mixed)
+    np.testing.assert_array_equal(inside_m, inside & (mixed == 0))
+    np.testing.assert_array_equal(apart_m, apart & (mixed == 0))
 
 
 def test_pretests_give_fcls_answers_on_a_concave_compound():
-    """Both pre-tests (boxes apart, a box corner deep inside a convex part) on pybullet's duck, a
+    """The pre-tests (boxes apart, a face plane of a convex part with the whole box outside it, a
+    box corner deep inside a convex part) on pybullet's duck, a
     concave shape of five V-HACD pieces, with the box gripper and with convex pieces: the answers at
     poses all around and into it are exactly those of fcl alone."""
     import os

@@ -251,19 +251,35 @@ def _boxes_separated(R: np.ndarray, centre: np.ndarray, half: np.ndarray, lo: np
 _BOX_CORNERS = np.array([[i, j, k] for i in (-1.0, 1.0) for j in (-1.0, 1.0) for k in (-1.0, 1.0)])
 
 
-def _box_corner_inside(R: np.ndarray, centre: np.ndarray, half: np.ndarray, planes: np.ndarray) -> np.ndarray:
-    """(t,) bool: is a corner of the oriented box (rotation R (t, 3, 3), centre (t, 3), half
-    extents (t, 3); obstacle frame, m) deeper than ``SEPARATION_SLACK_M`` inside the convex part
-    of face planes ``planes`` (t, K, 4) (``Obstacle.part_planes``)? Then the solid box and the
-    part overlap by far more than fcl's tolerances: fcl reports them colliding."""
-    out = np.zeros(len(R), dtype=bool)
-    for s in range(0, len(R), 1024):  # blocks bound the (t, 8, K) array
-        sl = slice(s, s + 1024)
-        corners = (_BOX_CORNERS[None] * half[sl, None, :]) @ R[sl].transpose(0, 2, 1) + centre[sl, None, :]
-        depth = corners @ planes[sl, :, :3].transpose(0, 2, 1)                   # (t, 8, K)
-        depth += planes[sl, None, :, 3]
-        out[sl] = (depth.max(axis=2) < -SEPARATION_SLACK_M).any(axis=1)
-    return out
+def _box_against_faces(R: np.ndarray, centre: np.ndarray, half: np.ndarray, part_planes: np.ndarray,
+                       parts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The oriented boxes (R (t, 3, 3), centre (t, 3), half extents (t, 3); obstacle frame, m)
+    against the face planes of convex parts ``part_planes[parts]`` (``Obstacle.part_planes``
+    rows, parts (t,) int). Returns (inside, apart), (t,) bool each: a box corner deeper than
+    ``SEPARATION_SLACK_M`` inside the part (the solid box and the part overlap: fcl reports
+    them colliding), or every corner farther than that outside one face plane (the plane
+    separates the box, and whatever lies in it, from the part: fcl finds them apart). A mesh
+    part (no solid inside) is neither. One product of the corners with each part's own planes
+    (not the padded rows)."""
+    t = len(R)
+    inside = np.zeros(t, dtype=bool)
+    apart = np.zeros(t, dtype=bool)
+    corners = (_BOX_CORNERS[None] * half[:, None, :]) @ R.transpose(0, 2, 1) + centre[:, None, :]  # (t, 8, 3)
+    order = np.argsort(parts, kind="stable")
+    part_of, first = np.unique(parts[order], return_index=True)
+    for p, a, b in zip(part_of.tolist(), first.tolist(), [*first[1:].tolist(), t]):
+        planes = part_planes[p]
+        planes = planes[np.isfinite(planes[:, 3])]   # its own planes; none for a mesh part
+        if not len(planes):
+            continue
+        normals_t, offsets = np.ascontiguousarray(planes[:, :3].T), planes[:, 3]
+        rows = order[a:b]
+        for s in range(0, len(rows), 512):  # blocks bound the (m·8, K) array
+            block = rows[s:s + 512]
+            depth = (corners[block].reshape(-1, 3) @ normals_t + offsets).reshape(len(block), 8, len(offsets))
+            inside[block] = (depth.max(axis=2) < -SEPARATION_SLACK_M).any(axis=1)
+            apart[block] = (depth.min(axis=1) > SEPARATION_SLACK_M).any(axis=1)
+    return inside, apart
 
 
 def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, poses: np.ndarray,
@@ -299,12 +315,17 @@ def _shapes_collide(objects: Sequence[fcl.CollisionObject], radius: np.ndarray, 
             T_ab = poses[at, bs]
             apart = _boxes_separated(T_ab[:, :3, :3], T_ab[:, :3, 3], half_extents[bs], part_lo[ps], part_hi[ps])
             pairs = tuple(a[~apart] for a in pairs)
-            if solid_boxes and obstacle.part_planes is not None and len(pairs[0]):
-                # a box corner well inside a convex part: a collision without asking fcl
+            if obstacle.part_planes is not None and len(pairs[0]):
+                # the box against the convex part's own faces: a face plane with the whole box
+                # outside it separates them; with solid boxes, a corner well inside the part is a
+                # collision without asking fcl
                 at, bs, ps = block[pairs[0]], pairs[1], pairs[2]
                 T_ab = poses[at, bs]
-                hit[at[_box_corner_inside(T_ab[:, :3, :3], T_ab[:, :3, 3], half_extents[bs],
-                                          obstacle.part_planes[ps])]] = True
+                inside, apart = _box_against_faces(T_ab[:, :3, :3], T_ab[:, :3, 3], half_extents[bs],
+                                                   obstacle.part_planes, ps)
+                if solid_boxes:
+                    hit[at[inside]] = True
+                pairs = tuple(a[~apart] for a in pairs)
         posed = None
         for j, b, p in zip(*(a.tolist() for a in pairs)):
             i = int(block[j])
