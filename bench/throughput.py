@@ -52,6 +52,7 @@ Prints JSON and one summary line; writes JSON to ``--out``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import secrets
@@ -60,7 +61,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -114,14 +115,20 @@ def _load() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def run_scenes(inputs_root: Path, work: Path, name: str, over: dict, flags: list[str], env: dict) -> dict:
-    """Copy the inputs root, run ``scenes.simulate`` on it in a subprocess; return its records."""
+def _fresh_root(inputs_root: Path, work: Path, name: str, over: dict) -> tuple[Path, Path]:
+    """A fresh copy ``work/name`` of the inputs root and the run's config file ``work/name.yaml``."""
     root = work / name
     if root.exists():
         shutil.rmtree(root)
     shutil.copytree(inputs_root, root, symlinks=True)
     cfg_path = work / f"{name}.yaml"
     cfg_path.write_text(yaml.safe_dump(over))
+    return root, cfg_path
+
+
+def run_scenes(inputs_root: Path, work: Path, name: str, over: dict, flags: list[str], env: dict) -> dict:
+    """Copy the inputs root, run ``scenes.simulate`` on it in a subprocess; return its records."""
+    root, cfg_path = _fresh_root(inputs_root, work, name, over)
     cmd = [sys.executable, "-m", "homegrasp.cli", "run", "--preset", "domestic", "--config", str(cfg_path),
            "--split", "train", "--out", str(root), "--stages", STAGE, *flags]
     load0 = _load()
@@ -167,7 +174,7 @@ def cost_summary(run: dict) -> dict:
     tested = gt.get("prefiltered", 0) + gt.get("physics_trials", 0)
     trials = gt.get("physics_trials", 0)
     per_image = cpu_total / images if images else None
-    rss = {}
+    rss: dict[int, float] = {}
     for r in recs.values():
         rss[r.pid] = max(rss.get(r.pid, 0.0), r.counters.get("worker.peak_rss_mb", 0.0))
     return {
@@ -306,6 +313,20 @@ def bench_leak(inputs_root: Path, work: Path, over: dict, env: dict) -> dict:
             "cpu_s_per_scene": round(sum(r.counters.get("cpu_s.total", 0.0) for r in recs) / max(len(recs), 1), 3)}
 
 
+@contextlib.contextmanager
+def _patched(patches: Sequence[tuple[object, str, Callable]]) -> Iterator[None]:
+    """Each (owner, attribute, replacement) set for the duration of the block, the originals
+    put back afterwards (also when the block raises)."""
+    saved = [(owner, name, getattr(owner, name)) for owner, name, _ in patches]
+    try:
+        for owner, name, value in patches:
+            setattr(owner, name, value)
+        yield
+    finally:
+        for owner, name, value in saved:
+            setattr(owner, name, value)
+
+
 def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     """The same scenes as ``cost``, run twice in this process with the engine calls timed.
 
@@ -315,26 +336,23 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
     buffers). With the labels and images unchanged, no change to our own code can bring those
     steps below these figures. Only these two calls are wrapped (~1 µs per call), and
     ``PhysicsWorld.step`` (the drop's settling and the trial worlds' settling before their
-    trials: engine steps whose results the object poses, so the images and labels, depend on), so
+    trials: engine steps on whose results the object poses, and so the images and labels, depend), so
     the stage's own CPU counters of this pass compare with the floor in one process
     (``floor_ratio_in_process``, ``floor_with_settling_ratio_in_process``).
 
     Second pass: every pybullet call timed (``pybullet_all_cpu_s_per_image``, by function), the
     engine work our code asks for beyond the floor's two calls (contact queries, ray tests,
-    loading, state restores, the drop's own steps). Its wrappers cost our code ~2 µs per call,
-    so ``engine_ratio_in_process`` divides the first pass's stage CPU by it."""
+    loading, state restores, the drop's own steps). ``engine_ratio_in_process`` is that pass's
+    stage CPU over it: an upper bound, since the wrappers (~2 µs per call) count as our code
+    (dividing by the first pass's stage CPU instead would mix two passes, which the machine's
+    speed drift between them can move by 0.2)."""
     import time as _time
 
     from homegrasp.cli.app import app
     from homegrasp.stages.sim.physics import BoundCalls, PhysicsWorld
 
     def run_stage(name: str) -> dict:
-        root = work / name
-        if root.exists():
-            shutil.rmtree(root)
-        shutil.copytree(inputs_root, root, symlinks=True)
-        cfg_path = work / f"{name}.yaml"
-        cfg_path.write_text(yaml.safe_dump(over))
+        root, cfg_path = _fresh_root(inputs_root, work, name, over)
         try:
             app(["run", "--preset", "domestic", "--config", str(cfg_path), "--split", "train", "--out", str(root),
                  "--stages", STAGE, "--workers", "1"], standalone_mode=False)
@@ -346,41 +364,29 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
         return recs
 
     engine = {"step_s": 0.0, "steps": 0, "render_s": 0.0, "renders": 0, "settle_s": 0.0, "settle_steps": 0}
-    bound_step = BoundCalls.step  # the grasp trials' per-step call (drops and settling use PhysicsWorld.step)
-    camera_image = PhysicsWorld.camera_image  # getCameraImage and the reshape of its buffers
-    world_step = PhysicsWorld.step  # the drop's settling and the trial world's settling, n steps a call
 
-    def timed_step(calls):
-        t0 = _time.process_time()
-        bound_step(calls)
-        engine["step_s"] += _time.process_time() - t0
-        engine["steps"] += 1
+    def timed_into(fn, seconds: str, count: str, n=lambda *args, **kwargs: 1):
+        """``fn`` with its CPU added to engine[seconds] and n(arguments) to engine[count]."""
+        def call(*args, **kwargs):
+            t0 = _time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                engine[seconds] += _time.process_time() - t0
+                engine[count] += n(*args, **kwargs)
+        return call
 
-    def timed_world_step(world, n=1):
-        t0 = _time.process_time()
-        try:
-            return world_step(world, n)
-        finally:
-            engine["settle_s"] += _time.process_time() - t0
-            engine["settle_steps"] += int(n)
-
-    def timed_camera_image(world, *args, **kwargs):
-        t0 = _time.process_time()
-        try:
-            return camera_image(world, *args, **kwargs)
-        finally:
-            engine["render_s"] += _time.process_time() - t0
-            engine["renders"] += 1
-
-    BoundCalls.step = timed_step  # type: ignore[method-assign]
-    PhysicsWorld.camera_image = timed_camera_image  # type: ignore[method-assign]
-    PhysicsWorld.step = timed_world_step  # type: ignore[method-assign]
-    try:
+    floor_calls = [
+        # the grasp trials' per-step call (drops and settling use PhysicsWorld.step)
+        (BoundCalls, "step", timed_into(BoundCalls.step, "step_s", "steps")),
+        # getCameraImage and the reshape of its buffers
+        (PhysicsWorld, "camera_image", timed_into(PhysicsWorld.camera_image, "render_s", "renders")),
+        # the drop's settling and the trial worlds' settling, n steps a call
+        (PhysicsWorld, "step", timed_into(PhysicsWorld.step, "settle_s", "settle_steps",
+                                          lambda world, n=1: int(n))),
+    ]
+    with _patched(floor_calls):
         recs = run_stage("floor")
-    finally:
-        BoundCalls.step = bound_step  # type: ignore[method-assign]
-        PhysicsWorld.camera_image = camera_image  # type: ignore[method-assign]
-        PhysicsWorld.step = world_step  # type: ignore[method-assign]
 
     # Every pybullet call: each call's CPU is counted once, by the outermost pybullet function.
     # The calls go through a world's BulletClient (its __getattr__ binds the client id) or
@@ -420,13 +426,8 @@ def bench_floor(inputs_root: Path, work: Path, over: dict) -> dict:
             if isinstance(fn, functools.partial):
                 setattr(calls, slot, timed(fn.func.__name__, fn))
 
-    BulletClient.__getattr__ = timed_getattr  # type: ignore[method-assign]
-    BoundCalls.__init__ = timed_bound_init  # type: ignore[method-assign]
-    try:
+    with _patched([(BulletClient, "__getattr__", timed_getattr), (BoundCalls, "__init__", timed_bound_init)]):
         recs_all = run_stage("engine")
-    finally:
-        BulletClient.__getattr__ = client_getattr  # type: ignore[method-assign]
-        BoundCalls.__init__ = bound_init  # type: ignore[method-assign]
     images = _sum(recs, "images")
     images_all = _sum(recs_all, "images")
     if images != images_all or {k: r.digest for k, r in recs.items()} != {k: r.digest for k, r in recs_all.items()}:
@@ -526,7 +527,8 @@ def main() -> None:
         f["floor_with_settling_ratio_in_process"] = round(f["cpu_s_per_image"]
                                                           / f["floor_with_settling_cpu_s_per_image"], 3)
         if f.get("pybullet_all_cpu_s_per_image"):
-            f["engine_ratio_in_process"] = round(f["cpu_s_per_image"] / f["pybullet_all_cpu_s_per_image"], 3)
+            f["engine_ratio_in_process"] = round(f["cpu_s_per_image_all_calls_timed"]
+                                                 / f["pybullet_all_cpu_s_per_image"], 3)
     if "cost" in result and "floor" in result and result["floor"]["floor_cpu_s_per_image"]:
         result["floor_ratio"] = round(result["cost"]["cpu_s_per_image"] / result["floor"]["floor_cpu_s_per_image"], 3)
         # over all the engine's CPU (every pybullet call the stage makes, the drop's steps included)
