@@ -69,9 +69,9 @@ class Obstacle:
     hi: np.ndarray
     part_lo: np.ndarray | None = None  # (P, 3) per-part bounds, same order as ``objects``
     part_hi: np.ndarray | None = None
-    # (P, K, 4) per-part outward face planes (n, d) in the obstacle frame, n·x + d <= 0 inside
-    # a convex part, padded with (0, 0, 0, -inf); a mesh part (no solid inside) is all +inf.
-    part_planes: np.ndarray | None = None
+    # per part, same order as ``objects``: its (f, 4) outward face planes (n, d) in the obstacle
+    # frame, n·x + d <= 0 inside the convex part; None for a mesh part (no solid inside)
+    part_planes: tuple[np.ndarray | None, ...] | None = None
 
 
 def box_gripper(spec: GripperSpec) -> BoxGripper:
@@ -119,20 +119,6 @@ def _transform_planes(T: np.ndarray | None, planes: np.ndarray) -> np.ndarray:
     return np.concatenate([n, (planes[:, 3] - n @ T[:3, 3])[:, None]], axis=1)
 
 
-def _padded_planes(planes: Sequence[np.ndarray | None]) -> np.ndarray:
-    """(P, K, 4) from each part's (f_i, 4) planes (None: a mesh part, all +inf), padded with
-    planes that bind nothing (0, 0, 0, -inf)."""
-    k = max([len(p) for p in planes if p is not None], default=1)
-    out = np.zeros((len(planes), k, 4))
-    out[:, :, 3] = -np.inf
-    for i, p in enumerate(planes):
-        if p is None:
-            out[i, :, 3] = np.inf
-        else:
-            out[i, :len(p)] = p
-    return out
-
-
 def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | None = None) -> Obstacle:
     """Obstacle from convex pieces.
 
@@ -156,7 +142,7 @@ def obstacle_from_hulls(hulls: Sequence[np.ndarray], T_obs_part: np.ndarray | No
     pts = np.concatenate(all_pts)
     return Obstacle(objects=tuple(objects), lo=pts.min(axis=0), hi=pts.max(axis=0),
                     part_lo=np.array([p.min(axis=0) for p in all_pts]), part_hi=np.array([p.max(axis=0) for p in all_pts]),
-                    part_planes=_padded_planes(planes))
+                    part_planes=tuple(planes))
 
 
 def obstacle_from_mesh(vertices: np.ndarray, faces: np.ndarray, T_obs_part: np.ndarray | None = None) -> Obstacle:
@@ -176,7 +162,7 @@ def obstacle_from_mesh(vertices: np.ndarray, faces: np.ndarray, T_obs_part: np.n
     pts = _transform_points(T_obs_part, v)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     return Obstacle(objects=(fcl.CollisionObject(bvh, _pose(T_obs_part)),), lo=lo, hi=hi,
-                    part_lo=lo[None], part_hi=hi[None], part_planes=_padded_planes([None]))
+                    part_lo=lo[None], part_hi=hi[None], part_planes=(None,))
 
 
 def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
@@ -188,13 +174,8 @@ def merge_obstacles(*obstacles: Obstacle) -> Obstacle:
     hi = np.max([ob.hi for ob in obstacles], axis=0)
     part_lo = np.concatenate([ob.part_lo for ob in obstacles])
     part_hi = np.concatenate([ob.part_hi for ob in obstacles])
-    planes: list[np.ndarray | None] = []
-    for ob in obstacles:
-        if ob.part_planes is None:
-            planes.extend([None] * len(ob.objects))
-        else:  # drop each part's padding again
-            planes.extend([None if p[0, 3] == np.inf else p[np.isfinite(p[:, 3])] for p in ob.part_planes])
-    return Obstacle(objects=objects, lo=lo, hi=hi, part_lo=part_lo, part_hi=part_hi, part_planes=_padded_planes(planes))
+    planes = tuple(p for ob in obstacles for p in (ob.part_planes or (None,) * len(ob.objects)))
+    return Obstacle(objects=objects, lo=lo, hi=hi, part_lo=part_lo, part_hi=part_hi, part_planes=planes)
 
 
 def box_poses(gripper: BoxGripper, T_obs_tcp: np.ndarray, opening_m: np.ndarray) -> np.ndarray:
@@ -251,16 +232,15 @@ def _boxes_separated(R: np.ndarray, centre: np.ndarray, half: np.ndarray, lo: np
 _BOX_CORNERS = np.array([[i, j, k] for i in (-1.0, 1.0) for j in (-1.0, 1.0) for k in (-1.0, 1.0)])
 
 
-def _box_against_faces(R: np.ndarray, centre: np.ndarray, half: np.ndarray, part_planes: np.ndarray,
-                       parts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _box_against_faces(R: np.ndarray, centre: np.ndarray, half: np.ndarray,
+                       part_planes: Sequence[np.ndarray | None], parts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The oriented boxes (R (t, 3, 3), centre (t, 3), half extents (t, 3); obstacle frame, m)
-    against the face planes of convex parts ``part_planes[parts]`` (``Obstacle.part_planes``
-    rows, parts (t,) int). Returns (inside, apart), (t,) bool each: a box corner deeper than
+    against the face planes of convex parts ``part_planes[parts]`` (``Obstacle.part_planes``,
+    parts (t,) int). Returns (inside, apart), (t,) bool each: a box corner deeper than
     ``SEPARATION_SLACK_M`` inside the part (the solid box and the part overlap: fcl reports
     them colliding), or every corner farther than that outside one face plane (the plane
     separates the box, and whatever lies in it, from the part: fcl finds them apart). A mesh
-    part (no solid inside) is neither. One product of the corners with each part's own planes
-    (not the padded rows)."""
+    part (no solid inside) is neither. One product of the corners with each part's planes."""
     t = len(R)
     inside = np.zeros(t, dtype=bool)
     apart = np.zeros(t, dtype=bool)
@@ -269,8 +249,7 @@ def _box_against_faces(R: np.ndarray, centre: np.ndarray, half: np.ndarray, part
     part_of, first = np.unique(parts[order], return_index=True)
     for p, a, b in zip(part_of.tolist(), first.tolist(), [*first[1:].tolist(), t]):
         planes = part_planes[p]
-        planes = planes[np.isfinite(planes[:, 3])]   # its own planes; none for a mesh part
-        if not len(planes):
+        if planes is None:  # a mesh part
             continue
         normals_t, offsets = np.ascontiguousarray(planes[:, :3].T), planes[:, 3]
         rows = order[a:b]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from homegrasp.schemas.conventions import project
 from homegrasp.schemas.gripper import GripperSpec
 from homegrasp.schemas.tolerances import IN_FRONT_M
 
@@ -59,10 +60,9 @@ def occupied_samples(depth: np.ndarray, K: np.ndarray, T_cam_grasp: np.ndarray, 
     z = p[:, 2]
     front = z > IN_FRONT_M
     h, w = depth.shape
-    u = np.full(len(p), -1, dtype=np.int64)
-    v = np.full(len(p), -1, dtype=np.int64)
-    u[front] = np.rint(K[0, 0] * p[front, 0] / z[front] + K[0, 2]).astype(np.int64)
-    v[front] = np.rint(K[1, 1] * p[front, 1] / z[front] + K[1, 2]).astype(np.int64)
+    uv = np.full((len(p), 2), -1, dtype=np.int64)
+    uv[front] = np.rint(project(p[front], K)).astype(np.int64)
+    u, v = uv[:, 0], uv[:, 1]
     seen = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     d = np.zeros(len(p))
     d[seen] = depth[v[seen], u[seen]]

@@ -99,10 +99,10 @@ class GPNetPlusProposer:
             if obs.segmentation is None:
                 raise ValueError("gpnetplus with guided=True needs the segmentation")
             gc = np.where(obs.segmentation >= SEG_FIRST_OBJECT, gc, 0.0)
-        if not self.depth_check:
-            return proposals_from_maps(gc, quat, width, obs.depth, obs.K, obs.gripper.max_opening_m, self.threshold,
-                                       self.nms_px, self.max_proposals, self.depth_range)
+        # with the check every peak is decoded, and the best max_proposals collision-free ones are kept
         peaks = proposals_from_maps(gc, quat, width, obs.depth, obs.K, obs.gripper.max_opening_m, self.threshold,
-                                    self.nms_px, None, self.depth_range)
-        return collision_free(peaks, obs.depth, obs.K, obs.gripper, self.max_proposals,
-                              thickness_m=self.depth_check_thickness_m)
+                                    self.nms_px, None if self.depth_check else self.max_proposals, self.depth_range)
+        if self.depth_check:
+            peaks = collision_free(peaks, obs.depth, obs.K, obs.gripper, self.max_proposals,
+                                   thickness_m=self.depth_check_thickness_m)
+        return peaks
