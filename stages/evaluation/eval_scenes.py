@@ -26,7 +26,6 @@ from homegrasp.pipeline.io.furniture import read_annotation
 from homegrasp.pipeline.stage import Stage, UnitContext, UnitRejected
 from homegrasp.schemas.config import SPLITS, HomegraspConfig
 from homegrasp.schemas.config.evaluation import EvaluationConfig
-from homegrasp.schemas.config.scenes import DEFAULT_DROP_REDRAWS
 from homegrasp.schemas.evaluation import EvalObject, EvalScene
 from homegrasp.schemas.shard import SceneDraw
 from homegrasp.schemas.tolerances import ROTATION_ATOL
@@ -37,6 +36,7 @@ from homegrasp.stages.scenes.scene_simulation import (
     OBJECTS_STAGE,
     SplitInputs,
     drop_draws,
+    drop_redraws_salts,
     furniture_site,
     split_inputs,
 )
@@ -203,11 +203,8 @@ def check_scene_unit(unit_dir: Path, data: dict, ctx) -> list[tuple[str, object,
 
 
 def unit_salts(config: HomegraspConfig) -> dict[str, str]:
-    """``scenes.drop_redraws`` enters the units' fingerprints only when it differs from its default
-    (with it, a scene unit keeps the fingerprint it had before re-draws existed)."""
-    if config.scenes.drop_redraws == DEFAULT_DROP_REDRAWS:
-        return {}
-    return {k: f"drop_redraws={config.scenes.drop_redraws}" for k in scene_keys(config)}
+    """``scene_simulation.drop_redraws_salts`` of the evaluation scenes."""
+    return drop_redraws_salts(config, scene_keys(config))
 
 
 STAGE = Stage(

@@ -28,7 +28,7 @@ it never becomes a note in a committed shard.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
@@ -661,10 +661,16 @@ def run_unit(ctx: UnitContext) -> None:
         write_shard(ctx.out_dir, arrays, attrs, ctx.config.store, images)
 
 
-def unit_salts(config: HomegraspConfig) -> dict[str, str]:
-    """``scenes.drop_redraws`` enters the units' fingerprints only when it differs from its
-    default: with the default, a unit keeps the fingerprint it had before re-draws existed
-    (its bytes differ only if one of its drops left nothing, which then failed the scene)."""
+def drop_redraws_salts(config: HomegraspConfig, keys: Iterable[str]) -> dict[str, str]:
+    """``scenes.drop_redraws`` enters the fingerprints of the units ``keys`` (scenes that re-draw
+    an empty drop: dataset and evaluation scenes) only when it differs from its default: with
+    the default, a unit keeps the fingerprint it had before re-draws existed (its bytes differ
+    only if one of its drops left nothing, which then failed the scene)."""
     if config.scenes.drop_redraws == DEFAULT_DROP_REDRAWS:
         return {}
-    return {k: f"drop_redraws={config.scenes.drop_redraws}" for k in list_units(config)}
+    return {k: f"drop_redraws={config.scenes.drop_redraws}" for k in keys}
+
+
+def unit_salts(config: HomegraspConfig) -> dict[str, str]:
+    """``drop_redraws_salts`` of this stage's units."""
+    return drop_redraws_salts(config, list_units(config))
